@@ -30,7 +30,7 @@ def check_output_path(path: Path, force: bool = False) -> Path:
         raise OutputError("is a directory, not a file path", path)
     if path.exists() and not force:
         raise OutputError("already exists (use --force to replace it)", path)
-    parent = path.parent if str(path.parent) else Path(".")
+    parent = path.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

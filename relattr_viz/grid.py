@@ -53,9 +53,7 @@ class PlaceGrid:
             (self.north_max - self.north_min) / self.rows,
         )
 
-    def classify(
-        self, x_north: npt.ArrayLike, y_east: npt.ArrayLike
-    ) -> npt.NDArray[np.int32]:
+    def classify(self, x_north: npt.ArrayLike, y_east: npt.ArrayLike) -> npt.NDArray[np.int32]:
         """Class id of each NCLT position (x north, y east); ``NO_CLASS`` outside the grid.
 
         The upper bounds are inclusive so that the workspace is closed, as the paper states it.
@@ -68,12 +66,7 @@ class PlaceGrid:
         col = np.where(y == self.east_max, self.cols - 1, col)
         row = np.where(x == self.north_max, self.rows - 1, row)
         inside = (
-            np.isfinite(x)
-            & np.isfinite(y)
-            & (col >= 0)
-            & (col < self.cols)
-            & (row >= 0)
-            & (row < self.rows)
+            np.isfinite(x) & np.isfinite(y) & (col >= 0) & (col < self.cols) & (row >= 0) & (row < self.rows)
         )
         out = np.where(inside, row * self.cols + col, NO_CLASS)
         return out.astype(np.int32)

@@ -1,0 +1,195 @@
+"""Turning a stored Ladybug3 image into the frame the project keeps.
+
+Order matters: NCLT's undistortion maps refer to the stored orientation, so a frame is decoded,
+undistorted (optional), rotated 90 degrees clockwise to upright, resized (optional), made grayscale
+(optional), and JPEG-encoded. The same function also prepares the square grayscale input of the
+attribute model, so that convert never decodes a frame twice.
+
+These functions run in worker processes: they are pure, take plain values and return plain values.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from relattr_viz.atomic import atomic_write
+from relattr_viz.errors import DatasetError, RelattrError
+
+__all__ = [
+    "FrameOptions",
+    "ProcessedFrame",
+    "UndistortMap",
+    "load_u2d",
+    "parse_u2d",
+    "process_image",
+    "square_gray",
+]
+
+
+@dataclass(frozen=True)
+class FrameOptions:
+    """How a stored frame becomes a kept frame."""
+
+    scale: float = 0.5
+    grayscale: bool = False
+    jpeg_quality: int = 90
+    model_input_size: int | None = None  # square side of the attribute model's input, if any
+
+
+@dataclass(frozen=True)
+class UndistortMap:
+    """An NCLT U2D map in the stored orientation, ready for cv2.remap."""
+
+    width: int
+    height: int
+    map1: npt.NDArray[np.int16]
+    map2: npt.NDArray[np.uint16]
+
+
+@dataclass(frozen=True)
+class ProcessedFrame:
+    jpeg: bytes
+    width: int
+    height: int
+    model_input: npt.NDArray[np.uint8] | None
+
+
+def square_gray(gray: npt.NDArray[np.uint8], size: int) -> npt.NDArray[np.uint8]:
+    """Centre-crop a grayscale image to a square and resize it to ``size`` (INTER_AREA)."""
+    h, w = gray.shape[:2]
+    side = min(h, w)
+    y0 = (h - side) // 2
+    x0 = (w - side) // 2
+    crop = gray[y0 : y0 + side, x0 : x0 + side]
+    if side == size:
+        return np.ascontiguousarray(crop)
+    interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
+    return np.asarray(cv2.resize(crop, (size, size), interpolation=interp), dtype=np.uint8)
+
+
+def process_image(
+    data: bytes, options: FrameOptions, undistort: UndistortMap | None = None
+) -> ProcessedFrame:
+    """Decode, undistort, rotate upright, resize, encode. Raises ValueError if undecodable."""
+    buf = np.frombuffer(data, dtype=np.uint8)
+    flag = cv2.IMREAD_GRAYSCALE if options.grayscale else cv2.IMREAD_COLOR
+    img = cv2.imdecode(buf, flag) if buf.size else None
+    if img is None:
+        raise ValueError("not a decodable image")
+    if undistort is not None:
+        h, w = img.shape[:2]
+        if (w, h) != (undistort.width, undistort.height):
+            raise ValueError(
+                f"image is {w}x{h} but the undistortion map is {undistort.width}x{undistort.height}"
+            )
+        img = cv2.remap(img, undistort.map1, undistort.map2, interpolation=cv2.INTER_LINEAR)
+    img = cv2.rotate(img, cv2.ROTATE_90_CLOCKWISE)
+    if options.scale != 1.0:
+        h, w = img.shape[:2]
+        size = (max(1, round(w * options.scale)), max(1, round(h * options.scale)))
+        interp = cv2.INTER_AREA if options.scale < 1.0 else cv2.INTER_LINEAR
+        img = cv2.resize(img, size, interpolation=interp)
+    ok, enc = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    model_input = None
+    if options.model_input_size is not None:
+        gray = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        model_input = square_gray(np.asarray(gray, dtype=np.uint8), options.model_input_size)
+    h, w = img.shape[:2]
+    return ProcessedFrame(jpeg=enc.tobytes(), width=w, height=h, model_input=model_input)
+
+
+# --- NCLT undistortion maps -------------------------------------------------------------------
+
+
+def parse_u2d(text: str, path: Path) -> UndistortMap:
+    """Parse an NCLT ``U2D_Cam<k>_1616X1232.txt`` map.
+
+    One header line whose numbers give the size, then one ``row col v_src u_src`` line per pixel,
+    row-major. ``mapu[row, col] = u_src`` and ``mapv[row, col] = v_src``.
+    """
+    header, _, body = text.partition("\n")
+    dims = [int(t) for t in "".join(c if c.isdigit() else " " for c in header).split()]
+    if len(dims) < 2:
+        raise DatasetError("first line must give the map size, e.g. '1616,1232'", path, 1)
+    try:
+        values = np.array(body.split(), dtype=np.float64)
+    except ValueError as exc:
+        raise DatasetError(f"map body holds a non-number ({exc})", path) from exc
+    if values.size == 0 or values.size % 4:
+        raise DatasetError(
+            f"map body must be 4 numbers per line (row col v u), got {values.size} numbers", path
+        )
+    table = values.reshape(-1, 4)
+    rows = table[:, 0].astype(np.int64)
+    cols = table[:, 1].astype(np.int64)
+    height = int(rows.max()) + 1
+    width = int(cols.max()) + 1
+    if {width, height} != set(dims[:2]) and (width, height) != tuple(dims[:2]):
+        raise DatasetError(
+            f"header says {dims[0]}x{dims[1]} but the lines cover {width}x{height} pixels", path, 1
+        )
+    if table.shape[0] != width * height or rows.min() < 0 or cols.min() < 0:
+        raise DatasetError(
+            f"expected {width * height} pixel lines for {width}x{height}, found {table.shape[0]}", path
+        )
+    mapu = np.full((height, width), -1.0, dtype=np.float32)
+    mapv = np.full((height, width), -1.0, dtype=np.float32)
+    mapv[rows, cols] = table[:, 2]
+    mapu[rows, cols] = table[:, 3]
+    map1, map2 = cv2.convertMaps(mapu, mapv, cv2.CV_16SC2)
+    return UndistortMap(
+        width=width,
+        height=height,
+        map1=np.asarray(map1, dtype=np.int16),
+        map2=np.asarray(map2, dtype=np.uint16),
+    )
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "relattr-viz" / "u2d"
+
+
+def load_u2d(path: Path, cache_dir: Path | None = None) -> UndistortMap:
+    """Load a U2D map, parsing the 2-million-line text once and caching the parsed map (.npz).
+
+    The cache key is the map file's absolute path, size and modification time, so an edited map
+    is parsed again. The cache lives under ``$XDG_CACHE_HOME/relattr-viz/u2d`` by default; the
+    input is never written to.
+    """
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise DatasetError("undistortion map not found", path) from exc
+    key = hashlib.sha256(f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:24]
+    cdir = cache_dir or _cache_dir()
+    cached = cdir / f"{path.stem}-{key}.npz"
+    if cached.is_file():
+        try:
+            with np.load(cached, allow_pickle=False) as z:
+                return UndistortMap(
+                    width=int(z["width"]), height=int(z["height"]), map1=z["map1"], map2=z["map2"]
+                )
+        except (OSError, KeyError, ValueError):
+            pass  # a damaged cache entry is parsed again and replaced
+    try:
+        text = path.read_text(encoding="ascii")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"cannot read undistortion map: {exc}", path) from exc
+    umap = parse_u2d(text, path)
+    try:
+        with atomic_write(cached, force=True) as fh:
+            np.savez(fh, width=umap.width, height=umap.height, map1=umap.map1, map2=umap.map2)
+    except (OSError, RelattrError):
+        pass  # a cache that cannot be written only costs time on the next run
+    return umap

@@ -1,0 +1,113 @@
+"""Where an NCLT session's Ladybug3 images come from: a folder, or the lb3 tarball as a stream.
+
+Unpacked layout: ``<root>/images/<date>/lb3/Cam<k>/<utime>.tiff``. Packed: ``<date>_lb3.tar.gz``
+holding ``<date>/lb3/Cam<k>/<utime>.tiff`` (about 100 GB), read with ``tarfile`` in stream mode so
+that nothing is unpacked to disk. Both yield :class:`RawFrame` records for one camera; a frame from
+a folder carries its path (a worker reads it), a frame from a tarball carries its bytes.
+"""
+
+from __future__ import annotations
+
+import re
+import tarfile
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from relattr_viz.errors import DatasetError
+
+__all__ = ["CAMERAS", "RawFrame", "count_folder_frames", "iter_folder", "iter_tarball"]
+
+CAMERAS = range(6)
+_NAME = re.compile(r"^(\d+)\.tiff?$", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class RawFrame:
+    """One stored image: its time, where it came from, and either a path or the bytes."""
+
+    utime: int
+    source: str
+    path: Path | None = None
+    data: bytes | None = None
+
+
+def _camera_dir_name(camera: int) -> str:
+    if camera not in CAMERAS:
+        raise DatasetError(f"camera must be 0..5 (Cam5 faces forward), got {camera}")
+    return f"Cam{camera}"
+
+
+def iter_folder(folder: Path, camera: int) -> Iterator[RawFrame]:
+    """Frames of one camera from an unpacked session, in time order.
+
+    ``folder`` may be the session's ``lb3`` folder, its parent (``images/<date>``), or the camera
+    folder itself. Files whose names are not ``<utime>.tiff`` are ignored.
+    """
+    cam_dir = _find_camera_dir(Path(folder), camera)
+    frames = []
+    for p in cam_dir.iterdir():
+        m = _NAME.match(p.name)
+        if m and p.is_file():
+            frames.append((int(m.group(1)), p))
+    frames.sort()
+    for utime, p in frames:
+        yield RawFrame(utime=utime, source=str(p), path=p)
+
+
+def count_folder_frames(folder: Path, camera: int) -> int:
+    cam_dir = _find_camera_dir(Path(folder), camera)
+    return sum(1 for p in cam_dir.iterdir() if _NAME.match(p.name))
+
+
+def _find_camera_dir(folder: Path, camera: int) -> Path:
+    name = _camera_dir_name(camera)
+    if not folder.exists():
+        raise DatasetError("images folder not found", folder)
+    candidates = [folder, folder / name, folder / "lb3" / name]
+    for c in candidates:
+        if c.is_dir() and c.name.lower() == name.lower():
+            return c
+    # One more level: images/<date>/lb3/CamK when given images/
+    for c in sorted(folder.glob(f"*/lb3/{name}")):
+        if c.is_dir():
+            return c
+    raise DatasetError(f"no {name} folder here (looked for {name}/ and lb3/{name}/)", folder)
+
+
+def iter_tarball(tarball: Path, camera: int) -> Iterator[RawFrame]:
+    """Frames of one camera streamed from an lb3 tarball, in archive order.
+
+    The archive is read once, front to back, without unpacking. A truncated or corrupt archive
+    raises DatasetError naming it and how far reading got.
+    """
+    name = _camera_dir_name(camera)
+    tarball = Path(tarball)
+    if not tarball.is_file():
+        raise DatasetError("tarball not found", tarball)
+    seen = 0
+    try:
+        with tarfile.open(tarball, mode="r|*") as tar:
+            for member in tar:
+                if not member.isfile():
+                    continue
+                parts = member.name.split("/")
+                if len(parts) < 2 or parts[-2].lower() != name.lower():
+                    continue
+                m = _NAME.match(parts[-1])
+                if not m:
+                    continue
+                fh = tar.extractfile(member)
+                if fh is None:
+                    continue
+                data = fh.read()
+                if len(data) != member.size:
+                    raise EOFError("member shorter than its header says")
+                seen += 1
+                yield RawFrame(utime=int(m.group(1)), source=f"{tarball}:{member.name}", data=data)
+    except (tarfile.TarError, EOFError, zlib.error, OSError) as exc:
+        raise DatasetError(
+            f"truncated or corrupt archive after {seen} {name} frames ({type(exc).__name__}: {exc})",
+            tarball,
+        ) from exc

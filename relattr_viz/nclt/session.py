@@ -1,0 +1,96 @@
+"""Finding an NCLT session's files in the official layout.
+
+    <root>/images/<date>/lb3/Cam<k>/<utime>.tiff      (unpacked images)
+    <root>/images/<date>_lb3.tar.gz                    (the download, read as a stream)
+    <root>/ground_truth/groundtruth_<date>.csv
+
+The top-level variants ``<root>/<date>/lb3``, ``<root>/<date>_lb3.tar.gz`` and
+``<root>/groundtruth_<date>.csv`` are accepted too. An explicit path always wins.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from relattr_viz.errors import DatasetError
+
+__all__ = ["SessionSource", "locate_session"]
+
+_DATE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
+
+
+@dataclass(frozen=True)
+class SessionSource:
+    """The files of one session: images (a folder or a tarball) and the ground truth."""
+
+    session: str
+    groundtruth: Path
+    images_dir: Path | None = None
+    tarball: Path | None = None
+
+    @property
+    def images(self) -> Path:
+        p = self.images_dir if self.images_dir is not None else self.tarball
+        assert p is not None  # guaranteed by locate_session
+        return p
+
+
+def locate_session(
+    root: Path | None,
+    session: str,
+    *,
+    images: Path | None = None,
+    tarball: Path | None = None,
+    groundtruth: Path | None = None,
+) -> SessionSource:
+    """Resolve the image source and ground truth of ``session``; DatasetError says where it looked."""
+    if not _DATE.match(session):
+        raise DatasetError(f"session must be a date like 2012-08-04, got {session!r}")
+    if images is not None and tarball is not None:
+        raise DatasetError("give either an images folder or a tarball, not both")
+    if root is not None and not Path(root).is_dir():
+        raise DatasetError("dataset root is not a folder", root)
+
+    images_dir: Path | None = None
+    tar: Path | None = None
+    if images is not None:
+        if not Path(images).is_dir():
+            raise DatasetError("images folder not found", images)
+        images_dir = Path(images)
+    elif tarball is not None:
+        if not Path(tarball).is_file():
+            raise DatasetError("tarball not found", tarball)
+        tar = Path(tarball)
+    else:
+        if root is None:
+            raise DatasetError("give a dataset root, an images folder or a tarball")
+        root = Path(root)
+        dirs = [root / "images" / session / "lb3", root / session / "lb3"]
+        tars = [root / "images" / f"{session}_lb3.tar.gz", root / f"{session}_lb3.tar.gz"]
+        images_dir = next((d for d in dirs if d.is_dir()), None)
+        if images_dir is None:
+            tar = next((t for t in tars if t.is_file()), None)
+        if images_dir is None and tar is None:
+            looked = ", ".join(str(p) for p in (*dirs, *tars))
+            raise DatasetError(f"no images for session {session} (looked for {looked})", root)
+
+    if groundtruth is not None:
+        gt = Path(groundtruth)
+        if not gt.is_file():
+            raise DatasetError("ground-truth file not found", gt)
+    else:
+        if root is None:
+            raise DatasetError("give the ground-truth file (--groundtruth) or a dataset root")
+        root = Path(root)
+        gts = [
+            root / "ground_truth" / f"groundtruth_{session}.csv",
+            root / f"groundtruth_{session}.csv",
+        ]
+        found = next((g for g in gts if g.is_file()), None)
+        if found is None:
+            looked = ", ".join(str(p) for p in gts)
+            raise DatasetError(f"no ground truth for session {session} (looked for {looked})", root)
+        gt = found
+    return SessionSource(session=session, groundtruth=gt, images_dir=images_dir, tarball=tar)

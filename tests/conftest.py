@@ -1,0 +1,114 @@
+"""Shared test fixtures: NCLT-layout sessions generated in tmp_path, and the path to ../shared."""
+
+from __future__ import annotations
+
+import tarfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+
+
+def shared_path(*parts: str) -> Path:
+    """A path under ../shared, or skip the test with a clear reason when it is absent."""
+    p = SHARED.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"needs the project's shared data at {p} (absent on this machine)")
+    return p
+
+
+@dataclass(frozen=True)
+class FakeSession:
+    root: Path
+    date: str
+    utimes: list[int]  # image times written, in order
+    gt_path: Path
+    images_dir: Path
+    tarball: Path | None
+    stored_size: tuple[int, int]  # (width, height) as stored, on its side
+
+
+def stored_frame(i: int, width: int, height: int) -> np.ndarray:
+    """A stored (on its side) colour frame: a bright block in the stored top-left corner, and the
+    frame index encoded as the gray level of the bottom-right block."""
+    img = np.full((height, width, 3), 60, dtype=np.uint8)
+    bw, bh = width // 4, height // 4
+    img[:bh, :bw] = 250
+    img[-bh:, -bw:] = (i * 7) % 200 + 20
+    return img
+
+
+def _write_gt(path: Path, t0: int, t1: int, hz: float, gap: tuple[int, int] | None) -> None:
+    n = int((t1 - t0) / 1e6 * hz) + 1
+    ut = np.linspace(t0, t1, n).astype(np.int64)
+    if gap is not None:
+        ut = ut[(ut < gap[0]) | (ut > gap[1])]
+    s = (ut - t0) / 1e6
+    x = 20.0 + 0.0 * s  # north
+    y = -700.0 + 1.0 * s  # east, 1 m/s
+    z = np.full_like(s, -3.0)
+    yaw = np.full_like(s, np.pi / 2)
+    lines = [f"{t0 - 1000},nan,nan,nan,nan,nan,nan"]
+    lines += [
+        f"{u},{a:.6f},{b:.6f},{c:.6f},0.010000,-0.020000,{d:.6f}"
+        for u, a, b, c, d in zip(ut, x, y, z, yaw, strict=True)
+    ]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture
+def make_session(tmp_path: Path) -> Callable[..., FakeSession]:
+    def make(
+        n_frames: int = 12,
+        width: int = 160,
+        height: int = 120,
+        tarball: bool = False,
+        date: str = "2012-08-04",
+        extra: bool = True,
+        ext: str = "tiff",
+    ) -> FakeSession:
+        root = tmp_path / f"nclt-{date}-{n_frames}-{width}"
+        cam = root / "images" / date / "lb3" / "Cam5"
+        cam.mkdir(parents=True)
+        (root / "ground_truth").mkdir()
+        t0 = 1_344_081_600_000_000
+        utimes = [t0 + 1_000_000 + 200_000 * i for i in range(n_frames)]
+        gap = None
+        if extra:
+            # one frame before the ground truth starts, one inside a 3 s gap
+            gap = (utimes[-1] + 500_000, utimes[-1] + 3_500_000)
+            utimes = [t0 - 500_000, *utimes, utimes[-1] + 2_000_000]
+        for i, u in enumerate(utimes):
+            ok, buf = cv2.imencode(f".{ext}", stored_frame(i, width, height))
+            assert ok
+            (cam / f"{u}.tiff").write_bytes(buf.tobytes())
+            # a distractor from another camera
+            (root / "images" / date / "lb3" / "Cam1").mkdir(exist_ok=True)
+            (root / "images" / date / "lb3" / "Cam1" / f"{u}.tiff").write_bytes(buf.tobytes())
+        t_end = utimes[-1] + 5_000_000
+        gt = root / "ground_truth" / f"groundtruth_{date}.csv"
+        _write_gt(gt, t0, t_end, 150.0, gap)
+        tar_path = None
+        if tarball:
+            tar_path = root / "images" / f"{date}_lb3.tar.gz"
+            with tarfile.open(tar_path, "w:gz") as tf:
+                for cam_name in ("Cam1", "Cam5"):
+                    for u in utimes:
+                        p = root / "images" / date / "lb3" / cam_name / f"{u}.tiff"
+                        tf.add(p, arcname=f"{date}/lb3/{cam_name}/{u}.tiff")
+        return FakeSession(
+            root=root,
+            date=date,
+            utimes=utimes,
+            gt_path=gt,
+            images_dir=root / "images" / date / "lb3",
+            tarball=tar_path,
+            stored_size=(width, height),
+        )
+
+    return make

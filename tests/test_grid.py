@@ -1,0 +1,58 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from relattr_viz.errors import ConfigError
+from relattr_viz.geo import NCLT_ORIGIN, local_to_latlon
+from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.nclt.groundtruth import load_groundtruth
+
+from .conftest import shared_path
+
+
+def test_paper_grid_cells_and_axis_order() -> None:
+    g = PlaceGrid()
+    assert g.num_classes == 100
+    assert g.cell_size == pytest.approx((87.0, 45.0))
+    # south-west corner is class 0, north-east corner class 99; x is north, y is east
+    assert g.classify(-330.0, -740.0)[()] == 0
+    assert g.classify(120.0, 130.0)[()] == 99
+    # one cell east of the corner is class 1; one cell north is class 10
+    assert g.classify(-330.0 + 1, -740.0 + 87.5)[()] == 1
+    assert g.classify(-330.0 + 45.5, -740.0 + 1)[()] == 10
+    assert g.classify(121.0, 0.0)[()] == NO_CLASS
+    assert g.classify(np.nan, 0.0)[()] == NO_CLASS
+
+
+def test_cell_bounds_round_trip() -> None:
+    g = PlaceGrid(cols=5, rows=4)
+    for cid in range(g.num_classes):
+        e0, n0, e1, n1 = g.cell_bounds(cid)
+        assert g.classify((n0 + n1) / 2, (e0 + e1) / 2)[()] == cid
+    assert PlaceGrid.from_dict(g.to_dict()) == g
+    with pytest.raises(ConfigError):
+        PlaceGrid(cols=0)
+    with pytest.raises(ConfigError):
+        PlaceGrid(east_min=1.0, east_max=0.0)
+
+
+@pytest.mark.parametrize("session", ["2012-08-04", "2012-04-29"])
+def test_real_ground_truth_lies_inside_the_paper_grid(session: str) -> None:
+    csv = shared_path("data", "nclt-sample", "derived", f"groundtruth_{session}_velodyne_synced.csv")
+    gt = load_groundtruth(csv)
+    g = PlaceGrid()
+    classes = g.classify(gt.xyz[:, 0], gt.xyz[:, 1])
+    assert np.all(classes != NO_CLASS)  # every pose inside in the paper's (y, x) order
+    swapped = g.classify(gt.xyz[:, 1], gt.xyz[:, 0])
+    assert np.mean(swapped != NO_CLASS) < 0.6  # the other order would lose many poses
+    assert len(np.unique(classes)) >= 30
+
+
+def test_origin_maps_to_nclt_latlon() -> None:
+    lat, lon, alt = local_to_latlon(0.0, 0.0, 0.0)
+    assert (float(lat), float(lon), float(alt)) == pytest.approx(NCLT_ORIGIN)
+    lat2, lon2, _ = local_to_latlon(111.0, 0.0)
+    assert float(lat2) - NCLT_ORIGIN[0] == pytest.approx(0.001, rel=0.01)  # ~111 m per 0.001 deg
+    _, lon3, _ = local_to_latlon(0.0, 100.0)
+    assert float(lon3) > NCLT_ORIGIN[1]  # east is increasing longitude
