@@ -61,13 +61,13 @@ class PlaceGrid:
         x = np.asarray(x_north, dtype=np.float64)
         y = np.asarray(y_east, dtype=np.float64)
         de, dn = self.cell_size
-        col = np.floor((y - self.east_min) / de).astype(np.int64)
-        row = np.floor((x - self.north_min) / dn).astype(np.int64)
-        col = np.where(y == self.east_max, self.cols - 1, col)
-        row = np.where(x == self.north_max, self.rows - 1, row)
-        inside = (
-            np.isfinite(x) & np.isfinite(y) & (col >= 0) & (col < self.cols) & (row >= 0) & (row < self.rows)
-        )
+        finite = np.isfinite(x) & np.isfinite(y)
+        # Clip before the integer cast so that NaN and huge values never reach it.
+        fcol = np.clip(np.floor((np.where(finite, y, 0.0) - self.east_min) / de), -1, self.cols)
+        frow = np.clip(np.floor((np.where(finite, x, 0.0) - self.north_min) / dn), -1, self.rows)
+        col = np.where(y == self.east_max, self.cols - 1, fcol).astype(np.int64)
+        row = np.where(x == self.north_max, self.rows - 1, frow).astype(np.int64)
+        inside = finite & (col >= 0) & (col < self.cols) & (row >= 0) & (row < self.rows)
         out = np.where(inside, row * self.cols + col, NO_CLASS)
         return out.astype(np.int32)
 

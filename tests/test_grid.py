@@ -52,7 +52,7 @@ def test_real_ground_truth_lies_inside_the_paper_grid(session: str) -> None:
 def test_origin_maps_to_nclt_latlon() -> None:
     lat, lon, alt = local_to_latlon(0.0, 0.0, 0.0)
     assert (float(lat), float(lon), float(alt)) == pytest.approx(NCLT_ORIGIN)
-    lat2, lon2, _ = local_to_latlon(111.0, 0.0)
+    lat2, _, _ = local_to_latlon(111.0, 0.0)
     assert float(lat2) - NCLT_ORIGIN[0] == pytest.approx(0.001, rel=0.01)  # ~111 m per 0.001 deg
     _, lon3, _ = local_to_latlon(0.0, 100.0)
     assert float(lon3) > NCLT_ORIGIN[1]  # east is increasing longitude

@@ -1,0 +1,14 @@
+"""The project's MCAP files: schemas, a writer for convert, and a reader for later stages."""
+
+from relattr_viz.mcapio.reader import DescriptorArrays, FrameTable, SessionInfo, SessionReader
+from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
+
+__all__ = [
+    "DescriptorArrays",
+    "DescriptorChannelInfo",
+    "FrameRecord",
+    "FrameTable",
+    "SessionInfo",
+    "SessionReader",
+    "SessionWriter",
+]

@@ -1,0 +1,274 @@
+"""Reading the project's own MCAP files, so that no later stage knows the NCLT layout.
+
+:class:`SessionReader` checks that a file is whole and was made by ``relattr-viz convert``, and
+gives the frames' times, poses and place classes, the descriptors with the model that made them,
+and any frame's JPEG. Every problem is a :class:`~relattr_viz.errors.McapFormatError` that names
+the file and says what is missing and how to make it.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+import numpy.typing as npt
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader, make_reader
+
+from relattr_viz.errors import McapFormatError
+from relattr_viz.grid import PlaceGrid
+from relattr_viz.mcapio import schemas as S
+from relattr_viz.mcapio.writer import DescriptorChannelInfo
+
+__all__ = ["DescriptorArrays", "FrameTable", "SessionInfo", "SessionReader"]
+
+_REQUIRED = (S.IMAGE_TOPIC, S.POSE_TOPIC, S.PLACE_CLASS_TOPIC)
+
+
+@dataclass(frozen=True)
+class SessionInfo:
+    session: str
+    camera: int
+    grid: PlaceGrid
+    tool_version: str
+    metadata: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class FrameTable:
+    """One row per kept frame, sorted by time."""
+
+    utime: npt.NDArray[np.int64]
+    xyz: npt.NDArray[np.float64]
+    quat_xyzw: npt.NDArray[np.float64]
+    class_id: npt.NDArray[np.int32]
+
+    def __len__(self) -> int:
+        return int(self.utime.shape[0])
+
+
+@dataclass(frozen=True)
+class DescriptorArrays:
+    info: DescriptorChannelInfo
+    utime: npt.NDArray[np.int64]
+    scores: npt.NDArray[np.float32]
+    absolute: npt.NDArray[np.float32]
+    features: npt.NDArray[np.float16]
+
+
+def _wrap(path: Path, exc: Exception) -> McapFormatError:
+    return McapFormatError(f"unreadable MCAP ({type(exc).__name__}: {exc})", path)
+
+
+class SessionReader:
+    """A read-only view of one converted session. Use as a context manager or call close()."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        try:
+            self._fh: BinaryIO = self.path.open("rb")
+        except FileNotFoundError as exc:
+            raise McapFormatError("MCAP file not found", self.path) from exc
+        except OSError as exc:
+            raise McapFormatError(f"cannot open: {exc.strerror or exc}", self.path) from exc
+        try:
+            self._reader = make_reader(self._fh)
+            if not isinstance(self._reader, SeekingReader):
+                raise McapFormatError("not a seekable file", self.path)
+            summary = self._reader.get_summary()
+        except McapFormatError:
+            self.close()
+            raise
+        except (McapError, ValueError, EOFError, OSError, KeyError, AssertionError) as exc:
+            self.close()
+            raise McapFormatError(
+                f"not a complete MCAP file ({type(exc).__name__}: {exc}); it may be truncated", self.path
+            ) from exc
+        if summary is None:
+            self.close()
+            raise McapFormatError(
+                "MCAP file has no summary section; it is truncated or unfinished", self.path
+            )
+        self._summary = summary
+        self._topic_channel = {ch.topic: ch for ch in summary.channels.values()}
+        self._info = self._read_info()
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def close(self) -> None:
+        self._fh.close()
+
+    def __enter__(self) -> SessionReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- metadata ----------------------------------------------------------------------------
+    @property
+    def topics(self) -> set[str]:
+        return set(self._topic_channel)
+
+    @property
+    def info(self) -> SessionInfo:
+        return self._info
+
+    def _read_info(self) -> SessionInfo:
+        missing = [t for t in _REQUIRED if t not in self._topic_channel]
+        md: dict[str, Any] | None = None
+        try:
+            for rec in self._reader.iter_metadata():
+                if rec.name == S.METADATA_NAME:
+                    md = json.loads(rec.metadata["json"])
+        except (McapError, ValueError, KeyError, EOFError, OSError) as exc:
+            raise _wrap(self.path, exc) from exc
+        if md is None or missing:
+            what = []
+            if missing:
+                what.append("channels " + ", ".join(missing))
+            if md is None:
+                what.append(f"the '{S.METADATA_NAME}' metadata record")
+            raise McapFormatError(
+                f"lacks {' and '.join(what)}: not a file made by 'relattr-viz convert' "
+                "(make one with: relattr-viz convert ROOT --session DATE --out FILE.mcap)",
+                self.path,
+            )
+        try:
+            grid = PlaceGrid.from_dict(md["grid"])
+            return SessionInfo(
+                session=str(md.get("session", "")),
+                camera=int(md.get("camera", 5)),
+                grid=grid,
+                tool_version=str(md.get("tool_version", "")),
+                metadata=md,
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise McapFormatError(
+                f"malformed '{S.METADATA_NAME}' metadata record ({exc})", self.path
+            ) from exc
+
+    def descriptor_info(self) -> DescriptorChannelInfo | None:
+        ch = self._topic_channel.get(S.DESCRIPTOR_TOPIC)
+        if ch is None:
+            return None
+        try:
+            return DescriptorChannelInfo.from_metadata(dict(ch.metadata))
+        except (KeyError, ValueError) as exc:
+            raise McapFormatError(f"descriptor channel metadata is malformed ({exc})", self.path) from exc
+
+    def message_count(self, topic: str) -> int:
+        ch = self._topic_channel.get(topic)
+        stats = self._summary.statistics
+        if ch is None or stats is None:
+            return 0
+        return int(stats.channel_message_counts.get(ch.id, 0))
+
+    # -- messages ----------------------------------------------------------------------------
+    def _iter(self, topic: str, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[Any]:
+        cls = S.MESSAGE_TYPES[topic]
+        ch = self._topic_channel.get(topic)
+        if ch is None:
+            raise McapFormatError(f"has no {topic} channel", self.path)
+        schema = self._summary.schemas.get(ch.schema_id)
+        if schema is None or schema.name != cls.DESCRIPTOR.full_name or ch.message_encoding != "protobuf":
+            found = schema.name if schema is not None else "none"
+            raise McapFormatError(
+                f"channel {topic} has schema {found} ({ch.message_encoding}), "
+                f"expected {cls.DESCRIPTOR.full_name} (protobuf)",
+                self.path,
+            )
+        try:
+            for _schema, _channel, message in self._reader.iter_messages(
+                topics=[topic], starting_at=start_ns, ending_before=end_ns
+            ):
+                msg = cls()
+                msg.ParseFromString(message.data)
+                yield message.log_time, msg
+        except McapFormatError:
+            raise
+        except Exception as exc:  # the mcap and protobuf libraries raise many kinds on bad bytes
+            raise _wrap(self.path, exc) from exc
+
+    def frames(self) -> FrameTable:
+        """Times, poses and place classes of every frame, sorted by time."""
+        pose_t: list[int] = []
+        xyzq: list[tuple[float, ...]] = []
+        for t, m in self._iter(S.POSE_TOPIC):
+            p, o = m.pose.position, m.pose.orientation
+            pose_t.append(t // 1000)
+            xyzq.append((p.x, p.y, p.z, o.x, o.y, o.z, o.w))
+        cls_t: list[int] = []
+        cls_id: list[int] = []
+        for t, m in self._iter(S.PLACE_CLASS_TOPIC):
+            cls_t.append(t // 1000)
+            cls_id.append(m.class_id)
+        ut = np.asarray(pose_t, dtype=np.int64)
+        if not np.array_equal(ut, np.asarray(cls_t, dtype=np.int64)):
+            raise McapFormatError("pose and place-class channels do not hold the same frames", self.path)
+        arr = np.asarray(xyzq, dtype=np.float64).reshape(-1, 7)
+        return FrameTable(
+            utime=ut,
+            xyz=np.ascontiguousarray(arr[:, :3]),
+            quat_xyzw=np.ascontiguousarray(arr[:, 3:]),
+            class_id=np.asarray(cls_id, dtype=np.int32),
+        )
+
+    def descriptors(self) -> DescriptorArrays:
+        """Every frame's descriptor; McapFormatError if the file has none."""
+        info = self.descriptor_info()
+        if info is None:
+            raise McapFormatError(
+                f"has no {S.DESCRIPTOR_TOPIC} channel (convert again without --no-descriptors "
+                "to compute descriptors)",
+                self.path,
+            )
+        ts: list[int] = []
+        scores: list[list[float]] = []
+        absolute: list[list[float]] = []
+        feats: list[bytes] = []
+        m_dim = len(info.attribute_names)
+        for t, m in self._iter(S.DESCRIPTOR_TOPIC):
+            if (
+                m.feature_dim != info.feature_dim
+                or len(m.feature_f16) != 2 * info.feature_dim
+                or len(m.attribute_scores) != m_dim
+            ):
+                raise McapFormatError(
+                    f"descriptor at utime {t // 1000} does not match the channel's dimensions", self.path
+                )
+            ts.append(t // 1000)
+            scores.append(list(m.attribute_scores))
+            absolute.append(list(m.absolute_attributes))
+            feats.append(m.feature_f16)
+        n = len(ts)
+        k = len(absolute[0]) if absolute else 0
+        if any(len(a) != k for a in absolute):
+            raise McapFormatError("absolute attributes differ in length between frames", self.path)
+        return DescriptorArrays(
+            info=info,
+            utime=np.asarray(ts, dtype=np.int64),
+            scores=np.asarray(scores, dtype=np.float32).reshape(n, m_dim),
+            absolute=np.asarray(absolute, dtype=np.float32).reshape(n, k),
+            features=np.frombuffer(b"".join(feats), dtype="<f2")
+            .astype(np.float16)
+            .reshape(n, info.feature_dim),
+        )
+
+    def images(self, utimes: Sequence[int] | None = None) -> Iterator[tuple[int, bytes]]:
+        """(utime, JPEG bytes) of the given frames (all when None), in time order."""
+        if utimes is None:
+            for t, m in self._iter(S.IMAGE_TOPIC):
+                yield t // 1000, bytes(m.data)
+            return
+        for u in sorted(set(int(v) for v in utimes)):
+            ns = u * 1000
+            found = False
+            for t, m in self._iter(S.IMAGE_TOPIC, ns, ns + 1):
+                found = True
+                yield t // 1000, bytes(m.data)
+                break
+            if not found:
+                raise McapFormatError(f"has no image at utime {u}", self.path)

@@ -1,0 +1,67 @@
+"""The message schemas of the project's MCAP files.
+
+Images, poses, transforms and GPS use Foxglove's well-known protobuf schemas, which Foxglove and
+Rerun decode natively. The place class and the descriptor use the project's own protobuf messages,
+whose source is ``schemas/relattr_viz/*.proto`` at the top of the repository; the modules in
+``_pb/`` are generated from those files by ``scripts/gen_proto.py`` (a test checks that they agree).
+Each schema is written into the file as a serialized ``FileDescriptorSet`` with its dependencies.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from relattr_viz.mcapio._pb.relattr_viz.FrameDescriptor_pb2 import FrameDescriptor
+from relattr_viz.mcapio._pb.relattr_viz.PlaceClass_pb2 import PlaceClass
+
+__all__ = [
+    "DESCRIPTOR_TOPIC",
+    "GPS_TOPIC",
+    "IMAGE_TOPIC",
+    "MESSAGE_TYPES",
+    "METADATA_NAME",
+    "PLACE_CLASS_TOPIC",
+    "POSE_TOPIC",
+    "PROFILE",
+    "TF_TOPIC",
+    "CompressedImage",
+    "FrameDescriptor",
+    "FrameTransform",
+    "LocationFix",
+    "PlaceClass",
+    "PoseInFrame",
+    "schema_data",
+]
+
+PROFILE = ""  # protobuf channels use no MCAP profile
+METADATA_NAME = "relattr_viz"
+IMAGE_TOPIC = "/camera/image/compressed"
+POSE_TOPIC = "/pose"
+TF_TOPIC = "/tf"
+GPS_TOPIC = "/gps/fix"
+PLACE_CLASS_TOPIC = "/place_class"
+DESCRIPTOR_TOPIC = "/descriptors"
+
+WORLD_FRAME = "nclt_local"
+BODY_FRAME = "base_link"
+
+# topic -> message class
+MESSAGE_TYPES: dict[str, Any] = {
+    IMAGE_TOPIC: CompressedImage,
+    POSE_TOPIC: PoseInFrame,
+    TF_TOPIC: FrameTransform,
+    GPS_TOPIC: LocationFix,
+    PLACE_CLASS_TOPIC: PlaceClass,
+    DESCRIPTOR_TOPIC: FrameDescriptor,
+}
+
+
+def schema_data(message_class: Any) -> bytes:
+    """The serialized FileDescriptorSet written as the schema of ``message_class``."""
+    return bytes(build_file_descriptor_set(message_class).SerializeToString())

@@ -1,0 +1,198 @@
+"""Writing one session as an MCAP file.
+
+Images stream into the file as they come; the small per-frame channels (pose, transform, GPS fix,
+place class, descriptor) are held back and written after the images, so that they sit in chunks of
+their own and a later stage reads them without unpacking a single image chunk.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any, BinaryIO
+
+import numpy as np
+import numpy.typing as npt
+from mcap.writer import CompressionType, Writer
+
+from relattr_viz.geo import local_to_latlon
+from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.mcapio import schemas as S
+
+__all__ = ["DescriptorChannelInfo", "FrameRecord", "SessionWriter"]
+
+
+@dataclass(frozen=True)
+class DescriptorChannelInfo:
+    """What made the descriptors: written as the descriptor channel's metadata."""
+
+    model_name: str
+    model_sha256: str
+    feature_name: str
+    feature_dim: int
+    attribute_names: tuple[str, ...]
+    absolute_names: tuple[str, ...]
+
+    def to_metadata(self) -> dict[str, str]:
+        return {
+            "model_name": self.model_name,
+            "model_sha256": self.model_sha256,
+            "feature_name": self.feature_name,
+            "feature_dim": str(self.feature_dim),
+            "attribute_names": ",".join(self.attribute_names),
+            "absolute_names": ",".join(self.absolute_names),
+        }
+
+    @classmethod
+    def from_metadata(cls, md: dict[str, str]) -> DescriptorChannelInfo:
+        return cls(
+            model_name=md["model_name"],
+            model_sha256=md["model_sha256"],
+            feature_name=md["feature_name"],
+            feature_dim=int(md["feature_dim"]),
+            attribute_names=tuple(n for n in md["attribute_names"].split(",") if n),
+            absolute_names=tuple(n for n in md.get("absolute_names", "").split(",") if n),
+        )
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """Everything kept for one frame."""
+
+    utime: int
+    jpeg: bytes
+    xyz: npt.NDArray[np.float64]
+    quat_xyzw: npt.NDArray[np.float64]
+    class_id: int
+    scores: npt.NDArray[np.float32] | None = None
+    absolute: npt.NDArray[np.float32] | None = None
+    feature: npt.NDArray[np.float16] | None = None
+
+
+@dataclass
+class _Held:
+    log_time: int
+    channel: int
+    data: bytes
+
+
+@dataclass
+class SessionWriter:
+    """Writes frames to an already-open binary stream (a file, or io.BytesIO in tests)."""
+
+    stream: BinaryIO
+    grid: PlaceGrid
+    camera: int
+    metadata: dict[str, Any]
+    descriptors: DescriptorChannelInfo | None = None
+    chunk_size: int = 4 * 1024 * 1024
+    _writer: Writer = field(init=False)
+    _channels: dict[str, int] = field(init=False, default_factory=dict)
+    _held: list[_Held] = field(init=False, default_factory=list)
+    _count: int = field(init=False, default=0)
+
+    def __post_init__(self) -> None:
+        self._writer = Writer(self.stream, chunk_size=self.chunk_size, compression=CompressionType.NONE)
+        from relattr_viz import __version__
+
+        self._writer.start(profile=S.PROFILE, library=f"relattr-viz {__version__}")
+        topics = [S.IMAGE_TOPIC, S.POSE_TOPIC, S.TF_TOPIC, S.GPS_TOPIC, S.PLACE_CLASS_TOPIC]
+        if self.descriptors is not None:
+            topics.append(S.DESCRIPTOR_TOPIC)
+        for topic in topics:
+            cls = S.MESSAGE_TYPES[topic]
+            schema_id = self._writer.register_schema(
+                name=cls.DESCRIPTOR.full_name, encoding="protobuf", data=S.schema_data(cls)
+            )
+            md: dict[str, str] = {}
+            if topic == S.DESCRIPTOR_TOPIC and self.descriptors is not None:
+                md = self.descriptors.to_metadata()
+            if topic == S.IMAGE_TOPIC:
+                md = {"camera": f"Cam{self.camera}"}
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="protobuf", schema_id=schema_id, metadata=md
+            )
+
+    @property
+    def frames_written(self) -> int:
+        return self._count
+
+    def add(self, frame: FrameRecord) -> None:
+        ns = int(frame.utime) * 1000
+        sec, nsec = divmod(ns, 1_000_000_000)
+        img = S.CompressedImage(frame_id=f"lb3_cam{self.camera}", format="jpeg", data=frame.jpeg)
+        img.timestamp.seconds, img.timestamp.nanos = sec, nsec
+        self._writer.add_message(
+            channel_id=self._channels[S.IMAGE_TOPIC],
+            log_time=ns,
+            publish_time=ns,
+            data=img.SerializeToString(),
+            sequence=self._count,
+        )
+        x, y, z = (float(v) for v in frame.xyz)
+        qx, qy, qz, qw = (float(v) for v in frame.quat_xyzw)
+
+        pose = S.PoseInFrame(frame_id=S.WORLD_FRAME)
+        pose.timestamp.seconds, pose.timestamp.nanos = sec, nsec
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = qx, qy, qz, qw
+        self._hold(S.POSE_TOPIC, ns, pose)
+
+        tf = S.FrameTransform(parent_frame_id=S.WORLD_FRAME, child_frame_id=S.BODY_FRAME)
+        tf.timestamp.seconds, tf.timestamp.nanos = sec, nsec
+        tf.translation.x, tf.translation.y, tf.translation.z = x, y, z
+        tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = qx, qy, qz, qw
+        self._hold(S.TF_TOPIC, ns, tf)
+
+        lat, lon, alt = local_to_latlon(x, y, z)
+        fix = S.LocationFix(
+            frame_id=S.BODY_FRAME, latitude=float(lat), longitude=float(lon), altitude=float(alt)
+        )
+        fix.timestamp.seconds, fix.timestamp.nanos = sec, nsec
+        fix.position_covariance_type = S.LocationFix.PositionCovarianceType.UNKNOWN
+        self._hold(S.GPS_TOPIC, ns, fix)
+
+        cid = int(frame.class_id)
+        row, col = divmod(cid, self.grid.cols) if cid != NO_CLASS else (-1, -1)
+        pc = S.PlaceClass(class_id=cid, row=row, col=col, label=self.grid.label(cid), x_north=x, y_east=y)
+        pc.timestamp.seconds, pc.timestamp.nanos = sec, nsec
+        self._hold(S.PLACE_CLASS_TOPIC, ns, pc)
+
+        if self.descriptors is not None:
+            if frame.scores is None or frame.feature is None or frame.absolute is None:
+                raise ValueError("descriptor channel is on but the frame has no descriptor")
+            feat = np.asarray(frame.feature, dtype="<f2").reshape(-1)
+            d = S.FrameDescriptor(
+                attribute_scores=[float(v) for v in frame.scores],
+                absolute_attributes=[float(v) for v in frame.absolute],
+                feature_f16=feat.tobytes(),
+                feature_dim=int(feat.size),
+            )
+            d.timestamp.seconds, d.timestamp.nanos = sec, nsec
+            self._hold(S.DESCRIPTOR_TOPIC, ns, d)
+        self._count += 1
+
+    def _hold(self, topic: str, log_time: int, msg: Any) -> None:
+        self._held.append(_Held(log_time, self._channels[topic], msg.SerializeToString()))
+
+    def finish(self) -> None:
+        """Write the held channels, the metadata record, and the summary."""
+        seq: dict[int, int] = {}
+        for h in self._held:
+            n = seq.get(h.channel, 0)
+            seq[h.channel] = n + 1
+            self._writer.add_message(
+                channel_id=h.channel, log_time=h.log_time, publish_time=h.log_time, data=h.data, sequence=n
+            )
+        self._held.clear()
+        md = dict(self.metadata)
+        md["grid"] = self.grid.to_dict()
+        md["camera"] = self.camera
+        md["frames"] = self._count
+        if self.descriptors is not None:
+            md["descriptors"] = self.descriptors.to_metadata()
+        flat = {k: (v if isinstance(v, str) else json.dumps(v, sort_keys=True)) for k, v in md.items()}
+        flat["json"] = json.dumps(md, sort_keys=True)
+        self._writer.add_metadata(S.METADATA_NAME, flat)
+        self._writer.finish()  # type: ignore[no-untyped-call]
