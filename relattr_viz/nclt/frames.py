@@ -2,8 +2,8 @@
 
 Order matters: NCLT's undistortion maps refer to the stored orientation, so a frame is decoded,
 undistorted (optional), rotated 90 degrees clockwise to upright, resized (optional), made grayscale
-(optional), and JPEG-encoded. The same function also prepares the square grayscale input of the
-attribute model, so that convert never decodes a frame twice.
+(optional), and JPEG-encoded. The upright image is returned beside its JPEG, so that the
+attribute model's input is made from it without decoding the frame twice.
 
 These functions run in worker processes: they are pure, take plain values and return plain values.
 """
@@ -29,7 +29,6 @@ __all__ = [
     "load_u2d",
     "parse_u2d",
     "process_image",
-    "square_gray",
 ]
 
 
@@ -40,7 +39,6 @@ class FrameOptions:
     scale: float = 0.5
     grayscale: bool = False
     jpeg_quality: int = 90
-    model_input_size: int | None = None  # square side of the attribute model's input, if any
 
 
 @dataclass(frozen=True)
@@ -55,23 +53,18 @@ class UndistortMap:
 
 @dataclass(frozen=True)
 class ProcessedFrame:
+    """The kept frame: its JPEG, and the upright image it encodes (BGR or gray)."""
+
     jpeg: bytes
-    width: int
-    height: int
-    model_input: npt.NDArray[np.uint8] | None
+    image: npt.NDArray[np.uint8]
 
+    @property
+    def width(self) -> int:
+        return int(self.image.shape[1])
 
-def square_gray(gray: npt.NDArray[np.uint8], size: int) -> npt.NDArray[np.uint8]:
-    """Centre-crop a grayscale image to a square and resize it to ``size`` (INTER_AREA)."""
-    h, w = gray.shape[:2]
-    side = min(h, w)
-    y0 = (h - side) // 2
-    x0 = (w - side) // 2
-    crop = gray[y0 : y0 + side, x0 : x0 + side]
-    if side == size:
-        return np.ascontiguousarray(crop)
-    interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
-    return np.asarray(cv2.resize(crop, (size, size), interpolation=interp), dtype=np.uint8)
+    @property
+    def height(self) -> int:
+        return int(self.image.shape[0])
 
 
 def process_image(
@@ -99,12 +92,7 @@ def process_image(
     ok, enc = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)])
     if not ok:
         raise ValueError("JPEG encoding failed")
-    model_input = None
-    if options.model_input_size is not None:
-        gray = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        model_input = square_gray(np.asarray(gray, dtype=np.uint8), options.model_input_size)
-    h, w = img.shape[:2]
-    return ProcessedFrame(jpeg=enc.tobytes(), width=w, height=h, model_input=model_input)
+    return ProcessedFrame(jpeg=enc.tobytes(), image=np.asarray(img, dtype=np.uint8))
 
 
 # --- NCLT undistortion maps -------------------------------------------------------------------
