@@ -23,6 +23,24 @@ def partial_path(final: Path) -> Path:
     return final.with_name(f".{final.name}.partial-{os.getpid()}")
 
 
+def _remove_stale_partials(final: Path) -> None:
+    """Delete temporary siblings left by runs that were killed (their process is gone)."""
+    for p in final.parent.glob(f".{final.name}.partial-*"):
+        pid_text = p.name.rsplit("-", 1)[-1]
+        if not pid_text.isdigit():
+            continue
+        pid = int(pid_text)
+        if pid == os.getpid():
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            with contextlib.suppress(OSError):
+                p.unlink()
+        except PermissionError:
+            pass  # another user's live process
+
+
 def check_output_path(path: Path, force: bool = False) -> Path:
     """Fail early, before any work, if ``path`` cannot be written or exists without ``force``."""
     path = Path(path)
@@ -44,6 +62,7 @@ def check_output_path(path: Path, force: bool = False) -> Path:
 def atomic_write(path: Path, force: bool = False) -> Iterator[BinaryIO]:
     """Open a temporary sibling of ``path`` for binary writing; rename it onto ``path`` on success."""
     path = check_output_path(Path(path), force=force)
+    _remove_stale_partials(path)
     tmp = partial_path(path)
     try:
         fh = tmp.open("wb")
