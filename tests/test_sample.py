@@ -10,6 +10,9 @@ import pytest
 
 from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.nclt.groundtruth import load_groundtruth
+from relattr_viz.nclt.images import iter_folder
+from relattr_viz.nclt.session import locate_session
 from relattr_viz.sample import (
     SUMMER,
     WINTER,
@@ -235,15 +238,12 @@ def test_seasons_differ() -> None:
 
 def test_project_reader_reads_the_sample(sample: SampleInfo) -> None:
     """The project's own NCLT reader finds, parses and matches the sample like a real session."""
-    session_mod = pytest.importorskip("relattr_viz.nclt.session")
-    gt_mod = pytest.importorskip("relattr_viz.nclt.groundtruth")
-    images_mod = pytest.importorskip("relattr_viz.nclt.images")
     grid = PlaceGrid()
     for s in sample.sessions:
-        src = session_mod.locate_session(sample.root, s.date)
-        gt = gt_mod.load_groundtruth(src.groundtruth)
+        src = locate_session(sample.root, s.date)
+        gt = load_groundtruth(src.groundtruth)
         assert gt.nonfinite_dropped == 1
-        frames = list(images_mod.iter_folder(src.images, 5))
+        frames = list(iter_folder(src.images, 5))
         assert [f.utime for f in frames] == sorted(f.utime for f in frames)
         assert len(frames) == s.frames
         look = gt.lookup([f.utime for f in frames])
