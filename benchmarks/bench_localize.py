@@ -1,0 +1,277 @@
+"""Benchmark of BRS/RRS localization on generated descriptors.
+
+Run: ``.venv/bin/python benchmarks/bench_localize.py`` (``--quick`` for a short smoke run).
+
+1. Paper-scale protocol: 100 cells x ~125 database and ~125 query images per cell, so that a
+   trial (8 sampled cells) has about 1,000 database images and 1,000 queries; every method,
+   exact tie-aware AP; time for ``--trials`` (default 100) trials.
+2. Scans of 1e4, 1e5, 1e6 database images for one query: BRS (3 bytes) and RRS (27 bytes)
+   with per-query lookup tables (``scan_packed``), a block of queries with bfloat16 GEMMs
+   (``scan_block``, amortised per query), against exact float L2 on 1280-D features stored as
+   float16 (converted to float32 in chunks of 8192 rows; squared norms precomputed) and against
+   a plain pass over the same packed bytes (``np.bitwise_xor.reduce``: the bandwidth floor).
+3. Peak traced memory (tracemalloc, numpy allocations) of a one-query scan as the database
+   grows, of a block scan with a per-chunk reduction, and of one protocol trial as the number of
+   queries grows with a fixed database.
+
+Figures are medians over ``--repeats`` runs, in milliseconds unless said otherwise.
+"""
+
+from __future__ import annotations
+
+import os
+
+# numpy's OpenBLAS with 2 threads stalls on the small (256 x 1000) products of a trial whenever
+# the cores are shared (measured 10x slower under load); one BLAS thread unless told otherwise.
+# Set OPENBLAS_NUM_THREADS yourself to override. torch (scan_block) keeps its own thread pool.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import time
+import tracemalloc
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from relattr_viz.descriptors import (
+    PackedDatabase,
+    brs_code,
+    pointwise_strengths,
+    rank_matrix,
+    rrs_code,
+    scan_block,
+    scan_packed,
+)
+from relattr_viz.protocol import ALL_METHODS, DescriptorSet, ProtocolConfig, run_protocol
+
+M, N, K_ABS, D = 6, 8, 10, 1280
+
+
+def median_ms(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3)
+
+
+def make_session(cells: int, per_cell: int, seed: int) -> DescriptorSet:
+    """Cell-clustered features; scores and absolute attributes are noisy linear heads on them."""
+    rng = np.random.default_rng(seed)
+    n = cells * per_cell
+    classes = np.repeat(np.arange(cells, dtype=np.int32), per_cell)
+    centers = np.random.default_rng(1000).normal(size=(cells, D)).astype(np.float32)
+    feats = centers[classes] + 3.0 * rng.standard_normal((n, D), dtype=np.float32)
+    w = np.random.default_rng(1001).normal(size=(D, M)).astype(np.float32) / np.sqrt(D)
+    a = np.random.default_rng(1002).normal(size=(D, K_ABS)).astype(np.float32) / np.sqrt(D)
+    return DescriptorSet(
+        utime=np.arange(n, dtype=np.int64),
+        x=rng.normal(size=n),
+        y=rng.normal(size=n),
+        classes=classes,
+        scores=(feats @ w + 0.3 * rng.standard_normal((n, M), dtype=np.float32)).astype(np.float32),
+        absolute=(feats @ a).astype(np.float32),
+        features=feats.astype(np.float16),
+    )
+
+
+def bench_protocol(trials: int) -> None:
+    print(f"== 1. paper-scale protocol: {trials} trials, every method ==")
+    db = make_session(100, 125, seed=1)
+    q = make_session(100, 125, seed=2)
+    cfg = ProtocolConfig(trials=trials, methods=ALL_METHODS)
+    t0 = time.perf_counter()
+    res = run_protocol(db, q, cfg)
+    total = time.perf_counter() - t0
+    t = res.trials[0]
+    print(f"trial size: {t.n_database} database x {t.n_queries} queries; methods: {len(cfg.methods)}")
+    print(f"total {total:.2f} s for {trials} trials = {total / trials * 1e3:.1f} ms per trial")
+    per_method: dict[str, float] = {}
+    for m in cfg.methods:
+        one = ProtocolConfig(trials=min(trials, 5), methods=(m,))
+        t1 = time.perf_counter()
+        run_protocol(db, q, one)
+        per_method[m] = (time.perf_counter() - t1) / one.trials * 1e3
+    print(
+        f"{'method':24s} {'mAP':>7s} {'+-':>6s} {'chance':>7s} {'R@1':>6s} {'R@5':>6s} "
+        f"{'bytes':>6s} {'ms/trial':>9s}"
+    )
+    for m, s in res.summary.items():
+        print(
+            f"{m:24s} {s['map_mean']:7.3f} {s['map_std']:6.3f} {s['chance_mean']:7.3f} "
+            f"{s['recall_at_1']:6.3f} {s['recall_at_5']:6.3f} {int(s['bytes_per_descriptor']):6d} "
+            f"{per_method[m]:9.1f}"
+        )
+    print("(ms/trial per method: that method alone over 5 trials; shared descriptors recomputed)")
+
+
+def packed_sets(
+    n: int, seed: int
+) -> tuple[PackedDatabase, PackedDatabase, npt.NDArray[np.uint8], npt.NDArray[np.uint8]]:
+    rng = np.random.default_rng(seed)
+    protos = rng.normal(size=(N, M))
+    brs, rrs = [], []
+    for start in range(0, n, 1 << 17):
+        r = rank_matrix(pointwise_strengths(rng.normal(size=(min(1 << 17, n - start), M)), protos))
+        brs.append(brs_code(r))
+        rrs.append(rrs_code(r))
+    rq = rank_matrix(pointwise_strengths(rng.normal(size=(256, M)), protos))
+    return (
+        PackedDatabase.from_codes(np.concatenate(brs)),
+        PackedDatabase.from_codes(np.concatenate(rrs)),
+        brs_code(rq),
+        rrs_code(rq),
+    )
+
+
+def floor_pass(db: PackedDatabase) -> None:
+    np.bitwise_xor.reduce(db.pairs, axis=1)
+    if db.tail.size:
+        np.bitwise_xor.reduce(db.tail)
+
+
+def l2_scan(
+    feats: npt.NDArray[np.float16], sqn: npt.NDArray[np.float32], qf: npt.NDArray[np.float32]
+) -> npt.NDArray[np.float32]:
+    """Exact float L2 (squared) of queries ``(Q, D)`` against float16 features, chunked."""
+    out = np.empty((qf.shape[0], feats.shape[0]), dtype=np.float32)
+    qn = (qf * qf).sum(axis=1)
+    step = 8192
+    for s in range(0, feats.shape[0], step):
+        x = feats[s : s + step].astype(np.float32)
+        blk = qf @ x.T
+        blk *= -2.0
+        blk += qn[:, None]
+        blk += sqn[None, s : s + step]
+        out[:, s : s + step] = blk
+    return out
+
+
+def make_features(n: int, seed: int) -> tuple[npt.NDArray[np.float16], npt.NDArray[np.float32]]:
+    rng = np.random.default_rng(seed)
+    feats = np.empty((n, D), dtype=np.float16)
+    sqn = np.empty(n, dtype=np.float32)
+    step = 1 << 15
+    for s in range(0, n, step):
+        x = rng.standard_normal((min(step, n - s), D), dtype=np.float32).astype(np.float16)
+        feats[s : s + step] = x
+        xf = x.astype(np.float32)
+        sqn[s : s + step] = (xf * xf).sum(axis=1)
+    return feats, sqn
+
+
+SCAN_HEADER = (
+    f"{'n':>9s} {'method':6s} {'bytes':>5s} {'floor':>8s} {'LUT 1q':>8s} {'xfloor':>7s} "
+    f"{'GEMM/q':>8s} {'xfloor':>7s} {'L2 1q':>9s} {'L2 blk/q':>9s} {'L2/LUT':>7s} {'L2blk/GEMM':>10s}"
+)
+
+
+def scan_size(n: int, repeats: int) -> None:
+    """One database size: every scan of section 2."""
+    brs_db, rrs_db, brs_q, rrs_q = packed_sets(n, seed=n)
+    feats, sqn = make_features(n, seed=n + 1)
+    qf = np.random.default_rng(5).standard_normal((64, D), dtype=np.float32)
+    it = iter(range(10**9))
+
+    def l2_one_query() -> None:
+        i = next(it) % qf.shape[0]
+        l2_scan(feats, sqn, qf[i : i + 1])
+
+    l2_one = median_ms(l2_one_query, max(2, repeats // 2))
+    l2_reps = 1 if n >= 10**6 else repeats
+    l2_blk = median_ms(lambda: l2_scan(feats, sqn, qf), l2_reps, warmup=0) / qf.shape[0]
+    for name, db, qc, length in (("brs", brs_db, brs_q, M), ("rrs", rrs_db, rrs_q, M * (N + 1))):
+        floor = median_ms(lambda db=db: floor_pass(db), repeats)
+        j = iter(range(10**9))
+        lut = median_ms(lambda db=db, qc=qc, j=j: scan_packed(qc[next(j) % 256], db), repeats)
+
+        def block(db: PackedDatabase = db, qc: npt.NDArray[np.uint8] = qc, length: int = length) -> None:
+            best = np.full(qc.shape[0], 1 << 30, dtype=np.int64)
+
+            def red(start: int, d: npt.NDArray[np.int16]) -> None:
+                np.minimum(best, d.min(axis=1), out=best)
+
+            scan_block(qc, db, length, N, reduce=red)
+
+        gemm = median_ms(block, max(1, repeats // 2)) / qc.shape[0]
+        print(
+            f"{n:9d} {name:6s} {db.nbytes:5d} {floor:8.3f} {lut:8.3f} {lut / floor:7.1f} "
+            f"{gemm:8.3f} {gemm / floor:7.1f} {l2_one:9.2f} {l2_blk:9.3f} {l2_one / lut:7.1f} "
+            f"{l2_blk / gemm:10.1f}"
+        )
+
+
+def bench_scans(sizes: list[int], repeats: int) -> None:
+    print("\n== 2. scanning a database for one query (median ms) ==")
+    print(
+        "floor: np.bitwise_xor.reduce over the packed bytes; LUT 1q: scan_packed, one query; "
+        "GEMM/q: scan_block, 256 queries, per query; L2: float16 features -> float32 chunks, "
+        "1 query and a block of 64 (per query)"
+    )
+    print(f"bytes per image: brs {M // 2 + M % 2}, rrs {(M * (N + 1) + 1) // 2}, features {2 * D} (float16)")
+    print(SCAN_HEADER)
+    for n in sizes:
+        scan_size(n, repeats)
+
+
+def traced_peak(fn: Callable[[], Any]) -> float:
+    tracemalloc.start()
+    tracemalloc.reset_peak()
+    fn()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def bench_memory(sizes: list[int]) -> None:
+    print("\n== 3. peak traced memory (MiB, numpy allocations) ==")
+    for n in sizes:
+        _, rrs_db, _, rrs_q = packed_sets(n, seed=n)
+        one = traced_peak(lambda rrs_db=rrs_db, rrs_q=rrs_q: scan_packed(rrs_q[0], rrs_db))
+        blk = traced_peak(
+            lambda rrs_db=rrs_db, rrs_q=rrs_q: scan_block(
+                rrs_q, rrs_db, M * (N + 1), N, reduce=lambda s, d: None
+            )
+        )
+        print(
+            f"n={n:9d}: database codes {rrs_db.memory_bytes / 2**20:8.2f}; "
+            f"one-query RRS scan peak {one:8.2f}; "
+            f"256-query block scan (per-chunk reduce) peak {blk:8.2f}"
+        )
+    db = make_session(8, 125, seed=1)
+    for per_cell in (125, 500):
+        q = make_session(8, per_cell, seed=2)
+        cfg = ProtocolConfig(trials=1, methods=("brs", "rrs", "rrs-strength", "nn-feature"))
+        peak = traced_peak(lambda q=q, cfg=cfg: run_protocol(db, q, cfg))
+        print(f"protocol trial, {len(db)} database x {len(q)} queries (query_block 256): peak {peak:8.2f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small sizes and few repeats")
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args()
+    sizes = [10**4, 10**5] if args.quick else [10**4, 10**5, 10**6]
+    trials = 5 if args.quick else args.trials
+    repeats = 3 if args.quick else args.repeats
+    import torch  # imported up front so that no timing includes torch's import
+
+    print(
+        f"cores: {os.cpu_count()}; numpy {np.__version__} (OPENBLAS_NUM_THREADS="
+        f"{os.environ.get('OPENBLAS_NUM_THREADS')}); torch {torch.__version__} "
+        f"({torch.get_num_threads()} threads); load average {os.getloadavg()}"
+    )
+    bench_protocol(trials)
+    bench_scans(sizes, repeats)
+    bench_memory(sizes)
+    print(f"load average at the end {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()

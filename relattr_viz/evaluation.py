@@ -1,0 +1,221 @@
+"""Tie-aware retrieval metrics: expected average precision, chance level, Recall@K.
+
+All metrics take, for a block of ``Q`` queries, distances ``(Q, n)`` to ``n`` database items
+(lower = better) and a boolean relevance matrix ``(Q, n)``. Equal distances form a *tie group*;
+every metric is its **expected value when each tie group is put in uniformly random order**
+(McSherry & Najork, "Computing information retrieval performance measures efficiently in the
+presence of tied scores", ECIR 2008), computed exactly from per-group counts, never by sampling.
+
+Average precision
+    With ``R`` relevant items in total and, for tie group ``g`` (in increasing distance),
+    ``r_g`` relevant of ``n_g`` items, ``N_g`` items and ``R_g`` relevant items strictly before it,
+    a relevant item at position ``k`` of the group has expected precision
+    ``(R_g + 1 + (k-1)(r_g-1)/(n_g-1)) / (N_g + k)`` and sits there with probability
+    ``r_g / n_g``. Summing over ``k`` with harmonic numbers ``H``, ``dH = H(N_g+n_g) - H(N_g)``::
+
+        AP = 1/R * sum_g r_g/n_g * [ (R_g + 1) dH + (r_g-1)/(n_g-1) * (n_g - (N_g + 1) dH) ]
+
+    (the second term is 0 when ``n_g = 1``). A query with no relevant item has AP = NaN.
+
+Chance level
+    A uniformly random ranking is one tie group of all ``T`` items (``R`` relevant)::
+
+        chance_AP(R, T) = ( H(T) + (R-1)(T - H(T)) / (T-1) ) / T        (= 1 when R = T)
+
+Recall@K (place-recognition style)
+    A query is a hit when at least one relevant item is among the first ``K``. Tie-aware: let
+    ``g`` be the group that straddles position ``K`` (``N_g < K <= N_g + n_g``). If a relevant
+    item lies strictly before ``g`` the hit probability is 1; otherwise ``s = K - N_g`` of ``g``'s
+    items enter the top K, and the probability that at least one of them is relevant is
+    ``1 - C(n_g - r_g, s) / C(n_g, s)``. ``K >= n`` gives 1 if any item is relevant.
+
+Integer distances are grouped with ``bincount``; float distances by sorting and grouping exactly
+equal values. Functions work on one block of queries; callers loop over blocks so that memory
+grows with the database, never database x queries.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from relattr_viz.errors import ConfigError
+
+__all__ = [
+    "average_precision",
+    "chance_average_precision",
+    "chance_recall_at_k",
+    "metrics_for_block",
+    "recall_at_k",
+    "tie_groups",
+]
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+
+
+def _harmonic(n: int) -> F64:
+    """``H[0..n]`` with ``H[0] = 0``."""
+    h = np.zeros(n + 1, dtype=np.float64)
+    if n:
+        h[1:] = np.cumsum(1.0 / np.arange(1, n + 1, dtype=np.float64))
+    return h
+
+
+def _check(
+    distances: npt.ArrayLike, relevant: npt.ArrayLike
+) -> tuple[npt.NDArray[np.generic], npt.NDArray[np.bool_]]:
+    d = np.asarray(distances)
+    r = np.asarray(relevant, dtype=bool)
+    if d.ndim == 1:
+        d = d[None, :]
+    if r.ndim == 1:
+        r = r[None, :]
+    if d.ndim != 2 or d.shape != r.shape:
+        raise ConfigError(f"distances and relevance must both be (Q, n), got {d.shape} and {r.shape}")
+    if np.issubdtype(d.dtype, np.floating) and np.isnan(d).any():
+        raise ConfigError("distances contain NaN")
+    return d, r
+
+
+def tie_groups(distances: npt.ArrayLike, relevant: npt.ArrayLike) -> tuple[I64, I64]:
+    """Per query and tie group (increasing distance): item counts and relevant counts, ``(Q, G)``.
+
+    Groups are padded with zero counts at the end of a row (or in between, for integer
+    distances) so that all rows share ``G`` columns; zero-count groups contribute nothing.
+    Non-negative integer distances use ``bincount`` over ``0..max``; anything else is sorted
+    per row and grouped by exact equality.
+    """
+    d, r = _check(distances, relevant)
+    q, n = d.shape
+    if n == 0:
+        return np.zeros((q, 0), dtype=np.int64), np.zeros((q, 0), dtype=np.int64)
+    if np.issubdtype(d.dtype, np.integer) and int(d.min()) >= 0 and int(d.max()) <= 4 * n + 1024:
+        codes = d.astype(np.int64)
+        width = int(codes.max()) + 1
+        rr = r
+    else:
+        order = np.argsort(d, axis=1)
+        ds = np.take_along_axis(d, order, axis=1)
+        rr = np.take_along_axis(r, order, axis=1)
+        new = np.ones((q, n), dtype=np.int64)
+        new[:, 1:] = ds[:, 1:] != ds[:, :-1]
+        codes = np.cumsum(new, axis=1) - 1  # dense group index in increasing distance
+        width = n
+    flat = (codes + (np.arange(q, dtype=np.int64) * width)[:, None]).ravel()
+    counts: I64 = np.bincount(flat, minlength=q * width).reshape(q, width)
+    rel: I64 = np.bincount(flat[rr.ravel()], minlength=q * width).reshape(q, width)
+    return counts, rel
+
+
+class _Groups:
+    """Tie-group counts of a block with their running sums, computed once for every metric."""
+
+    def __init__(self, counts: I64, rel: I64) -> None:
+        self.counts = counts
+        self.rel = rel
+        self.cum_n = np.cumsum(counts, axis=1)
+        self.cum_r = np.cumsum(rel, axis=1)
+        q = counts.shape[0]
+        self.total = self.cum_n[:, -1] if counts.shape[1] else np.zeros(q, dtype=np.int64)
+        self.total_r = self.cum_r[:, -1] if counts.shape[1] else np.zeros(q, dtype=np.int64)
+
+
+def _ap_from_groups(gr: _Groups) -> F64:
+    q = gr.counts.shape[0]
+    h = _harmonic(int(gr.total.max()) if gr.total.size else 0)
+    mask = gr.rel > 0  # only groups holding a relevant item contribute
+    rows = np.nonzero(mask)[0]
+    cnt = gr.counts[mask]
+    rg = gr.rel[mask].astype(np.float64)
+    bn = gr.cum_n[mask] - cnt
+    br = gr.cum_r[mask] - rg
+    ng = cnt.astype(np.float64)
+    dh = h[bn + cnt] - h[bn]
+    within = (rg - 1.0) / np.maximum(ng - 1.0, 1.0)  # 0 when n_g = 1 (then r_g = 1)
+    term = rg / ng * ((br + 1.0) * dh + within * (ng - (bn + 1.0) * dh))
+    sums = np.bincount(rows, weights=term, minlength=q)
+    total_r = gr.total_r.astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out: F64 = np.where(total_r > 0, sums / total_r, np.nan)
+    return out
+
+
+def average_precision(distances: npt.ArrayLike, relevant: npt.ArrayLike) -> F64:
+    """Expected AP under random tie-breaking for each query of a block -> ``(Q,)`` float64."""
+    return _ap_from_groups(_Groups(*tie_groups(distances, relevant)))
+
+
+def _recall_from_groups(gr: _Groups, k: int) -> F64:
+    q = gr.counts.shape[0]
+    out = np.zeros(q, dtype=np.float64)
+    full = gr.total <= k
+    out[full] = (gr.total_r[full] > 0).astype(np.float64)
+    rows = np.nonzero(~full)[0]
+    if rows.size:
+        # the group that straddles position k: the first with cum_n >= k
+        g = np.argmax(gr.cum_n[rows] >= k, axis=1)
+        ng = gr.counts[rows, g]
+        rg = gr.rel[rows, g]
+        nb = gr.cum_n[rows, g] - ng
+        rb = gr.cum_r[rows, g] - rg
+        s = k - nb
+        miss = np.ones(rows.size, dtype=np.float64)
+        irr = (ng - rg).astype(np.float64)
+        for t in range(k):
+            factor = np.where(t < s, (irr - t) / np.maximum(ng - t, 1), 1.0)
+            miss *= np.clip(factor, 0.0, 1.0)
+        out[rows] = np.where(rb > 0, 1.0, 1.0 - miss)
+    return out
+
+
+def recall_at_k(distances: npt.ArrayLike, relevant: npt.ArrayLike, k: int) -> F64:
+    """Expected hit (a relevant item in the top ``k``) under random tie-breaking -> ``(Q,)``."""
+    if k < 1:
+        raise ConfigError(f"recall@k needs k >= 1, got {k}")
+    return _recall_from_groups(_Groups(*tie_groups(distances, relevant)), k)
+
+
+def metrics_for_block(
+    distances: npt.ArrayLike, relevant: npt.ArrayLike, ks: tuple[int, ...] = (1, 5)
+) -> tuple[F64, dict[int, F64]]:
+    """AP ``(Q,)`` and ``{k: recall@k (Q,)}`` from one grouping of a block of queries."""
+    for k in ks:
+        if k < 1:
+            raise ConfigError(f"recall@k needs k >= 1, got {k}")
+    gr = _Groups(*tie_groups(distances, relevant))
+    return _ap_from_groups(gr), {k: _recall_from_groups(gr, k) for k in ks}
+
+
+def chance_average_precision(num_relevant: npt.ArrayLike, num_total: npt.ArrayLike) -> F64:
+    """Exact expected AP of a uniformly random ranking of ``T`` items with ``R`` relevant.
+
+    ``(H(T) + (R-1)(T-H(T))/(T-1)) / T``; NaN where ``R = 0``. Vectorised over arrays.
+    """
+    r = np.asarray(num_relevant, dtype=np.int64)
+    t = np.asarray(num_total, dtype=np.int64)
+    if np.any(r < 0) or np.any(r > t):
+        raise ConfigError("chance level needs 0 <= relevant <= total")
+    tmax = int(t.max()) if t.size else 0
+    h = _harmonic(tmax)[t]
+    rf = r.astype(np.float64)
+    tf = t.astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        within = np.where(t > 1, (rf - 1.0) / (tf - 1.0), 0.0)
+        ap = (h + within * (tf - h)) / tf
+    out: F64 = np.where(r > 0, ap, np.nan)
+    return out
+
+
+def chance_recall_at_k(num_relevant: npt.ArrayLike, num_total: npt.ArrayLike, k: int) -> F64:
+    """Expected Recall@K of a random ranking: ``1 - C(T-R, K) / C(T, K)`` (1 if ``K >= T`` and R > 0)."""
+    if k < 1:
+        raise ConfigError(f"recall@k needs k >= 1, got {k}")
+    r = np.asarray(num_relevant, dtype=np.int64)
+    t = np.asarray(num_total, dtype=np.int64)
+    miss = np.ones(np.broadcast(r, t).shape, dtype=np.float64)
+    for i in range(k):
+        factor = np.where(i < t, (t - r - i) / np.maximum(t - i, 1), 1.0)
+        miss *= np.clip(factor, 0.0, 1.0)
+    out: F64 = np.where(r > 0, 1.0 - miss, 0.0)
+    return out
