@@ -1,0 +1,78 @@
+"""What a recording needs of one session: positions, classes, times and lazily read JPEGs."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from relattr_viz.errors import DatasetError
+
+if TYPE_CHECKING:
+    from relattr_viz.localize import LoadedSession
+
+__all__ = ["JpegReader", "SessionView", "session_view"]
+
+#: ``jpeg(rows) -> {row: jpeg bytes}`` for the requested rows of a session.
+JpegReader = Callable[[Sequence[int]], dict[int, bytes]]
+
+
+@dataclass(frozen=True)
+class SessionView:
+    """One session as the recording sees it; row ``i`` is row ``i`` of the protocol's DescriptorSet.
+
+    ``utime`` in microseconds, ``x_north`` / ``y_east`` in metres of the NCLT local frame,
+    ``class_id`` the place class (``-1`` outside the grid); ``jpeg`` reads images on demand.
+    """
+
+    name: str
+    utime: npt.NDArray[np.int64]
+    x_north: npt.NDArray[np.float64]
+    y_east: npt.NDArray[np.float64]
+    class_id: npt.NDArray[np.int32]
+    jpeg: JpegReader
+
+    def __post_init__(self) -> None:
+        n = int(np.asarray(self.utime).shape[0]) if np.asarray(self.utime).ndim == 1 else -1
+        if n < 0:
+            raise DatasetError(
+                f"session {self.name!r}: utime must be 1-D, got {np.asarray(self.utime).shape}"
+            )
+        for attr in ("x_north", "y_east", "class_id"):
+            shape = np.asarray(getattr(self, attr)).shape
+            if shape != (n,):
+                raise DatasetError(f"session {self.name!r}: {attr} has shape {shape}, expected ({n},)")
+
+    def __len__(self) -> int:
+        return int(np.asarray(self.utime).shape[0])
+
+    def read_jpegs(self, rows: Sequence[int]) -> dict[int, bytes]:
+        """The JPEGs of ``rows``; raises :class:`DatasetError` naming a row the reader did not return."""
+        wanted = [int(r) for r in rows]
+        if not wanted:
+            return {}
+        got = self.jpeg(wanted)
+        missing = [r for r in wanted if r not in got]
+        if missing:
+            raise DatasetError(f"session {self.name!r}: no JPEG for row(s) {missing[:5]}")
+        return got
+
+
+def session_view(loaded: LoadedSession, role: str) -> SessionView:
+    """The view of a session loaded by :func:`relattr_viz.localize.load_session`.
+
+    ``role`` names it in the recording (``"database"`` / ``"queries"``); the JPEGs are read from
+    its MCAP on demand.
+    """
+    ds = loaded.descriptors
+    return SessionView(
+        name=f"{loaded.session} ({role})",
+        utime=np.asarray(ds.utime, dtype=np.int64),
+        x_north=np.asarray(ds.x, dtype=np.float64),
+        y_east=np.asarray(ds.y, dtype=np.float64),
+        class_id=np.asarray(ds.classes, dtype=np.int32),
+        jpeg=loaded.jpeg,
+    )
