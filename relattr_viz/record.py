@@ -1,0 +1,66 @@
+"""Stage 4 glue: a Rerun recording of one trial of a localization run (``localize --rrd``).
+
+Explains the shown trial with :func:`relattr_viz.protocol.explain_trial` and hands it, with the two
+sessions' views, to :func:`relattr_viz.visualize.visualize`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from relattr_viz.localize import LocalizeRun
+from relattr_viz.protocol import ProtocolConfig, explain_trial
+
+__all__ = ["check_recording_options", "record_run"]
+
+
+def check_recording_options(
+    rrd: Path | None,
+    trial: int,
+    method: str,
+    config: ProtocolConfig,
+    *,
+    spawn: bool = False,
+    connect: str | None = None,
+    force: bool = False,
+) -> None:
+    """Fail before any work if the recording cannot be made as asked."""
+    from relattr_viz.visualize import check_request
+
+    check_request(rrd, trial=trial, method=method, config=config, spawn=spawn, connect=connect, force=force)
+
+
+def record_run(
+    run: LocalizeRun,
+    rrd: Path | None,
+    *,
+    trial: int = 0,
+    method: str = "rrs",
+    spawn: bool = False,
+    connect: str | None = None,
+    force: bool = False,
+) -> Path | None:
+    """Record trial ``trial`` of ``run`` as seen by ``method``; returns the .rrd written (if any)."""
+    from relattr_viz.visualize import visualize
+    from relattr_viz.viz.session import session_view
+
+    context = run.model.context_strengths if run.model.has_context else None
+    detail = explain_trial(
+        run.database.descriptors,
+        run.queries.descriptors,
+        run.results.config,
+        trial,
+        method,
+        context_strengths=context,
+    )
+    return visualize(
+        run.database.grid,
+        session_view(run.database, "database"),
+        session_view(run.queries, "queries"),
+        run.results,
+        detail,
+        rrd,
+        spawn=spawn,
+        connect=connect,
+        force=force,
+    )
