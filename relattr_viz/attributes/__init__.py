@@ -1,0 +1,1 @@
+"""Relative-attribute models trained on OSR: dataset reader, rankers, model files, training."""

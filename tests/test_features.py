@@ -1,0 +1,110 @@
+"""Feature extractors: preprocessing contract, registry, GIST and EfficientNet-Lite0."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from relattr_viz.errors import ConfigError, DatasetError
+from relattr_viz.features import FEATURE_DIMS, get_extractor, preprocess, preprocess_batch
+from relattr_viz.features.efficientnet import EfficientNetLite0, load_imagenet_state_dict
+from relattr_viz.features.gist import gabor_bank
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+OSR = SHARED / "data" / "osr" / "gray_15scene"
+
+
+def _osr_image(category: str, split: str = "test", k: int = 0) -> np.ndarray:
+    folder = OSR / split / category
+    if not folder.is_dir():
+        pytest.skip(f"OSR images not found at {folder} (../shared is absent)")
+    img = cv2.imread(str(sorted(folder.glob("*.jpg"))[k]), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    return np.asarray(img)
+
+
+def test_preprocess_portrait_centre_crop() -> None:
+    img = np.zeros((1616, 1232), dtype=np.uint8)
+    top = (1616 - 1232) // 2
+    img[top : top + 1232, :] = 200  # the centre square is uniform; the bands outside are 0
+    out = preprocess(img, 224)
+    assert out.shape == (224, 224) and out.dtype == np.uint8
+    assert int(out.min()) == 200 and int(out.max()) == 200
+
+
+def test_preprocess_landscape_and_small() -> None:
+    img = np.random.default_rng(0).integers(0, 256, (100, 300), dtype=np.uint8)
+    out = preprocess(img, 256)  # enlarged: still square, uint8
+    assert out.shape == (256, 256) and out.dtype == np.uint8
+    batch = preprocess_batch([img, img[:, :150]], 64)
+    assert batch.shape == (2, 64, 64)
+    assert preprocess_batch([], 64).shape == (0, 64, 64)
+
+
+def test_preprocess_rejects_bad_input() -> None:
+    with pytest.raises(DatasetError):
+        preprocess(np.zeros((10, 10), dtype=np.float32), 32)
+    with pytest.raises(DatasetError):
+        preprocess(np.zeros((2, 10, 10), dtype=np.uint8), 32)
+    with pytest.raises(DatasetError):
+        preprocess(np.zeros((0, 10), dtype=np.uint8), 32)
+
+
+def test_registry() -> None:
+    with pytest.raises(ConfigError, match="unknown feature extractor"):
+        get_extractor("vgg16")
+    assert FEATURE_DIMS == {"efficientnet-lite0": 1280, "gist": 512}
+
+
+def test_gist_shape_and_determinism() -> None:
+    g = get_extractor("gist", device="cpu")
+    assert (g.name, g.dim, g.input_size) == ("gist", 512, 256)
+    rng = np.random.default_rng(1)
+    imgs = [
+        rng.integers(0, 256, (300, 200), dtype=np.uint8),
+        rng.integers(0, 256, (256, 256), dtype=np.uint8),
+    ]
+    a = g.extract(imgs)
+    assert a.shape == (2, 512) and a.dtype == np.float32 and np.isfinite(a).all()
+    b = g.extract(imgs[::-1])
+    np.testing.assert_allclose(a[::-1], b, rtol=1e-5, atol=1e-7)  # batching does not mix images
+    assert gabor_bank((8, 8, 8, 8), 320).shape == (32, 320, 320)
+    assert "lmgist" in g.fingerprint
+
+
+def test_gist_orientation_response() -> None:
+    """Vertical stripes excite the vertical-frequency-0 filters much more than horizontal ones."""
+    g = get_extractor("gist", device="cpu")
+    x = np.arange(256)
+    stripes = (127 + 100 * np.sin(2 * np.pi * x / 16))[None, :].repeat(256, 0).astype(np.uint8)
+    f = g.extract([stripes, stripes.T.copy()]).reshape(2, 4, 8, 16).mean(axis=3)  # (img, scale, orient)
+    # orientation 0 of one image behaves like orientation 4 (90 degrees) of the transposed one
+    assert f[0, :, 0].sum() > 3 * f[0, :, 4].sum()
+    assert f[1, :, 4].sum() > 3 * f[1, :, 0].sum()
+
+
+def test_efficientnet_state_dict_matches_definition() -> None:
+    sd = load_imagenet_state_dict()
+    net = EfficientNetLite0()
+    net.load_state_dict(sd, strict=True)  # every key and shape of the shipped weights
+    assert sum(1 for k in sd if k.startswith("_blocks.") and k.endswith("_project_conv.weight")) == 16
+
+
+def test_efficientnet_features_and_imagenet_plausibility() -> None:
+    e = get_extractor("efficientnet-lite0", device="cpu")
+    assert (e.name, e.dim, e.input_size) == ("efficientnet-lite0", 1280, 224)
+    assert e.fingerprint.startswith("imagenet:")
+    coast, mountain = _osr_image("Coast", "train"), _osr_image("Mountain", "train")
+    f = e.extract([coast, mountain, np.zeros((1616, 1232), dtype=np.uint8)])
+    assert f.shape == (3, 1280) and f.dtype == np.float32 and np.isfinite(f).all()
+    logits = e.logits([coast, mountain])  # type: ignore[attr-defined]
+    top5 = [set(np.argsort(-row)[:5].tolist()) for row in logits]
+    # ImageNet ids: 460 breakwater, 975 lakeside, 976 promontory, 977 sandbar, 978 seashore;
+    # 970 alp, 972 cliff, 979 valley, 980 volcano.
+    assert top5[0] & {460, 975, 976, 977, 978}
+    assert top5[1] & {970, 972, 979, 980}
+    assert torch.get_num_threads() >= 1
