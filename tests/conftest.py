@@ -112,3 +112,37 @@ def make_session(tmp_path: Path) -> Callable[..., FakeSession]:
         )
 
     return make
+
+
+@dataclass(frozen=True)
+class ConvertedSample:
+    """The built-in sample at a small size, converted with the shipped model (shared by tests)."""
+
+    root: Path
+    dates: tuple[str, str]
+    database: Path
+    queries: Path
+
+
+@pytest.fixture(scope="session")
+def converted_sample(tmp_path_factory: pytest.TempPathFactory) -> ConvertedSample:
+    from relattr_viz.convert import ConvertOptions, convert_session, load_describer
+    from relattr_viz.nclt.session import locate_session
+    from relattr_viz.sample import generate_sample
+
+    base = tmp_path_factory.mktemp("converted-sample")
+    info = generate_sample(base / "sample", seed=0, frames_per_session=120, image_size=(96, 128))
+    describer = load_describer()
+    outs = []
+    for s in info.sessions:
+        out = base / f"{s.date}.mcap"
+        convert_session(
+            locate_session(info.root, s.date), out, ConvertOptions(scale=1.0, workers=1), model=describer
+        )
+        outs.append(out)
+    return ConvertedSample(
+        root=info.root,
+        dates=(info.sessions[0].date, info.sessions[1].date),
+        database=outs[0],
+        queries=outs[1],
+    )

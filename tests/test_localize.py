@@ -1,0 +1,134 @@
+"""Descriptor channel round trip and localization end to end on the converted built-in sample."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from relattr_viz.attributes.model import default_model_path, load_model, shipped_models
+from relattr_viz.convert import ConvertOptions, convert_session, load_describer
+from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matrix, rrs_distance
+from relattr_viz.errors import ConfigError, McapFormatError, ModelError
+from relattr_viz.features.preprocess import preprocess
+from relattr_viz.localize import load_session, localize, write_results
+from relattr_viz.mcapio import SessionReader
+from relattr_viz.nclt.session import locate_session
+from relattr_viz.protocol import ProtocolConfig
+
+from .conftest import ConvertedSample
+
+SMALL = ProtocolConfig(trials=6, classes=4, prototypes=4, seed=3)
+
+
+def test_descriptor_channel_round_trip(converted_sample: ConvertedSample) -> None:
+    model = load_model()
+    with SessionReader(converted_sample.database) as r:
+        info = r.descriptor_info()
+        assert info is not None
+        assert info.model_sha256 == model.sha256 and info.feature_dim == model.feature_dim
+        assert info.attribute_names == tuple(model.attribute_names)
+        desc = r.descriptors()
+        frames = r.frames()
+        assert np.array_equal(desc.utime, frames.utime)
+        # recompute from the stored JPEGs: the channel holds what the model says of each frame
+        picks = [0, len(desc.utime) // 2, len(desc.utime) - 1]
+        images = dict(r.images([int(desc.utime[i]) for i in picks]))
+    grays = []
+    for i in picks:
+        jpeg = images[int(desc.utime[i])]
+        grays.append(cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE))
+    again = model.describe([preprocess(g, model.extractor.input_size) for g in grays])
+    # convert saw the frame before JPEG compression; agreement is close, not exact
+    assert np.corrcoef(again.scores.ravel(), desc.scores[picks].ravel())[0, 1] > 0.95
+    assert desc.features.dtype == np.float16 and desc.features.shape[1] == model.feature_dim
+
+
+def test_localize_end_to_end_results_file(converted_sample: ConvertedSample, tmp_path: Path) -> None:
+    run = localize(converted_sample.database, converted_sample.queries, SMALL)
+    res = run.results
+    assert len(res.trials) == SMALL.trials
+    for name, s in res.summary.items():
+        assert set(s) == {
+            "map_mean",
+            "map_std",
+            "chance_mean",
+            "recall_at_1",
+            "recall_at_5",
+            "bytes_per_descriptor",
+        }
+        assert 0.0 <= s["map_mean"] <= 1.0, name
+    assert res.summary["brs"]["bytes_per_descriptor"] == 3
+    assert res.summary["rrs"]["bytes_per_descriptor"] == (6 * (4 + 1) + 1) // 2  # M x (N+1) nibbles
+    out = write_results(run, tmp_path / "r.json")
+    data = json.loads(out.read_text())
+    assert data["config"]["trials"] == SMALL.trials and len(data["trials"]) == SMALL.trials
+    assert data["inputs"]["model"]["sha256"] == run.model.sha256
+    assert set(data["summary"]) == set(SMALL.methods)
+    # same seed, same trials and numbers
+    again = localize(converted_sample.database, converted_sample.queries, SMALL)
+    assert again.results.to_dict() == res.to_dict()
+
+
+def test_context_ranker_breaks_the_pointwise_collapse(converted_sample: ConvertedSample) -> None:
+    """On real descriptors: per-image scores give RRS = 2 x BRS exactly; the context ranker does not."""
+    db = load_session(converted_sample.database).descriptors
+    q = load_session(converted_sample.queries).descriptors
+    model = load_model()
+    rng = np.random.default_rng(0)
+    protos = rng.choice(len(db), size=8, replace=False)
+    others = np.setdiff1d(np.arange(len(db)), protos)[:60]  # a prototype ties with its own column
+    queries = np.arange(min(40, len(q)))
+
+    def ranks(scores: np.ndarray) -> np.ndarray:
+        return rank_matrix(pointwise_strengths(scores, db.scores[protos]))
+
+    rq, rd = ranks(q.scores[queries]), ranks(db.scores[others])
+    assert np.array_equal(rrs_distance(rq, rd), 2 * brs_distance(rq, rd))
+    assert db.features is not None and q.features is not None
+    cq = rank_matrix(model.context_strengths(q.features[queries], db.features[protos]))
+    cd = rank_matrix(model.context_strengths(db.features[others], db.features[protos]))
+    rrs, brs = rrs_distance(cq, cd), brs_distance(cq, cd)
+    assert not np.array_equal(rrs, 2 * brs)
+    assert np.mean(rrs != 2 * brs) > 0.2  # not a rare exception: the set model changes the ranking
+
+
+def test_missing_descriptor_channel_says_how_to_make_it(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    out = tmp_path / "nodesc.mcap"
+    convert_session(
+        locate_session(converted_sample.root, converted_sample.dates[0]),
+        out,
+        ConvertOptions(scale=1.0, workers=1),
+    )
+    with pytest.raises(McapFormatError, match="has no /descriptors channel") as ei:
+        load_session(out)
+    assert "relattr-viz convert" in str(ei.value)
+
+
+def test_descriptors_of_different_models_are_refused(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    others = [p for n, p in shipped_models().items() if p != default_model_path()]
+    if not others:
+        pytest.skip("only one shipped model")
+    out = tmp_path / "other.mcap"
+    convert_session(
+        locate_session(converted_sample.root, converted_sample.dates[1]),
+        out,
+        ConvertOptions(scale=1.0, workers=1),
+        model=load_describer(others[0]),
+    )
+    with pytest.raises(ModelError, match="different models"):
+        localize(converted_sample.database, out, SMALL)
+    with pytest.raises(ModelError, match="not the model that made the descriptors"):
+        localize(converted_sample.database, converted_sample.queries, SMALL, model=others[0])
+
+
+def test_too_few_cells_is_a_clear_error(converted_sample: ConvertedSample) -> None:
+    with pytest.raises(ConfigError, match="cells"):
+        localize(converted_sample.database, converted_sample.queries, ProtocolConfig(trials=1, classes=90))
