@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
@@ -16,6 +15,7 @@ from relattr_viz.errors import ConfigError, McapFormatError, ModelError
 from relattr_viz.features.preprocess import preprocess
 from relattr_viz.localize import load_session, localize, write_results
 from relattr_viz.mcapio import SessionReader
+from relattr_viz.nclt.frames import FrameOptions, process_image
 from relattr_viz.nclt.session import locate_session
 from relattr_viz.protocol import ProtocolConfig
 
@@ -34,16 +34,18 @@ def test_descriptor_channel_round_trip(converted_sample: ConvertedSample) -> Non
         desc = r.descriptors()
         frames = r.frames()
         assert np.array_equal(desc.utime, frames.utime)
-        # recompute from the stored JPEGs: the channel holds what the model says of each frame
         picks = [0, len(desc.utime) // 2, len(desc.utime) - 1]
-        images = dict(r.images([int(desc.utime[i]) for i in picks]))
-    grays = []
+    # recompute from the source TIFFs through the same processing: the channel holds exactly
+    # what the model says of each kept frame, in the frame's own row
+    cam = converted_sample.root / "images" / converted_sample.dates[0] / "lb3" / "Cam5"
+    inputs = []
     for i in picks:
-        jpeg = images[int(desc.utime[i])]
-        grays.append(cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE))
-    again = model.describe([preprocess(g, model.extractor.input_size) for g in grays])
-    # convert saw the frame before JPEG compression; agreement is close, not exact
-    assert np.corrcoef(again.scores.ravel(), desc.scores[picks].ravel())[0, 1] > 0.95
+        frame = process_image((cam / f"{int(desc.utime[i])}.tiff").read_bytes(), FrameOptions(scale=1.0))
+        inputs.append(preprocess(frame.image, model.extractor.input_size))
+    again = model.describe(inputs)
+    np.testing.assert_array_equal(again.features, desc.features[picks])
+    np.testing.assert_allclose(again.scores, desc.scores[picks], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(again.absolute, desc.absolute[picks], rtol=1e-5, atol=1e-6)
     assert desc.features.dtype == np.float16 and desc.features.shape[1] == model.feature_dim
 
 
