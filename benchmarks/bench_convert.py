@@ -4,7 +4,7 @@ Prints frames per second of ``convert_session`` with 1 and 2 workers (with and w
 descriptor channel) beside a bare loop that does only what any converter must do (read, decode,
 rotate, resize, JPEG-encode), measured in the same run. Each figure is the median of --repeats runs.
 
-    python benchmarks/bench_convert.py [--frames 60] [--repeats 3] [--descriptors]
+    python benchmarks/bench_convert.py [--frames 200] [--repeats 3] [--descriptors]
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import cv2
 import numpy as np
 
 from relattr_viz.convert import ConvertOptions, convert_session, load_describer
-from relattr_viz.nclt.frames import FrameOptions, process_image
 from relattr_viz.nclt.session import locate_session
 
 
@@ -66,12 +65,11 @@ def run_convert(root: Path, out: Path, workers: int, scale: float, describer: ob
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scale", type=float, default=0.5)
     ap.add_argument("--descriptors", action="store_true", help="also time the descriptor channel")
     args = ap.parse_args()
-    _ = process_image, FrameOptions
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         make_session(root, args.frames)

@@ -41,6 +41,19 @@ def _remove_stale_partials(final: Path) -> None:
             pass  # another user's live process
 
 
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some file systems cannot sync a folder; the file itself is already synced
+    finally:
+        os.close(fd)
+
+
 def check_output_path(path: Path, force: bool = False) -> Path:
     """Fail early, before any work, if ``path`` cannot be written or exists without ``force``."""
     path = Path(path)
@@ -76,6 +89,7 @@ def atomic_write(path: Path, force: bool = False) -> Iterator[BinaryIO]:
         if path.exists() and not force:
             raise OutputError("appeared while this run was writing it; not replaced", path)
         tmp.replace(path)
+        _fsync_dir(path.parent)  # make the rename itself survive a power loss
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()

@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.atomic import atomic_write, check_output_path
-from relattr_viz.errors import ConfigError
+from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.features.preprocess import preprocess
 from relattr_viz.grid import NO_CLASS, PlaceGrid
 from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
@@ -157,8 +157,12 @@ class _Worker:
         return index, _Kept(jpeg=frame.jpeg, model_input=model_input), None
 
 
-def _ignore_sigint() -> None:
+def _init_worker() -> None:
+    """Workers leave Ctrl-C to the main process, and use one OpenCV thread each (one per core)."""
+    import cv2
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    cv2.setNumThreads(1)
 
 
 # -- main side -------------------------------------------------------------------------------------
@@ -293,9 +297,17 @@ def convert_session(
             handle(map(worker, selected()))
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_ignore_sigint) as pool:
+            with ctx.Pool(workers, initializer=_init_worker) as pool:
                 handle(pool.imap(worker, selected(), chunksize=2))
         summary.frames_written = writer.frames_written
+        unreadable = summary.skipped[SKIP_UNREADABLE]
+        if summary.frames_written == 0 and unreadable:
+            # e.g. an undistortion map of the wrong size: an empty file would only hide the cause
+            raise DatasetError(
+                f"none of the {unreadable} frames with a pose could be read, so nothing was written; "
+                f"first: {summary.unreadable_examples[0]}",
+                source.images,
+            )
         writer.finish()
     summary.seconds = time.perf_counter() - t0
     return summary

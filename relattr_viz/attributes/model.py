@@ -122,7 +122,7 @@ def _read_header(data: bytes, path: Path) -> dict[str, Any]:
         raise ModelError("truncated or not a safetensors file (header length exceeds the file)", path)
     try:
         header = json.loads(data[8 : 8 + n].decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # JSONDecodeError is a ValueError
         raise ModelError(f"corrupt safetensors header: {exc}", path) from exc
     if not isinstance(header, dict):
         raise ModelError("corrupt safetensors header (not a JSON object)", path)

@@ -9,6 +9,8 @@ the file and says what is missing and how to make it.
 from __future__ import annotations
 
 import json
+import struct
+import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +21,7 @@ import numpy.typing as npt
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader, make_reader
 
-from relattr_viz.errors import McapFormatError
+from relattr_viz.errors import ConfigError, McapFormatError
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.writer import DescriptorChannelInfo
@@ -64,6 +66,30 @@ def _wrap(path: Path, exc: Exception) -> McapFormatError:
     return McapFormatError(f"unreadable MCAP ({type(exc).__name__}: {exc})", path)
 
 
+_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary start, summary offset start, CRC
+
+
+def _check_summary_crc(fh: BinaryIO, path: Path) -> None:
+    """Check the footer's CRC of the summary section (channels, statistics, chunk indexes).
+
+    The mcap library validates chunk CRCs but not this one, so a flipped byte in a channel's
+    metadata (the model's name and sha256) would otherwise be read as if it were true.
+    """
+    fh.seek(0, 2)
+    size = fh.tell()
+    footer_at = size - 8 - _FOOTER.size
+    if footer_at < 8:
+        return
+    fh.seek(footer_at)
+    opcode, _length, summary_start, _offsets, crc = _FOOTER.unpack(fh.read(_FOOTER.size))
+    if opcode != 0x02 or crc == 0 or not 8 <= summary_start <= footer_at:
+        return
+    fh.seek(summary_start)
+    covered = fh.read(footer_at + _FOOTER.size - 4 - summary_start)
+    if zlib.crc32(covered) != crc:
+        raise McapFormatError("summary section fails its CRC check: the file is corrupt", path)
+
+
 class SessionReader:
     """A read-only view of one converted session. Use as a context manager or call close()."""
 
@@ -76,14 +102,15 @@ class SessionReader:
         except OSError as exc:
             raise McapFormatError(f"cannot open: {exc.strerror or exc}", self.path) from exc
         try:
-            self._reader = make_reader(self._fh)
+            # Chunks are stored uncompressed: only their CRC catches flipped bytes inside one.
+            self._reader = make_reader(self._fh, validate_crcs=True)
             if not isinstance(self._reader, SeekingReader):
                 raise McapFormatError("not a seekable file", self.path)
             summary = self._reader.get_summary()
         except McapFormatError:
             self.close()
             raise
-        except (McapError, ValueError, EOFError, OSError, KeyError, AssertionError) as exc:
+        except (McapError, ValueError, EOFError, OSError, KeyError, AssertionError, struct.error) as exc:
             self.close()
             raise McapFormatError(
                 f"not a complete MCAP file ({type(exc).__name__}: {exc}); it may be truncated", self.path
@@ -93,9 +120,18 @@ class SessionReader:
             raise McapFormatError(
                 "MCAP file has no summary section; it is truncated or unfinished", self.path
             )
+        try:
+            _check_summary_crc(self._fh, self.path)
+        except McapFormatError:
+            self.close()
+            raise
         self._summary = summary
         self._topic_channel = {ch.topic: ch for ch in summary.channels.values()}
-        self._info = self._read_info()
+        try:
+            self._info = self._read_info()
+        except McapFormatError:
+            self.close()
+            raise
 
     # -- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
@@ -123,8 +159,12 @@ class SessionReader:
             for rec in self._reader.iter_metadata():
                 if rec.name == S.METADATA_NAME:
                     md = json.loads(rec.metadata["json"])
-        except (McapError, ValueError, KeyError, EOFError, OSError) as exc:
+        except (McapError, ValueError, KeyError, EOFError, OSError, struct.error, RecursionError) as exc:
             raise _wrap(self.path, exc) from exc
+        if md is not None and not isinstance(md, dict):
+            raise McapFormatError(
+                f"malformed '{S.METADATA_NAME}' metadata record (not a JSON object)", self.path
+            )
         if md is None or missing:
             what = []
             if missing:
@@ -145,7 +185,7 @@ class SessionReader:
                 tool_version=str(md.get("tool_version", "")),
                 metadata=md,
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, ConfigError) as exc:
             raise McapFormatError(
                 f"malformed '{S.METADATA_NAME}' metadata record ({exc})", self.path
             ) from exc

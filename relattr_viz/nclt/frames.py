@@ -117,6 +117,13 @@ def parse_u2d(text: str, path: Path) -> UndistortMap:
             f"map body must be 4 numbers per line (row col v u), got {values.size} numbers", path
         )
     table = values.reshape(-1, 4)
+    if not np.all(np.isfinite(table)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(table), axis=1))[0])
+        raise DatasetError("map line holds a non-finite number", path, bad + 2)
+    rc = table[:, :2]
+    if np.any(rc < 0) or np.any(rc != np.round(rc)) or np.any(rc > 1_000_000):
+        bad = int(np.flatnonzero(np.any((rc < 0) | (rc != np.round(rc)) | (rc > 1_000_000), axis=1))[0])
+        raise DatasetError("row and col must be whole numbers in 0..1000000", path, bad + 2)
     rows = table[:, 0].astype(np.int64)
     cols = table[:, 1].astype(np.int64)
     height = int(rows.max()) + 1
@@ -128,6 +135,14 @@ def parse_u2d(text: str, path: Path) -> UndistortMap:
     if table.shape[0] != width * height or rows.min() < 0 or cols.min() < 0:
         raise DatasetError(
             f"expected {width * height} pixel lines for {width}x{height}, found {table.shape[0]}", path
+        )
+    covered = np.zeros((height, width), dtype=np.int64)
+    np.add.at(covered, (rows, cols), 1)
+    if np.any(covered != 1):
+        r, c = (int(v[0]) for v in np.nonzero(covered != 1))
+        n = int(covered[r, c])
+        raise DatasetError(
+            f"pixel (row {r}, col {c}) is given {n} times; each pixel needs exactly one line", path
         )
     mapu = np.full((height, width), -1.0, dtype=np.float32)
     mapv = np.full((height, width), -1.0, dtype=np.float32)

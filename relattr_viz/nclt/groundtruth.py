@@ -155,7 +155,21 @@ def _parse_fast(text: str) -> npt.NDArray[np.float64] | None:
         return None
     if values.size != n * _COLUMNS:
         return None
+    # The total alone could hide a long row next to a short one (8 + 6 fields): check each line.
+    if any(line.count(",") != _COLUMNS - 1 for line in lines):
+        return None
     return values.reshape(n, _COLUMNS)
+
+
+def _line_of_row(text: str, row: int) -> int:
+    """1-based line number of the ``row``-th (0-based) non-blank line of ``text``."""
+    seen = -1
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        if line.strip():
+            seen += 1
+            if seen == row:
+                return lineno
+    return row + 1
 
 
 def _find_bad_line(text: str, path: Path) -> DatasetError:
@@ -196,11 +210,14 @@ def parse_groundtruth(raw: bytes, path: Path) -> GroundTruth:
         raise _find_bad_line(text, path)
     rows_read = table.shape[0]
     finite = np.all(np.isfinite(table), axis=1)
+    out_of_range = finite & ((table[:, 0] < 0) | (table[:, 0] > 2**62))
+    if np.any(out_of_range):
+        bad = int(np.flatnonzero(out_of_range)[0])
+        raise DatasetError(
+            "utime is out of range for microseconds since the epoch", path, _line_of_row(text, bad)
+        )
     table = table[finite]
     nonfinite = rows_read - table.shape[0]
-    if table.shape[0] and (np.any(table[:, 0] < 0) or np.any(table[:, 0] > 2**62)):
-        bad = int(np.flatnonzero(np.all(np.isfinite(table), axis=1))[0])
-        raise DatasetError("utime is out of range for microseconds since the epoch", path, bad + 1)
     utime = table[:, 0].astype(np.int64)
     order = np.argsort(utime, kind="stable")
     reordered = int(np.count_nonzero(order != np.arange(order.size)))

@@ -8,6 +8,8 @@ a folder carries its path (a worker reads it), a frame from a tarball carries it
 
 from __future__ import annotations
 
+import contextlib
+import gzip
 import re
 import tarfile
 import zlib
@@ -88,7 +90,17 @@ def iter_tarball(tarball: Path, camera: int) -> Iterator[RawFrame]:
         raise DatasetError("tarball not found", tarball)
     seen = 0
     try:
-        with tarfile.open(tarball, mode="r|*") as tar:
+        with contextlib.ExitStack() as stack:
+            with tarball.open("rb") as probe:
+                is_gzip = probe.read(2) == b"\x1f\x8b"
+            gz: gzip.GzipFile | None = None
+            if is_gzip:
+                # tarfile's own stream mode never checks the gzip CRC, so flipped bytes would pass
+                # silently; GzipFile checks CRC and length once the stream is read to its end.
+                gz = stack.enter_context(gzip.open(tarball, "rb"))
+                tar = stack.enter_context(tarfile.open(fileobj=gz, mode="r|"))
+            else:
+                tar = stack.enter_context(tarfile.open(tarball, mode="r|*"))
             for member in tar:
                 if not member.isfile():
                     continue
@@ -106,6 +118,9 @@ def iter_tarball(tarball: Path, camera: int) -> Iterator[RawFrame]:
                     raise EOFError("member shorter than its header says")
                 seen += 1
                 yield RawFrame(utime=int(m.group(1)), source=f"{tarball}:{member.name}", data=data)
+            if gz is not None:
+                while gz.read(1 << 20):  # to the gzip trailer, whose CRC and length are checked
+                    pass
     except (tarfile.TarError, EOFError, zlib.error, OSError) as exc:
         raise DatasetError(
             f"truncated or corrupt archive after {seen} {name} frames ({type(exc).__name__}: {exc})",
