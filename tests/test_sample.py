@@ -16,15 +16,21 @@ from relattr_viz.nclt.session import locate_session
 from relattr_viz.sample import (
     SUMMER,
     WINTER,
+    Block,
     Renderer,
     SampleInfo,
+    World,
     Zone,
     build_world,
     generate_sample,
     plan_sessions,
 )
+from relattr_viz.sample.route import LANE_OFFSET
+from relattr_viz.sample.world import SETBACK
 
 FRAMES = 6
+LANE = SETBACK + LANE_OFFSET
+"""How far south of a lot's south edge the eastbound lane of the road there runs."""
 SIZE = (48, 64)  # upright width x height
 
 
@@ -154,6 +160,46 @@ def test_sessions_share_enough_cells() -> None:
     assert a != b  # different routes
 
 
+def test_winter_mostly_retraces_summer_in_the_same_direction() -> None:
+    """As in NCLT, the second drive mostly follows the first one's streets the same way round,
+    but not everywhere (a later start, detours round a block, streets of its own at the end)."""
+    world = build_world(0)
+    summer, winter = plan_sessions(world, 0)
+    s_pos = np.stack([summer.north[::50], summer.east[::50]], axis=1)  # every 1.25 m or so
+    s_yaw = summer.yaw[::50]
+    w_pos = np.stack([winter.north[::100], winter.east[::100]], axis=1)
+    w_yaw = winter.yaw[::100]
+    d = np.hypot(*(w_pos[:, None, :] - s_pos[None, :, :]).transpose(2, 0, 1))
+    # Near the summer path *and* heading the same way (within 30 degrees) at one of its poses there.
+    same_way = np.abs(np.angle(np.exp(1j * (w_yaw[:, None] - s_yaw[None, :])))) < np.deg2rad(30)
+    followed = ((d < 3.0) & same_way).any(axis=1)
+    assert followed.mean() > 0.6
+    assert followed.mean() < 0.98
+
+
+def test_zones_are_per_grid_cell() -> None:
+    """Every lot lies in one grid cell, all lots of a cell share its zone, and a cell's zone differs
+    from its west and south neighbours' zones."""
+    world = build_world(0)
+    grid = world.grid
+    zone_of: dict[int, Zone] = {}
+    for lot in world.blocks:
+        e0, n0, e1, n1 = lot.bounds
+        inset = np.array([0.01, 0.01, -0.01, -0.01])
+        corners = grid.classify(
+            np.array([n0, n0, n1, n1]) + inset, np.array([e0, e1, e0, e1]) + inset[[0, 2, 0, 2]]
+        )
+        assert len(set(corners.tolist())) == 1
+        cell = int(corners[0])
+        assert zone_of.setdefault(cell, lot.zone) is lot.zone
+    for cell, zone in zone_of.items():
+        row, col = divmod(cell, grid.cols)
+        for nb in ((row, col - 1), (row - 1, col)):
+            other = zone_of.get(nb[0] * grid.cols + nb[1]) if min(nb) >= 0 else None
+            assert other is not zone
+    assert len(zone_of) > 50
+
+
 def test_frames_cover_common_cells_and_differ_between_cells(tmp_path: Path) -> None:
     info = generate_sample(tmp_path, seed=0, frames_per_session=120, image_size=(24, 32))
     assert len(info.common_cells) >= 12
@@ -182,6 +228,19 @@ def test_world_has_every_zone_and_is_deterministic() -> None:
     assert min(heights) < 8 and max(heights) > 30
 
 
+def _roadside_lot(world: World, zone: Zone) -> Block:
+    """The first lot of ``zone`` whose south edge borders an east-west road other than the
+    southernmost (so ``LANE`` south of that edge is the eastbound lane, with the same cell's lots on
+    both sides)."""
+    return next(
+        b
+        for b in world.blocks
+        if b.zone is zone
+        and b.bounds[2] - b.bounds[0] > 25
+        and any(abs(b.bounds[1] - (rn + SETBACK)) < 1e-6 for rn in world.road_north[1:])
+    )
+
+
 def _view(renderer: Renderer, north: float, east: float, yaw: float) -> np.ndarray:  # type: ignore[type-arg]
     return cv2.cvtColor(renderer.render(north, east, yaw), cv2.COLOR_BGR2GRAY).astype(np.float64)
 
@@ -195,10 +254,9 @@ def test_views_depend_on_place_more_than_on_a_small_step() -> None:
         (Zone.WOODS, Zone.PARKING),
         (Zone.LOWRISE, Zone.DOWNTOWN),
     ):
-        ba = next(b for b in world.blocks if b.zone is zone_a)
-        bb = next(b for b in world.blocks if b.zone is zone_b)
-        na, ea = ba.bounds[1] - 7.0, ba.bounds[0] + 10.0
-        nb, eb = bb.bounds[1] - 7.0, bb.bounds[0] + 10.0
+        ba, bb = _roadside_lot(world, zone_a), _roadside_lot(world, zone_b)
+        na, ea = ba.bounds[1] - LANE, ba.bounds[0] + 10.0
+        nb, eb = bb.bounds[1] - LANE, bb.bounds[0] + 10.0
         va, va2, vb = (
             _view(r, na, ea, np.pi / 2),
             _view(r, na, ea + 1.5, np.pi / 2),
@@ -215,8 +273,8 @@ def test_zones_look_different() -> None:
     r = Renderer(world, SUMMER, width=96, height=128)
 
     def sky_fraction(zone: Zone) -> float:
-        blk = next(b for b in world.blocks if b.zone is zone)
-        img = r.render(blk.bounds[1] - 7.0, blk.bounds[0] + 15.0, np.pi / 2).astype(np.float64)
+        blk = _roadside_lot(world, zone)
+        img = r.render(blk.bounds[1] - LANE, blk.bounds[0] + 15.0, np.pi / 2).astype(np.float64)
         upper = img[: 128 // 2 - 4]
         blue = (upper[..., 0] > upper[..., 2] + 25) | (upper.mean(axis=-1) > 200)
         return float(blue.mean())
@@ -226,8 +284,8 @@ def test_zones_look_different() -> None:
 
 def test_seasons_differ() -> None:
     world = build_world(0)
-    blk = next(b for b in world.blocks if b.zone is Zone.CAMPUS)
-    pose = (blk.bounds[1] - 7.0, blk.bounds[0] + 10.0, np.pi / 2)
+    blk = _roadside_lot(world, Zone.CAMPUS)
+    pose = (blk.bounds[1] - LANE, blk.bounds[0] + 10.0, np.pi / 2)
     s = Renderer(world, SUMMER, width=64, height=80).render(*pose).astype(np.float64)
     w = Renderer(world, WINTER, width=64, height=80).render(*pose).astype(np.float64)
     # Winter: snow-covered ground is brighter and greyer than green summer lawn; the sky is less blue.

@@ -6,8 +6,10 @@ Layout under ``out_dir`` (the same as an unpacked NCLT download, Cam5 only)::
     ground_truth/groundtruth_<date>.csv      no header; a NaN first row, then utime,x,y,z,roll,pitch,yaw
     sample_world.json                        the campus (roads, blocks, buildings, trees) for drawing
 
-The summer session (2026-06-21) and the winter session (2026-12-21) drive different routes through
-the same campus, both starting at 14:00 local time (Ann Arbor: UTC-4 in June, UTC-5 in December).
+The summer session (2026-06-21) and the winter session (2026-12-21) drive through the same campus:
+the winter drive mostly retraces the summer one in the same direction, as NCLT's sessions do, but
+starts later along it, goes round a block here and there and ends on streets of its own. Both
+start at 14:00 local time (Ann Arbor: UTC-4 in June, UTC-5 in December).
 Ground truth is sampled at 50 Hz; camera frames sit on a 5 Hz clock that never coincides with a
 ground-truth row, and are subsampled by distance to ``frames_per_session`` frames.
 """
@@ -30,7 +32,7 @@ from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import NO_CLASS, PlaceGrid
 from relattr_viz.sample.campus import build_world
 from relattr_viz.sample.render import Renderer
-from relattr_viz.sample.route import Trajectory, drive, plan_route
+from relattr_viz.sample.route import Trajectory, drive, follow_route, plan_route
 from relattr_viz.sample.season import SUMMER, WINTER, Season
 from relattr_viz.sample.world import World
 
@@ -104,15 +106,17 @@ def _cells(grid: PlaceGrid, north: np.ndarray, east: np.ndarray) -> set[int]:  #
 
 
 def plan_sessions(world: World, seed: int) -> tuple[Trajectory, Trajectory]:
-    """The summer and winter drives: the first seeded pair of random routes that share at least
-    ``MIN_COMMON_CELLS`` grid cells (independent of the frame count)."""
+    """The summer and winter drives: a seeded random summer route, and a winter route that mostly
+    retraces it in the same direction with detours (:func:`~relattr_viz.sample.route.follow_route`);
+    the first seeded pair that shares at least ``MIN_COMMON_CELLS`` grid cells and differs in at
+    least one (independent of the frame count)."""
     for attempt in range(200):
         rng = np.random.default_rng([seed, 2, attempt])
-        trajs = tuple(
-            drive(plan_route(world, rng, length), rng, rate_hz=GT_RATE_HZ) for length in ROUTE_LENGTHS
-        )
+        summer = plan_route(world, rng, ROUTE_LENGTHS[0])
+        winter = follow_route(world, rng, summer, ROUTE_LENGTHS[1])
+        trajs = (drive(summer, rng, rate_hz=GT_RATE_HZ), drive(winter, rng, rate_hz=GT_RATE_HZ))
         a, b = (_cells(world.grid, t.north, t.east) for t in trajs)
-        if len(a & b) >= MIN_COMMON_CELLS:
+        if len(a & b) >= MIN_COMMON_CELLS and a != b:
             return trajs[0], trajs[1]
     raise ConfigError(f"no pair of routes shares {MIN_COMMON_CELLS} grid cells for seed {seed}")
 

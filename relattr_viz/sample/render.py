@@ -7,7 +7,8 @@ every pixel's ray is projected onto the ground and coloured by the ground map (r
 snow, ...) and the cast-shadow map; above it a sky gradient with a sun glow and clouds. Distance
 haze, sun-dependent wall and crown shading and a :class:`~relattr_viz.sample.season.Season`
 complete the look. The camera is a pinhole (72 degrees horizontal field of view by default) 1.7 m
-above the ground, pitched and rolled with the robot. Output is an upright BGR ``uint8`` image.
+above the ground, tilted 6 degrees up, pitched and rolled with the robot. Output is an upright BGR
+``uint8`` image.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ class Renderer:
     """Renders upright ``height x width`` BGR views of ``world`` in ``season``.
 
     ``hfov_deg`` is the horizontal field of view, ``camera_height`` metres above the ground,
+    ``tilt_deg`` how far the camera looks up from the robot's forward axis (less road, more scene),
     ``max_range`` the distance beyond which walls and trees are not drawn, ``layers`` how many hits
     per column are painted.
     """
@@ -53,6 +55,7 @@ class Renderer:
         height: int = 404,
         hfov_deg: float = 72.0,
         camera_height: float = 1.7,
+        tilt_deg: float = 6.0,
         max_range: float = 260.0,
         layers: int = 10,
     ) -> None:
@@ -61,6 +64,7 @@ class Renderer:
         self.world, self.season = world, season
         self.width, self.height = width, height
         self.cam_h, self.max_range, self.layers = camera_height, max_range, layers
+        self.tilt = float(np.deg2rad(tilt_deg))
         self.f = 0.5 * width / np.tan(np.deg2rad(hfov_deg) / 2)
         self.theta = np.arctan((np.arange(width) + 0.5 - width / 2) / self.f)
         self.rows = np.arange(height, dtype=np.float64) + 0.5
@@ -132,7 +136,7 @@ class Renderer:
         """The upright ``(height, width, 3)`` BGR view from ``(north, east)`` facing ``yaw``."""
         alpha = yaw + self.theta
         dirs = np.stack([np.cos(alpha), np.sin(alpha)], axis=1)
-        cy = self.height / 2 + self.f * np.tan(pitch)
+        cy = self.height / 2 + self.f * np.tan(pitch + self.tilt)
         img = self._sky(alpha, cy)
         self._ground(img, north, east, dirs, cy)
         self._objects(img, np.array([north, east]), dirs, cy)

@@ -1,9 +1,11 @@
 """The robot's drive: a route through the road lattice and a timed, smooth trajectory along it.
 
-The route is a random walk over the lattice's intersections (no U-turns, untravelled streets
-preferred). The trajectory rounds the corners, keeps to the right-hand lane, varies its speed
-around 1.25 m/s (slower in turns) and carries a little roll and pitch. Yaw is the heading from
-north towards east, so the forward direction is ``(cos yaw, sin yaw)`` in ``(north, east)``.
+The first route is a random walk over the lattice's intersections (no U-turns, untravelled streets
+preferred); a second one (:func:`follow_route`) mostly retraces a first one in the same direction,
+with detours round a block and streets of its own, as NCLT's sessions do. The trajectory rounds
+the corners, keeps to the right-hand lane, varies its speed around 1.25 m/s (slower in turns) and
+carries a little roll and pitch. Yaw is the heading from north towards east, so the forward
+direction is ``(cos yaw, sin yaw)`` in ``(north, east)``.
 """
 
 from __future__ import annotations
@@ -16,11 +18,11 @@ import numpy.typing as npt
 from relattr_viz.errors import ConfigError
 from relattr_viz.sample.world import World
 
-__all__ = ["Trajectory", "drive", "plan_route"]
+__all__ = ["Trajectory", "drive", "follow_route", "plan_route"]
 
 Array = npt.NDArray[np.float64]
 
-LANE_OFFSET = 2.0
+LANE_OFFSET = 1.5
 """Metres right of the road's centre line."""
 CORNER_WINDOW = 9.0
 """Length of the moving-average window that rounds the corners (metres)."""
@@ -69,28 +71,113 @@ def _wrap(a: Array) -> Array:
     return np.asarray((a + np.pi) % (2 * np.pi) - np.pi, dtype=np.float64)
 
 
-def plan_route(world: World, rng: np.random.Generator, target_length: float) -> Array:
-    """Intersections ``(north, east)`` of a random walk of at least ``target_length`` metres."""
-    ne, nn = len(world.road_east), len(world.road_north)
-    node = (int(rng.integers(ne)), int(rng.integers(nn)))
-    prev: tuple[int, int] | None = None
-    used: set[frozenset[tuple[int, int]]] = set()
-    path = [node]
-    length = 0.0
+Node = tuple[int, int]
+"""An intersection as ``(index into road_east, index into road_north)``."""
+
+
+def _inside(world: World, node: Node) -> bool:
+    return 0 <= node[0] < len(world.road_east) and 0 <= node[1] < len(world.road_north)
+
+
+def _edge_length(world: World, a: Node, b: Node) -> float:
+    return abs(world.road_east[b[0]] - world.road_east[a[0]]) + abs(
+        world.road_north[b[1]] - world.road_north[a[1]]
+    )
+
+
+def _walk(
+    world: World,
+    rng: np.random.Generator,
+    path: list[Node],
+    length: float,
+    target_length: float,
+    used: set[frozenset[Node]],
+) -> float:
+    """Extend ``path`` by a random walk (no U-turns, untravelled streets preferred) until it is
+    ``target_length`` long; returns the new length."""
     while length < target_length:
+        node = path[-1]
+        prev = path[-2] if len(path) > 1 else None
         options = []
         for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
             nb = (node[0] + di, node[1] + dj)
-            if 0 <= nb[0] < ne and 0 <= nb[1] < nn and nb != prev:
+            if _inside(world, nb) and nb != prev:
                 options.append(nb)
         weights = np.array([0.1 if frozenset((node, o)) in used else 1.0 for o in options])
         nxt = options[int(rng.choice(len(options), p=weights / weights.sum()))]
         used.add(frozenset((node, nxt)))
-        length += abs(world.road_east[nxt[0]] - world.road_east[node[0]])
-        length += abs(world.road_north[nxt[1]] - world.road_north[node[1]])
-        prev, node = node, nxt
-        path.append(node)
+        length += _edge_length(world, node, nxt)
+        path.append(nxt)
+    return length
+
+
+def _coords(world: World, path: list[Node]) -> Array:
     return np.array([[world.road_north[j], world.road_east[i]] for i, j in path], dtype=np.float64)
+
+
+def _nodes(world: World, route: Array) -> list[Node]:
+    """The inverse of :func:`_coords`: intersection indices of a route's vertices."""
+    ie = [int(np.argmin(np.abs(np.asarray(world.road_east) - e))) for e in route[:, 1]]
+    jn = [int(np.argmin(np.abs(np.asarray(world.road_north) - n))) for n in route[:, 0]]
+    return list(zip(ie, jn, strict=True))
+
+
+def plan_route(world: World, rng: np.random.Generator, target_length: float) -> Array:
+    """Intersections ``(north, east)`` of a random walk of at least ``target_length`` metres."""
+    start = (int(rng.integers(len(world.road_east))), int(rng.integers(len(world.road_north))))
+    path = [start]
+    _walk(world, rng, path, 0.0, target_length, set())
+    return _coords(world, path)
+
+
+def follow_route(
+    world: World,
+    rng: np.random.Generator,
+    lead: Array,
+    target_length: float,
+    detour_p: float = 0.12,
+) -> Array:
+    """A second drive that mostly retraces ``lead`` (a :func:`plan_route` result) in the same
+    direction, as NCLT's sessions do, but not all of it: it joins ``lead`` up to a fifth of the way
+    in, goes round a block instead of along a street now and then (probability ``detour_p`` per
+    street, never twice in a row), and once past ``lead``'s end goes on by a random walk until it
+    is ``target_length`` metres long. Returns intersections ``(north, east)`` like ``lead``."""
+    nodes = _nodes(world, lead)
+    if len(nodes) < 2:
+        raise ConfigError("a route needs at least two intersections")
+    k = int(rng.integers(0, max(1, (len(nodes) - 1) // 5)))
+    path = [nodes[k]]
+    length = 0.0
+    used: set[frozenset[Node]] = set()
+    detoured = False
+    while length < target_length and k + 1 < len(nodes):
+        a, b = nodes[k], nodes[k + 1]
+        after = nodes[k + 2] if k + 2 < len(nodes) else None
+        before = path[-2] if len(path) > 1 else None
+        d = (b[0] - a[0], b[1] - a[1])
+        sides = [(d[1], d[0]), (-d[1], -d[0])]
+        legal = [
+            p
+            for p in sides
+            if _inside(world, (a[0] + p[0], a[1] + p[1]))
+            and _inside(world, (b[0] + p[0], b[1] + p[1]))
+            and (a[0] + p[0], a[1] + p[1]) != before
+            and (b[0] + p[0], b[1] + p[1]) != after
+        ]
+        if legal and not detoured and k > 0 and rng.random() < detour_p:
+            p = legal[int(rng.integers(len(legal)))]
+            hops = [(a[0] + p[0], a[1] + p[1]), (b[0] + p[0], b[1] + p[1]), b]
+            detoured = True
+        else:
+            hops = [b]
+            detoured = False
+        for h in hops:
+            used.add(frozenset((path[-1], h)))
+            length += _edge_length(world, path[-1], h)
+            path.append(h)
+        k += 1
+    _walk(world, rng, path, length, target_length, used)
+    return _coords(world, path)
 
 
 def _smooth(values: Array, window: int) -> Array:

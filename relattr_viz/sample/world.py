@@ -1,10 +1,12 @@
 """The sample campus's data model: roads, blocks, buildings, trees and a ground map.
 
 Everything lives in NCLT's local frame (x north, y east, metres) inside the paper's workspace grid
-(:class:`relattr_viz.grid.PlaceGrid`). A Manhattan lattice of two-lane roads cuts the workspace into
-blocks; each block gets one :class:`Zone` (a tall downtown block, a campus quad, a low-rise street,
-woods, open fields, a parking lot), chosen so that neighbouring blocks differ. The world is a pure
-function of its seed (see :func:`relattr_viz.sample.campus.build_world`).
+(:class:`relattr_viz.grid.PlaceGrid`). A Manhattan lattice of two-lane roads, one through the middle
+of every second column and row of grid cells, cuts the workspace into blocks, and the grid's cell
+boundaries cut the blocks into lots (:class:`Block`). Every grid cell has one :class:`Zone` (towers
+downtown, a campus quad, a low-rise street, woods, open fields, a parking lot), different from its
+neighbours', and all lots in a cell share it, so that places differ from cell to cell. The world is
+a pure function of its seed (see :func:`relattr_viz.sample.campus.build_world`).
 """
 
 from __future__ import annotations
@@ -32,11 +34,11 @@ __all__ = [
     "Zone",
 ]
 
-ROAD_HALF_WIDTH = 4.0
-"""Half the asphalt width of a road (two 4 m lanes)."""
-SIDEWALK = (5.0, 7.0)
+ROAD_HALF_WIDTH = 3.0
+"""Half the asphalt width of a road (two 3 m lanes, a campus street)."""
+SIDEWALK = (3.8, 5.6)
 """Distance band from a road's centre line that is sidewalk."""
-SETBACK = 9.0
+SETBACK = 6.5
 """Distance from a road's centre line to where a block's interior starts."""
 MARGIN = 90.0
 """How far the world extends beyond the workspace, so views near its edge see something."""
@@ -45,7 +47,7 @@ GROUND_RES = 0.25
 
 
 class Zone(str, Enum):
-    """The character of one block."""
+    """The character of one grid cell's lots."""
 
     DOWNTOWN = "downtown"
     CAMPUS = "campus"
@@ -119,7 +121,8 @@ class Pole:
 
 @dataclass(frozen=True)
 class Block:
-    """One block between roads: ``(east_min, north_min, east_max, north_max)`` of its interior."""
+    """One lot: the part of a block (the land between roads) inside one grid cell, as
+    ``(east_min, north_min, east_max, north_max)``, with that cell's zone."""
 
     bounds: tuple[float, float, float, float]
     zone: Zone
@@ -140,6 +143,7 @@ class World:
     road_north: tuple[float, ...]
     """North coordinates of the east-west roads."""
     blocks: tuple[Block, ...]
+    """The lots (see :class:`Block`)."""
     buildings: tuple[Building, ...]
     trees: tuple[Tree, ...]
     poles: tuple[Pole, ...]
