@@ -304,7 +304,7 @@ def _print_table(run: LocalizeRun) -> None:
         )
     )
     for col in ("method", "bytes/descr.", "mAP", "chance", "R@1", "R@5"):
-        table.add_column(col, justify="left" if col == "method" else "right")
+        table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
     for name, s in res.summary.items():
         table.add_row(
             name,
