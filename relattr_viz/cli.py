@@ -10,7 +10,7 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -203,13 +203,12 @@ def train_attributes(
             typer.echo(f"  held-out mean pairwise accuracy, {kind}: {acc:.4f}")
 
 
-def _accuracies(card: dict[str, object]) -> dict[str, float]:
+def _accuracies(card: dict[str, Any]) -> dict[str, float]:
+    """Held-out mean pairwise accuracy of each ranker in a model card."""
     out: dict[str, float] = {}
-    for key, val in card.items():
-        if key == "mean_accuracy" and isinstance(val, float):
-            out["best"] = val
-        if isinstance(val, dict) and isinstance(val.get("mean_accuracy"), float):
-            out[key] = float(val["mean_accuracy"])
+    for kind, entry in dict(card.get("accuracy", {})).items():
+        if isinstance(entry, dict) and isinstance(entry.get("mean_accuracy"), float):
+            out[kind] = float(entry["mean_accuracy"])
     return out
 
 
