@@ -64,29 +64,9 @@ def _reported(out: Path | None = None) -> Iterator[None]:
 
 @contextmanager
 def _progress(description: str) -> Iterator[Callable[[int, int | None], None]]:
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    columns = (
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
-    with Progress(*columns, transient=False, disable=not sys.stderr.isatty()) as bar:
-        task = bar.add_task(description, total=None)
-
-        def update(done: int, total: int | None) -> None:
-            bar.update(task, completed=done, total=total)
-
-        yield update
+    """A single progress bar (``progress(done, total)``)."""
+    with _staged_progress() as staged:
+        yield lambda done, total: staged(description, done, total)
 
 
 @app.command()
@@ -280,9 +260,10 @@ def _prepare_recording(
     """Check the recording options before any work; return the function that records later."""
     if rrd is None and not spawn and connect is None:
         return None
-    from relattr_viz.record import check_recording_options, record_run
+    from relattr_viz.record import record_run
+    from relattr_viz.visualize import check_request
 
-    check_recording_options(rrd, trial, method, config, spawn=spawn, connect=connect, force=force)
+    check_request(rrd, trial=trial, method=method, config=config, spawn=spawn, connect=connect, force=force)
 
     def record(run: LocalizeRun) -> Path | None:
         return record_run(run, rrd, trial=trial, method=method, spawn=spawn, connect=connect, force=force)
@@ -361,13 +342,22 @@ def demo(
 @contextmanager
 def _staged_progress() -> Iterator[Callable[[str, int, int | None], None]]:
     """One progress bar per stage (``progress(stage, done, total)``)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TaskID,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     columns = (
         TextColumn("[progress.description]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
+        TimeRemainingColumn(),
     )
     with Progress(*columns, disable=not sys.stderr.isatty()) as bar:
         tasks: dict[str, TaskID] = {}

@@ -50,9 +50,9 @@ def run_demo(
     out_dir = Path(out_dir)
     config = config or ProtocolConfig(seed=seed)
     if recording is not None:
-        from relattr_viz.record import check_recording_options
+        from relattr_viz.visualize import check_request
 
-        check_recording_options(recording, 0, "rrs", config, force=True)
+        check_request(recording, trial=0, method="rrs", config=config, force=True)
 
     def stage(name: str) -> Callable[[int, int | None], None]:
         def report(done: int, total: int | None) -> None:

@@ -8,6 +8,7 @@ No image is decoded here: everything comes from the descriptor channel.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -110,9 +111,9 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
             )
         return loaded
     for path in shipped_models().values():
-        loaded = load_model(path)
-        if loaded.sha256 == channel.model_sha256:
-            return loaded
+        # the model's identity is the hash of its file: only the matching file is loaded
+        if hashlib.sha256(path.read_bytes()).hexdigest() == channel.model_sha256:
+            return load_model(path)
     raise ModelError(
         f"the descriptors were made by {_short(channel)}, which is not a shipped model; "
         "pass it with --model FILE"

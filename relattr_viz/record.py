@@ -1,7 +1,8 @@
 """Stage 4 glue: a Rerun recording of one trial of a localization run (``localize --rrd``).
 
 Explains the shown trial with :func:`relattr_viz.protocol.explain_trial` and hands it, with the two
-sessions' views, to :func:`relattr_viz.visualize.visualize`.
+sessions' views, to :func:`relattr_viz.visualize.visualize`. Check a request before the run with
+:func:`relattr_viz.visualize.check_request`.
 """
 
 from __future__ import annotations
@@ -9,25 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from relattr_viz.localize import LocalizeRun
-from relattr_viz.protocol import ProtocolConfig, explain_trial
+from relattr_viz.protocol import explain_trial
 
-__all__ = ["check_recording_options", "record_run"]
-
-
-def check_recording_options(
-    rrd: Path | None,
-    trial: int,
-    method: str,
-    config: ProtocolConfig,
-    *,
-    spawn: bool = False,
-    connect: str | None = None,
-    force: bool = False,
-) -> None:
-    """Fail before any work if the recording cannot be made as asked."""
-    from relattr_viz.visualize import check_request
-
-    check_request(rrd, trial=trial, method=method, config=config, spawn=spawn, connect=connect, force=force)
+__all__ = ["record_run"]
 
 
 def record_run(
