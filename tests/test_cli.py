@@ -110,3 +110,29 @@ def test_localize_rejects_a_file_that_is_not_a_converted_session(tmp_path: Path)
     bogus.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)
     r = runner.invoke(app, ["localize", str(bogus), str(bogus)])
     _one_line_error(r, str(bogus))
+
+
+def test_train_attributes_writes_model_and_card(tmp_path: Path) -> None:
+    import cv2
+    import numpy as np
+
+    from relattr_viz.attributes.osr import OSR_CATEGORIES
+
+    data = tmp_path / "osr"
+    data.mkdir()
+    rng = np.random.default_rng(0)
+    for k, cat in enumerate(OSR_CATEGORIES):
+        for i in range(3):
+            img = np.clip(rng.normal(20 * k + 40, 20, (64, 64)), 0, 255).astype(np.uint8)
+            cv2.imwrite(str(data / f"{cat}_{i}.jpg"), img)
+    (data / "coast_broken.jpg").write_bytes(b"\xff\xd8 broken")
+    out = tmp_path / "m.safetensors"
+    args = ["train-attributes", "--osr", str(data), "--out", str(out), "--features", "gist"]
+    r = runner.invoke(app, [*args, "--ranker", "linear", "--train-per-category", "2"])
+    assert r.exit_code == 0, r.output
+    assert out.is_file() and out.with_suffix(".card.json").is_file()
+    assert "held-out mean pairwise accuracy, linear:" in r.stdout
+    again = runner.invoke(app, [*args, "--ranker", "linear"])
+    _one_line_error(again, "already exists")
+    bad = runner.invoke(app, [*args, "--ranker", "fancy", "--force"])
+    _one_line_error(bad, "fancy")
