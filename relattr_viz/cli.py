@@ -283,7 +283,7 @@ def _print_table(run: LocalizeRun) -> None:
             f"{cfg.trials} trials, {cfg.classes} classes, N = {cfg.prototypes}, seed {cfg.seed}"
         )
     )
-    for col in ("method", "bytes/descr.", "mAP", "chance", "R@1", "R@5"):
+    for col in ("method", "bytes", "mAP", "chance", "R@1", "R@5"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
     for name, s in res.summary.items():
         table.add_row(
