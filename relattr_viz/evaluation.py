@@ -98,8 +98,13 @@ def tie_groups(distances: npt.ArrayLike, relevant: npt.ArrayLike) -> tuple[I64, 
         order = np.argsort(d, axis=1)
         ds = np.take_along_axis(d, order, axis=1)
         rr = np.take_along_axis(r, order, axis=1)
+        step = ds[:, 1:] != ds[:, :-1]
+        if step.all():
+            # no ties anywhere in the block (the usual case for float distances): every item is
+            # a group of its own, in sorted order
+            return np.ones((q, n), dtype=np.int64), rr.astype(np.int64)
         new = np.ones((q, n), dtype=np.int64)
-        new[:, 1:] = ds[:, 1:] != ds[:, :-1]
+        new[:, 1:] = step
         codes = np.cumsum(new, axis=1) - 1  # dense group index in increasing distance
         width = n
     flat = (codes + (np.arange(q, dtype=np.int64) * width)[:, None]).ravel()
