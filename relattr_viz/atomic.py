@@ -72,8 +72,12 @@ def check_output_path(path: Path, force: bool = False) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_write(path: Path, force: bool = False) -> Iterator[BinaryIO]:
-    """Open a temporary sibling of ``path`` for binary writing; rename it onto ``path`` on success."""
+def atomic_write(path: Path, force: bool = False, durable: bool = True) -> Iterator[BinaryIO]:
+    """Open a temporary sibling of ``path`` for binary writing; rename it onto ``path`` on success.
+
+    ``durable=False`` skips the fsyncs: the file is still whole or absent after an error or a kill,
+    but not necessarily after a power loss (for many small files that are cheap to make again).
+    """
     path = check_output_path(Path(path), force=force)
     _remove_stale_partials(path)
     tmp = partial_path(path)
@@ -85,11 +89,13 @@ def atomic_write(path: Path, force: bool = False) -> Iterator[BinaryIO]:
         with fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
         if path.exists() and not force:
             raise OutputError("appeared while this run was writing it; not replaced", path)
         tmp.replace(path)
-        _fsync_dir(path.parent)  # make the rename itself survive a power loss
+        if durable:
+            _fsync_dir(path.parent)  # make the rename itself survive a power loss
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()

@@ -30,7 +30,7 @@ from relattr_viz.grid import NO_CLASS, PlaceGrid
 from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
 from relattr_viz.nclt.frames import FrameOptions, UndistortMap, load_u2d, process_image
 from relattr_viz.nclt.groundtruth import PoseStatus, load_groundtruth
-from relattr_viz.nclt.images import RawFrame, count_folder_frames, iter_folder, iter_tarball
+from relattr_viz.nclt.images import RawFrame, iter_folder, iter_tarball
 from relattr_viz.nclt.session import SessionSource
 
 if TYPE_CHECKING:
@@ -170,7 +170,8 @@ def _init_worker() -> None:
 
 def _frames(source: SessionSource, camera: int) -> tuple[Iterator[RawFrame], int | None]:
     if source.images_dir is not None:
-        return iter_folder(source.images_dir, camera), count_folder_frames(source.images_dir, camera)
+        frames = list(iter_folder(source.images_dir, camera))  # one listing gives order and total
+        return iter(frames), len(frames)
     assert source.tarball is not None
     return iter_tarball(source.tarball, camera), None
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from relattr_viz.errors import DatasetError
 
-__all__ = ["CAMERAS", "RawFrame", "count_folder_frames", "iter_folder", "iter_tarball"]
+__all__ = ["CAMERAS", "RawFrame", "iter_folder", "iter_tarball"]
 
 CAMERAS = range(6)
 _NAME = re.compile(r"^(\d+)\.tiff?$", re.IGNORECASE)
@@ -56,11 +56,6 @@ def iter_folder(folder: Path, camera: int) -> Iterator[RawFrame]:
     frames.sort()
     for utime, p in frames:
         yield RawFrame(utime=utime, source=str(p), path=p)
-
-
-def count_folder_frames(folder: Path, camera: int) -> int:
-    cam_dir = _find_camera_dir(Path(folder), camera)
-    return sum(1 for p in cam_dir.iterdir() if _NAME.match(p.name))
 
 
 def _find_camera_dir(folder: Path, camera: int) -> Path:
