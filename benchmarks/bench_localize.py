@@ -6,13 +6,12 @@ Run: ``.venv/bin/python benchmarks/bench_localize.py`` (``--quick`` for a short 
    trial (8 sampled cells) has about 1,000 database images and 1,000 queries; every method,
    exact tie-aware AP; time for ``--trials`` (default 100) trials.
 2. Scans of 1e4, 1e5, 1e6 database images for one query: BRS (3 bytes) and RRS (27 bytes)
-   with per-query lookup tables (``scan_packed``), a block of queries with bfloat16 GEMMs
-   (``scan_block``, amortised per query), against exact float L2 on 1280-D features stored as
-   float16 (converted to float32 in chunks of 8192 rows; squared norms precomputed) and against
-   a plain pass over the same packed bytes (``np.bitwise_xor.reduce``: the bandwidth floor).
+   with the compiled nibble kernel (``scan_packed``, one thread), against exact float L2 on
+   1280-D features stored as float16 (converted to float32 in chunks of 8192 rows; squared norms
+   precomputed), one query and a block of 64, and against a plain pass over the same packed bytes
+   (``np.bitwise_xor.reduce`` over the byte planes, one thread: the bandwidth floor).
 3. Peak traced memory (tracemalloc, numpy allocations) of a one-query scan as the database
-   grows, of a block scan with a per-chunk reduction, and of one protocol trial as the number of
-   queries grows with a fixed database.
+   grows, and of one protocol trial as the number of queries grows with a fixed database.
 
 Figures are medians over ``--repeats`` runs, in milliseconds unless said otherwise.
 """
@@ -23,7 +22,7 @@ import os
 
 # numpy's OpenBLAS with 2 threads stalls on the small (256 x 1000) products of a trial whenever
 # the cores are shared (measured 10x slower under load); one BLAS thread unless told otherwise.
-# Set OPENBLAS_NUM_THREADS yourself to override. torch (scan_block) keeps its own thread pool.
+# Set OPENBLAS_NUM_THREADS yourself to override.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
@@ -41,7 +40,6 @@ from relattr_viz.descriptors import (
     pointwise_strengths,
     rank_matrix,
     rrs_code,
-    scan_block,
     scan_packed,
 )
 from relattr_viz.protocol import ALL_METHODS, DescriptorSet, ProtocolConfig, run_protocol
@@ -130,9 +128,7 @@ def packed_sets(
 
 
 def floor_pass(db: PackedDatabase) -> None:
-    np.bitwise_xor.reduce(db.pairs, axis=1)
-    if db.tail.size:
-        np.bitwise_xor.reduce(db.tail)
+    np.bitwise_xor.reduce(db.planes, axis=1)
 
 
 def l2_scan(
@@ -166,8 +162,8 @@ def make_features(n: int, seed: int) -> tuple[npt.NDArray[np.float16], npt.NDArr
 
 
 SCAN_HEADER = (
-    f"{'n':>9s} {'method':6s} {'bytes':>5s} {'floor':>8s} {'LUT 1q':>8s} {'xfloor':>7s} "
-    f"{'GEMM/q':>8s} {'xfloor':>7s} {'L2 1q':>9s} {'L2 blk/q':>9s} {'L2/LUT':>7s} {'L2blk/GEMM':>10s}"
+    f"{'n':>9s} {'method':6s} {'bytes':>5s} {'floor':>8s} {'scan 1q':>8s} {'xfloor':>7s} "
+    f"{'L2 1q':>9s} {'L2 blk/q':>9s} {'L2/scan':>8s} {'L2blk/scan':>10s}"
 )
 
 
@@ -185,33 +181,22 @@ def scan_size(n: int, repeats: int) -> None:
     l2_one = median_ms(l2_one_query, max(2, repeats // 2))
     l2_reps = 1 if n >= 10**6 else repeats
     l2_blk = median_ms(lambda: l2_scan(feats, sqn, qf), l2_reps, warmup=0) / qf.shape[0]
-    for name, db, qc, length in (("brs", brs_db, brs_q, M), ("rrs", rrs_db, rrs_q, M * (N + 1))):
+    for name, db, qc in (("brs", brs_db, brs_q), ("rrs", rrs_db, rrs_q)):
         floor = median_ms(lambda db=db: floor_pass(db), repeats)
         j = iter(range(10**9))
-        lut = median_ms(lambda db=db, qc=qc, j=j: scan_packed(qc[next(j) % 256], db), repeats)
-
-        def block(db: PackedDatabase = db, qc: npt.NDArray[np.uint8] = qc, length: int = length) -> None:
-            best = np.full(qc.shape[0], 1 << 30, dtype=np.int64)
-
-            def red(start: int, d: npt.NDArray[np.int16]) -> None:
-                np.minimum(best, d.min(axis=1), out=best)
-
-            scan_block(qc, db, length, N, reduce=red)
-
-        gemm = median_ms(block, max(1, repeats // 2)) / qc.shape[0]
+        scan = median_ms(lambda db=db, qc=qc, j=j: scan_packed(qc[next(j) % 256], db), repeats)
         print(
-            f"{n:9d} {name:6s} {db.nbytes:5d} {floor:8.3f} {lut:8.3f} {lut / floor:7.1f} "
-            f"{gemm:8.3f} {gemm / floor:7.1f} {l2_one:9.2f} {l2_blk:9.3f} {l2_one / lut:7.1f} "
-            f"{l2_blk / gemm:10.1f}"
+            f"{n:9d} {name:6s} {db.nbytes:5d} {floor:8.3f} {scan:8.3f} {scan / floor:7.2f} "
+            f"{l2_one:9.2f} {l2_blk:9.3f} {l2_one / scan:8.0f} {l2_blk / scan:10.1f}"
         )
 
 
 def bench_scans(sizes: list[int], repeats: int) -> None:
     print("\n== 2. scanning a database for one query (median ms) ==")
     print(
-        "floor: np.bitwise_xor.reduce over the packed bytes; LUT 1q: scan_packed, one query; "
-        "GEMM/q: scan_block, 256 queries, per query; L2: float16 features -> float32 chunks, "
-        "1 query and a block of 64 (per query)"
+        "floor: np.bitwise_xor.reduce over the packed byte planes; scan 1q: scan_packed, one "
+        "query, one thread; L2: float16 features -> float32 chunks, 1 query and a block of 64 "
+        "(per query)"
     )
     print(f"bytes per image: brs {M // 2 + M % 2}, rrs {(M * (N + 1) + 1) // 2}, features {2 * D} (float16)")
     print(SCAN_HEADER)
@@ -233,15 +218,8 @@ def bench_memory(sizes: list[int]) -> None:
     for n in sizes:
         _, rrs_db, _, rrs_q = packed_sets(n, seed=n)
         one = traced_peak(lambda rrs_db=rrs_db, rrs_q=rrs_q: scan_packed(rrs_q[0], rrs_db))
-        blk = traced_peak(
-            lambda rrs_db=rrs_db, rrs_q=rrs_q: scan_block(
-                rrs_q, rrs_db, M * (N + 1), N, reduce=lambda s, d: None
-            )
-        )
         print(
-            f"n={n:9d}: database codes {rrs_db.memory_bytes / 2**20:8.2f}; "
-            f"one-query RRS scan peak {one:8.2f}; "
-            f"256-query block scan (per-chunk reduce) peak {blk:8.2f}"
+            f"n={n:9d}: database codes {rrs_db.memory_bytes / 2**20:8.2f}; one-query RRS scan peak {one:8.2f}"
         )
     db = make_session(8, 125, seed=1)
     for per_cell in (125, 500):
@@ -249,6 +227,15 @@ def bench_memory(sizes: list[int]) -> None:
         cfg = ProtocolConfig(trials=1, methods=("brs", "rrs", "rrs-strength", "nn-feature"))
         peak = traced_peak(lambda q=q, cfg=cfg: run_protocol(db, q, cfg))
         print(f"protocol trial, {len(db)} database x {len(q)} queries (query_block 256): peak {peak:8.2f}")
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) every kernel once, so that no timing includes it."""
+    db = make_session(8, 4, seed=0)
+    run_protocol(db, db, ProtocolConfig(trials=1, methods=ALL_METHODS), workers=1)
+    _, rrs_db, _, rrs_q = packed_sets(16, seed=0)
+    scan_packed(rrs_q[:2], rrs_db)
+    scan_packed(rrs_q[0], rrs_db)
 
 
 def main() -> None:
@@ -260,12 +247,15 @@ def main() -> None:
     sizes = [10**4, 10**5] if args.quick else [10**4, 10**5, 10**6]
     trials = 5 if args.quick else args.trials
     repeats = 3 if args.quick else args.repeats
-    import torch  # imported up front so that no timing includes torch's import
+    import numba
 
+    t0 = time.perf_counter()
+    warm_up()
     print(
         f"cores: {os.cpu_count()}; numpy {np.__version__} (OPENBLAS_NUM_THREADS="
-        f"{os.environ.get('OPENBLAS_NUM_THREADS')}); torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads); load average {os.getloadavg()}"
+        f"{os.environ.get('OPENBLAS_NUM_THREADS')}); numba {numba.__version__} (kernels ready in "
+        f"{time.perf_counter() - t0:.2f} s: compiled, or loaded from numba's cache); "
+        f"load average {os.getloadavg()}"
     )
     bench_protocol(trials)
     bench_scans(sizes, repeats)

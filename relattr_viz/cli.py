@@ -219,6 +219,9 @@ def localize(
     show_trial: Annotated[int, typer.Option(help="Trial shown in the recording.")] = 0,
     show_method: Annotated[str, typer.Option(help="Method shown in the recording.")] = "rrs",
     top_k: Annotated[int, typer.Option(help="Matches shown per query in the recording.")] = 5,
+    workers: Annotated[
+        int | None, typer.Option(help="Threads that score the trials (default: all cores).")
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
 ) -> None:
     """Place recognition between two converted sessions with the paper's protocol."""
@@ -237,7 +240,7 @@ def localize(
             check_output_path(results, force=force)
         visual = _prepare_recording(rrd, spawn, connect, show_trial, show_method, config, force)
         with _progress("localize") as progress:
-            run = run_localize(database, queries, config, model=model, progress=progress)
+            run = run_localize(database, queries, config, model=model, progress=progress, workers=workers)
         _print_table(run)
         if results is not None:
             write_results(run, results, force=force)

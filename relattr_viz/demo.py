@@ -82,7 +82,7 @@ def run_demo(
             )
         )
         mcaps.append(out)
-    run = localize(mcaps[0], mcaps[1], config, model=model, progress=stage("localize"))
+    run = localize(mcaps[0], mcaps[1], config, model=model, progress=stage("localize"), workers=workers)
     results_path = write_results(run, out_dir / "results.json", force=True)
     written = None
     if recording is not None:

@@ -25,26 +25,23 @@ Distances (lower = more alike)
       reading of the paper).
 
 Scans
-    * :func:`rank_l1_distances` - a block of queries against a block of database items via a
-      thermometer code and one float32 matrix product (exact: operands are 0/1, sums <= 2**24).
-    * :func:`scan_packed` - one query or a block of queries against a :class:`PackedDatabase`,
-      with per-query lookup tables over the packed bytes (a 65536-entry table per pair of bytes,
-      a 256-entry table for an odd last byte). Memory is ``O(n)`` per query, never ``n x Q``.
-    * :func:`scan_block` - a block of queries against a large packed database, chunk by chunk,
-      as exact bfloat16 matrix products on torch (signed thermometer codes); an optional per-chunk
-      ``reduce`` callback keeps memory at ``O(Q chunk)``.
+    * :func:`rank_l1_distances` - rank vectors against rank vectors (packs both, then scans).
+    * :func:`scan_packed` - one query or a block of queries against a :class:`PackedDatabase`
+      (the codes stored byte-position major), with a compiled kernel that sums nibble differences
+      in uint8 vector lanes straight from the packed bytes. Memory is the ``Q x n`` output.
 
 All distances are exact integers for ranks (no floating-point rounding reaches them).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from relattr_viz._jit import inline_kernel, kernel
 from relattr_viz.errors import ConfigError
 
 __all__ = [
@@ -62,11 +59,9 @@ __all__ = [
     "rrs_code",
     "rrs_distance",
     "rrs_strength_distance",
-    "scan_block",
+    "scan_dtype",
     "scan_packed",
     "strength_l1_distances",
-    "thermometer",
-    "thermometer_l1",
     "unpack_ranks",
 ]
 
@@ -75,10 +70,8 @@ RANK_BITS = 4
 MAX_PROTOTYPES = (1 << RANK_BITS) - 1
 
 _ROW_CHUNK = 1 << 15
-_BF16_EXACT = 256  # integers up to 256 in magnitude are exact in bfloat16
 
 U8 = npt.NDArray[np.uint8]
-U16 = npt.NDArray[np.uint16]
 I32 = npt.NDArray[np.int32]
 F64 = npt.NDArray[np.float64]
 
@@ -173,75 +166,53 @@ def rrs_code(ranks: npt.ArrayLike) -> U8:
     return pack_ranks(r.reshape(r.shape[0], -1))
 
 
-def thermometer(ranks: npt.ArrayLike, levels: int) -> npt.NDArray[np.float32]:
-    """``(B, L)`` ranks -> ``(B, L * levels)`` 0/1 float32 with ``[r > t]`` for ``t = 1..levels``.
-
-    ``levels = N`` for ranks ``1..N+1``; ``|a - b|`` is the number of thresholds between them.
-    """
-    r = np.asarray(ranks, dtype=np.uint8)
-    if r.ndim != 2:
-        raise ConfigError(f"rank vectors must be (B, L), got {r.shape}")
-    t = np.arange(1, levels + 1, dtype=np.uint8)
-    code = r[:, :, None] > t[None, None, :]
-    return code.reshape(r.shape[0], -1).astype(np.float32)
-
-
-def thermometer_l1(query_codes: npt.ArrayLike, database_codes: npt.ArrayLike) -> I32:
-    """Exact L1 distances ``(Q, n)`` int32 from 0/1 thermometer codes (see :func:`thermometer`).
-
-    ``|a - b| = sum_t [a > t] + [b > t] - 2 [a > t][b > t]``: one float32 matrix product (numpy
-    BLAS) whose partial sums are integers below 2**24, hence exact. (numpy, not torch: mixing the
-    two thread pools in one loop oversubscribes the cores.)
-    """
-    tq = np.asarray(query_codes, dtype=np.float32)
-    td = np.asarray(database_codes, dtype=np.float32)
-    if tq.ndim != 2 or td.ndim != 2 or tq.shape[1] != td.shape[1]:
-        raise ConfigError(f"thermometer codes must be (Q, K) and (n, K), got {tq.shape} and {td.shape}")
-    dot = tq @ td.T
-    dot *= -2.0
-    dot += tq.sum(axis=1)[:, None]
-    dot += td.sum(axis=1)[None, :]
-    out: I32 = np.rint(dot).astype(np.int32)
-    return out
-
-
 def rank_l1_distances(query_ranks: npt.ArrayLike, database_ranks: npt.ArrayLike) -> I32:
-    """Exact L1 distances ``(Q, n)`` int32 between rank vectors ``(Q, L)`` and ``(n, L)``.
+    """Exact L1 distances ``(Q, n)`` int32 between rank vectors ``(Q, L)`` and ``(n, L)`` (ranks 1..16).
 
-    Thermometer-codes both sides and calls :func:`thermometer_l1` (one float32 matrix product).
-    Memory is ``O((Q + n) L (max rank) + Q n)``: call it on blocks of queries.
+    Packs both sides into 4-bit codes and scans them with :func:`scan_packed`, so these are
+    exactly the distances that the compact descriptors give. Memory is ``O(Q n)``: call it on
+    blocks of queries.
     """
     q = np.asarray(query_ranks, dtype=np.uint8)
     d = np.asarray(database_ranks, dtype=np.uint8)
     if q.ndim != 2 or d.ndim != 2 or q.shape[1] != d.shape[1]:
         raise ConfigError(f"rank vectors must be (Q, L) and (n, L), got {q.shape} and {d.shape}")
-    if q.shape[0] == 0 or d.shape[0] == 0:
+    if q.shape[0] == 0 or d.shape[0] == 0 or q.shape[1] == 0:
         return np.zeros((q.shape[0], d.shape[0]), dtype=np.int32)
-    levels = max(int(q.max()), int(d.max())) - 1
-    if levels <= 0:
-        return np.zeros((q.shape[0], d.shape[0]), dtype=np.int32)
-    return thermometer_l1(thermometer(q, levels), thermometer(d, levels))
+    out: I32 = scan_packed(pack_ranks(q), PackedDatabase.from_codes(pack_ranks(d))).astype(np.int32)
+    return out
+
+
+@kernel
+def _strength_l1(qv: F64, dt: F64, out: F64) -> None:
+    # coordinates in order 0, 1, ... (a fixed summation order); vectorised over the items
+    nq, length = qv.shape
+    n = dt.shape[1]
+    for qi in range(nq):
+        row = out[qi]
+        for i in range(n):
+            row[i] = 0.0
+        for j in range(length):
+            a = qv[qi, j]
+            col = dt[j]
+            for i in range(n):
+                row[i] += abs(a - col[i])
 
 
 def strength_l1_distances(query_strengths: npt.ArrayLike, database_strengths: npt.ArrayLike) -> F64:
     """Float L1 distances ``(Q, n)`` between flattened strength matrices ``(Q, L)`` and ``(n, L)``.
 
-    Computed in float64, accumulating one coordinate at a time (memory ``O(Q n)`` besides the
-    inputs: call it on blocks of queries). The summation order is fixed (coordinate 0 first), so
-    equal inputs give bit-identical distances.
+    Computed in float64 by a compiled kernel, accumulating one coordinate at a time in a fixed
+    order (coordinate 0 first), so equal inputs give bit-identical distances. Memory is the
+    ``Q x n`` output besides the inputs: call it on blocks of queries.
     """
-    q = np.asarray(query_strengths, dtype=np.float64)
+    q = np.ascontiguousarray(query_strengths, dtype=np.float64)
     d = np.asarray(database_strengths, dtype=np.float64)
     if q.ndim != 2 or d.ndim != 2 or q.shape[1] != d.shape[1]:
         raise ConfigError(f"strength vectors must be (Q, L) and (n, L), got {q.shape} and {d.shape}")
-    out = np.zeros((q.shape[0], d.shape[0]), dtype=np.float64)
-    tmp = np.empty_like(out)
-    qt = np.ascontiguousarray(q.T)
-    dt = np.ascontiguousarray(d.T)
-    for j in range(q.shape[1]):
-        np.subtract(qt[j][:, None], dt[j][None, :], out=tmp)
-        np.abs(tmp, out=tmp)
-        out += tmp
+    out = np.empty((q.shape[0], d.shape[0]), dtype=np.float64)
+    if out.size:
+        _strength_l1(q, np.ascontiguousarray(d.T), out)
     return out
 
 
@@ -277,7 +248,7 @@ def rrs_strength_distance(query_strengths: npt.ArrayLike, database_strengths: np
 
 
 # ---------------------------------------------------------------------------------------------
-# Packed database and lookup-table scans
+# Packed database and compiled nibble scans
 # ---------------------------------------------------------------------------------------------
 
 
@@ -285,13 +256,11 @@ def rrs_strength_distance(query_strengths: npt.ArrayLike, database_strengths: np
 class PackedDatabase:
     """Packed codes of ``n`` items, stored byte-position major for contiguous scans.
 
-    ``pairs`` is ``(nbytes // 2, n)`` uint16: byte ``2k`` of every item in the low half, byte
-    ``2k+1`` in the high half; ``tail`` is ``(n,)`` uint8 (the odd last byte) or an empty array.
-    Exactly ``nbytes`` bytes per item are held in memory.
+    ``planes`` is ``(nbytes, n)`` uint8: row ``k`` holds byte ``k`` of every item's code, so a
+    scan reads each row front to back. Exactly ``nbytes`` bytes per item are held in memory.
     """
 
-    pairs: U16
-    tail: U8
+    planes: U8
     nbytes: int
     n: int
 
@@ -301,41 +270,30 @@ class PackedDatabase:
         c = np.asarray(codes, dtype=np.uint8)
         if c.ndim != 2 or c.shape[1] < 1:
             raise ConfigError(f"packed codes must be (n, nbytes) with nbytes >= 1, got {c.shape}")
-        n, nb = c.shape
-        half = nb // 2
-        pairs = np.empty((half, n), dtype=np.uint16)
-        for k in range(half):
-            pairs[k] = c[:, 2 * k].astype(np.uint16) | (c[:, 2 * k + 1].astype(np.uint16) << 8)
-        tail = np.ascontiguousarray(c[:, nb - 1]) if nb % 2 else np.empty(0, dtype=np.uint8)
-        return cls(pairs=pairs, tail=tail, nbytes=nb, n=n)
+        return cls(planes=np.ascontiguousarray(c.T), nbytes=int(c.shape[1]), n=int(c.shape[0]))
 
     def chunk_codes(self, start: int, stop: int) -> U8:
         """Item-major packed codes ``(stop - start, nbytes)`` of items ``start..stop-1``."""
-        stop = min(stop, self.n)
-        out = np.empty((max(stop - start, 0), self.nbytes), dtype=np.uint8)
-        for k in range(self.nbytes // 2):
-            v = self.pairs[k, start:stop]
-            out[:, 2 * k] = v & 0xFF
-            out[:, 2 * k + 1] = v >> 8
-        if self.nbytes % 2:
-            out[:, -1] = self.tail[start:stop]
-        return out
+        return np.ascontiguousarray(self.planes[:, start:stop].T)
 
     @property
     def memory_bytes(self) -> int:
         """Bytes held by the codes (``n * nbytes``)."""
-        return int(self.pairs.nbytes + self.tail.nbytes)
+        return int(self.planes.nbytes)
 
 
 _NIBBLE_ABS = np.abs(np.arange(16)[:, None] - np.arange(16)[None, :]).astype(np.uint8)
 _LO = np.arange(256) & 0x0F
 _HI = np.arange(256) >> 4
+_TILE = 8192  # items per tile: a tile's accumulators stay in L1
+_U8_BYTES = 8  # up to 8 bytes a distance fits uint8 (8 bytes x 2 nibbles x 15 = 240)
 
 
 def nibble_l1_tables(query_codes: npt.ArrayLike) -> U8:
     """Per query and byte position, the 256-entry table ``v -> |lo(q)-lo(v)| + |hi(q)-hi(v)|``.
 
-    ``(Q, nbytes)`` uint8 -> ``(Q, nbytes, 256)`` uint8 (entries <= 30).
+    ``(Q, nbytes)`` uint8 -> ``(Q, nbytes, 256)`` uint8 (entries <= 30). A reference for what
+    the compiled scan computes per byte.
     """
     q = np.asarray(query_codes, dtype=np.uint8)
     if q.ndim != 2:
@@ -346,89 +304,104 @@ def nibble_l1_tables(query_codes: npt.ArrayLike) -> U8:
     return out
 
 
-def scan_packed(query_codes: npt.ArrayLike, database: PackedDatabase) -> U16:
+@inline_kernel
+def _byte_l1(v: np.uint8, lo: np.uint8, hi: np.uint8) -> np.uint8:
+    # every value stays uint8, so that LLVM vectorises over 32 (AVX2) or 64 bytes at a time
+    a = np.uint8(v & np.uint8(15))
+    b = np.uint8(v >> np.uint8(4))
+    da = np.uint8(a - lo) if a >= lo else np.uint8(lo - a)
+    db = np.uint8(b - hi) if b >= hi else np.uint8(hi - b)
+    return np.uint8(da + db)
+
+
+@kernel
+def _scan_u8(planes: U8, qlo: U8, qhi: U8, out: npt.NDArray[np.unsignedinteger[Any]]) -> None:
+    # one query, at most 8 bytes: uint8 sums, tile by tile over the items
+    nbytes, n = planes.shape
+    for s in range(0, n, _TILE):
+        m = min(_TILE, n - s)
+        o = out[s : s + m]
+        row = planes[0, s : s + m]
+        lo = qlo[0]
+        hi = qhi[0]
+        for i in range(m):
+            o[i] = _byte_l1(row[i], lo, hi)
+        for k in range(1, nbytes):
+            row = planes[k, s : s + m]
+            lo = qlo[k]
+            hi = qhi[k]
+            for i in range(m):
+                o[i] = np.uint8(o[i] + _byte_l1(row[i], lo, hi))
+
+
+@kernel
+def _scan_u16(planes: U8, qlo: U8, qhi: U8, out: npt.NDArray[np.unsignedinteger[Any]]) -> None:
+    # one query, any number of bytes: uint8 sums over groups of 8 byte positions, added to uint16
+    nbytes, n = planes.shape
+    acc = np.empty(_TILE, np.uint8)
+    for s in range(0, n, _TILE):
+        m = min(_TILE, n - s)
+        o = out[s : s + m]
+        for k0 in range(0, nbytes, _U8_BYTES):
+            row = planes[k0, s : s + m]
+            lo = qlo[k0]
+            hi = qhi[k0]
+            for i in range(m):
+                acc[i] = _byte_l1(row[i], lo, hi)
+            for k in range(k0 + 1, min(nbytes, k0 + _U8_BYTES)):
+                row = planes[k, s : s + m]
+                lo = qlo[k]
+                hi = qhi[k]
+                for i in range(m):
+                    acc[i] = np.uint8(acc[i] + _byte_l1(row[i], lo, hi))
+            if k0 == 0:
+                for i in range(m):
+                    o[i] = np.uint16(acc[i])
+            else:
+                for i in range(m):
+                    o[i] = np.uint16(o[i] + np.uint16(acc[i]))
+
+
+@kernel
+def _scan_many_u8(planes: U8, qlo: U8, qhi: U8, out: npt.NDArray[np.unsignedinteger[Any]]) -> None:
+    for q in range(qlo.shape[0]):
+        _scan_u8(planes, qlo[q], qhi[q], out[q])
+
+
+@kernel
+def _scan_many_u16(planes: U8, qlo: U8, qhi: U8, out: npt.NDArray[np.unsignedinteger[Any]]) -> None:
+    for q in range(qlo.shape[0]):
+        _scan_u16(planes, qlo[q], qhi[q], out[q])
+
+
+def scan_dtype(nbytes: int) -> type[np.unsignedinteger[Any]]:
+    """The distance type of :func:`scan_packed`: uint8 up to 8 bytes (sums <= 240), else uint16."""
+    return np.uint8 if nbytes <= _U8_BYTES else np.uint16
+
+
+def scan_packed(query_codes: npt.ArrayLike, database: PackedDatabase) -> npt.NDArray[np.unsignedinteger[Any]]:
     """L1 distances over 4-bit ranks between query codes ``(Q, nbytes)`` and a packed database.
 
-    Returns ``(Q, n)`` uint16 (exact: at most ``2 * nbytes * 15``). For each query, each pair
-    of byte positions gets a 65536-entry table (two 256-entry tables summed), so the scan is
-    ``ceil(nbytes / 2)`` table gathers over contiguous uint16 rows. For a large database call
-    it one query (or a few) at a time: the output is ``Q x n``.
+    Returns ``(Q, n)`` distances of type :func:`scan_dtype` (exact: at most ``30 nbytes``). A
+    compiled kernel reads each byte plane of the database once per tile of items and sums the
+    two nibble differences of every byte in uint8 vector lanes, so one query costs about a pass
+    over the packed bytes (see ``benchmarks/bench_localize.py``). It runs on the calling thread
+    with the GIL released, so threads can scan in parallel. Memory is the ``Q x n`` output only:
+    for a large database call it one query (or a few) at a time.
     """
     q = np.asarray(query_codes, dtype=np.uint8)
     if q.ndim == 1:
         q = q[None, :]
     if q.ndim != 2 or q.shape[1] != database.nbytes:
         raise ConfigError(f"query codes must be (Q, {database.nbytes}), got {q.shape}")
-    tables = nibble_l1_tables(q)
-    out = np.empty((q.shape[0], database.n), dtype=np.uint16)
-    tmp = np.empty(database.n, dtype=np.uint8)
-    half = database.nbytes // 2
-    for qi in range(q.shape[0]):
-        acc = out[qi]
-        acc[:] = 0
-        for k in range(half):
-            pair_table = (tables[qi, 2 * k][None, :] + tables[qi, 2 * k + 1][:, None]).reshape(-1)
-            np.take(pair_table, database.pairs[k], out=tmp)
-            acc += tmp
-        if database.nbytes % 2:
-            np.take(tables[qi, database.nbytes - 1], database.tail, out=tmp)
-            acc += tmp
+    qlo = np.ascontiguousarray(q & 0x0F)
+    qhi = np.ascontiguousarray(q >> 4)
+    out = np.empty((q.shape[0], database.n), dtype=scan_dtype(database.nbytes))
+    if database.n == 0 or q.shape[0] == 0:
+        return out
+    small = out.dtype == np.uint8
+    if q.shape[0] == 1:
+        (_scan_u8 if small else _scan_u16)(database.planes, qlo[0], qhi[0], out[0])
+    else:
+        (_scan_many_u8 if small else _scan_many_u16)(database.planes, qlo, qhi, out)
     return out
-
-
-def _signed_thermometer(ranks: U8, levels: int) -> npt.NDArray[np.float32]:
-    """``2 [r > t] - 1`` in ``{-1, +1}``: then ``L1 = (K - u . v) / 2`` with ``K`` thresholds."""
-    code = thermometer(ranks, levels)
-    code *= 2.0
-    code -= 1.0
-    return code
-
-
-def scan_block(
-    query_codes: npt.ArrayLike,
-    database: PackedDatabase,
-    length: int,
-    levels: int,
-    chunk: int = 1 << 15,
-    reduce: Callable[[int, npt.NDArray[np.int16]], None] | None = None,
-) -> npt.NDArray[np.int16] | None:
-    """L1 rank distances of a *block* of queries against a packed database, via bfloat16 GEMMs.
-
-    ``query_codes`` ``(Q, nbytes)`` hold ``length`` ranks each, with values ``1..levels+1``.
-    The database is processed in chunks of ``chunk`` items: each chunk is unpacked and coded as
-    signed thermometers ``u = 2 [r > t] - 1`` (``K = length * levels`` entries in ``{-1, +1}``),
-    so that ``L1 = (K - u_q . u_d) / 2``; the products run in bfloat16 on torch (CPU, AMX where
-    the processor has it). The threshold axis is split into pieces of at most 256, so every
-    partial dot product is an integer of magnitude <= 256, exactly representable in bfloat16;
-    pieces are summed in float32 (exact for integers), so the result is exact. Distances are
-    int16 (at most ``length * levels``; ``length * levels`` must stay below 32768).
-
-    With ``reduce=None`` returns the ``(Q, n)`` distances. Otherwise calls
-    ``reduce(start, distances_of_chunk)`` per chunk and returns ``None``: memory then stays
-    ``O(Q chunk)`` whatever the size of the database.
-    """
-    import torch
-
-    q = np.asarray(query_codes, dtype=np.uint8)
-    if q.ndim != 2 or q.shape[1] != database.nbytes or bytes_per_code(length) != database.nbytes:
-        raise ConfigError(f"query codes must be (Q, {database.nbytes}) for {length} ranks, got {q.shape}")
-    if levels < 1 or length * levels >= 1 << 15:
-        raise ConfigError(f"levels must be >= 1 with length * levels < 32768, got {levels}")
-    width = length * levels
-    tq = torch.from_numpy(_signed_thermometer(unpack_ranks(q, length), levels)).to(torch.bfloat16)
-    pieces = [(a, min(a + _BF16_EXACT, width)) for a in range(0, width, _BF16_EXACT)]
-    full = None if reduce is not None else np.empty((q.shape[0], database.n), dtype=np.int16)
-    for start in range(0, database.n, chunk):
-        ranks = unpack_ranks(database.chunk_codes(start, start + chunk), length)
-        td = torch.from_numpy(_signed_thermometer(ranks, levels)).to(torch.bfloat16)
-        a, b = pieces[0]
-        dot = (tq[:, a:b] @ td[:, a:b].T).float()
-        for a, b in pieces[1:]:
-            dot += tq[:, a:b] @ td[:, a:b].T
-        dot.neg_().add_(float(width)).mul_(0.5)
-        dist = dot.to(torch.int16).numpy()
-        if full is not None:
-            full[:, start : start + td.shape[0]] = dist
-        elif reduce is not None:
-            reduce(start, dist)
-    return full

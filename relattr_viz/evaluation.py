@@ -29,16 +29,20 @@ Recall@K (place-recognition style)
     items enter the top K, and the probability that at least one of them is relevant is
     ``1 - C(n_g - r_g, s) / C(n_g, s)``. ``K >= n`` gives 1 if any item is relevant.
 
-Integer distances are grouped with ``bincount``; float distances by sorting and grouping exactly
-equal values. Functions work on one block of queries; callers loop over blocks so that memory
-grows with the database, never database x queries.
+Integer distances are grouped by counting per distance value; float distances by sorting and
+grouping exactly equal values; the per-query sums run in compiled kernels (see ``_jit.py``).
+Functions work on one block of queries; callers loop over blocks so that memory grows with the
+database, never database x queries.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 
+from relattr_viz._jit import kernel
 from relattr_viz.errors import ConfigError
 
 __all__ = [
@@ -52,6 +56,7 @@ __all__ = [
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
+B = npt.NDArray[np.bool_]
 
 
 def _harmonic(n: int) -> F64:
@@ -113,83 +118,126 @@ def tie_groups(distances: npt.ArrayLike, relevant: npt.ArrayLike) -> tuple[I64, 
     return counts, rel
 
 
-class _Groups:
-    """Tie-group counts of a block with their running sums, computed once for every metric."""
+@kernel
+def _walk_groups(cnt: I64, rc: I64, groups: int, harm: F64, ks: I64, ap: F64, rec: F64, qi: int) -> None:
+    # AP and Recall@K of one query from its tie groups in increasing distance (zero groups skipped)
+    total = 0
+    total_r = 0
+    for g in range(groups):
+        total += cnt[g]
+        total_r += rc[g]
+    for kk in range(ks.shape[0]):
+        rec[qi, kk] = 1.0 if (total <= ks[kk] and total_r > 0) else 0.0
+    bn = 0
+    br = 0
+    acc = 0.0
+    for g in range(groups):
+        ng = cnt[g]
+        if ng == 0:
+            continue
+        rg = rc[g]
+        if rg > 0:
+            dh = harm[bn + ng] - harm[bn]
+            within = (rg - 1.0) / max(ng - 1.0, 1.0)  # 0 when n_g = 1 (then r_g = 1)
+            acc += rg / ng * ((br + 1.0) * dh + within * (ng - (bn + 1.0) * dh))
+        for kk in range(ks.shape[0]):
+            k = ks[kk]
+            if k < total and bn < k <= bn + ng:  # the group that straddles position k
+                if br > 0:
+                    rec[qi, kk] = 1.0
+                else:
+                    miss = 1.0
+                    irr = ng - rg
+                    for t in range(k - bn):
+                        miss *= min(max((irr - t) / max(ng - t, 1), 0.0), 1.0)
+                    rec[qi, kk] = 1.0 - miss
+        bn += ng
+        br += rg
+    ap[qi] = acc / total_r if total_r > 0 else np.nan
 
-    def __init__(self, counts: I64, rel: I64) -> None:
-        self.counts = counts
-        self.rel = rel
-        self.cum_n = np.cumsum(counts, axis=1)
-        self.cum_r = np.cumsum(rel, axis=1)
-        q = counts.shape[0]
-        self.total = self.cum_n[:, -1] if counts.shape[1] else np.zeros(q, dtype=np.int64)
-        self.total_r = self.cum_r[:, -1] if counts.shape[1] else np.zeros(q, dtype=np.int64)
+
+@kernel
+def _metrics_counted(
+    dist: npt.NDArray[np.integer[Any]], rel: B, width: int, harm: F64, ks: I64, ap: F64, rec: F64
+) -> None:
+    # small non-negative integer distances: per-distance counts
+    nq, n = dist.shape
+    cnt = np.empty(width, np.int64)
+    rc = np.empty(width, np.int64)
+    for qi in range(nq):
+        cnt[:] = 0
+        rc[:] = 0
+        for i in range(n):
+            d = dist[qi, i]
+            cnt[d] += 1
+            if rel[qi, i]:
+                rc[d] += 1
+        _walk_groups(cnt, rc, width, harm, ks, ap, rec, qi)
 
 
-def _ap_from_groups(gr: _Groups) -> F64:
-    q = gr.counts.shape[0]
-    h = _harmonic(int(gr.total.max()) if gr.total.size else 0)
-    mask = gr.rel > 0  # only groups holding a relevant item contribute
-    rows = np.nonzero(mask)[0]
-    cnt = gr.counts[mask]
-    rg = gr.rel[mask].astype(np.float64)
-    bn = gr.cum_n[mask] - cnt
-    br = gr.cum_r[mask] - rg
-    ng = cnt.astype(np.float64)
-    dh = h[bn + cnt] - h[bn]
-    within = (rg - 1.0) / np.maximum(ng - 1.0, 1.0)  # 0 when n_g = 1 (then r_g = 1)
-    term = rg / ng * ((br + 1.0) * dh + within * (ng - (bn + 1.0) * dh))
-    sums = np.bincount(rows, weights=term, minlength=q)
-    total_r = gr.total_r.astype(np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out: F64 = np.where(total_r > 0, sums / total_r, np.nan)
-    return out
+@kernel
+def _metrics_sorted(
+    dist: npt.NDArray[np.generic], rel: B, order: npt.NDArray[np.intp], harm: F64, ks: I64, ap: F64, rec: F64
+) -> None:
+    # each row visited in sorted order (``order`` from argsort): groups of exactly equal values
+    nq, n = dist.shape
+    cnt = np.zeros(n, np.int64)
+    rc = np.zeros(n, np.int64)
+    for qi in range(nq):
+        g = -1
+        prev = dist[qi, order[qi, 0]]
+        for i in range(n):
+            j = order[qi, i]
+            d = dist[qi, j]
+            if i == 0 or d != prev:
+                g += 1
+                cnt[g] = 0
+                rc[g] = 0
+                prev = d
+            cnt[g] += 1
+            if rel[qi, j]:
+                rc[g] += 1
+        _walk_groups(cnt, rc, g + 1, harm, ks, ap, rec, qi)
 
 
 def average_precision(distances: npt.ArrayLike, relevant: npt.ArrayLike) -> F64:
     """Expected AP under random tie-breaking for each query of a block -> ``(Q,)`` float64."""
-    return _ap_from_groups(_Groups(*tie_groups(distances, relevant)))
-
-
-def _recall_from_groups(gr: _Groups, k: int) -> F64:
-    q = gr.counts.shape[0]
-    out = np.zeros(q, dtype=np.float64)
-    full = gr.total <= k
-    out[full] = (gr.total_r[full] > 0).astype(np.float64)
-    rows = np.nonzero(~full)[0]
-    if rows.size:
-        # the group that straddles position k: the first with cum_n >= k
-        g = np.argmax(gr.cum_n[rows] >= k, axis=1)
-        ng = gr.counts[rows, g]
-        rg = gr.rel[rows, g]
-        nb = gr.cum_n[rows, g] - ng
-        rb = gr.cum_r[rows, g] - rg
-        s = k - nb
-        miss = np.ones(rows.size, dtype=np.float64)
-        irr = (ng - rg).astype(np.float64)
-        for t in range(k):
-            factor = np.where(t < s, (irr - t) / np.maximum(ng - t, 1), 1.0)
-            miss *= np.clip(factor, 0.0, 1.0)
-        out[rows] = np.where(rb > 0, 1.0, 1.0 - miss)
-    return out
+    ap, _ = metrics_for_block(distances, relevant, ())
+    return ap
 
 
 def recall_at_k(distances: npt.ArrayLike, relevant: npt.ArrayLike, k: int) -> F64:
     """Expected hit (a relevant item in the top ``k``) under random tie-breaking -> ``(Q,)``."""
-    if k < 1:
-        raise ConfigError(f"recall@k needs k >= 1, got {k}")
-    return _recall_from_groups(_Groups(*tie_groups(distances, relevant)), k)
+    _, rec = metrics_for_block(distances, relevant, (k,))
+    return rec[k]
 
 
 def metrics_for_block(
     distances: npt.ArrayLike, relevant: npt.ArrayLike, ks: tuple[int, ...] = (1, 5)
 ) -> tuple[F64, dict[int, F64]]:
-    """AP ``(Q,)`` and ``{k: recall@k (Q,)}`` from one grouping of a block of queries."""
+    """AP ``(Q,)`` and ``{k: recall@k (Q,)}`` from one grouping of a block of queries.
+
+    Small non-negative integer distances are counted per distance value (no sort); other
+    distances are sorted per row (numpy) and grouped by exact equality. The per-query sums run
+    in compiled kernels on the calling thread, with the GIL released.
+    """
     for k in ks:
         if k < 1:
             raise ConfigError(f"recall@k needs k >= 1, got {k}")
-    gr = _Groups(*tie_groups(distances, relevant))
-    return _ap_from_groups(gr), {k: _recall_from_groups(gr, k) for k in ks}
+    d, r = _check(distances, relevant)
+    q, n = d.shape
+    ap = np.full(q, np.nan, dtype=np.float64)
+    rec = np.zeros((q, len(ks)), dtype=np.float64)
+    if q and n:
+        harm = _harmonic(n)
+        karr = np.asarray(ks, dtype=np.int64)
+        rr = np.ascontiguousarray(r)
+        if np.issubdtype(d.dtype, np.integer) and int(d.min()) >= 0 and int(d.max()) <= 4 * n + 1024:
+            _metrics_counted(np.ascontiguousarray(d), rr, int(d.max()) + 1, harm, karr, ap, rec)
+        else:
+            dd = np.ascontiguousarray(d)
+            _metrics_sorted(dd, rr, np.argsort(dd, axis=1), harm, karr, ap, rec)
+    return ap, {k: rec[:, i] for i, k in enumerate(ks)}
 
 
 def chance_average_precision(num_relevant: npt.ArrayLike, num_total: npt.ArrayLike) -> F64:

@@ -153,8 +153,12 @@ def localize(
     *,
     model: Path | None = None,
     progress: Progress | None = None,
+    workers: int | None = None,
 ) -> LocalizeRun:
-    """Run the protocol on two converted sessions (paths, or sessions already loaded)."""
+    """Run the protocol on two converted sessions (paths, or sessions already loaded).
+
+    ``workers`` threads score the trials (default: one per core); results do not depend on it.
+    """
     config = config or ProtocolConfig()
     db = database if isinstance(database, LoadedSession) else load_session(database)
     q = queries if isinstance(queries, LoadedSession) else load_session(queries)
@@ -171,7 +175,7 @@ def localize(
     attr_model = resolve_model(db.channel, model)
     context = attr_model.context_strengths if attr_model.has_context else None
     results = run_protocol(
-        db.descriptors, q.descriptors, config, context_strengths=context, progress=progress
+        db.descriptors, q.descriptors, config, context_strengths=context, progress=progress, workers=workers
     )
     return LocalizeRun(database=db, queries=q, model=attr_model, results=results)
 

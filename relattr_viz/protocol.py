@@ -48,7 +48,9 @@ ranked list that :func:`explain_trial` shows. ``map_std`` is the sample standard
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -57,14 +59,13 @@ import numpy.typing as npt
 
 from relattr_viz.descriptors import (
     MAX_PROTOTYPES,
+    PackedDatabase,
     bytes_per_code,
     pack_ranks,
     pointwise_strengths,
     rank_matrix,
+    scan_packed,
     strength_l1_distances,
-    thermometer,
-    thermometer_l1,
-    unpack_ranks,
 )
 from relattr_viz.errors import ConfigError, DatasetError, ModelError
 from relattr_viz.evaluation import chance_average_precision, chance_recall_at_k, metrics_for_block
@@ -385,6 +386,7 @@ class _Trial:
         self._strengths: dict[tuple[str, str], F64] = {}
         self._ranks: dict[tuple[str, str], npt.NDArray[np.uint8]] = {}
         self._cache: dict[tuple[str, ...], npt.NDArray[Any]] = {}
+        self._packed_db: dict[tuple[str, str], PackedDatabase] = {}
 
     def family_strengths(self, family: str, side: str) -> F64:
         key = (family, side)
@@ -447,11 +449,16 @@ class _Trial:
         flat = r[:, :, 0] if kind == "brs" else r.reshape(r.shape[0], -1)
         return pack_ranks(flat), flat.shape[1]
 
-    def _thermo(self, family: str, kind: str, side: str) -> npt.NDArray[np.float32]:
-        key = ("thermo", family, kind, side)
+    def _packed(self, family: str, kind: str) -> PackedDatabase:
+        key = (family, kind)
+        if key not in self._packed_db:
+            self._packed_db[key] = PackedDatabase.from_codes(self.codes(family, kind, "db")[0])
+        return self._packed_db[key]
+
+    def _query_codes(self, family: str, kind: str) -> npt.NDArray[np.uint8]:
+        key = ("codes", family, kind, "q")
         if key not in self._cache:
-            codes, length = self.codes(family, kind, side)
-            self._cache[key] = thermometer(unpack_ranks(codes, length), self.protos.size)
+            self._cache[key] = self.codes(family, kind, "q")[0]
         return self._cache[key]
 
     def _rows(self, attr: str, side: str, dtype: type[np.generic]) -> npt.NDArray[Any]:
@@ -468,13 +475,13 @@ class _Trial:
     def distances(self, method: str, block: slice) -> npt.NDArray[Any]:
         """``(b, n_db)`` distances of query rows ``block`` of this trial for ``method``.
 
-        BRS/RRS distances go through the packed 4-bit codes (unpacked, thermometer-coded, one
-        matrix product), so they are exactly what the compact descriptor gives.
+        BRS/RRS distances are scanned from the packed 4-bit codes (:func:`scan_packed`), so they
+        are exactly what the compact descriptor gives.
         """
         family, kind = _SPEC[method]
         family = self.resolved(family)
         if kind in ("brs", "rrs"):
-            return thermometer_l1(self._thermo(family, kind, "q")[block], self._thermo(family, kind, "db"))
+            return scan_packed(self._query_codes(family, kind)[block], self._packed(family, kind))
         if kind == "strength":
             if family == "pointwise":
                 # S - S' = s(q') - s(q) in every prototype column: N x L1 of the raw scores.
@@ -572,38 +579,73 @@ def _score_trial(trial: _Trial, config: ProtocolConfig) -> dict[str, MethodTrial
     return out
 
 
+def _run_trial(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    sample: TrialSample,
+    config: ProtocolConfig,
+    context_strengths: ContextStrengths | None,
+) -> tuple[TrialResult, dict[str, int]]:
+    trial = _Trial(database, queries, sample, config, context_strengths)
+    metrics = _score_trial(trial, config)
+    result = TrialResult(
+        index=sample.index,
+        cells=sample.cells,
+        prototypes=sample.prototypes,
+        n_database=int(trial.db_idx.size),
+        n_queries=int(trial.q_idx.size),
+        metrics=metrics,
+    )
+    return result, {m: trial.bytes_per_descriptor(m) for m in config.methods}
+
+
 def run_protocol(
     database: DescriptorSet,
     queries: DescriptorSet,
     config: ProtocolConfig,
     context_strengths: ContextStrengths | None = None,
     progress: Progress | None = None,
+    workers: int | None = None,
 ) -> LocalizationResults:
     """Run ``config.trials`` trials of every method in ``config.methods`` on the same samples.
 
-    ``progress(done, total)`` is called after each trial.
+    Trials are independent and are scored on ``workers`` threads (default: one per core; the
+    heavy work releases the GIL). The samples are drawn up front from the seed and the results
+    are kept in trial order, so they do not depend on ``workers``. ``context_strengths`` is then
+    called from several threads at once. ``progress(done, total)`` is called, from the calling
+    thread, after each trial.
     """
+    if workers is not None and workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
     _check_inputs(database, queries, config)
     samples = sample_trials(database, queries, config)
+    n_workers = min(workers or os.cpu_count() or 1, len(samples))
     results: list[TrialResult] = []
     bytes_per: dict[str, int] = {}
-    for sample in samples:
-        trial = _Trial(database, queries, sample, config, context_strengths)
-        metrics = _score_trial(trial, config)
-        if not bytes_per:
-            bytes_per = {m: trial.bytes_per_descriptor(m) for m in config.methods}
-        results.append(
-            TrialResult(
-                index=sample.index,
-                cells=sample.cells,
-                prototypes=sample.prototypes,
-                n_database=int(trial.db_idx.size),
-                n_queries=int(trial.q_idx.size),
-                metrics=metrics,
-            )
-        )
-        if progress is not None:
-            progress(sample.index + 1, len(samples))
+    if n_workers == 1:
+        for sample in samples:
+            result, bytes_per = _run_trial(database, queries, sample, config, context_strengths)
+            results.append(result)
+            if progress is not None:
+                progress(len(results), len(samples))
+    else:
+        with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="relattr-trial") as pool:
+            futures = [
+                pool.submit(_run_trial, database, queries, sample, config, context_strengths)
+                for sample in samples
+            ]
+            try:
+                for done, future in enumerate(as_completed(futures), start=1):
+                    future.result()  # re-raises a trial's error here, at once
+                    if progress is not None:
+                        progress(done, len(samples))
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+            for future in futures:
+                result, bytes_per = future.result()
+                results.append(result)
     summary: dict[str, dict[str, float]] = {}
     for m in config.methods:
         maps = np.array([t.metrics[m].map for t in results])

@@ -22,11 +22,9 @@ from relattr_viz.descriptors import (
     rrs_code,
     rrs_distance,
     rrs_strength_distance,
-    scan_block,
+    scan_dtype,
     scan_packed,
     strength_l1_distances,
-    thermometer,
-    thermometer_l1,
     unpack_ranks,
 )
 from relattr_viz.errors import ConfigError
@@ -167,15 +165,6 @@ def test_nibble_tables() -> None:
     assert t[0, 0, 0xF3] == 2 + 13
 
 
-def test_thermometer_l1_exact() -> None:
-    rng = np.random.default_rng(5)
-    a = rng.integers(1, 16, size=(9, 54)).astype(np.uint8)
-    b = rng.integers(1, 16, size=(13, 54)).astype(np.uint8)
-    got = thermometer_l1(thermometer(a, 15), thermometer(b, 15))
-    want = np.abs(a[:, None].astype(int) - b[None].astype(int)).sum(axis=2)
-    np.testing.assert_array_equal(got, want)
-
-
 def test_strength_l1_matches_brute_force() -> None:
     rng = np.random.default_rng(6)
     a, b = rng.normal(size=(4, 10)), rng.normal(size=(6, 10))
@@ -228,29 +217,36 @@ def test_distances_are_metrics(r: np.ndarray) -> None:
     assert np.all(rr >= b)
 
 
-@pytest.mark.parametrize(("length", "levels"), [(6, 8), (54, 8), (54, 15), (7, 3)])
-def test_scan_block_is_exact(length: int, levels: int) -> None:
-    rng = np.random.default_rng(length + levels)
-    db = rng.integers(1, levels + 2, size=(1000, length)).astype(np.uint8)
-    db[0] = levels + 1  # extreme values: the largest possible distances
-    q = rng.integers(1, levels + 2, size=(5, length)).astype(np.uint8)
+@pytest.mark.parametrize("length", [1, 6, 15, 16, 17, 18, 54, 90])
+def test_scan_packed_is_exact_at_the_extremes(length: int) -> None:
+    """Largest possible distances (all 1 against all 16), across the uint8/uint16 boundary
+    (8 bytes) and across the kernel's 8-byte groups and item tiles."""
+    rng = np.random.default_rng(length)
+    n = 8192 + 37  # more than one tile of items
+    db = rng.integers(1, 17, size=(n, length)).astype(np.uint8)
+    db[0] = 16
+    db[-1] = 16
+    q = rng.integers(1, 17, size=(3, length)).astype(np.uint8)
     q[0] = 1
     packed = PackedDatabase.from_codes(pack_ranks(db))
     np.testing.assert_array_equal(packed.chunk_codes(10, 20), pack_ranks(db[10:20]))
     want = np.abs(q[:, None, :].astype(int) - db[None, :, :].astype(int)).sum(axis=2)
-    got = scan_block(pack_ranks(q), packed, length, levels, chunk=300)
-    assert got is not None
+    got = scan_packed(pack_ranks(q), packed)
+    assert got.dtype == scan_dtype(bytes_per_code(length))
+    assert int(want.max()) == 15 * length
     np.testing.assert_array_equal(got, want)
-    seen: dict[int, np.ndarray] = {}
-    assert (
-        scan_block(
-            pack_ranks(q),
-            packed,
-            length,
-            levels,
-            chunk=300,
-            reduce=lambda s, d: seen.__setitem__(s, d.copy()),
-        )
-        is None
-    )
-    np.testing.assert_array_equal(np.concatenate([seen[k] for k in sorted(seen)], axis=1), want)
+    np.testing.assert_array_equal(scan_packed(pack_ranks(q[1]), packed)[0], want[1])
+
+
+def test_scan_dtype_holds_the_largest_distance() -> None:
+    for nbytes in range(1, 40):
+        assert np.iinfo(scan_dtype(nbytes)).max >= 30 * nbytes
+    assert scan_dtype(3) == np.uint8
+    assert scan_dtype(27) == np.uint16
+
+
+def test_scan_packed_rejects_bad_queries() -> None:
+    packed = PackedDatabase.from_codes(np.zeros((5, 3), dtype=np.uint8))
+    with pytest.raises(ConfigError, match="query codes"):
+        scan_packed(np.zeros((2, 4), dtype=np.uint8), packed)
+    assert scan_packed(np.zeros((0, 3), dtype=np.uint8), packed).shape == (0, 5)

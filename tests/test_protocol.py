@@ -162,6 +162,34 @@ def test_same_trials_for_every_method_and_block_size_invariance(
         assert a.summary[m]["map_mean"] == pytest.approx(b.summary[m]["map_mean"], abs=1e-12)
 
 
+def test_results_do_not_depend_on_the_number_of_workers(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
+    db, q = sets
+    cfg = ProtocolConfig(trials=6, methods=ALL_METHODS)
+    seen: list[tuple[int, int]] = []
+    one = run_protocol(db, q, cfg, context_strengths=context, workers=1)
+    three = run_protocol(
+        db, q, cfg, context_strengths=context, workers=3, progress=lambda d, t: seen.append((d, t))
+    )
+    assert one.to_dict() == three.to_dict()  # every trial, bit for bit, in trial order
+    assert seen == [(i, 6) for i in range(1, 7)]
+    with pytest.raises(ConfigError, match="workers"):
+        run_protocol(db, q, cfg, workers=0)
+
+
+def test_a_failing_trial_fails_the_run_with_its_error(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
+    db, q = sets
+    calls: list[int] = []
+
+    def flaky(qf: np.ndarray, pf: np.ndarray) -> np.ndarray:
+        calls.append(1)
+        if len(calls) > 3:
+            raise ModelError("ranker failed")
+        return context(qf, pf)
+
+    with pytest.raises(ModelError, match="ranker failed"):
+        run_protocol(db, q, ProtocolConfig(trials=8, methods=("brs",)), context_strengths=flaky, workers=2)
+
+
 def test_context_strengths_are_used(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
     db, q = sets
     cfg = ProtocolConfig(trials=3, methods=("brs", "rrs", "rrs-strength", "brs-pointwise", "rrs-pointwise"))
