@@ -69,7 +69,6 @@ RANK_BITS = 4
 #: Ranks run 1..N+1 and are stored as 0..N in 4 bits, so at most 15 prototypes.
 MAX_PROTOTYPES = (1 << RANK_BITS) - 1
 
-_ROW_CHUNK = 1 << 15
 
 U8 = npt.NDArray[np.uint8]
 I32 = npt.NDArray[np.int32]
@@ -94,11 +93,21 @@ def pointwise_strengths(query_scores: npt.ArrayLike, prototype_scores: npt.Array
     return out
 
 
+@kernel
+def _competition_ranks(rows: npt.NDArray[Any], out: U8) -> None:
+    for r in range(rows.shape[0]):
+        for i in range(rows.shape[1]):
+            greater = 0
+            for j in range(rows.shape[1]):
+                greater += rows[r, j] > rows[r, i]
+            out[r, i] = greater + 1
+
+
 def rank_matrix(strengths: npt.ArrayLike) -> U8:
     """Competition ranks (1 = strongest) of each row of ``strengths`` ``(B, M, N+1)`` -> uint8.
 
     ``rank = 1 + #{entries of the row strictly greater}``, so tied entries share the best rank
-    among them. Vectorised, in chunks of rows so that the pairwise comparison stays small.
+    among them (a compiled kernel; rows are at most 16 long).
     """
     s = np.asarray(strengths)
     if s.ndim != 3 or s.shape[2] < 1:
@@ -110,12 +119,9 @@ def rank_matrix(strengths: npt.ArrayLike) -> U8:
     if np.issubdtype(s.dtype, np.floating) and np.isnan(s).any():
         raise ConfigError("strengths contain NaN; ranks are undefined")
     b, m, k = s.shape
-    flat = s.reshape(b * m, k)
     out = np.empty((b * m, k), dtype=np.uint8)
-    for start in range(0, b * m, _ROW_CHUNK):
-        blk = flat[start : start + _ROW_CHUNK]
-        greater = (blk[:, None, :] > blk[:, :, None]).sum(axis=2)
-        out[start : start + _ROW_CHUNK] = greater + 1
+    if out.size:
+        _competition_ranks(np.ascontiguousarray(s.reshape(b * m, k)), out)
     return out.reshape(b, m, k)
 
 

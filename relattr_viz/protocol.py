@@ -359,6 +359,26 @@ def sample_trials(
 # ---------------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class _Features:
+    """float32 copies of both sessions' features and their squared norms, made once per run."""
+
+    db: npt.NDArray[np.float32]
+    q: npt.NDArray[np.float32]
+    db_sqnorm: npt.NDArray[np.float32]
+    q_sqnorm: npt.NDArray[np.float32]
+
+    @classmethod
+    def build(
+        cls, database: DescriptorSet, queries: DescriptorSet, methods: Sequence[str]
+    ) -> _Features | None:
+        if "nn-feature" not in methods or database.features is None or queries.features is None:
+            return None
+        db = np.asarray(database.features).astype(np.float32)
+        q = np.asarray(queries.features).astype(np.float32)
+        return cls(db=db, q=q, db_sqnorm=(db * db).sum(axis=1), q_sqnorm=(q * q).sum(axis=1))
+
+
 class _Trial:
     """Lazily computed descriptors of one trial (database and query rows in the sampled cells)."""
 
@@ -369,7 +389,9 @@ class _Trial:
         sample: TrialSample,
         config: ProtocolConfig,
         context: ContextStrengths | None,
+        features: _Features | None = None,
     ) -> None:
+        self.features = features
         self.database = database
         self.queries = queries
         self.sample = sample
@@ -494,15 +516,18 @@ class _Trial:
                 s_q[:, :, 1:].reshape(s_q.shape[0], -1), s_db[:, :, 1:].reshape(s_db.shape[0], -1)
             )
         if kind == "l2":
-            fq = self._rows("features", "q", np.float32)[block]
-            fd = self._rows("features", "db", np.float32)
-            key = ("sqnorm", "db")
-            if key not in self._cache:
-                self._cache[key] = (fd * fd).sum(axis=1)
-            d2 = fq @ fd.T
+            if self.features is None:
+                self.features = _Features.build(self.database, self.queries, ("nn-feature",))
+            if self.features is None:
+                raise ConfigError("nn-feature needs features in both descriptor sets")
+            f = self.features
+            if ("features", "db") not in self._cache:
+                self._cache[("features", "db")] = f.db[self.db_idx]
+            qi = self.q_idx[block]
+            d2 = f.q[qi] @ self._cache[("features", "db")].T
             d2 *= -2.0
-            d2 += (fq * fq).sum(axis=1)[:, None]
-            d2 += self._cache[key][None, :]
+            d2 += f.q_sqnorm[qi][:, None]
+            d2 += f.db_sqnorm[self.db_idx][None, :]
             out: npt.NDArray[np.float32] = np.maximum(d2, np.float32(0.0))
             return out
         raise ConfigError(f"method {method} has no distances")  # chance
@@ -585,8 +610,9 @@ def _run_trial(
     sample: TrialSample,
     config: ProtocolConfig,
     context_strengths: ContextStrengths | None,
+    features: _Features | None,
 ) -> tuple[TrialResult, dict[str, int]]:
-    trial = _Trial(database, queries, sample, config, context_strengths)
+    trial = _Trial(database, queries, sample, config, context_strengths, features)
     metrics = _score_trial(trial, config)
     result = TrialResult(
         index=sample.index,
@@ -619,19 +645,20 @@ def run_protocol(
         raise ConfigError(f"workers must be >= 1, got {workers}")
     _check_inputs(database, queries, config)
     samples = sample_trials(database, queries, config)
+    features = _Features.build(database, queries, config.methods)
     n_workers = min(workers or os.cpu_count() or 1, len(samples))
     results: list[TrialResult] = []
     bytes_per: dict[str, int] = {}
     if n_workers == 1:
         for sample in samples:
-            result, bytes_per = _run_trial(database, queries, sample, config, context_strengths)
+            result, bytes_per = _run_trial(database, queries, sample, config, context_strengths, features)
             results.append(result)
             if progress is not None:
                 progress(len(results), len(samples))
     else:
         with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="relattr-trial") as pool:
             futures = [
-                pool.submit(_run_trial, database, queries, sample, config, context_strengths)
+                pool.submit(_run_trial, database, queries, sample, config, context_strengths, features)
                 for sample in samples
             ]
             try:
