@@ -58,6 +58,22 @@ def median_ms(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
     return float(np.median(times) * 1e3)
 
 
+def interleaved_ms(a: Callable[[], Any], b: Callable[[], Any], repeats: int) -> tuple[float, float]:
+    """Medians (ms) of ``a`` and ``b`` timed alternately, so that both see the same load."""
+    a()
+    b()
+    ta, tb = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        a()
+        t1 = time.perf_counter()
+        b()
+        t2 = time.perf_counter()
+        ta.append(t1 - t0)
+        tb.append(t2 - t1)
+    return float(np.median(ta) * 1e3), float(np.median(tb) * 1e3)
+
+
 def make_session(cells: int, per_cell: int, seed: int) -> DescriptorSet:
     """Cell-clustered features; scores and absolute attributes are noisy linear heads on them."""
     rng = np.random.default_rng(seed)
@@ -83,18 +99,27 @@ def bench_protocol(trials: int) -> None:
     db = make_session(100, 125, seed=1)
     q = make_session(100, 125, seed=2)
     cfg = ProtocolConfig(trials=trials, methods=ALL_METHODS)
+    workers = os.cpu_count() or 1
     t0 = time.perf_counter()
-    res = run_protocol(db, q, cfg)
+    res = run_protocol(db, q, cfg, workers=workers)
     total = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    one = run_protocol(db, q, cfg, workers=1)
+    total_one = time.perf_counter() - t0
+    assert one.to_dict() == res.to_dict(), "results must not depend on the number of workers"
     t = res.trials[0]
     print(f"trial size: {t.n_database} database x {t.n_queries} queries; methods: {len(cfg.methods)}")
-    print(f"total {total:.2f} s for {trials} trials = {total / trials * 1e3:.1f} ms per trial")
+    print(
+        f"total {total:.2f} s for {trials} trials on {workers} worker threads "
+        f"({total / trials * 1e3:.1f} ms per trial); 1 worker: {total_one:.2f} s "
+        f"(threads {total_one / total:.2f}x faster)"
+    )
     per_method: dict[str, float] = {}
     for m in cfg.methods:
-        one = ProtocolConfig(trials=min(trials, 5), methods=(m,))
+        single = ProtocolConfig(trials=min(trials, 5), methods=(m,))
         t1 = time.perf_counter()
-        run_protocol(db, q, one)
-        per_method[m] = (time.perf_counter() - t1) / one.trials * 1e3
+        run_protocol(db, q, single, workers=1)
+        per_method[m] = (time.perf_counter() - t1) / single.trials * 1e3
     print(
         f"{'method':24s} {'mAP':>7s} {'+-':>6s} {'chance':>7s} {'R@1':>6s} {'R@5':>6s} "
         f"{'bytes':>6s} {'ms/trial':>9s}"
@@ -105,7 +130,7 @@ def bench_protocol(trials: int) -> None:
             f"{s['recall_at_1']:6.3f} {s['recall_at_5']:6.3f} {int(s['bytes_per_descriptor']):6d} "
             f"{per_method[m]:9.1f}"
         )
-    print("(ms/trial per method: that method alone over 5 trials; shared descriptors recomputed)")
+    print("(ms/trial per method: that method alone, 1 worker, 5 trials; shared descriptors recomputed)")
 
 
 def packed_sets(
@@ -182,9 +207,12 @@ def scan_size(n: int, repeats: int) -> None:
     l2_reps = 1 if n >= 10**6 else repeats
     l2_blk = median_ms(lambda: l2_scan(feats, sqn, qf), l2_reps, warmup=0) / qf.shape[0]
     for name, db, qc in (("brs", brs_db, brs_q), ("rrs", rrs_db, rrs_q)):
-        floor = median_ms(lambda db=db: floor_pass(db), repeats)
         j = iter(range(10**9))
-        scan = median_ms(lambda db=db, qc=qc, j=j: scan_packed(qc[next(j) % 256], db), repeats)
+        floor, scan = interleaved_ms(
+            lambda db=db: floor_pass(db),
+            lambda db=db, qc=qc, j=j: scan_packed(qc[next(j) % 256], db),
+            3 * repeats,
+        )
         print(
             f"{n:9d} {name:6s} {db.nbytes:5d} {floor:8.3f} {scan:8.3f} {scan / floor:7.2f} "
             f"{l2_one:9.2f} {l2_blk:9.3f} {l2_one / scan:8.0f} {l2_blk / scan:10.1f}"
