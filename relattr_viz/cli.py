@@ -151,9 +151,9 @@ def train_attributes(
         Path, typer.Option("--osr", help="OSR images: per-category folders or coast_*.jpg names.")
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Model file to write (.safetensors).")],
-    features: Annotated[str, typer.Option(help="Feature extractor: efficientnet-lite0 or gist.")] = (
-        "efficientnet-lite0"
-    ),
+    features: Annotated[
+        str, typer.Option(help="Feature extractor: efficientnet-lite0-layout, efficientnet-lite0 or gist.")
+    ] = ("efficientnet-lite0-layout"),
     ranker: Annotated[str, typer.Option(help="Ranker kind: linear, context, or both.")] = "both",
     seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 0,
     train_per_category: Annotated[int, typer.Option(help="Training images per OSR category.")] = 100,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import cv2
@@ -208,6 +209,42 @@ def test_wrong_tensors_give_model_error(tmp_path: Path, edit: object, message: s
     assert info.value.path == path
 
 
+def _hidden_tensors(d: int = 512, m: int = 6, k: int = 8, hidden: int = 16) -> dict[str, torch.Tensor]:
+    torch.manual_seed(1)
+    lin = LinearRanker(d, m, hidden)
+    ctx = ContextRanker(d, m, hidden=32, layers=1, heads=2, base_hidden=hidden)
+    ctx.base.load_state_dict(lin.state_dict())
+    t: dict[str, torch.Tensor] = {"norm.mean": torch.zeros(d), "norm.std": torch.ones(d)}
+    t.update({"linear." + n: v for n, v in lin.state_dict().items()})
+    t.update({"absolute." + n: v for n, v in AbsoluteHead(d, k).state_dict().items()})
+    t.update({"context." + n: v for n, v in ctx.state_dict().items()})
+    return t
+
+
+def test_hidden_layer_ranker_round_trip_and_shape_checks(tmp_path: Path) -> None:
+    cfg = json.dumps({"hidden": 32, "layers": 1, "heads": 2, "base_hidden": 16})
+    path = tmp_path / "h.safetensors"
+    t = _hidden_tensors()
+    save_model(path, t, _meta(linear_hidden="16", context_config=cfg))
+    model = load_model(path, device="cpu")
+    x = np.random.default_rng(2).normal(size=(4, 512)).astype(np.float32)
+    scores, _ = model.heads_from_features(x)
+    w1, b1 = t["linear.hidden_fc.weight"].numpy(), t["linear.hidden_fc.bias"].numpy()
+    w2, b2 = t["linear.fc.weight"].numpy(), t["linear.fc.bias"].numpy()
+    h = x @ w1.T + b1
+    want = (0.5 * h * (1 + np.vectorize(math.erf)(h / math.sqrt(2)))) @ w2.T + b2  # exact GELU
+    np.testing.assert_allclose(scores, want, rtol=1e-4, atol=1e-4)
+    # the per-image part of the context ranker has the same hidden layer
+    assert model.context_strengths(x[:2], x[2:]).shape == (2, 6, 3)
+    bad = tmp_path / "bad.safetensors"
+    save_model(bad, t, _meta(linear_hidden="8", context_config=cfg))
+    with pytest.raises(ModelError, match="shape"):
+        load_model(bad)
+    save_model(bad, t, _meta(linear_hidden="x", context_config=cfg), force=True)
+    with pytest.raises(ModelError, match="linear_hidden"):
+        load_model(bad)
+
+
 def test_wrong_metadata_gives_model_error(tmp_path: Path) -> None:
     path = tmp_path / "bad.safetensors"
     save_model(path, _tiny_tensors(), _meta(feature_dim="1280"))
@@ -305,7 +342,7 @@ def held_out() -> tuple[list[np.ndarray], np.ndarray]:
 
 def test_shipped_models_present() -> None:
     models = shipped_models()
-    assert {"efficientnet-lite0", "gist"} <= set(models)
+    assert {"efficientnet-lite0-layout", "efficientnet-lite0", "gist"} <= set(models)
     assert default_model_path() == models[Path(DEFAULT_MODEL).stem]
     for path in models.values():
         assert card_path(path).is_file()

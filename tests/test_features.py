@@ -57,7 +57,7 @@ def test_preprocess_rejects_bad_input() -> None:
 def test_registry() -> None:
     with pytest.raises(ConfigError, match="unknown feature extractor"):
         get_extractor("vgg16")
-    assert FEATURE_DIMS == {"efficientnet-lite0": 1280, "gist": 512}
+    assert FEATURE_DIMS == {"efficientnet-lite0": 1280, "efficientnet-lite0-layout": 5952, "gist": 512}
 
 
 def test_gist_shape_and_determinism() -> None:
@@ -92,6 +92,25 @@ def test_efficientnet_state_dict_matches_definition() -> None:
     net = EfficientNetLite0()
     net.load_state_dict(sd, strict=True)  # every key and shape of the shipped weights
     assert sum(1 for k in sd if k.startswith("_blocks.") and k.endswith("_project_conv.weight")) == 16
+
+
+def test_layout_features_are_mirror_invariant_and_keep_the_bands_apart() -> None:
+    e = get_extractor("efficientnet-lite0-layout", device="cpu")
+    assert (e.name, e.dim, e.input_size) == ("efficientnet-lite0-layout", 5952, 256)
+    coast = _osr_image("Coast", "train")
+    frame = np.random.default_rng(3).integers(0, 256, (1616, 1232), dtype=np.uint8)
+    f = e.extract([coast, np.ascontiguousarray(coast[:, ::-1]), frame, np.ascontiguousarray(coast[::-1])])
+    assert f.shape == (4, 5952) and f.dtype == np.float32 and np.isfinite(f).all()
+    np.testing.assert_allclose(f[0], f[1], rtol=1e-4, atol=1e-4)  # the mirror image: same features
+    # upside down, the top and bottom bands of the head's 1280 channels trade places (roughly:
+    # the network is not flip-equivariant), and the bands of the coast photo differ
+    head = f[:, -3 * 1280 :].reshape(4, 1280, 3)
+    assert np.abs(head[0, :, 0] - head[0, :, 2]).mean() > 0.05
+    d_swap = np.abs(head[3, :, 0] - head[0, :, 2]).mean()
+    d_same = np.abs(head[3, :, 0] - head[0, :, 0]).mean()
+    assert d_swap < d_same
+    # batching does not mix images
+    np.testing.assert_allclose(e.extract([frame])[0], f[2], rtol=1e-4, atol=1e-4)
 
 
 def test_efficientnet_features_and_imagenet_plausibility() -> None:

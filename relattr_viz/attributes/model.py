@@ -4,7 +4,9 @@ File layout (``.safetensors``; every value of the metadata is a string):
 
 Tensors
     ``norm.mean``, ``norm.std`` (D,) float32: training-set feature statistics;
-    ``linear.fc.weight`` (M, D), ``linear.fc.bias`` (M,): the per-image RankNet ranker;
+    ``linear.fc.weight`` (M, D), ``linear.fc.bias`` (M,): the per-image RankNet ranker; with
+    ``linear_hidden`` = H > 0 also ``linear.hidden_fc.weight`` (H, D), ``linear.hidden_fc.bias``
+    (H,), and then ``linear.fc.weight`` is (M, H);
     ``absolute.fc.weight`` (K, D), ``absolute.fc.bias`` (K,): the scene-category classifier;
     ``context.*``: the :class:`~relattr_viz.attributes.rankers.ContextRanker` (only if present);
     ``backbone.*``: fine-tuned backbone weights (only if the backbone was fine-tuned).
@@ -12,10 +14,11 @@ Tensors
 Metadata
     ``format`` = ``relattr-viz-attribute-model``, ``format_version`` = ``1``, ``feature_name``,
     ``feature_dim``, ``feature_fingerprint``, ``attribute_names`` and ``scene_categories`` (JSON
-    lists), ``rankers`` (JSON list, ``linear`` and optionally ``context``), ``context_config``
-    (JSON object), ``backbone`` (``pretrained`` or ``fine-tuned``), ``tensors_sha256`` (sha256 over
-    every tensor's name, dtype, shape and bytes, in name order: catches edited tensor bytes, which
-    safetensors itself does not).
+    lists), ``rankers`` (JSON list, ``linear`` and optionally ``context``), ``linear_hidden``
+    (optional, default 0), ``context_config`` (JSON object; ``base_hidden`` optional, default 0:
+    the context ranker's per-image part), ``backbone`` (``pretrained`` or ``fine-tuned``),
+    ``tensors_sha256`` (sha256 over every tensor's name, dtype, shape and bytes, in name order:
+    catches edited tensor bytes, which safetensors itself does not).
 
 A model's identity is the sha256 of its file bytes (:attr:`AttributeModel.sha256`).
 """
@@ -56,7 +59,7 @@ __all__ = [
 FORMAT = "relattr-viz-attribute-model"
 FORMAT_VERSION = "1"
 #: File name (in ``relattr_viz/models/``) of the shipped default model.
-DEFAULT_MODEL = "efficientnet-lite0.safetensors"
+DEFAULT_MODEL = "efficientnet-lite0-layout.safetensors"
 _REQUIRED_META = (
     "format",
     "format_version",
@@ -200,8 +203,17 @@ class AttributeModel:
         self._norm.std.data = _expect(tensors, "norm.std", (d,), p)
         if not bool((self._norm.std > 0).all()):
             raise ModelError("tensor 'norm.std' must be positive", p)
-        self._linear = LinearRanker(d, m)
-        self._linear.fc.weight.data = _expect(tensors, "linear.fc.weight", (m, d), p)
+        try:
+            hidden = int(self.metadata.get("linear_hidden", "0"))
+        except ValueError:
+            raise ModelError("metadata 'linear_hidden' is not an integer", p) from None
+        if hidden < 0:
+            raise ModelError(f"metadata 'linear_hidden' must be >= 0, got {hidden}", p)
+        self._linear = LinearRanker(d, m, hidden)
+        if self._linear.hidden_fc is not None:
+            self._linear.hidden_fc.weight.data = _expect(tensors, "linear.hidden_fc.weight", (hidden, d), p)
+            self._linear.hidden_fc.bias.data = _expect(tensors, "linear.hidden_fc.bias", (hidden,), p)
+        self._linear.fc.weight.data = _expect(tensors, "linear.fc.weight", (m, hidden or d), p)
         self._linear.fc.bias.data = _expect(tensors, "linear.fc.bias", (m,), p)
         self._absolute = AbsoluteHead(d, k)
         self._absolute.fc.weight.data = _expect(tensors, "absolute.fc.weight", (k, d), p)
@@ -212,7 +224,12 @@ class AttributeModel:
             try:
                 cfg = json.loads(self.metadata["context_config"])
                 self._context = ContextRanker(
-                    d, m, hidden=int(cfg["hidden"]), layers=int(cfg["layers"]), heads=int(cfg["heads"])
+                    d,
+                    m,
+                    hidden=int(cfg["hidden"]),
+                    layers=int(cfg["layers"]),
+                    heads=int(cfg["heads"]),
+                    base_hidden=int(cfg.get("base_hidden", 0)),
                 )
             except (json.JSONDecodeError, KeyError, TypeError, ValueError, AssertionError) as exc:
                 raise ModelError(f"metadata 'context_config' is invalid: {exc}", p) from exc

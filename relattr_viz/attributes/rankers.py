@@ -1,13 +1,15 @@
 """Rankers over image features: per-image (linear RankNet), context-aware (set attention), absolute.
 
-- :class:`LinearRanker`: ``s_j(x) = w_j . x + b_j`` for the M attributes. The strength of a
-  prototype p with respect to a query q is ``s_j(p) - s_j(q)``, a pure shift of the absolute
-  scores, so rank matrices built from it give RRS = 2 x BRS exactly (see docs/method.md).
+- :class:`LinearRanker`: the per-image ranker, ``s_j(x) = w_j . x + b_j`` for the M attributes,
+  or with ``hidden > 0`` a one-hidden-layer RankNet, ``s(x) = W2 gelu(W1 x + b1) + b2``. Either
+  way a prototype's strength with respect to a query is ``s_j(p) - s_j(q)``, a pure shift of the
+  absolute scores, so rank matrices built from it give RRS = 2 x BRS exactly (docs/method.md).
 - :class:`ContextRanker`: scores the set ``{q, p_1..p_N}`` together, in the spirit of Meng et al.
   ("Efficient Relative Attribute Learning using Graph Neural Networks", ECCV 2018): each item's
   features are embedded and passed through a few rounds of message passing over the fully connected
   graph of the set (multi-head attention + MLP, pre-norm residual), and a per-item readout is added
-  to a per-image linear score: ``s_j(x_i | set) = w_j . x_i + b_j + g_j(h_i)``. The strength
+  to a per-image score (a :class:`LinearRanker`, initialised from the trained per-image ranker):
+  ``s_j(x_i | set) = base_j(x_i) + g_j(h_i)``. The strength
   ``s_j(p_i | set) - s_j(q | set)`` then depends on q beyond a shift. The model is permutation
   equivariant over the set (no positional encoding), so the query is not special to it.
 - :class:`AbsoluteHead`: a softmax classifier over the 8 OSR scene categories (the baseline of
@@ -46,13 +48,20 @@ class FeatureNorm(nn.Module):
 
 
 class LinearRanker(nn.Module):
-    """Per-image RankNet head: ``(..., D)`` -> ``(..., M)`` attribute scores."""
+    """Per-image RankNet head: ``(..., D)`` -> ``(..., M)`` attribute scores.
 
-    def __init__(self, dim: int, n_attributes: int) -> None:
+    ``hidden = 0``: one linear layer ``fc``. ``hidden > 0``: ``fc(gelu(hidden_fc(x)))``.
+    """
+
+    def __init__(self, dim: int, n_attributes: int, hidden: int = 0) -> None:
         super().__init__()
-        self.fc = nn.Linear(dim, n_attributes)
+        self.hidden_units = int(hidden)
+        self.hidden_fc = nn.Linear(dim, hidden) if hidden > 0 else None
+        self.fc = nn.Linear(hidden if hidden > 0 else dim, n_attributes)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.hidden_fc is not None:
+            x = F.gelu(self.hidden_fc(x))
         out: torch.Tensor = self.fc(x)
         return out
 
@@ -87,12 +96,17 @@ class ContextRanker(nn.Module):
         layers: int = 2,
         heads: int = 4,
         dropout: float = 0.1,
+        base_hidden: int = 0,
     ) -> None:
         super().__init__()
         self.hidden = hidden
         self.n_layers = layers
         self.heads = heads
-        self.base = nn.Linear(dim, n_attributes)
+        self.base_hidden = base_hidden
+        # a plain nn.Linear when base_hidden = 0 keeps the tensor names of earlier model files
+        self.base: nn.Module = (
+            LinearRanker(dim, n_attributes, base_hidden) if base_hidden > 0 else nn.Linear(dim, n_attributes)
+        )
         self.embed = nn.Sequential(nn.Dropout(dropout), nn.Linear(dim, hidden))
         self.blocks = nn.ModuleList([SetBlock(hidden, heads, dropout) for _ in range(layers)])
         self.norm = nn.LayerNorm(hidden)

@@ -84,9 +84,10 @@ RANKER_CHOICES = ("linear", "context", "both")
 class TrainSettings:
     """Hyper-parameters (recorded in the model card)."""
 
+    linear_hidden: int = 256
     linear_steps: int = 300
-    linear_lr: float = 0.01
-    linear_l2: float = 1e-2
+    linear_lr: float = 1e-3
+    linear_l2: float = 1e-3
     absolute_steps: int = 300
     absolute_l2: float = 1e-3
     context_steps: int = 1500
@@ -97,6 +98,7 @@ class TrainSettings:
     context_layers: int = 2
     context_heads: int = 4
     context_dropout: float = 0.1
+    context_freeze_base: bool = True
     set_size: int = 9
     eval_sets: int = 2000
     finetune_epochs: int = 0
@@ -184,10 +186,16 @@ def _split(
 def _fit_linear(
     z: torch.Tensor, cats: NDArray[np.int64], table: NDArray[np.int64], s: TrainSettings
 ) -> LinearRanker:
-    """Full-batch RankNet over every training pair of different strength (dense n x n x M masks)."""
-    model = LinearRanker(z.shape[1], table.shape[0])
-    torch.nn.init.zeros_(model.fc.weight)
-    torch.nn.init.zeros_(model.fc.bias)
+    """Full-batch RankNet over every training pair of different strength (dense n x n x M masks).
+
+    A linear head starts from zero; a hidden layer from PyTorch's default (seeded) init. The L2
+    penalty applies to every weight matrix.
+    """
+    model = LinearRanker(z.shape[1], table.shape[0], s.linear_hidden)
+    if model.hidden_fc is None:
+        torch.nn.init.zeros_(model.fc.weight)
+        torch.nn.init.zeros_(model.fc.bias)
+    weights = [model.fc.weight] + ([model.hidden_fc.weight] if model.hidden_fc is not None else [])
     t = torch.from_numpy(table.T[cats].astype(np.float32))  # (n, M) category-level strengths
     mask = (t[:, None, :] > t[None, :, :]).float()  # (n, n, M): row image stronger than column image
     weight = mask / mask.sum(dim=(0, 1)).clamp(min=1)  # each attribute's pairs weigh 1 in total
@@ -196,7 +204,7 @@ def _fit_linear(
         opt.zero_grad()
         out = model(z)
         diff = out[:, None, :] - out[None, :, :]
-        loss = (F.softplus(-diff) * weight).sum() + s.linear_l2 * (model.fc.weight**2).sum()
+        loss = (F.softplus(-diff) * weight).sum() + s.linear_l2 * sum((w**2).sum() for w in weights)
         loss.backward()  # type: ignore[no-untyped-call]
         opt.step()
     return model
@@ -243,12 +251,18 @@ def _fit_context(
         layers=s.context_layers,
         heads=s.context_heads,
         dropout=s.context_dropout,
+        base_hidden=init.hidden_units,
     )
-    model.base.load_state_dict(init.fc.state_dict())
+    model.base.load_state_dict(init.state_dict() if init.hidden_units else init.fc.state_dict())
+    if s.context_freeze_base:
+        # the set part is a correction on top of the trained per-image ranker, which stays as it is
+        for p in model.base.parameters():
+            p.requires_grad_(False)
     torch.nn.init.zeros_(model.readout.weight)
     torch.nn.init.zeros_(model.readout.bias)
     strengths = torch.from_numpy(table.T[cats].astype(np.float32))  # (n, M)
-    opt = torch.optim.AdamW(model.parameters(), lr=s.context_lr, weight_decay=s.context_weight_decay)
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(trainable, lr=s.context_lr, weight_decay=s.context_weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, s.context_steps))
     model.train()
     for step in range(s.context_steps):
@@ -427,8 +441,14 @@ def train_attributes(
         "attribute_names": json.dumps(list(orderings.attribute_names)),
         "scene_categories": json.dumps(list(dataset.categories)),
         "rankers": json.dumps(rankers),
+        "linear_hidden": str(s.linear_hidden),
         "context_config": json.dumps(
-            {"hidden": s.context_hidden, "layers": s.context_layers, "heads": s.context_heads}
+            {
+                "hidden": s.context_hidden,
+                "layers": s.context_layers,
+                "heads": s.context_heads,
+                "base_hidden": s.linear_hidden,
+            }
         ),
         "backbone": "fine-tuned" if backbone else "pretrained",
         "orderings_source": orderings.source,

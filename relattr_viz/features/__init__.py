@@ -60,6 +60,12 @@ def _efficientnet(device: str | None) -> FeatureExtractor:
     return EfficientNetLite0Extractor(device=device)
 
 
+def _efficientnet_layout(device: str | None) -> FeatureExtractor:
+    from relattr_viz.features.efficientnet import EfficientNetLite0LayoutExtractor
+
+    return EfficientNetLite0LayoutExtractor(device=device)
+
+
 def _gist(device: str | None) -> FeatureExtractor:
     from relattr_viz.features.gist import GistExtractor
 
@@ -71,12 +77,13 @@ def _gist(device: str | None) -> FeatureExtractor:
 #: contract - as convert's worker processes do - stays cheap.
 EXTRACTORS: dict[str, Callable[[str | None], FeatureExtractor]] = {
     "efficientnet-lite0": _efficientnet,
+    "efficientnet-lite0-layout": _efficientnet_layout,
     "gist": _gist,
 }
 
 
 #: Feature dimension of each registered extractor (known without building it; a test checks it).
-FEATURE_DIMS: dict[str, int] = {"efficientnet-lite0": 1280, "gist": 512}
+FEATURE_DIMS: dict[str, int] = {"efficientnet-lite0": 1280, "efficientnet-lite0-layout": 5952, "gist": 512}
 
 
 def __getattr__(name: str) -> Any:

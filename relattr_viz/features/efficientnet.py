@@ -121,6 +121,23 @@ class EfficientNetLite0(nn.Module):
         y = F.relu6(self._bn1(self._conv_head(y)))
         return y.mean(dim=(2, 3))
 
+    def layout_features(self, x: torch.Tensor, taps: Sequence[int], bands: int) -> torch.Tensor:
+        """Maps after blocks ``taps`` and after the head, each averaged over ``bands`` horizontal bands.
+
+        ``(B, 3, H, W)`` -> ``(B, bands * C)`` with ``C`` the summed channels of the tapped maps;
+        for each map the ``C_map x bands`` averages (``adaptive_avg_pool2d`` to ``bands x 1``)
+        are flattened channel-major, maps in depth order.
+        """
+        parts: list[torch.Tensor] = []
+        y = F.relu6(self._bn0(self._conv_stem(x)))
+        for i, block in enumerate(self._blocks):
+            y = block(y)
+            if i in taps:
+                parts.append(F.adaptive_avg_pool2d(y, (bands, 1)).flatten(1))
+        y = F.relu6(self._bn1(self._conv_head(y)))
+        parts.append(F.adaptive_avg_pool2d(y, (bands, 1)).flatten(1))
+        return torch.cat(parts, dim=1)
+
     def trunk(self, x: torch.Tensor, upto: int) -> torch.Tensor:
         """Stem and blocks ``[0, upto)``: the part kept frozen when fine-tuning the top."""
         y = F.relu6(self._bn0(self._conv_stem(x)))
@@ -252,4 +269,36 @@ class EfficientNetLite0Extractor:
             x = self.to_tensor(preprocess_batch(chunk, self.input_size))
             with torch.inference_mode():
                 out[start : start + len(chunk)] = model.features(x).float().cpu().numpy()
+        return out
+
+
+class EfficientNetLite0LayoutExtractor(EfficientNetLite0Extractor):
+    """5952-D EfficientNet-Lite0 features that keep the scene's vertical layout (256 x 256 square).
+
+    The OSR attributes (open, perspective, diagonal-plane, close-depth...) are about where things
+    are; a global average throws that away. This extractor taps the maps after blocks 7, 10, 14
+    and 15 and after the head (80 + 112 + 192 + 320 + 1280 = 1984 channels), averages each over
+    3 horizontal bands (top, middle, bottom: sky, horizon, ground), and averages the features of
+    the image and of its mirror image (left-right symmetry is not an attribute). Chosen by 5-fold
+    cross-validation inside OSR ``train/`` against global pooling, 2x2 / 3x3 / 1x3 grids,
+    224 / 256 px input and other tap sets (README, "Shipped models").
+    """
+
+    name = "efficientnet-lite0-layout"
+    taps = (7, 10, 14, 15)
+    bands = 3
+    dim = 3 * (80 + 112 + 192 + 320 + 1280)
+    input_size = 256
+
+    def extract(self, images: Sequence[NDArray[np.generic]]) -> NDArray[np.float32]:
+        """Gray uint8 images of any size -> ``(B, 5952)`` float32 features (mirror-averaged)."""
+        out = np.zeros((len(images), self.dim), dtype=np.float32)
+        model = self.model
+        for start in range(0, len(images), self.batch_size):
+            chunk = images[start : start + self.batch_size]
+            x = self.to_tensor(preprocess_batch(chunk, self.input_size))
+            with torch.inference_mode():
+                both = model.layout_features(torch.cat([x, x.flip(-1)]), self.taps, self.bands)
+                feats = 0.5 * (both[: len(chunk)] + both[len(chunk) :])
+            out[start : start + len(chunk)] = feats.float().cpu().numpy()
         return out
