@@ -369,15 +369,12 @@ def _scan_u16(planes: U8, qlo: U8, qhi: U8, out: npt.NDArray[np.unsignedinteger[
 
 
 @kernel
-def _scan_many_u8(planes: U8, qlo: U8, qhi: U8, out: npt.NDArray[np.unsignedinteger[Any]]) -> None:
+def _scan_many(planes: U8, qlo: U8, qhi: U8, out: npt.NDArray[np.unsignedinteger[Any]], small: bool) -> None:
     for q in range(qlo.shape[0]):
-        _scan_u8(planes, qlo[q], qhi[q], out[q])
-
-
-@kernel
-def _scan_many_u16(planes: U8, qlo: U8, qhi: U8, out: npt.NDArray[np.unsignedinteger[Any]]) -> None:
-    for q in range(qlo.shape[0]):
-        _scan_u16(planes, qlo[q], qhi[q], out[q])
+        if small:
+            _scan_u8(planes, qlo[q], qhi[q], out[q])
+        else:
+            _scan_u16(planes, qlo[q], qhi[q], out[q])
 
 
 def scan_dtype(nbytes: int) -> type[np.unsignedinteger[Any]]:
@@ -409,5 +406,5 @@ def scan_packed(query_codes: npt.ArrayLike, database: PackedDatabase) -> npt.NDA
     if q.shape[0] == 1:
         (_scan_u8 if small else _scan_u16)(database.planes, qlo[0], qhi[0], out[0])
     else:
-        (_scan_many_u8 if small else _scan_many_u16)(database.planes, qlo, qhi, out)
+        _scan_many(database.planes, qlo, qhi, out, small)
     return out

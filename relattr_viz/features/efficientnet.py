@@ -261,15 +261,18 @@ class EfficientNetLite0Extractor:
         return np.asarray(out.float().cpu().numpy(), dtype=np.float32)
 
     def extract(self, images: Sequence[NDArray[np.generic]]) -> NDArray[np.float32]:
-        """Gray uint8 images of any size -> ``(B, 1280)`` float32 features."""
+        """Gray uint8 images of any size -> ``(B, dim)`` float32 features, in batches."""
         out = np.zeros((len(images), self.dim), dtype=np.float32)
-        model = self.model
         for start in range(0, len(images), self.batch_size):
             chunk = images[start : start + self.batch_size]
             x = self.to_tensor(preprocess_batch(chunk, self.input_size))
             with torch.inference_mode():
-                out[start : start + len(chunk)] = model.features(x).float().cpu().numpy()
+                out[start : start + len(chunk)] = self._features(x).float().cpu().numpy()
         return out
+
+    def _features(self, x: torch.Tensor) -> torch.Tensor:
+        """One normalised batch ``(B, 3, S, S)`` -> ``(B, dim)``: the pooled head activation."""
+        return self.model.features(x)
 
 
 class EfficientNetLite0LayoutExtractor(EfficientNetLite0Extractor):
@@ -290,15 +293,7 @@ class EfficientNetLite0LayoutExtractor(EfficientNetLite0Extractor):
     dim = 3 * (80 + 112 + 192 + 320 + 1280)
     input_size = 256
 
-    def extract(self, images: Sequence[NDArray[np.generic]]) -> NDArray[np.float32]:
-        """Gray uint8 images of any size -> ``(B, 5952)`` float32 features (mirror-averaged)."""
-        out = np.zeros((len(images), self.dim), dtype=np.float32)
-        model = self.model
-        for start in range(0, len(images), self.batch_size):
-            chunk = images[start : start + self.batch_size]
-            x = self.to_tensor(preprocess_batch(chunk, self.input_size))
-            with torch.inference_mode():
-                both = model.layout_features(torch.cat([x, x.flip(-1)]), self.taps, self.bands)
-                feats = 0.5 * (both[: len(chunk)] + both[len(chunk) :])
-            out[start : start + len(chunk)] = feats.float().cpu().numpy()
-        return out
+    def _features(self, x: torch.Tensor) -> torch.Tensor:
+        """The banded multi-depth features of the batch and of its mirror, averaged."""
+        both = self.model.layout_features(torch.cat([x, x.flip(-1)]), self.taps, self.bands)
+        return 0.5 * (both[: len(x)] + both[len(x) :])
