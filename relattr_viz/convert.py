@@ -62,6 +62,9 @@ class Describer(Protocol):
     @property
     def input_size(self) -> int: ...
 
+    @property
+    def input_fit(self) -> str: ...
+
     def channel_info(self) -> DescriptorChannelInfo: ...
 
     def describe_prepared(
@@ -133,10 +136,17 @@ _WorkResult = tuple[int, _Kept | None, str | None]
 class _Worker:
     """Holds a worker's per-process state (the undistortion map) without module globals."""
 
-    def __init__(self, options: FrameOptions, undistort: Path | None, model_input_size: int | None) -> None:
+    def __init__(
+        self,
+        options: FrameOptions,
+        undistort: Path | None,
+        model_input_size: int | None,
+        model_input_fit: str = "crop",
+    ) -> None:
         self.options = options
         self.undistort_path = undistort
         self.model_input_size = model_input_size
+        self.model_input_fit = model_input_fit
         self._map: UndistortMap | None = None
 
     def __call__(self, item: _WorkItem) -> _WorkResult:
@@ -153,7 +163,7 @@ class _Worker:
             return index, None, f"{raw.source}: {exc}"
         model_input = None
         if self.model_input_size is not None:
-            model_input = preprocess(frame.image, self.model_input_size)
+            model_input = preprocess(frame.image, self.model_input_size, self.model_input_fit)
         return index, _Kept(jpeg=frame.jpeg, model_input=model_input), None
 
 
@@ -248,7 +258,12 @@ def convert_session(
     }
     channel = model.channel_info() if model is not None else None
     workers = options.workers or os.cpu_count() or 1
-    worker = _Worker(frame_opts, options.undistort_map, model.input_size if model is not None else None)
+    worker = _Worker(
+        frame_opts,
+        options.undistort_map,
+        model.input_size if model is not None else None,
+        model.input_fit if model is not None else "crop",
+    )
 
     with atomic_write(out, force=force) as fh:
         writer = SessionWriter(
@@ -323,6 +338,10 @@ class ModelDescriber:
     @property
     def input_size(self) -> int:
         return int(self.model.extractor.input_size)
+
+    @property
+    def input_fit(self) -> str:
+        return str(self.model.extractor.input_fit)
 
     def channel_info(self) -> DescriptorChannelInfo:
         m = self.model

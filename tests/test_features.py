@@ -57,7 +57,12 @@ def test_preprocess_rejects_bad_input() -> None:
 def test_registry() -> None:
     with pytest.raises(ConfigError, match="unknown feature extractor"):
         get_extractor("vgg16")
-    assert FEATURE_DIMS == {"efficientnet-lite0": 1280, "efficientnet-lite0-layout": 5952, "gist": 512}
+    assert FEATURE_DIMS == {
+        "efficientnet-lite0": 1280,
+        "efficientnet-lite0-layout": 5952,
+        "efficientnet-lite0-bands": 5952,
+        "gist": 512,
+    }
 
 
 def test_gist_shape_and_determinism() -> None:
@@ -127,3 +132,50 @@ def test_efficientnet_features_and_imagenet_plausibility() -> None:
     assert top5[0] & {460, 975, 976, 977, 978}
     assert top5[1] & {970, 972, 979, 980}
     assert torch.get_num_threads() >= 1
+
+
+def test_preprocess_squash_keeps_the_whole_frame() -> None:
+    img = np.zeros((1616, 1232), dtype=np.uint8)
+    img[:100, :] = 255  # a bright band at the very top: the centre crop drops it, a squash keeps it
+    crop = preprocess(img, 224, "crop")
+    squash = preprocess(img, 224, "squash")
+    assert int(crop.max()) == 0
+    assert squash.shape == (224, 224) and int(squash[:10].min()) == 255 and int(squash[-10:].max()) == 0
+    tiny = preprocess(np.full((56, 99), 7, dtype=np.uint8), 224, "squash")  # enlarged, both sides
+    assert tiny.shape == (224, 224) and int(tiny.min()) == 7 and int(tiny.max()) == 7
+    with pytest.raises(DatasetError, match="input fit"):
+        preprocess(img, 224, "stretch")
+
+
+def test_folded_batchnorm_gives_the_same_features() -> None:
+    from relattr_viz.features.efficientnet import fold_batchnorm
+
+    net = EfficientNetLite0()
+    net.load_state_dict(load_imagenet_state_dict())
+    net.eval()
+    folded = fold_batchnorm(net)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules())  # the original is untouched
+    x = torch.randn(2, 3, 96, 96, generator=torch.Generator().manual_seed(0))
+    with torch.inference_mode():
+        a = net.layout_features(x, (7, 10, 14, 15), 3)
+        b = folded.layout_features(x, (7, 10, 14, 15), 3)
+    assert a.shape == b.shape == (2, 5952)
+    assert float((a - b).abs().max()) <= 1e-4 * float(a.abs().max())
+
+
+def test_bands_extractor_squashes_and_matches_the_unfolded_network() -> None:
+    ext = get_extractor("efficientnet-lite0-bands", device="cpu")
+    assert (ext.input_fit, ext.input_size, ext.dim) == ("squash", 224, FEATURE_DIMS[ext.name])
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (161, 123), dtype=np.uint8) for _ in range(3)]
+    got = ext.extract(frames)
+    net = EfficientNetLite0()
+    net.load_state_dict(load_imagenet_state_dict())
+    net.eval()
+    x = torch.from_numpy(preprocess_batch(frames, 224, "squash")).float()
+    x = ((x - 127.0) / 128.0).unsqueeze(1).expand(-1, 3, -1, -1)
+    with torch.inference_mode():
+        want = net.layout_features(x, (7, 10, 14, 15), 3).numpy()
+    assert got.shape == (3, 5952)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-4 * float(np.abs(want).max()))

@@ -3,7 +3,8 @@
 ``get_extractor("efficientnet-lite0")`` or ``get_extractor("gist")`` returns an object with
 ``name``, ``dim``, ``input_size``, ``fingerprint`` and ``extract(images) -> (B, dim) float32``.
 Every extractor applies the same preprocessing (:mod:`relattr_viz.features.preprocess`): gray
-uint8 of any size -> centre square -> ``input_size`` x ``input_size`` (INTER_AREA).
+uint8 of any size -> square (its ``input_fit``: centre crop or squash) -> ``input_size`` x
+``input_size`` (INTER_AREA).
 """
 
 from __future__ import annotations
@@ -49,6 +50,11 @@ class FeatureExtractor(Protocol):
     def input_size(self) -> int: ...
 
     @property
+    def input_fit(self) -> str:
+        """How an image is made square first: ``crop`` or ``squash`` (see :mod:`.preprocess`)."""
+        ...
+
+    @property
     def fingerprint(self) -> str: ...
 
     def extract(self, images: Sequence[NDArray[np.generic]]) -> NDArray[np.float32]: ...
@@ -66,6 +72,12 @@ def _efficientnet_layout(device: str | None) -> FeatureExtractor:
     return EfficientNetLite0LayoutExtractor(device=device)
 
 
+def _efficientnet_bands(device: str | None) -> FeatureExtractor:
+    from relattr_viz.features.efficientnet import EfficientNetLite0BandsExtractor
+
+    return EfficientNetLite0BandsExtractor(device=device)
+
+
 def _gist(device: str | None) -> FeatureExtractor:
     from relattr_viz.features.gist import GistExtractor
 
@@ -78,12 +90,18 @@ def _gist(device: str | None) -> FeatureExtractor:
 EXTRACTORS: dict[str, Callable[[str | None], FeatureExtractor]] = {
     "efficientnet-lite0": _efficientnet,
     "efficientnet-lite0-layout": _efficientnet_layout,
+    "efficientnet-lite0-bands": _efficientnet_bands,
     "gist": _gist,
 }
 
 
 #: Feature dimension of each registered extractor (known without building it; a test checks it).
-FEATURE_DIMS: dict[str, int] = {"efficientnet-lite0": 1280, "efficientnet-lite0-layout": 5952, "gist": 512}
+FEATURE_DIMS: dict[str, int] = {
+    "efficientnet-lite0": 1280,
+    "efficientnet-lite0-layout": 5952,
+    "efficientnet-lite0-bands": 5952,
+    "gist": 512,
+}
 
 
 def __getattr__(name: str) -> Any:

@@ -62,6 +62,7 @@ class GistExtractor:
 
     name = "gist"
     input_size = IMAGE_SIZE
+    input_fit = "crop"
 
     def __init__(self, device: str | None = None, batch_size: int = 32) -> None:
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
@@ -122,5 +123,6 @@ class GistExtractor:
         out = np.zeros((len(images), self.dim), dtype=np.float32)
         for start in range(0, len(images), self.batch_size):
             chunk = images[start : start + self.batch_size]
-            out[start : start + len(chunk)] = self._gist(preprocess_batch(chunk, self.input_size))
+            squares = preprocess_batch(chunk, self.input_size, self.input_fit)
+            out[start : start + len(chunk)] = self._gist(squares)
         return out
