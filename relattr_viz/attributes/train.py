@@ -47,6 +47,7 @@ import torch.nn.functional as F
 from numpy.typing import NDArray
 
 from relattr_viz.atomic import atomic_write, check_output_path
+from relattr_viz.attributes.augment import augmented_copies
 from relattr_viz.attributes.model import AttributeModel, load_model, save_model
 from relattr_viz.attributes.osr import (
     OSR_CATEGORIES,
@@ -105,6 +106,8 @@ class TrainSettings:
     finetune_from_block: int = 8
     finetune_lr: float = 1e-4
     finetune_batch: int = 64
+    #: photometric copies of each training image added to the training pool (see :mod:`.augment`)
+    augment_copies: int = 0
 
 
 def card_path(out: Path) -> Path:
@@ -345,6 +348,19 @@ def _finetune_backbone(
     }
 
 
+def _extract_all(
+    ext: FeatureExtractor, images: list[NDArray[np.uint8]], progress: Progress | None, stage: str
+) -> NDArray[np.float32]:
+    """Features of every image, in batches of 64, with progress."""
+    feats = np.zeros((len(images), ext.dim), dtype=np.float32)
+    batch = 64
+    for start in range(0, len(images), batch):
+        feats[start : start + batch] = ext.extract(images[start : start + batch])
+        if progress is not None:
+            progress(stage, min(start + batch, len(images)), len(images))
+    return feats
+
+
 def _half(sd: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
     return {prefix + k: v.detach().to(torch.float16) for k, v in sd.items()}
 
@@ -406,19 +422,21 @@ def train_attributes(
         backbone = _finetune_backbone([arrays[i] for i in tr], cats_all[tr], table, s, rng, progress)
         ext = EfficientNetLite0Extractor(device=device, state_dict=backbone)
 
-    feats = np.zeros((len(arrays), ext.dim), dtype=np.float32)
-    batch = 64
-    for start in range(0, len(arrays), batch):
-        feats[start : start + batch] = ext.extract(arrays[start : start + batch])
-        if progress is not None:
-            progress("features", min(start + batch, len(arrays)), len(arrays))
-    del arrays
+    copies: list[NDArray[np.uint8]] = []
+    for round_ in augmented_copies([arrays[i] for i in tr], s.augment_copies, rng):
+        copies.extend(round_)
+    feats = _extract_all(ext, arrays, progress, "features")
+    feats_aug = _extract_all(ext, copies, progress, "features-augmented")
+    del arrays, copies
 
-    x_tr = torch.from_numpy(feats[tr])
-    mean = x_tr.mean(0)
-    std = x_tr.std(0).clamp(min=1e-6 * float(x_tr.std()) + 1e-12)
+    x_orig = torch.from_numpy(feats[tr])
+    mean = x_orig.mean(0)
+    std = x_orig.std(0).clamp(min=1e-6 * float(x_orig.std()) + 1e-12)
+    # the training pool: the originals, then each round of photometric copies (same categories)
+    x_tr = torch.cat([x_orig, torch.from_numpy(feats_aug)])
     z_tr = (x_tr - mean) / std
-    cats_tr, cats_te = cats_all[tr], cats_all[te]
+    cats_tr = np.tile(cats_all[tr], 1 + s.augment_copies)
+    cats_te = cats_all[te]
 
     linear = _fit_linear(z_tr, cats_tr, table, s)
     if progress is not None:
@@ -485,7 +503,7 @@ def train_attributes(
     )
 
     counts_by_cat = {
-        c: {"train": int((cats_tr == k).sum()), "test": int((cats_te == k).sum())}
+        c: {"train": int((cats_all[tr] == k).sum()), "test": int((cats_te == k).sum())}
         for k, c in enumerate(dataset.categories)
     }
     card_doc: dict[str, Any] = {
