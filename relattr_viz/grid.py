@@ -1,14 +1,19 @@
-"""The paper's place classes: a regular grid over the robot workspace.
+"""Place classes: a regular grid over the workspace (the paper's, or one made to fit the data).
 
 The paper's workspace is [-740, 130] x [-330, 120] metres. The first interval is NCLT **y (east)**,
 the second NCLT **x (north)**: read that way every pose of the real 2012-04-29 and 2012-08-04
 sessions falls inside. Cells are numbered row-major from the south-west corner:
 ``class_id = row * cols + col`` with ``col`` along east (y) and ``row`` along north (x).
 A pose outside the grid has no class (``NO_CLASS``).
+
+:class:`GridSpec` is a grid asked for by options (cells, bounds, or a cell size) and made into a
+:class:`PlaceGrid` once the bounds to default to are known (NCLT: the paper's workspace; a VPR
+folder: the extent of its images).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,9 +21,13 @@ import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError
 
-__all__ = ["NO_CLASS", "PlaceGrid"]
+__all__ = ["NO_CLASS", "PAPER_BOUNDS", "GridSpec", "PlaceGrid", "extent_bounds"]
 
 NO_CLASS = -1
+#: the paper's workspace: (east_min, east_max, north_min, north_max) in NCLT metres
+PAPER_BOUNDS = (-740.0, 130.0, -330.0, 120.0)
+#: an extent thinner than this (all images on one line or one spot) is widened to it, centred
+MIN_EXTENT = 1.0
 
 
 @dataclass(frozen=True)
@@ -111,3 +120,86 @@ class PlaceGrid:
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"grid description is incomplete or malformed: {exc}") from exc
+
+
+Bounds = tuple[float, float, float, float]
+
+
+def extent_bounds(x_north: npt.ArrayLike, y_east: npt.ArrayLike) -> Bounds:
+    """(east_min, east_max, north_min, north_max) of positions, each side at least ``MIN_EXTENT``."""
+    x = np.asarray(x_north, dtype=np.float64)
+    y = np.asarray(y_east, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not np.any(ok):
+        raise ConfigError("no finite position to make a grid over")
+    out: list[float] = []
+    for v in (y[ok], x[ok]):
+        lo, hi = float(v.min()), float(v.max())
+        if hi - lo < MIN_EXTENT:
+            mid = (lo + hi) / 2
+            lo, hi = mid - MIN_EXTENT / 2, mid + MIN_EXTENT / 2
+        out += [lo, hi]
+    return (out[0], out[1], out[2], out[3])
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """A grid as options ask for it: ``cols x rows`` cells (default 10 x 10) or square cells of
+    ``cell_size`` metres, over ``bounds`` (default: the source's bounds)."""
+
+    cols: int | None = None
+    rows: int | None = None
+    bounds: Bounds | None = None
+    cell_size: float | None = None
+
+    def __post_init__(self) -> None:
+        if (self.cols is None) != (self.rows is None):
+            raise ConfigError("give both the columns and the rows of the grid (--grid-cells COLSxROWS)")
+        if self.cols is not None and self.cell_size is not None:
+            raise ConfigError("give --grid-cells or --grid-cell-size, not both")
+        if self.cols is not None and self.rows is not None and (self.cols < 1 or self.rows < 1):
+            raise ConfigError(f"--grid-cells needs at least 1x1, got {self.cols}x{self.rows}")
+        if self.cell_size is not None and not (math.isfinite(self.cell_size) and self.cell_size > 0):
+            raise ConfigError(f"--grid-cell-size must be a positive number of metres, got {self.cell_size}")
+        if self.bounds is not None:
+            e0, e1, n0, n1 = self.bounds
+            if not all(math.isfinite(v) for v in self.bounds) or not (e1 > e0 and n1 > n0):
+                raise ConfigError(
+                    f"--grid-bounds E0,E1,N0,N1 needs E1 > E0 and N1 > N0 (finite), got {e0},{e1},{n0},{n1}"
+                )
+
+    @classmethod
+    def parse(
+        cls, cells: str | None = None, bounds: str | None = None, cell_size: float | None = None
+    ) -> GridSpec:
+        """From the option texts ``COLSxROWS`` and ``E0,E1,N0,N1``; ConfigError says what is wrong."""
+        cols = rows = None
+        if cells is not None:
+            parts = cells.lower().replace(" ", "").split("x")
+            if len(parts) != 2 or not all(p.isdigit() for p in parts):
+                raise ConfigError(f"--grid-cells must be COLSxROWS, e.g. 10x10, got {cells!r}")
+            cols, rows = int(parts[0]), int(parts[1])
+        box: Bounds | None = None
+        if bounds is not None:
+            try:
+                values = [float(v) for v in bounds.split(",")]
+            except ValueError:
+                values = []
+            if len(values) != 4:
+                raise ConfigError(f"--grid-bounds must be four numbers E0,E1,N0,N1 (metres), got {bounds!r}")
+            box = (values[0], values[1], values[2], values[3])
+        return cls(cols=cols, rows=rows, bounds=box, cell_size=cell_size)
+
+    def resolve(self, default_bounds: Bounds) -> PlaceGrid:
+        """The grid over ``self.bounds``, or ``default_bounds`` when none were given.
+
+        With ``cell_size``, the grid starts at the bounds' south-west corner and holds as many
+        whole cells as cover the bounds (so its east and north edges may lie beyond them).
+        """
+        e0, e1, n0, n1 = self.bounds if self.bounds is not None else default_bounds
+        if self.cell_size is not None:
+            size = self.cell_size
+            cols = max(1, math.ceil((e1 - e0) / size - 1e-9))
+            rows = max(1, math.ceil((n1 - n0) / size - 1e-9))
+            return PlaceGrid(e0, e0 + cols * size, n0, n0 + rows * size, cols, rows)
+        return PlaceGrid(e0, e1, n0, n1, self.cols or 10, self.rows or 10)
