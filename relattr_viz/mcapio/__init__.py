@@ -1,6 +1,6 @@
 """The project's MCAP files: schemas, a writer for convert, and a reader for later stages."""
 
-from relattr_viz.mcapio.reader import DescriptorArrays, FrameTable, SessionInfo, SessionReader
+from relattr_viz.mcapio.reader import DescriptorArrays, FrameTable, GpsFixes, SessionInfo, SessionReader
 from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
 
 __all__ = [
@@ -8,6 +8,7 @@ __all__ = [
     "DescriptorChannelInfo",
     "FrameRecord",
     "FrameTable",
+    "GpsFixes",
     "SessionInfo",
     "SessionReader",
     "SessionWriter",

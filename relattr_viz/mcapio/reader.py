@@ -22,22 +22,38 @@ from mcap.exceptions import McapError
 from mcap.reader import SeekingReader, make_reader
 
 from relattr_viz.errors import ConfigError, McapFormatError
+from relattr_viz.geo import NCLT_GEO, GeoReference, geo_from_dict
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.writer import DescriptorChannelInfo
 
-__all__ = ["DescriptorArrays", "FrameTable", "SessionInfo", "SessionReader"]
+__all__ = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader"]
 
 _REQUIRED = (S.IMAGE_TOPIC, S.POSE_TOPIC, S.PLACE_CLASS_TOPIC)
 
 
 @dataclass(frozen=True)
 class SessionInfo:
+    """The metadata record: ``camera`` None for images not from a Ladybug3 camera, ``geo`` the
+    local frame's place on the Earth (NCLT's when the record has none), ``format`` the reader that
+    made the session (``nclt`` or ``vpr``)."""
+
     session: str
-    camera: int
+    camera: int | None
     grid: PlaceGrid
     tool_version: str
     metadata: dict[str, Any]
+    geo: GeoReference = NCLT_GEO
+    format: str = "nclt"
+
+
+@dataclass(frozen=True)
+class GpsFixes:
+    """The GPS channel: one row per fix, sorted by time (frames without a fix have no row)."""
+
+    utime: npt.NDArray[np.int64]
+    latitude: npt.NDArray[np.float64]
+    longitude: npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -178,12 +194,15 @@ class SessionReader:
             )
         try:
             grid = PlaceGrid.from_dict(md["grid"])
+            camera = md.get("camera", 5)
             return SessionInfo(
                 session=str(md.get("session", "")),
-                camera=int(md.get("camera", 5)),
+                camera=None if camera is None else int(camera),
                 grid=grid,
                 tool_version=str(md.get("tool_version", "")),
                 metadata=md,
+                geo=geo_from_dict(md.get("geo")),
+                format=str(md.get("format", "nclt")),
             )
         except (KeyError, TypeError, ValueError, ConfigError) as exc:
             raise McapFormatError(
@@ -254,6 +273,21 @@ class SessionReader:
             xyz=np.ascontiguousarray(arr[:, :3]),
             quat_xyzw=np.ascontiguousarray(arr[:, 3:]),
             class_id=np.asarray(cls_id, dtype=np.int32),
+        )
+
+    def gps(self) -> GpsFixes:
+        """Time, latitude and longitude of every GPS fix."""
+        ts: list[int] = []
+        ll: list[tuple[float, float]] = []
+        if S.GPS_TOPIC in self._topic_channel:
+            for t, m in self._iter(S.GPS_TOPIC):
+                ts.append(t // 1000)
+                ll.append((m.latitude, m.longitude))
+        arr = np.asarray(ll, dtype=np.float64).reshape(-1, 2)
+        return GpsFixes(
+            utime=np.asarray(ts, dtype=np.int64),
+            latitude=np.ascontiguousarray(arr[:, 0]),
+            longitude=np.ascontiguousarray(arr[:, 1]),
         )
 
     def descriptors(self) -> DescriptorArrays:

@@ -50,6 +50,7 @@ DESCRIPTOR_TOPIC = "/descriptors"
 
 WORLD_FRAME = "nclt_local"
 BODY_FRAME = "base_link"
+CAMERA_FRAME = "camera"  # frame_id of images that are not from a Ladybug3 camera (VPR folders)
 
 # topic -> message class
 MESSAGE_TYPES: dict[str, Any] = {

@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 from mcap.writer import CompressionType, Writer
 
-from relattr_viz.geo import local_to_latlon
+from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import NO_CLASS, PlaceGrid
 from relattr_viz.mcapio import schemas as S
 
@@ -67,6 +67,7 @@ class FrameRecord:
     scores: npt.NDArray[np.float32] | None = None
     absolute: npt.NDArray[np.float32] | None = None
     feature: npt.NDArray[np.float16] | None = None
+    latlon: tuple[float, float] | None = None  # a fix of its own; None: from the writer's geo reference
 
 
 @dataclass
@@ -78,14 +79,21 @@ class _Held:
 
 @dataclass
 class SessionWriter:
-    """Writes frames to an already-open binary stream (a file, or io.BytesIO in tests)."""
+    """Writes frames to an already-open binary stream (a file, or io.BytesIO in tests).
+
+    ``camera`` is the Ladybug3 camera of NCLT frames, None for other images. ``geo`` places the
+    local frame on the Earth for the GPS fixes; any other reference than NCLT's is stored in the
+    metadata record's ``geo`` entry (a frame without a fix of its own and without a georeferenced
+    frame gets no fix).
+    """
 
     stream: BinaryIO
     grid: PlaceGrid
-    camera: int
+    camera: int | None
     metadata: dict[str, Any]
     descriptors: DescriptorChannelInfo | None = None
     chunk_size: int = 4 * 1024 * 1024
+    geo: GeoReference = NCLT_GEO
     _writer: Writer = field(init=False)
     _channels: dict[str, int] = field(init=False, default_factory=dict)
     _held: list[_Held] = field(init=False, default_factory=list)
@@ -108,7 +116,7 @@ class SessionWriter:
             if topic == S.DESCRIPTOR_TOPIC and self.descriptors is not None:
                 md = self.descriptors.to_metadata()
             if topic == S.IMAGE_TOPIC:
-                md = {"camera": f"Cam{self.camera}"}
+                md = {"camera": f"Cam{self.camera}"} if self.camera is not None else {}
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding="protobuf", schema_id=schema_id, metadata=md
             )
@@ -120,7 +128,8 @@ class SessionWriter:
     def add(self, frame: FrameRecord) -> None:
         ns = int(frame.utime) * 1000
         sec, nsec = divmod(ns, 1_000_000_000)
-        img = S.CompressedImage(frame_id=f"lb3_cam{self.camera}", format="jpeg", data=frame.jpeg)
+        frame_id = f"lb3_cam{self.camera}" if self.camera is not None else S.CAMERA_FRAME
+        img = S.CompressedImage(frame_id=frame_id, format="jpeg", data=frame.jpeg)
         img.timestamp.seconds, img.timestamp.nanos = sec, nsec
         self._writer.add_message(
             channel_id=self._channels[S.IMAGE_TOPIC],
@@ -145,13 +154,17 @@ class SessionWriter:
         tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = qx, qy, qz, qw
         self._hold(S.TF_TOPIC, ns, tf)
 
-        lat, lon, alt = local_to_latlon(x, y, z)
-        fix = S.LocationFix(
-            frame_id=S.BODY_FRAME, latitude=float(lat), longitude=float(lon), altitude=float(alt)
-        )
-        fix.timestamp.seconds, fix.timestamp.nanos = sec, nsec
-        fix.position_covariance_type = S.LocationFix.PositionCovarianceType.UNKNOWN
-        self._hold(S.GPS_TOPIC, ns, fix)
+        if frame.latlon is not None or self.geo.georeferenced:
+            lat, lon, alt = self.geo.to_latlon(x, y, z) if self.geo.georeferenced else (0.0, 0.0, 0.0)
+            if frame.latlon is not None:
+                lat, lon = frame.latlon
+                alt = self.geo.altitude - z
+            fix = S.LocationFix(
+                frame_id=S.BODY_FRAME, latitude=float(lat), longitude=float(lon), altitude=float(alt)
+            )
+            fix.timestamp.seconds, fix.timestamp.nanos = sec, nsec
+            fix.position_covariance_type = S.LocationFix.PositionCovarianceType.UNKNOWN
+            self._hold(S.GPS_TOPIC, ns, fix)
 
         cid = int(frame.class_id)
         row, col = divmod(cid, self.grid.cols) if cid != NO_CLASS else (-1, -1)
@@ -190,6 +203,8 @@ class SessionWriter:
         md["grid"] = self.grid.to_dict()
         md["camera"] = self.camera
         md["frames"] = self._count
+        if self.geo != NCLT_GEO:
+            md["geo"] = self.geo.to_dict()
         if self.descriptors is not None:
             md["descriptors"] = self.descriptors.to_metadata()
         flat = {k: (v if isinstance(v, str) else json.dumps(v, sort_keys=True)) for k, v in md.items()}
