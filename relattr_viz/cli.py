@@ -72,9 +72,21 @@ def _progress(description: str) -> Iterator[Callable[[int, int | None], None]]:
 @app.command()
 def convert(
     root: Annotated[
-        Path | None, typer.Argument(help="NCLT dataset root (holding images/ and ground_truth/).")
+        Path | None,
+        typer.Argument(
+            help="NCLT dataset root (holding images/ and ground_truth/), or a VPR image folder "
+            "(<dataset>/images/test/database, images named @UTM_east@UTM_north@...@.jpg)."
+        ),
     ] = None,
-    session: Annotated[str, typer.Option("--session", "-s", help="Session date, e.g. 2012-08-04.")] = "",
+    session: Annotated[
+        str,
+        typer.Option(
+            "--session",
+            "-s",
+            help="NCLT: the session date, e.g. 2012-08-04. VPR: a name (default: from the path).",
+        ),
+    ] = "",
+    fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = "auto",
     out: Annotated[Path, typer.Option("--out", "-o", help="Output MCAP file.")] = Path("session.mcap"),
     images: Annotated[
         Path | None, typer.Option(help="Unpacked images folder (…/<date>/lb3), instead of ROOT.")
@@ -84,7 +96,9 @@ def convert(
     ] = None,
     groundtruth: Annotated[Path | None, typer.Option(help="groundtruth_<date>.csv, instead of ROOT.")] = None,
     camera: Annotated[int, typer.Option(help="Ladybug3 camera 0..5; Cam5 faces forward.")] = 5,
-    scale: Annotated[float, typer.Option(help="Resize factor of the upright frame.")] = 0.5,
+    scale: Annotated[
+        float | None, typer.Option(help="Resize factor of the upright frame (default: NCLT 0.5, VPR 1).")
+    ] = None,
     gray: Annotated[bool, typer.Option("--gray", help="Keep grayscale frames.")] = False,
     jpeg_quality: Annotated[int, typer.Option(help="JPEG quality 1..100.")] = 90,
     undistort: Annotated[
@@ -97,6 +111,23 @@ def convert(
     max_gap: Annotated[
         float, typer.Option(help="Longest ground-truth gap (s) to interpolate a pose across.")
     ] = 1.0,
+    grid_cells: Annotated[
+        str | None, typer.Option(help="Place-class grid COLSxROWS (default 10x10).")
+    ] = None,
+    grid_bounds: Annotated[
+        str | None,
+        typer.Option(
+            help="Grid bounds E0,E1,N0,N1 in local metres (default: NCLT the paper's workspace, "
+            "VPR the folder's extent)."
+        ),
+    ] = None,
+    grid_cell_size: Annotated[
+        float | None, typer.Option(help="Square grid cells of this many metres, instead of --grid-cells.")
+    ] = None,
+    grid_from: Annotated[
+        Path | None,
+        typer.Option(help="Share the grid and local frame of this converted session (the database's MCAP)."),
+    ] = None,
     workers: Annotated[int | None, typer.Option(help="Worker processes (default: all cores).")] = None,
     model: Annotated[
         Path | None, typer.Option(help="Attribute model file for the descriptor channel (default: shipped).")
@@ -106,14 +137,19 @@ def convert(
     ] = True,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
 ) -> None:
-    """Convert one NCLT session into one MCAP file (images, poses, place classes, descriptors)."""
+    """Convert one session (NCLT, or a VPR image folder) into one MCAP file (images, poses, place
+    classes, descriptors)."""
     from relattr_viz.convert import ConvertOptions, convert_session
-    from relattr_viz.nclt.session import locate_session
+    from relattr_viz.grid import GridSpec
+    from relattr_viz.source import open_source
 
     with _reported(out):
-        if not session:
-            raise RelattrError("--session DATE is required (e.g. --session 2012-08-04)")
-        source = locate_session(root, session, images=images, tarball=tarball, groundtruth=groundtruth)
+        source = open_source(
+            root, fmt, session=session, images=images, tarball=tarball, groundtruth=groundtruth
+        )
+        grid = None
+        if grid_cells is not None or grid_bounds is not None or grid_cell_size is not None:
+            grid = GridSpec.parse(grid_cells, grid_bounds, grid_cell_size)
         options = ConvertOptions(
             camera=camera,
             scale=scale,
@@ -123,17 +159,20 @@ def convert(
             min_distance=min_distance,
             every=every,
             max_gap_s=max_gap,
+            grid=grid,
+            grid_from=grid_from,
             workers=workers,
         )
+        options.validate()  # before loading the model
         describer = None
         if descriptors:
             from relattr_viz.convert import load_describer
 
             describer = load_describer(model)
-        with _progress(f"convert {session}") as progress:
+        with _progress(f"convert {source.session}") as progress:
             summary = convert_session(source, out, options, model=describer, force=force, progress=progress)
     typer.echo(f"wrote {summary.output}: {summary.frames_written} frames in {summary.seconds:.1f} s")
-    typer.echo(f"  camera frames seen: {summary.frames_seen}")
+    typer.echo(f"  {'camera frames' if summary.groundtruth_rows else 'images'} seen: {summary.frames_seen}")
     for reason, n in sorted(summary.skipped.items()):
         typer.echo(f"  skipped, {reason}: {n}")
     if summary.outside_grid:
@@ -143,6 +182,8 @@ def convert(
             typer.echo(f"  ground truth, {what}: {n}")
     for example in summary.unreadable_examples:
         typer.echo(f"  unreadable: {example}")
+    for note in summary.notes:
+        typer.echo(f"  {note}")
 
 
 @app.command("train-attributes")

@@ -1,10 +1,11 @@
-"""Stage 1: one NCLT session becomes one MCAP file (``relattr-viz convert``).
+"""Stage 1: one session becomes one MCAP file (``relattr-viz convert``).
 
-Data flows one way: the session's ground truth and images are read (:mod:`relattr_viz.nclt`),
-each image gets a pose and a place class, is processed in worker processes (decode, undistort,
-rotate, resize, JPEG), optionally described by the attribute model, and written by
-:class:`~relattr_viz.mcapio.SessionWriter`. The output is written atomically: an error or Ctrl-C
-leaves nothing at the output path.
+Data flows one way: a reader (:class:`~relattr_viz.source.FrameSource`: an NCLT session from
+:mod:`relattr_viz.nclt`, or a VPR image folder from :mod:`relattr_viz.vpr`) gives each image with
+its pose; convert subsamples, gives each kept image a place class, processes it in worker processes
+(decode, undistort, rotate, resize, JPEG), optionally describes it with the attribute model, and
+writes it with :class:`~relattr_viz.mcapio.SessionWriter`. The output is written atomically: an
+error or Ctrl-C leaves nothing at the output path.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import signal
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -24,14 +25,14 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.atomic import atomic_write, check_output_path
-from relattr_viz.errors import ConfigError, DatasetError
+from relattr_viz.errors import ConfigError, DatasetError, printable
 from relattr_viz.features.preprocess import preprocess
-from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.grid import NO_CLASS, GridSpec, PlaceGrid
 from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
 from relattr_viz.nclt.frames import FrameOptions, UndistortMap, load_u2d, process_image
-from relattr_viz.nclt.groundtruth import PoseStatus, load_groundtruth
-from relattr_viz.nclt.images import RawFrame, iter_folder, iter_tarball
-from relattr_viz.nclt.session import SessionSource
+from relattr_viz.nclt.images import RawFrame
+from relattr_viz.nclt.source import SKIP_GAP, SKIP_OUTSIDE
+from relattr_viz.source import FrameSource, OpenedSession, SessionReference, read_reference
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel
@@ -48,8 +49,6 @@ __all__ = [
     "load_describer",
 ]
 
-SKIP_OUTSIDE = "no pose: outside the ground-truth time span"
-SKIP_GAP = "no pose: ground-truth gap longer than the tolerance"
 SKIP_UNREADABLE = "unreadable or undecodable image"
 SKIP_SUBSAMPLED = "dropped by subsampling"
 
@@ -73,22 +72,31 @@ class Describer(Protocol):
 
 @dataclass(frozen=True)
 class ConvertOptions:
+    """How a session is converted. ``camera``, ``undistort_map`` and ``max_gap_s`` apply to NCLT.
+
+    ``scale`` None is the source's default (NCLT 0.5, VPR 1). ``grid`` None is the source's
+    default grid (NCLT: the paper's; VPR: 10 x 10 over the folder's extent), a :class:`GridSpec`
+    is resolved over the source's bounds where it gives none. ``grid_from`` is a converted
+    session whose grid and local frame this one shares (a query session and its database).
+    """
+
     camera: int = 5
-    scale: float = 0.5
+    scale: float | None = None
     grayscale: bool = False
     jpeg_quality: int = 90
     undistort_map: Path | None = None
     min_distance: float = 0.0
     every: int = 1
     max_gap_s: float = 1.0
-    grid: PlaceGrid = field(default_factory=PlaceGrid)
+    grid: PlaceGrid | GridSpec | None = None
     workers: int | None = None
     batch_size: int = 32
+    grid_from: Path | None = None
 
     def validate(self) -> None:
         if self.camera not in range(6):
             raise ConfigError(f"--camera must be 0..5, got {self.camera}")
-        if not 0.01 <= self.scale <= 4.0:
+        if self.scale is not None and not 0.01 <= self.scale <= 4.0:
             raise ConfigError(f"--scale must be in [0.01, 4], got {self.scale}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"--jpeg-quality must be in [1, 100], got {self.jpeg_quality}")
@@ -100,6 +108,8 @@ class ConvertOptions:
             raise ConfigError(f"--max-gap must be > 0 seconds, got {self.max_gap_s}")
         if self.workers is not None and self.workers < 1:
             raise ConfigError(f"--workers must be >= 1, got {self.workers}")
+        if self.grid_from is not None and self.grid is not None:
+            raise ConfigError("give --grid-from or the --grid-* options, not both")
 
 
 @dataclass
@@ -113,6 +123,7 @@ class ConvertSummary:
     groundtruth_rows: int = 0
     groundtruth_fixes: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)  # what the reader chose (e.g. VPR times, origin)
 
 
 # -- worker side ---------------------------------------------------------------------------------
@@ -128,6 +139,7 @@ class _Kept:
 
 _WorkItem = tuple[int, RawFrame]
 _WorkResult = tuple[int, _Kept | None, str | None]
+_FrameMeta = tuple[int, npt.NDArray[np.float64], npt.NDArray[np.float64], int, tuple[float, float] | None]
 
 
 class _Worker:
@@ -167,17 +179,20 @@ def _init_worker() -> None:
 
 # -- main side -------------------------------------------------------------------------------------
 
+#: options that are not stored in the metadata's ``options`` (the grid is stored on its own)
+_NOT_STORED = frozenset({"grid", "workers", "batch_size", "grid_from"})
 
-def _frames(source: SessionSource, camera: int) -> tuple[Iterator[RawFrame], int | None]:
-    if source.images_dir is not None:
-        frames = list(iter_folder(source.images_dir, camera))  # one listing gives order and total
-        return iter(frames), len(frames)
-    assert source.tarball is not None
-    return iter_tarball(source.tarball, camera), None
+
+def _grid(options: ConvertOptions, opened: OpenedSession, reference: SessionReference | None) -> PlaceGrid:
+    if reference is not None:
+        return reference.grid
+    if isinstance(options.grid, PlaceGrid):
+        return options.grid
+    return (options.grid or GridSpec()).resolve(opened.default_bounds)
 
 
 def convert_session(
-    source: SessionSource,
+    source: FrameSource,
     out: Path,
     options: ConvertOptions | None = None,
     *,
@@ -190,69 +205,71 @@ def convert_session(
     options.validate()
     out = check_output_path(Path(out), force=force)
     t0 = time.perf_counter()
-    gt = load_groundtruth(source.groundtruth)
-    if options.undistort_map is not None:
-        load_u2d(options.undistort_map)  # parse (and cache) once, in the main process, to fail early
-    summary = ConvertSummary(output=out, groundtruth_rows=gt.rows_read)
-    summary.groundtruth_fixes = {
-        "non-finite rows dropped": gt.nonfinite_dropped,
-        "duplicate times dropped": gt.duplicates_dropped,
-        "rows put back in time order": gt.reordered,
-    }
+    reference = read_reference(options.grid_from) if options.grid_from is not None else None
+    opened = source.open(options, reference)
+    grid = _grid(options, opened, reference)
+    options = replace(options, scale=opened.default_scale if options.scale is None else options.scale)
+    assert options.scale is not None
+    summary = ConvertSummary(output=out, groundtruth_rows=opened.groundtruth_rows)
+    summary.groundtruth_fixes = dict(opened.groundtruth_fixes)
+    summary.notes = list(opened.notes)
     frame_opts = FrameOptions(
-        scale=options.scale, grayscale=options.grayscale, jpeg_quality=options.jpeg_quality
+        scale=options.scale,
+        grayscale=options.grayscale,
+        jpeg_quality=options.jpeg_quality,
+        rotate_clockwise=opened.rotate_clockwise,
     )
-    raw_frames, total = _frames(source, options.camera)
-    max_gap_us = int(options.max_gap_s * 1e6)
-    # Per selected frame, until it is written: (utime, position, quaternion, class id).
-    meta: dict[int, tuple[int, npt.NDArray[np.float64], npt.NDArray[np.float64], int]] = {}
+    total = opened.total
+    # Per selected frame, until it is written: (utime, position, quaternion, class id, GPS fix).
+    meta: dict[int, _FrameMeta] = {}
 
     def selected() -> Iterator[_WorkItem]:
         last_xy: npt.NDArray[np.float64] | None = None
-        for i, raw in enumerate(raw_frames):
+        for i, posed in enumerate(opened.frames):
             summary.frames_seen += 1
             if progress is not None:
                 progress(summary.frames_seen, total)
             if i % options.every:
                 summary.skipped[SKIP_SUBSAMPLED] += 1
                 continue
-            look = gt.lookup([raw.utime], max_gap_us)
-            status = int(look.status[0])
-            if status == PoseStatus.OUTSIDE_SPAN:
-                summary.skipped[SKIP_OUTSIDE] += 1
+            if posed.skip is not None or posed.xyz is None or posed.quat_xyzw is None:
+                summary.skipped[posed.skip or "no pose"] += 1
                 continue
-            if status == PoseStatus.GAP:
-                summary.skipped[SKIP_GAP] += 1
-                continue
-            xyz = look.xyz[0]
+            xyz = posed.xyz
             moved = np.inf if last_xy is None else float(np.hypot(*(xyz[:2] - last_xy)))
             if options.min_distance > 0 and moved < options.min_distance:
                 summary.skipped[SKIP_SUBSAMPLED] += 1
                 continue
             last_xy = xyz[:2].copy()
-            cid = int(options.grid.classify(xyz[0], xyz[1]))
-            meta[i] = (raw.utime, xyz, look.quat_xyzw[0], cid)
-            yield i, raw
+            cid = int(grid.classify(xyz[0], xyz[1]))
+            meta[i] = (posed.raw.utime, xyz, posed.quat_xyzw, cid, posed.latlon)
+            yield i, posed.raw
 
     metadata = {
-        "session": source.session,
+        "session": printable(source.session),
         "tool_version": _version(),
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "source_images": str(source.images),
-        "source_groundtruth": str(source.groundtruth),
+        **opened.metadata,
         "options": {
             k: (str(v) if isinstance(v, Path) else v)
             for k, v in asdict(options).items()
-            if k not in ("grid", "workers", "batch_size")
+            if k not in _NOT_STORED | opened.unused_options
         },
     }
+    if reference is not None:
+        metadata["grid_from"] = printable(str(reference.path))
     channel = model.channel_info() if model is not None else None
     workers = options.workers or os.cpu_count() or 1
     worker = _Worker(frame_opts, options.undistort_map, model.input_size if model is not None else None)
 
     with atomic_write(out, force=force) as fh:
         writer = SessionWriter(
-            stream=fh, grid=options.grid, camera=options.camera, metadata=metadata, descriptors=channel
+            stream=fh,
+            grid=grid,
+            camera=opened.camera,
+            metadata=metadata,
+            descriptors=channel,
+            geo=opened.geo,
         )
         pending: list[tuple[int, _Kept]] = []
 
@@ -264,7 +281,7 @@ def convert_session(
                 inputs = [p.model_input for _, p in pending]
                 scores, absolute, feats = model.describe_prepared([x for x in inputs if x is not None])
             for j, (i, p) in enumerate(pending):
-                utime, xyz, quat, cid = meta.pop(i)
+                utime, xyz, quat, cid, latlon = meta.pop(i)
                 if cid == NO_CLASS:
                     summary.outside_grid += 1
                 writer.add(
@@ -277,6 +294,7 @@ def convert_session(
                         scores=None if scores is None else scores[j],
                         absolute=None if absolute is None else absolute[j],
                         feature=None if feats is None else feats[j],
+                        latlon=latlon,
                     )
                 )
             pending.clear()
@@ -286,7 +304,7 @@ def convert_session(
                 if processed is None:
                     summary.skipped[SKIP_UNREADABLE] += 1
                     if len(summary.unreadable_examples) < 5:
-                        summary.unreadable_examples.append(str(err))
+                        summary.unreadable_examples.append(printable(str(err)))
                     del meta[i]
                     continue
                 pending.append((i, processed))

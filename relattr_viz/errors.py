@@ -15,7 +15,14 @@ __all__ = [
     "ModelError",
     "OutputError",
     "RelattrError",
+    "printable",
 ]
+
+
+def printable(text: str) -> str:
+    """``text`` safe to print and to store as UTF-8: the undecodable bytes of a file name (held as
+    surrogates) are written as ``\\xNN``."""
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 class RelattrError(Exception):
@@ -27,7 +34,7 @@ class RelattrError(Exception):
         self.detail = message
         where = ""
         if self.path is not None:
-            where = f"{self.path}"
+            where = printable(str(self.path))
             if line is not None:
                 where += f", line {line}"
             where += ": "

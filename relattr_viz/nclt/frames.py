@@ -39,6 +39,7 @@ class FrameOptions:
     scale: float = 0.5
     grayscale: bool = False
     jpeg_quality: int = 90
+    rotate_clockwise: bool = True  # NCLT frames are stored on their side; other images are upright
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,7 @@ class ProcessedFrame:
 def process_image(
     data: bytes, options: FrameOptions, undistort: UndistortMap | None = None
 ) -> ProcessedFrame:
-    """Decode, undistort, rotate upright, resize, encode. Raises ValueError if undecodable."""
+    """Decode, undistort, rotate upright (if asked), resize, encode. ValueError if undecodable."""
     buf = np.frombuffer(data, dtype=np.uint8)
     flag = cv2.IMREAD_GRAYSCALE if options.grayscale else cv2.IMREAD_COLOR
     img = cv2.imdecode(buf, flag) if buf.size else None
@@ -83,8 +84,9 @@ def process_image(
                 f"image is {w}x{h} but the undistortion map is {undistort.width}x{undistort.height}"
             )
         img = cv2.remap(img, undistort.map1, undistort.map2, interpolation=cv2.INTER_LINEAR)
-    img = cv2.rotate(img, cv2.ROTATE_90_CLOCKWISE)
-    if options.scale != 1.0:
+    if options.rotate_clockwise:
+        img = cv2.rotate(img, cv2.ROTATE_90_CLOCKWISE)
+    if options.scale != 1.0:  # never below 1 pixel a side, however small the image
         h, w = img.shape[:2]
         size = (max(1, round(w * options.scale)), max(1, round(h * options.scale)))
         interp = cv2.INTER_AREA if options.scale < 1.0 else cv2.INTER_LINEAR

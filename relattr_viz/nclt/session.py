@@ -13,8 +13,13 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from relattr_viz.errors import DatasetError
+
+if TYPE_CHECKING:
+    from relattr_viz.convert import ConvertOptions
+    from relattr_viz.source import OpenedSession, SessionReference
 
 __all__ = ["SessionSource", "locate_session"]
 
@@ -35,6 +40,12 @@ class SessionSource:
         p = self.images_dir if self.images_dir is not None else self.tarball
         assert p is not None  # guaranteed by locate_session
         return p
+
+    def open(self, options: ConvertOptions, reference: SessionReference | None = None) -> OpenedSession:
+        """The session's frames posed by its ground truth (:func:`relattr_viz.nclt.source.open_nclt`)."""
+        from relattr_viz.nclt.source import open_nclt  # here: nclt.source needs relattr_viz.source
+
+        return open_nclt(self, options, reference)
 
 
 def locate_session(

@@ -1,0 +1,266 @@
+"""A VPR image folder as a session: poses, GPS fixes and times from the image names.
+
+- Position: UTM east/north -> the local frame (x north, y east, z down = 0, metres) relative to a
+  local origin: the centre of the folder's extent rounded to whole metres, or the origin of the
+  session given as ``reference`` (``convert --grid-from DB.mcap``), so that a query session and
+  its database share one frame. One UTM zone per folder (and per reference).
+- Orientation: yaw = the compass heading where the name gives one (a compass heading is a yaw about
+  z down from north towards east), the identity otherwise.
+- GPS fix: the name's latitude/longitude where given, else the inverse UTM projection.
+- Time: the timestamps of the names when every image has one and no two are equal; otherwise
+  synthetic times one second apart from 1970-01-01T00:00:01 UTC (frames are keyed by time, so
+  times must be unique). Order: by time, then by file name.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from relattr_viz.errors import ConfigError, DatasetError, McapFormatError, printable
+from relattr_viz.geo import UtmFrame, latlon_to_utm, utm_zone_of
+from relattr_viz.grid import extent_bounds
+from relattr_viz.nclt.images import RawFrame
+from relattr_viz.source import OpenedSession, PosedFrame, SessionReference, check_reference_format
+from relattr_viz.vpr.folder import default_session_name, list_images
+from relattr_viz.vpr.names import VprName
+
+if TYPE_CHECKING:
+    from relattr_viz.convert import ConvertOptions
+
+__all__ = ["SYNTHETIC_STEP_US", "VprSource", "open_vpr_folder"]
+
+SYNTHETIC_STEP_US = 1_000_000
+#: GPS fixes from the names further than this from their UTM coordinates are reported
+GPS_DISAGREEMENT_NOTE_M = 10.0
+_NCLT_ONLY = frozenset({"camera", "undistort_map", "max_gap_s"})
+
+
+@dataclass(frozen=True)
+class _Zone:
+    zone: int | None
+    northern: bool
+    source: str  # "name", "latlon" (inferred from the names' latitude/longitude) or "none"
+    hemisphere_assumed: bool
+
+
+def _hemisphere(n: VprName) -> bool | None:
+    if n.northern is not None:
+        return n.northern
+    if n.latitude is not None:
+        return n.latitude >= 0
+    return None
+
+
+def _folder_zone(folder: Path, images: list[tuple[Path, VprName]]) -> _Zone:
+    """The folder's one UTM zone; DatasetError naming two files in different zones."""
+    first_zone: tuple[Path, int] | None = None
+    first_hemi: tuple[Path, bool] | None = None
+    for path, n in images:
+        if n.zone is not None:
+            if first_zone is None:
+                first_zone = (path, n.zone)
+            elif n.zone != first_zone[1]:
+                raise DatasetError(
+                    f"images in different UTM zones: {printable(first_zone[0].name)} (zone {first_zone[1]}) "
+                    f"and {printable(path.name)} (zone {n.zone}); convert one zone at a time",
+                    folder,
+                )
+        hemi = _hemisphere(n)
+        if hemi is not None:
+            if first_hemi is None:
+                first_hemi = (path, hemi)
+            elif hemi != first_hemi[1]:
+
+                def side(h: bool) -> str:
+                    return "northern" if h else "southern"
+
+                raise DatasetError(
+                    f"images in different UTM hemispheres: {printable(first_hemi[0].name)} "
+                    f"({side(first_hemi[1])}) and {printable(path.name)} ({side(hemi)}); "
+                    "convert one zone at a time",
+                    folder,
+                )
+    northern = first_hemi[1] if first_hemi is not None else True
+    if first_zone is not None:
+        return _Zone(first_zone[1], northern, "name", first_hemi is None)
+    with_ll = next((n for _, n in images if n.has_latlon), None)
+    if with_ll is not None:
+        assert with_ll.latitude is not None and with_ll.longitude is not None
+        zone = utm_zone_of(with_ll.latitude, with_ll.longitude)
+        return _Zone(zone, with_ll.latitude >= 0, "latlon", False)
+    return _Zone(None, northern, "none", True)
+
+
+def _times(images: list[tuple[Path, VprName]]) -> tuple[list[int], list[int], str, str]:
+    """(order of the images, their utimes in that order, time source, why)."""
+    names = [p.name for p, _ in images]
+    stamps = [n.utime for _, n in images]
+    missing = sum(t is None for t in stamps)
+    unique = len({t for t in stamps if t is not None}) == len(stamps) - missing
+    order = sorted(
+        range(len(images)),
+        key=lambda i: (stamps[i] is None, stamps[i] if stamps[i] is not None else 0, names[i]),
+    )
+    if missing == 0 and unique:
+        return order, [t for t in (stamps[i] for i in order) if t is not None], "name", "from the names"
+    why = (
+        f"{missing} of {len(images)} names have no timestamp"
+        if missing
+        else "two or more names share a timestamp"
+    )
+    utimes = [(k + 1) * SYNTHETIC_STEP_US for k in range(len(order))]
+    return order, utimes, "synthetic", f"synthetic, one second apart ({why})"
+
+
+@dataclass(frozen=True)
+class VprSource:
+    """A VPR image folder, its names parsed (see :func:`open_vpr_folder`)."""
+
+    folder: Path
+    session: str
+    files: tuple[tuple[Path, VprName], ...]
+    ignored: int = 0
+
+    @property
+    def images(self) -> Path:
+        return self.folder
+
+    def open(self, options: ConvertOptions, reference: SessionReference | None = None) -> OpenedSession:
+        """Poses, fixes and times of every image (see the module docstring)."""
+        if options.undistort_map is not None:
+            raise ConfigError("--undistort applies to NCLT sessions only, not to a VPR folder")
+        images = list(self.files)
+        zone = _folder_zone(self.folder, images)
+        east = np.array([n.east for _, n in images], dtype=np.float64)
+        north = np.array([n.north for _, n in images], dtype=np.float64)
+        if reference is not None:
+            geo = self._shared_frame(reference, zone, images)
+            origin_note = f"from {printable(str(reference.path))}"
+        else:
+            mid_e = round((float(east.min()) + float(east.max())) / 2)
+            mid_n = round((float(north.min()) + float(north.max())) / 2)
+            geo = UtmFrame(float(mid_e), float(mid_n), zone.zone, zone.northern)
+            origin_note = "centre of this folder's extent"
+        x, y = geo.to_local(east, north)
+        order, utimes, time_source, time_note = _times(images)
+        with_heading = sum(n.heading is not None for _, n in images)
+        with_ll = sum(n.has_latlon for _, n in images)
+        orientation = (
+            "heading"
+            if with_heading == len(images)
+            else "identity"
+            if not with_heading
+            else "heading+identity"
+        )
+        fallback = "utm" if geo.georeferenced else "none"
+        gps = "name" if with_ll == len(images) else fallback if not with_ll else f"name+{fallback}"
+        notes = [
+            f"local frame: {geo.describe()} ({origin_note})",
+            f"time: {time_note}",
+            "orientation: identity (no heading in the names)"
+            if not with_heading
+            else f"orientation: compass heading of {with_heading} of {len(images)} images"
+            + ("" if with_heading == len(images) else ", identity for the others"),
+        ]
+        disagreement = self._gps_disagreement(images, geo)
+        if disagreement is not None and disagreement > GPS_DISAGREEMENT_NOTE_M:
+            notes.append(
+                f"GPS: the names' latitude/longitude lie up to {disagreement:.0f} m from their UTM "
+                "coordinates; the fixes keep the names' values, poses and classes use UTM"
+            )
+        if not geo.georeferenced:
+            notes.append("GPS: no UTM zone and no latitude/longitude in the names: the map view stays empty")
+        if self.ignored:
+            notes.append(f"ignored {self.ignored} entries that are not VPR image names")
+        metadata: dict[str, Any] = {
+            "format": "vpr",
+            "source_images": printable(str(self.folder)),
+            "time_source": time_source,
+            "orientation": orientation,
+            "gps_source": gps,
+            "utm_zone_source": zone.source if reference is None else "reference",
+            "local_origin_from": "this session" if reference is None else printable(str(reference.path)),
+        }
+        if disagreement is not None:
+            metadata["gps_name_vs_utm_max_m"] = round(disagreement, 3)
+
+        def frames() -> Iterator[PosedFrame]:
+            for k, i in enumerate(order):
+                path, n = images[i]
+                yaw = np.radians(n.heading) if n.heading is not None else 0.0
+                quat = np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)], dtype=np.float64)
+                ll = None
+                if n.latitude is not None and n.longitude is not None:
+                    ll = (n.latitude, n.longitude)
+                yield PosedFrame(
+                    raw=RawFrame(utime=utimes[k], source=printable(str(path)), path=path),
+                    xyz=np.array([x[i], y[i], 0.0], dtype=np.float64),
+                    quat_xyzw=quat,
+                    latlon=ll,
+                )
+
+        return OpenedSession(
+            frames=frames(),
+            total=len(images),
+            geo=geo,
+            default_bounds=extent_bounds(x, y),
+            camera=None,
+            rotate_clockwise=False,
+            default_scale=1.0,
+            metadata=metadata,
+            unused_options=_NCLT_ONLY,
+            notes=notes,
+        )
+
+    def _shared_frame(
+        self, reference: SessionReference, zone: _Zone, images: list[tuple[Path, VprName]]
+    ) -> UtmFrame:
+        check_reference_format(reference, "vpr", "a VPR folder")
+        geo = reference.geo
+        if not isinstance(geo, UtmFrame):
+            raise McapFormatError("holds no UTM local frame to share", reference.path)
+        if zone.zone is not None and geo.zone is not None:
+            mismatch = zone.zone != geo.zone or (
+                not zone.hemisphere_assumed and zone.northern != geo.northern
+            )
+            if mismatch:
+                example = next((p for p, n in images if n.zone is not None), images[0][0])
+                here = f"{zone.zone}{'N' if zone.northern else 'S'}"
+                raise DatasetError(
+                    f"is in UTM zone {here} but {printable(str(reference.path))} (from --grid-from) is in "
+                    f"zone {geo.zone_label}: a session can share the grid of one in the same zone only",
+                    example,
+                )
+        return geo
+
+    @staticmethod
+    def _gps_disagreement(images: list[tuple[Path, VprName]], geo: UtmFrame) -> float | None:
+        """Largest distance (m) between a name's latitude/longitude and its UTM coordinates."""
+        if geo.zone is None:
+            return None
+        rows = [n for _, n in images if n.has_latlon]
+        if not rows:
+            return None
+        lat = np.array([n.latitude for n in rows], dtype=np.float64)
+        lon = np.array([n.longitude for n in rows], dtype=np.float64)
+        e, nn, _, _ = latlon_to_utm(lat, lon, geo.zone)
+        de = e - np.array([n.east for n in rows])
+        dn = nn - np.array([n.north for n in rows])
+        return float(np.max(np.hypot(de, dn)))
+
+
+def open_vpr_folder(folder: Path, session: str | None = None) -> VprSource:
+    """Read and check the names of a VPR image folder (nothing is decoded yet).
+
+    DatasetError (naming the file) for a name that does not parse, an empty folder, a folder
+    without VPR names, or a dataset root (listing its session folders).
+    """
+    folder = Path(folder)
+    images, ignored = list_images(folder)
+    name = session if session else default_session_name(folder)
+    return VprSource(folder=folder, session=name, files=tuple(images), ignored=ignored)
