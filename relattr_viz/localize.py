@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import McapFormatError, ModelError
+from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.writer import DescriptorChannelInfo
@@ -50,6 +51,7 @@ class LoadedSession:
     channel: DescriptorChannelInfo
     descriptors: DescriptorSet
     z_down: npt.NDArray[np.float64]
+    geo: GeoReference = NCLT_GEO
 
     def jpeg(self, rows: Sequence[int]) -> dict[int, bytes]:
         """JPEG bytes of the given rows, read from the MCAP on demand."""
@@ -57,6 +59,19 @@ class LoadedSession:
         wanted = {int(ut[r]): int(r) for r in rows}
         with SessionReader(self.path) as reader:
             return {wanted[u]: data for u, data in reader.images(list(wanted))}
+
+    def latlon(self) -> npt.NDArray[np.float64]:
+        """``(n, 2)`` latitude and longitude of every row from the GPS channel (NaN: no fix)."""
+        with SessionReader(self.path) as reader:
+            fixes = reader.gps()
+        ut = self.descriptors.utime
+        out = np.full((ut.shape[0], 2), np.nan, dtype=np.float64)
+        if fixes.utime.size:
+            at = np.clip(np.searchsorted(fixes.utime, ut), 0, fixes.utime.size - 1)
+            hit = fixes.utime[at] == ut
+            out[hit, 0] = fixes.latitude[at[hit]]
+            out[hit, 1] = fixes.longitude[at[hit]]
+        return out
 
 
 def load_session(path: Path) -> LoadedSession:
@@ -89,6 +104,7 @@ def load_session(path: Path) -> LoadedSession:
         channel=desc.info,
         descriptors=ds,
         z_down=frames.xyz[:, 2].copy(),
+        geo=info.geo,
     )
 
 
@@ -169,7 +185,14 @@ def localize(
         )
     if db.grid != q.grid:
         raise McapFormatError(
-            f"the two sessions use different place-class grids ({db.grid.to_dict()} vs {q.grid.to_dict()})",
+            f"the two sessions use different place-class grids ({db.grid.to_dict()} vs {q.grid.to_dict()}); "
+            f"convert the queries with --grid-from {db.path}",
+            q.path,
+        )
+    if db.geo != q.geo:
+        raise McapFormatError(
+            f"the two sessions use different local frames ({db.geo.describe()} vs {q.geo.describe()}), "
+            f"so their positions are not comparable; convert the queries with --grid-from {db.path}",
             q.path,
         )
     attr_model = resolve_model(db.channel, model)

@@ -17,6 +17,7 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from relattr_viz.errors import ConfigError, DatasetError, OutputError
+from relattr_viz.geo import NCLT_GEO
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.protocol import (
     DescriptorSet,
@@ -345,10 +346,15 @@ def test_check_request_before_a_run(tmp_path: Path) -> None:
 def test_session_view_of_a_loaded_session(run: Run) -> None:
     v = run.database
     ds = DescriptorSet(v.utime, v.x_north, v.y_east, v.class_id, np.zeros((len(v), 2), np.float32))
-    loaded = SimpleNamespace(session="2012-03-31", descriptors=ds, jpeg=v.jpeg)
+    fixes = np.stack([np.linspace(42.0, 42.1, len(v)), np.full(len(v), -83.7)], axis=1)
+    loaded = SimpleNamespace(
+        session="2012-03-31", descriptors=ds, jpeg=v.jpeg, geo=NCLT_GEO, latlon=lambda: fixes
+    )
     view = session_view(loaded, "database")  # type: ignore[arg-type]
     assert view.name == "2012-03-31 (database)"
     assert len(view) == len(v) and view.jpeg is v.jpeg
+    # the map view shows the session's GPS fixes, not positions recomputed from the NCLT origin
+    np.testing.assert_array_equal(view.lat_lon(), fixes)
 
 
 def test_interrupted_run_leaves_no_file(run: Run, tmp_path: Path) -> None:

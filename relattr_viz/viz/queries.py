@@ -12,7 +12,6 @@ import numpy.typing as npt
 import rerun as rr
 
 from relattr_viz.errors import DatasetError
-from relattr_viz.geo import local_to_latlon
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.protocol import QueryDetail, TrialDetail
 from relattr_viz.viz import paths
@@ -229,21 +228,19 @@ def log_query_batch(
         times(),
         rr.Points2D.columns(positions=m_xy, colors=colors, labels=ranks).partition(lengths),
     )
-    qlat, qlon, _ = local_to_latlon(qx, qy)
-    mlat, mlon, _ = local_to_latlon(mx, my)
-    q_ll = np.stack([qlat, qlon], axis=1)
-    m_ll = np.stack([mlat, mlon], axis=1)
-    rec.send_columns(f"{paths.GEO}/query", times(), rr.GeoPoints.columns(positions=q_ll))
-    rec.send_columns(
-        f"{paths.GEO}/matches",
-        times(),
-        [
-            *rr.GeoPoints.columns(positions=m_ll, colors=colors).partition(lengths),
-            *rr.GeoLineStrings.columns(
-                line_strings=np.stack([q_ll[owner], m_ll], axis=1), colors=colors
-            ).partition(lengths),
-        ],
-    )
+    q_ll, m_ll = queries.lat_lon(rows), database.lat_lon(top)
+    if np.all(np.isfinite(q_ll)) and np.all(np.isfinite(m_ll)):  # else: not on the Earth, no map
+        rec.send_columns(f"{paths.GEO}/query", times(), rr.GeoPoints.columns(positions=q_ll))
+        rec.send_columns(
+            f"{paths.GEO}/matches",
+            times(),
+            [
+                *rr.GeoPoints.columns(positions=m_ll, colors=colors).partition(lengths),
+                *rr.GeoLineStrings.columns(
+                    line_strings=np.stack([q_ll[owner], m_ll], axis=1), colors=colors
+                ).partition(lengths),
+            ],
+        )
 
     # the r-th match of every query as a thumbnail in slot r, framed green (correct) or red
     for r in range(1, k + 1):

@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import DatasetError
+from relattr_viz.geo import NCLT_GEO, GeoReference
 
 if TYPE_CHECKING:
     from relattr_viz.localize import LoadedSession
@@ -24,8 +25,10 @@ JpegReader = Callable[[Sequence[int]], dict[int, bytes]]
 class SessionView:
     """One session as the recording sees it; row ``i`` is row ``i`` of the protocol's DescriptorSet.
 
-    ``utime`` in microseconds, ``x_north`` / ``y_east`` in metres of the NCLT local frame,
+    ``utime`` in microseconds, ``x_north`` / ``y_east`` in metres of the session's local frame,
     ``class_id`` the place class (``-1`` outside the grid); ``jpeg`` reads images on demand.
+    ``latlon`` (``(n, 2)``, NaN where unknown) is where the map view puts each row; when None it
+    is computed from ``geo``, the local frame's place on the Earth.
     """
 
     name: str
@@ -34,6 +37,8 @@ class SessionView:
     y_east: npt.NDArray[np.float64]
     class_id: npt.NDArray[np.int32]
     jpeg: JpegReader
+    geo: GeoReference = NCLT_GEO
+    latlon: npt.NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         n = int(np.asarray(self.utime).shape[0]) if np.asarray(self.utime).ndim == 1 else -1
@@ -45,9 +50,22 @@ class SessionView:
             shape = np.asarray(getattr(self, attr)).shape
             if shape != (n,):
                 raise DatasetError(f"session {self.name!r}: {attr} has shape {shape}, expected ({n},)")
+        if self.latlon is not None and np.asarray(self.latlon).shape != (n, 2):
+            shape = np.asarray(self.latlon).shape
+            raise DatasetError(f"session {self.name!r}: latlon has shape {shape}, expected ({n}, 2)")
 
     def __len__(self) -> int:
         return int(np.asarray(self.utime).shape[0])
+
+    def lat_lon(self, rows: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+        """``(k, 2)`` latitude and longitude of ``rows`` (all when None); NaN where unknown."""
+        idx = np.arange(len(self)) if rows is None else np.asarray(rows, dtype=np.int64).reshape(-1)
+        if self.latlon is not None:
+            return np.asarray(self.latlon, dtype=np.float64)[idx]
+        if not self.geo.georeferenced:
+            return np.full((idx.size, 2), np.nan, dtype=np.float64)
+        lat, lon, _ = self.geo.to_latlon(np.asarray(self.x_north)[idx], np.asarray(self.y_east)[idx])
+        return np.stack([lat, lon], axis=1)
 
     def read_jpegs(self, rows: Sequence[int]) -> dict[int, bytes]:
         """The JPEGs of ``rows``; raises :class:`DatasetError` naming a row the reader did not return."""
@@ -65,7 +83,7 @@ def session_view(loaded: LoadedSession, role: str) -> SessionView:
     """The view of a session loaded by :func:`relattr_viz.localize.load_session`.
 
     ``role`` names it in the recording (``"database"`` / ``"queries"``); the JPEGs are read from
-    its MCAP on demand.
+    its MCAP on demand, the positions on the map from its GPS channel.
     """
     ds = loaded.descriptors
     return SessionView(
@@ -75,4 +93,6 @@ def session_view(loaded: LoadedSession, role: str) -> SessionView:
         y_east=np.asarray(ds.y, dtype=np.float64),
         class_id=np.asarray(ds.classes, dtype=np.int32),
         jpeg=loaded.jpeg,
+        geo=loaded.geo,
+        latlon=loaded.latlon(),
     )

@@ -9,7 +9,6 @@ import numpy as np
 import numpy.typing as npt
 import rerun as rr
 
-from relattr_viz.geo import local_to_latlon
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.protocol import LocalizationResults, TrialDetail
 from relattr_viz.viz import paths
@@ -200,21 +199,26 @@ def log_prototypes(
 def log_geo_trajectories(
     rec: rr.RecordingStream, grid: PlaceGrid, database: SessionView, queries: SessionView
 ) -> None:
-    """Both trajectories on latitude / longitude for the map view."""
-    lat, lon, _ = local_to_latlon(database.x_north, database.y_east)
-    rec.log(
-        f"{paths.GEO}/database",
-        rr.GeoPoints(
-            lat_lon=np.stack([lat, lon], axis=1), class_ids=class_ids(grid, database.class_id), radii=-2.0
-        ),
-        static=True,
-    )
-    lat, lon, _ = local_to_latlon(queries.x_north, queries.y_east)
-    rec.log(
-        f"{paths.GEO}/queries",
-        rr.GeoPoints(lat_lon=np.stack([lat, lon], axis=1), colors=QUERY_TRAJ_GREY, radii=-1.5),
-        static=True,
-    )
+    """Both trajectories on latitude / longitude for the map view (rows without a position are
+    left out; a session without any logs nothing there)."""
+    ll = database.lat_lon()
+    known = np.all(np.isfinite(ll), axis=1)
+    if np.any(known):
+        rec.log(
+            f"{paths.GEO}/database",
+            rr.GeoPoints(
+                lat_lon=ll[known], class_ids=class_ids(grid, np.asarray(database.class_id)[known]), radii=-2.0
+            ),
+            static=True,
+        )
+    ll = queries.lat_lon()
+    known = np.all(np.isfinite(ll), axis=1)
+    if np.any(known):
+        rec.log(
+            f"{paths.GEO}/queries",
+            rr.GeoPoints(lat_lon=ll[known], colors=QUERY_TRAJ_GREY, radii=-1.5),
+            static=True,
+        )
 
 
 def summary_markdown(
@@ -257,8 +261,9 @@ def summary_markdown(
         f"{results.dropped_database} database, {results.dropped_queries} query images · "
         f"{len(results.eligible_cells)} eligible cells",
         "",
-        "**Reading it.** Map in metres of the NCLT frame, north up, east right: thin grey boxes are the "
-        "place classes, thick coloured boxes this trial's classes, white dots the prototypes (P0..). "
+        "**Reading it.** Map in metres of the sessions' local frame, north up, east right: thin grey "
+        "boxes are the place classes, thick coloured boxes this trial's classes, white dots the "
+        "prototypes (P0..). "
         "Lines from the query (large dot) to its matches: green = same class (correct), red = wrong. "
         "Play or scrub the `query` timeline to step through the queries; the `trial` timeline holds "
         "the per-trial mAP series of every method, also drawn as the static *mAP per trial* chart.",
