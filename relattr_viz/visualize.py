@@ -192,7 +192,11 @@ def visualize(
     check_inputs(grid, database, queries, results, detail, thumbnail_width)
 
     k = max([len(q.top_indices) for q in detail.queries], default=results.config.top_k)
-    blueprint = build_blueprint(grid, k, tuple(results.config.methods))
+    lat = database.lat_lon()[:, 0]
+    lat = lat[np.isfinite(lat)]
+    blueprint = build_blueprint(
+        grid, k, tuple(results.config.methods), latitude=float(np.median(lat)) if lat.size else None
+    )
     rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
     rec.set_log_time_enabled(False)  # only our own timelines: query, utime, trial
     tmp = partial_path(final) if final is not None else None

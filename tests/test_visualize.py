@@ -424,3 +424,11 @@ def test_a_query_with_fewer_matches_clears_the_empty_slots(run: Run, tmp_path: P
     assert sorted(_times(path, "/matches/rank_2/image", "query")) == list(range(n))  # type: ignore[type-var]
     assert sorted(_times(path, "/matches/rank_3/image", "query")) == list(range(n - 1))  # type: ignore[type-var]
     assert _times(path, "/matches/rank_3", "query") == [n - 1]  # the Clear
+
+
+def test_the_geo_view_zooms_out_to_fit_a_larger_grid() -> None:
+    from relattr_viz.viz.blueprint import map_zoom
+
+    assert map_zoom(PlaceGrid(), 42.29) == 15.0 == map_zoom(PlaceGrid(), None)  # NCLT's campus as before
+    wide = map_zoom(PlaceGrid(-1200, 1200, -400, 400), 51.45)  # a VPR set 2.4 km across
+    assert 13.0 <= wide < 15.0 and map_zoom(PlaceGrid(-5e4, 5e4, -5e4, 5e4), 37.7) < wide

@@ -2,20 +2,40 @@
 
 from __future__ import annotations
 
+import math
+
 import rerun as rr
 import rerun.blueprint as rrb
 
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.viz import paths
 
-__all__ = ["build_blueprint"]
+__all__ = ["build_blueprint", "map_zoom"]
+
+#: the geo view's zoom for a grid that fits in it (NCLT's campus)
+MAX_ZOOM = 15.0
+#: about how many pixels wide the geo view is in the default layout
+_GEO_VIEW_PX = 400.0
 
 
-def build_blueprint(grid: PlaceGrid, k: int, methods: tuple[str, ...] = ()) -> rrb.Blueprint:
+def map_zoom(grid: PlaceGrid, latitude: float | None) -> float:
+    """A web-map zoom level at which the grid fits the geo view (at most ``MAX_ZOOM``)."""
+    if latitude is None or not math.isfinite(latitude):
+        return MAX_ZOOM
+    extent = max(grid.east_max - grid.east_min, grid.north_max - grid.north_min, 1.0)
+    # metres per pixel at zoom z: 156543.03 * cos(latitude) / 2**z (256-pixel tiles)
+    fit = math.log2(156543.03 * max(math.cos(math.radians(latitude)), 0.01) * _GEO_VIEW_PX / extent)
+    return float(min(MAX_ZOOM, max(1.0, math.floor(fit * 2) / 2)))
+
+
+def build_blueprint(
+    grid: PlaceGrid, k: int, methods: tuple[str, ...] = (), latitude: float | None = None
+) -> rrb.Blueprint:
     """Map | query | geo map on top, the ``k`` matches in a row, then plots, rank matrix, summary.
 
     ``methods`` only names the per-trial plot's contents; the map view is framed on the grid
-    (north up: the logged y is ``-north``, so the grid's north edge is at the top).
+    (north up: the logged y is ``-north``, so the grid's north edge is at the top), the geo view
+    zoomed to fit it around ``latitude`` (zoom 15 when None).
     """
     de, dn = grid.cell_size
     margin_e, margin_n = 0.15 * de, 0.15 * dn
@@ -32,7 +52,7 @@ def build_blueprint(grid: PlaceGrid, k: int, methods: tuple[str, ...] = ()) -> r
         origin=paths.QUERY, contents=["$origin/image", "$origin/frame"], name="Query"
     )
     query_info = rrb.TextDocumentView(origin=f"{paths.QUERY}/info", name="Query and its ranked list")
-    geo_view = rrb.MapView(origin=paths.GEO, name="Trajectories (lat/lon)", zoom=15.0)
+    geo_view = rrb.MapView(origin=paths.GEO, name="Trajectories (lat/lon)", zoom=map_zoom(grid, latitude))
     matches = rrb.Horizontal(
         *[rrb.Spatial2DView(origin=paths.match_path(r), name=f"Match #{r}") for r in range(1, k + 1)],
         name="Top matches",
