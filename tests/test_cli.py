@@ -136,3 +136,74 @@ def test_train_attributes_writes_model_and_card(tmp_path: Path) -> None:
     _one_line_error(again, "already exists")
     bad = runner.invoke(app, [*args, "--ranker", "fancy", "--force"])
     _one_line_error(bad, "fancy")
+
+
+def test_convert_vpr_folders_and_their_one_line_errors(tmp_path: Path) -> None:
+    from .test_vpr import E0, N0, Place, grid_places, name_with, write_folder
+
+    base = tmp_path / "ds" / "images" / "test"
+    write_folder(base / "database", grid_places(3, 2))
+    write_folder(base / "queries", [Place(E0 + 10, N0 + 5), Place(E0 + 190, N0 + 90)])
+    db, q = tmp_path / "db.mcap", tmp_path / "q.mcap"
+    common = ["--no-descriptors", "--workers", "1"]
+    r = runner.invoke(
+        app, ["convert", str(base / "database"), "--out", str(db), "--grid-cells", "3x2", *common]
+    )
+    assert r.exit_code == 0, r.output
+    assert f"wrote {db}: 6 frames" in r.stdout and "images seen: 6" in r.stdout
+    assert "local frame: UTM zone 31N, origin 500100.00 E 5700050.00 N" in r.stdout
+    assert "time: synthetic" in r.stdout and "orientation: identity" in r.stdout
+    r = runner.invoke(app, ["convert", str(base / "queries"), "-o", str(q), "--grid-from", str(db), *common])
+    assert r.exit_code == 0, r.output
+    assert f"wrote {q}: 2 frames" in r.stdout and f"(from {db})" in r.stdout
+    # a dataset root lists its session folders
+    r = runner.invoke(app, ["convert", str(tmp_path / "ds"), "-o", str(tmp_path / "x.mcap"), *common])
+    _one_line_error(r, "dataset root", str(base / "database"), str(base / "queries"))
+    # --grid-from with a --grid-* option; a bad --grid-cells; NCLT options on a VPR folder
+    for extra, needle in [
+        (["--grid-from", str(db), "--grid-cells", "2x2"], "not both"),
+        (["--grid-cells", "3"], "COLSxROWS"),
+        (["--grid-bounds", "0,1,2"], "four numbers"),
+        (["--groundtruth", str(db)], "--groundtruth apply to NCLT"),
+        (["--format", "vpr", "--undistort", str(db)], "--undistort applies to NCLT"),
+        (["--format", "mp4"], "--format"),
+    ]:
+        r = runner.invoke(
+            app, ["convert", str(base / "queries"), "-o", str(tmp_path / "x.mcap"), *extra, *common]
+        )
+        _one_line_error(r, needle)
+    # a name that does not parse names the file and the field
+    bad = base / "queries" / name_with(heading="north")
+    bad.write_bytes(b"")
+    r = runner.invoke(app, ["convert", str(base / "queries"), "-o", str(tmp_path / "x.mcap"), *common])
+    _one_line_error(r, str(bad), "heading 'north' is not a number")
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_vpr_sessions_convert_localize_and_record_through_the_cli(tmp_path: Path) -> None:
+    import numpy as np
+    from rerun.chunk import RrdReader
+
+    from .test_vpr import GIST, grid_places, write_folder
+
+    base = tmp_path / "city" / "images" / "test"
+    write_folder(base / "database", grid_places(3, 3), size=(40, 48))
+    write_folder(base / "queries", grid_places(3, 3), size=(40, 48), noise=6.0)
+    db, q, rrd = tmp_path / "db.mcap", tmp_path / "q.mcap", tmp_path / "run.rrd"
+    common = ["--model", str(GIST), "--workers", "1"]
+    r = runner.invoke(app, ["convert", str(base / "database"), "-o", str(db), "--grid-cells", "3x3", *common])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["convert", str(base / "queries"), "-o", str(q), "--grid-from", str(db), *common])
+    assert r.exit_code == 0, r.output
+    args = ["localize", str(db), str(q), "--model", str(GIST), "--trials", "2", "--classes", "4"]
+    r = runner.invoke(app, [*args, "--prototypes", "2", "--top-k", "2", "--rrd", str(rrd), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    assert "city/test/database (database) vs city/test/queries (queries)" in r.stdout.replace("\n", " ")
+    chunks = RrdReader(rrd).store().stream().to_chunks()
+    geo = [c for c in chunks if c.entity_path == "/geo/database"]
+    assert geo, "the map view has the database trajectory"
+    lat_lon = np.asarray(geo[0].to_record_batch().column("GeoPoints:positions").to_pylist()[0])
+    # the real place: UTM 31U 500000 E 5700000 N and its neighbours, 100 m apart
+    assert lat_lon.shape == (9, 2)
+    np.testing.assert_allclose(lat_lon.min(axis=0), [51.45118, 3.0], atol=1e-5)
+    np.testing.assert_allclose(lat_lon.max(axis=0), [51.45298, 3.00288], atol=1e-5)
