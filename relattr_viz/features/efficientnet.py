@@ -235,8 +235,9 @@ class EfficientNetLite0Extractor:
     dim = 1280
     input_size = 224
     input_fit = "crop"
-    #: fold the batch norms into the convolutions when the network is loaded (inference only)
-    fuse_batchnorm = False
+    #: the fast inference path: batch norms folded into the convolutions when the network is
+    #: loaded, and activations in channels-last memory layout (oneDNN's fast depthwise kernels)
+    fast_path = False
 
     def __init__(
         self,
@@ -283,8 +284,8 @@ class EfficientNetLite0Extractor:
                     f"EfficientNet-Lite0 weights: missing {missing[:5]}, unexpected {unexpected[:5]}"
                 )
             net.eval()
-            if self.fuse_batchnorm:
-                net = fold_batchnorm(net)
+            if self.fast_path:
+                net = fold_batchnorm(net).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
             self._model = net.to(self.device)
         return self._model
 
@@ -292,7 +293,8 @@ class EfficientNetLite0Extractor:
         """``(B, S, S)`` uint8 -> ``(B, 3, S, S)`` float on the device, ``(x - 127) / 128``."""
         t = torch.from_numpy(np.ascontiguousarray(squares)).to(self.device, dtype=torch.float32)
         t = (t - 127.0) / 128.0
-        return t.unsqueeze(1).expand(-1, 3, -1, -1)
+        x = t.unsqueeze(1).expand(-1, 3, -1, -1)
+        return x.contiguous(memory_format=torch.channels_last) if self.fast_path else x
 
     def logits(self, images: Sequence[NDArray[np.generic]]) -> NDArray[np.float32]:
         """ImageNet logits ``(B, 1000)`` (for plausibility checks)."""
@@ -350,7 +352,9 @@ class EfficientNetLite0BandsExtractor(EfficientNetLite0Extractor):
     - the whole frame is squashed to the square (``input_fit = "squash"``): the centre square of an
       upright NCLT frame drops its top and bottom, and of a landscape photo its sides;
     - 224 px input and one pass (no mirror image): the cost of one bare backbone pass;
-    - batch norms folded into the convolutions at load time (:func:`fold_batchnorm`).
+    - the fast path: batch norms folded into the convolutions at load time
+      (:func:`fold_batchnorm`) and channels-last activations. Same function up to float rounding;
+      a test checks that the attribute ranks of OSR held-out pairs agree with the plain network's.
     """
 
     name = "efficientnet-lite0-bands"
@@ -359,7 +363,7 @@ class EfficientNetLite0BandsExtractor(EfficientNetLite0Extractor):
     dim = 3 * (80 + 112 + 192 + 320 + 1280)
     input_size = 224
     input_fit = "squash"
-    fuse_batchnorm = True
+    fast_path = True
 
     def _features(self, x: torch.Tensor) -> torch.Tensor:
         return self.model.layout_features(x, self.taps, self.bands)
