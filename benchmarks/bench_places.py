@@ -1,0 +1,194 @@
+"""The real-image place benchmark: the yardstick that decides which attribute model ships.
+
+Run: ``.venv/bin/python benchmarks/bench_places.py`` (``--model FILE`` adds a model, ``--vpr DIR``
+adds a VPR dataset, ``--trials``, ``--seed``, ``--json OUT``, ``--work DIR``).
+
+For every shipped model and every ``--model`` file, each set below is converted with
+``relattr-viz convert`` (the convert stage, database first, queries with ``--grid-from`` the
+database) and localized with the paper's protocol (8 classes, N = 8 prototypes, ``--trials``
+trials, one seed for all), every place in a grid cell of its own:
+
+- ``webcams``: ``../shared/data/webcams-daynight``, 17 real fixed outdoor webcams, day frames as
+  the database and night (or dusk) frames as the queries, laid out here as a VPR folder with one
+  made-up position per camera, 100 m apart;
+- ``essex3in1`` and ``sped``: ``../shared/data/vpr-pairs-lowres/*``, VPR folders as they are
+  (places 100 m apart; one reference and one query each, small images);
+- ``sample``: the built-in sample campus (``relattr-viz demo``'s sessions, seed 0, 400 frames
+  each), on the paper's NCLT grid;
+- each ``--vpr DIR``: a VPR dataset (``DIR/images/test/{database,queries}``) on its default grid.
+
+It prints, per set, mAP +- std over trials, chance and R@1 of the paper's methods (``brs``,
+``rrs``), their per-image twins, and the full-feature nearest neighbour, then each model's
+describer throughput (preprocessing + features + heads on 1232 x 1616 frames, CPU unless CUDA).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from relattr_viz.attributes.model import load_model, shipped_models
+from relattr_viz.convert import ConvertOptions, convert_session, load_describer
+from relattr_viz.grid import GridSpec
+from relattr_viz.localize import localize
+from relattr_viz.protocol import ProtocolConfig
+from relattr_viz.source import open_source
+from relattr_viz.vpr.names import format_name
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+METHODS = ("brs", "rrs", "brs-pointwise", "rrs-pointwise", "nn-feature", "chance")
+SPACING = 100.0  # metres between made-up place positions
+
+
+@dataclass(frozen=True)
+class PlaceSet:
+    name: str
+    database: Path
+    queries: Path
+    one_cell_per_place: bool  # VPR sets: a grid of SPACING cells centred on the places
+    nclt: bool = False  # the sample: NCLT layout (database and queries are session dates)
+    root: Path | None = None
+
+
+def _webcams_as_vpr(src: Path, work: Path) -> tuple[Path, Path]:
+    """Day frames -> database, night frames -> queries; camera k at a made-up UTM position."""
+    out = work / "webcams-vpr" / "images" / "test"
+    cams = sorted(p for p in src.iterdir() if p.is_dir())
+    if (out / "queries").is_dir() and len(list((out / "queries").iterdir())) > 0:
+        return out / "database", out / "queries"
+    for part, sub in (("database", "day"), ("queries", "night")):
+        folder = out / part
+        folder.mkdir(parents=True, exist_ok=True)
+        for k, cam in enumerate(cams):
+            east, north = 500000.0 + SPACING * (k % 5), 5700000.0 + SPACING * (k // 5)
+            for j, img in enumerate(sorted((cam / sub).glob("*.jpg"))):
+                name = format_name(east, north, 31, "U", pano_id=f"{cam.name}-{j}", note=cam.name)
+                shutil.copyfile(img, folder / name)
+    return out / "database", out / "queries"
+
+
+def _place_sets(work: Path, extra: list[Path]) -> list[PlaceSet]:
+    sets: list[PlaceSet] = []
+    web = SHARED / "webcams-daynight"
+    if web.is_dir():
+        db, q = _webcams_as_vpr(web, work)
+        sets.append(PlaceSet("webcams", db, q, True))
+    for name in ("essex3in1", "sped"):
+        root = SHARED / "vpr-pairs-lowres" / name / "images" / "test"
+        if root.is_dir():
+            sets.append(PlaceSet(name, root / "database", root / "queries", True))
+    sample = _sample(work)
+    sets.append(PlaceSet("sample", Path(sample[1]), Path(sample[2]), False, nclt=True, root=sample[0]))
+    for d in extra:
+        base = d / "images" / "test"
+        sets.append(PlaceSet(d.name, base / "database", base / "queries", False))
+    return sets
+
+
+def _sample(work: Path) -> tuple[Path, str, str]:
+    from relattr_viz.sample.generate import generate_sample
+
+    root = work / "sample"
+    done = root / "SAMPLE_DONE"
+    if not done.exists():
+        info = generate_sample(root, seed=0, frames_per_session=400, force=True, workers=os.cpu_count() or 1)
+        done.write_text(" ".join(s.date for s in info.sessions))
+    dates = done.read_text().split()
+    return root, dates[0], dates[1]
+
+
+def _convert_pair(ps: PlaceSet, model: Path, work: Path) -> tuple[Path, Path]:
+    describer = load_describer(model)
+    out = work / "mcap" / model.stem / ps.name
+    out.mkdir(parents=True, exist_ok=True)
+    db_out, q_out = out / "database.mcap", out / "queries.mcap"
+    if ps.nclt:
+        assert ps.root is not None
+        opts = ConvertOptions(scale=1.0)  # as the demo converts the sample
+        for date, target in ((ps.database, db_out), (ps.queries, q_out)):
+            source = open_source(ps.root, "nclt", session=str(date))
+            convert_session(source, target, opts, model=describer, force=True)
+        return db_out, q_out
+    db_src = open_source(ps.database, "vpr")
+    grid = None
+    if ps.one_cell_per_place:
+        e0, e1, n0, n1 = db_src.open(ConvertOptions()).default_bounds
+        half = SPACING / 2
+        grid = GridSpec(bounds=(e0 - half, e1 + half, n0 - half, n1 + half), cell_size=SPACING)
+    convert_session(db_src, db_out, ConvertOptions(grid=grid), model=describer, force=True)
+    q_src = open_source(ps.queries, "vpr")
+    convert_session(q_src, q_out, ConvertOptions(grid_from=db_out), model=describer, force=True)
+    return db_out, q_out
+
+
+def _describer_fps(model: Path, frames: list[np.ndarray[Any, Any]]) -> float:
+    m = load_model(model)
+    m.describe(frames[:8])
+    t0 = time.perf_counter()
+    m.describe(frames, batch_size=32)
+    return len(frames) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", type=Path, action="append", default=[], help="another model file")
+    ap.add_argument("--vpr", type=Path, action="append", default=[], help="another VPR dataset root")
+    ap.add_argument("--only", action="append", default=[], help="evaluate only these models (names)")
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--work", type=Path, default=Path("bench-places-work"))
+    ap.add_argument("--json", type=Path, default=None, help="write every figure here")
+    args = ap.parse_args()
+    models = {n: p for n, p in shipped_models().items() if not args.only or n in args.only}
+    models.update({p.stem: p for p in args.model})
+    sets = _place_sets(args.work, args.vpr)
+    config = ProtocolConfig(trials=args.trials, seed=args.seed, methods=METHODS)
+    print(
+        f"place benchmark: {len(models)} models x {len(sets)} sets, {args.trials} trials of "
+        f"{config.classes} classes, N = {config.prototypes}, seed {args.seed}; cores {os.cpu_count()}, "
+        f"load {tuple(round(v, 2) for v in os.getloadavg())}"
+    )
+    figures: dict[str, dict[str, Any]] = {}
+    for mname, mpath in models.items():
+        figures[mname] = {}
+        for ps in sets:
+            t0 = time.perf_counter()
+            db, q = _convert_pair(ps, mpath, args.work)
+            run = localize(db, q, config, model=mpath)
+            s = run.results.summary
+            keys = ("map_mean", "map_std", "chance_mean", "recall_at_1")
+            figures[mname][ps.name] = {m: {k: round(float(s[m][k]), 4) for k in keys} for m in METHODS}
+            figures[mname][ps.name]["queries"] = len(run.queries.descriptors)
+            print(f"  {mname} / {ps.name}: {time.perf_counter() - t0:.0f} s", flush=True)
+    for ps in sets:
+        print(f"\n{ps.name}: mAP +- std over {args.trials} trials (R@1)")
+        print(f"  {'model':28s} " + " ".join(f"{m:>20s}" for m in METHODS))
+        for mname in models:
+            f = figures[mname][ps.name]
+            cells = [
+                f"{f[m]['map_mean']:.3f}+-{f[m]['map_std']:.3f} ({f[m]['recall_at_1']:.2f})" for m in METHODS
+            ]
+            print(f"  {mname:28s} " + " ".join(f"{c:>20s}" for c in cells))
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (1616, 1232), dtype=np.uint8) for _ in range(64)]
+    print("\ndescriber throughput, 64 frames of 1232 x 1616:")
+    for mname, mpath in models.items():
+        fps = _describer_fps(mpath, frames)
+        figures[mname]["describer_frames_per_s"] = round(fps, 1)
+        print(f"  {mname:28s} {fps:6.1f} frames/s")
+    if args.json is not None:
+        doc = {"trials": args.trials, "seed": args.seed, "methods": list(METHODS), "figures": figures}
+        args.json.write_text(json.dumps(doc, indent=1) + "\n")
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
