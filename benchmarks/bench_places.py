@@ -146,6 +146,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work", type=Path, default=Path("bench-places-work"))
     ap.add_argument("--json", type=Path, default=None, help="write every figure here")
+    ap.add_argument(
+        "--write-cards",
+        action="store_true",
+        help="record each model's figures in its model card (<model>.card.json beside it)",
+    )
     args = ap.parse_args()
     models = {n: p for n, p in shipped_models().items() if not args.only or n in args.only}
     models.update({p.stem: p for p in args.model})
@@ -188,6 +193,34 @@ def main() -> None:
         doc = {"trials": args.trials, "seed": args.seed, "methods": list(METHODS), "figures": figures}
         args.json.write_text(json.dumps(doc, indent=1) + "\n")
         print(f"wrote {args.json}")
+    if args.write_cards:
+        for mname, mpath in models.items():
+            _write_card(mpath, figures[mname], args)
+
+
+def _write_card(model: Path, figures: dict[str, Any], args: argparse.Namespace) -> None:
+    """Put the model's place-benchmark figures into its card, beside the OSR accuracy."""
+    from relattr_viz.atomic import atomic_write
+    from relattr_viz.attributes.train import card_path
+
+    card = card_path(model)
+    if not card.is_file():
+        print(f"no model card at {card}: figures not recorded")
+        return
+    doc = json.loads(card.read_text())
+    doc["place_benchmark"] = {
+        "command": f"python benchmarks/bench_places.py --trials {args.trials} --seed {args.seed}",
+        "protocol": (
+            f"{args.trials} trials of 8 classes, N = 8 prototypes, seed {args.seed}; mAP mean and "
+            "std over trials, chance and R@1; webcams: day database, night queries; one cell per "
+            "place except the sample (the paper's NCLT grid)"
+        ),
+        "sets": {k: v for k, v in figures.items() if k != "describer_frames_per_s"},
+        "describer_frames_per_s": figures.get("describer_frames_per_s"),
+    }
+    with atomic_write(card, force=True) as fh:
+        fh.write((json.dumps(doc, indent=2) + "\n").encode())
+    print(f"recorded the figures in {card}")
 
 
 if __name__ == "__main__":

@@ -392,13 +392,13 @@ def test_shipped_model_reproduces_card(
 
 
 def test_pointwise_strengths_give_rrs_twice_brs_and_context_does_not(
-    default_descriptors: tuple[AttributeModel, np.ndarray, np.ndarray, np.ndarray],
+    shipped_descriptors: dict[str, tuple[AttributeModel, np.ndarray, np.ndarray, np.ndarray]],
 ) -> None:
     """Prototypes: 8 held-out images of one category (close in score, as the frames of one campus
     are), queries: 40 other held-out images. With well-separated prototypes the context ranker's
     small set-dependent term rarely reorders them, so RRS = 2 x BRS can hold there too; with close
-    prototypes it reorders them for many queries."""
-    model, scores, feats, cats = default_descriptors
+    prototypes it reorders them for many queries. (The shipped model with a context ranker.)"""
+    model, scores, feats, cats = shipped_descriptors["efficientnet-lite0-layout"]
     assert model.has_context
     protos = np.nonzero(cats == OSR_CATEGORIES.index("coast"))[0][:8]
     queries = np.setdiff1d(np.arange(len(scores)), protos)[:40]
@@ -422,3 +422,25 @@ def test_pointwise_strengths_give_rrs_twice_brs_and_context_does_not(
             n_equal += rrs(r_ctx[a], r_ctx[b]) == 2 * brs(r_ctx[a], r_ctx[b])
     # the context ranker's strengths depend on q beyond a shift: the collapse breaks for many pairs
     assert n_equal < 0.9 * n_pairs
+
+
+def test_fast_path_keeps_the_attribute_ranks(
+    held_out: tuple[list[np.ndarray], np.ndarray],
+    default_descriptors: tuple[AttributeModel, np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    """The default describer's fast path (folded batch norms, channels-last) orders the held-out
+    pairs as the plain fp32 network does: the same order on >= 99.5 % of the pairs of different
+    strength, per attribute (issue 11's bar for a faster path)."""
+    model, fast_scores, _, cats = default_descriptors
+    ext = model.extractor
+    assert getattr(ext, "fast_path", False), "the default describer is expected to run the fast path"
+    plain = type(ext)(device="cpu")
+    plain.fast_path = False  # type: ignore[attr-defined]
+    plain_scores, _ = model.heads_from_features(plain.extract(held_out[0]))
+    table = strength_table()
+    for j in range(table.shape[0]):
+        hi, lo = attribute_pairs(cats, table[j])
+        same = np.sign(fast_scores[hi, j] - fast_scores[lo, j]) == np.sign(
+            plain_scores[hi, j] - plain_scores[lo, j]
+        )
+        assert same.mean() >= 0.995, (ATTRIBUTE_NAMES[j], float(same.mean()))

@@ -107,7 +107,7 @@ class TrainSettings:
     finetune_lr: float = 1e-4
     finetune_batch: int = 64
     #: photometric copies of each training image added to the training pool (see :mod:`.augment`)
-    augment_copies: int = 0
+    augment_copies: int = 3
 
 
 def card_path(out: Path) -> Path:
