@@ -59,7 +59,7 @@ __all__ = [
 FORMAT = "relattr-viz-attribute-model"
 FORMAT_VERSION = "1"
 #: File name (in ``relattr_viz/models/``) of the shipped default model.
-DEFAULT_MODEL = "efficientnet-lite0-layout.safetensors"
+DEFAULT_MODEL = "efficientnet-lite0-bands.safetensors"
 _REQUIRED_META = (
     "format",
     "format_version",
