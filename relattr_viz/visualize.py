@@ -13,7 +13,9 @@ The entity tree is documented in :mod:`relattr_viz.viz.paths`.
 from __future__ import annotations
 
 import contextlib
+import os
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -125,14 +127,42 @@ def check_request(
     return final
 
 
+@contextlib.contextmanager
+def _sink_path(path: Path | None) -> Iterator[str | None]:
+    """``path`` as text the Rerun SDK can take (it wants UTF-8).
+
+    A folder whose name is not UTF-8 is reached through this process's open descriptor of it
+    (``/proc/self/fd/N``, Linux), held open until the recording is closed; the file name itself
+    is text already (see :func:`~relattr_viz.atomic.partial_path`).
+    """
+    if path is None:
+        yield None
+        return
+    text = str(path)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        if not Path("/proc/self/fd").is_dir():
+            raise OutputError(
+                "the Rerun SDK cannot write into a folder whose name is not UTF-8", path
+            ) from None
+        fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            yield f"/proc/self/fd/{fd}/{path.name}"
+        finally:
+            os.close(fd)
+        return
+    yield text
+
+
 def _open_sinks(
-    rr: Any, rec: Any, blueprint: Any, tmp: Path | None, spawn: bool, connect: str | None
+    rr: Any, rec: Any, blueprint: Any, tmp: Path | None, spawn: bool, connect: str | None, target: str | None
 ) -> None:
     """A file (``rec.save``), a new viewer (``rec.spawn``), a running one (``rec.connect_grpc``),
     or a file and a viewer together (``rec.set_sinks``)."""
     try:
         if tmp is not None and not spawn and connect is None:
-            rec.save(tmp, default_blueprint=blueprint)
+            rec.save(target, default_blueprint=blueprint)
         elif tmp is None and spawn:
             rec.spawn(default_blueprint=blueprint)
         elif tmp is None:
@@ -141,7 +171,7 @@ def _open_sinks(
             if spawn:
                 rec.spawn(connect=False)
             grpc = rr.GrpcSink() if connect is None else rr.GrpcSink(connect)
-            rec.set_sinks(rr.FileSink(str(tmp)), grpc, default_blueprint=blueprint)
+            rec.set_sinks(rr.FileSink(target), grpc, default_blueprint=blueprint)
     except (RuntimeError, OSError, ValueError) as exc:
         raise OutputError(f"cannot open the recording's output: {exc}", tmp) from exc
 
@@ -171,15 +201,6 @@ def visualize(
     """
     import rerun as rr  # heavy: imported where used, so the CLI stays fast
 
-    from relattr_viz.viz import static
-    from relattr_viz.viz.queries import (
-        Thumbnail,
-        log_ap_series,
-        log_query_batch,
-        log_query_styles,
-        make_thumbnail,
-    )
-
     final = check_request(
         out,
         trial=detail.trial_index,
@@ -196,8 +217,62 @@ def visualize(
     rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
     rec.set_log_time_enabled(False)  # only our own timelines: query, utime, trial
     tmp = partial_path(final) if final is not None else None
+    with _sink_path(tmp) as target:
+        _record(
+            rr,
+            rec,
+            blueprint,
+            (tmp, target),
+            (spawn, connect),
+            grid,
+            database,
+            queries,
+            results,
+            detail,
+            k,
+            thumbnail_width,
+        )
+    if final is None or tmp is None:
+        return None
+    if final.exists() and not force:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise OutputError("appeared while this run was writing it; not replaced", final)
+    tmp.replace(final)
+    return final
+
+
+def _record(
+    rr: Any,
+    rec: Any,
+    blueprint: Any,
+    files: tuple[Path | None, str | None],
+    viewer: tuple[bool, str | None],
+    grid: PlaceGrid,
+    database: SessionView,
+    queries: SessionView,
+    results: LocalizationResults,
+    detail: TrialDetail,
+    k: int,
+    thumbnail_width: int,
+) -> None:
+    """Log everything into ``rec`` and close it; on any error the partial file is removed.
+
+    ``files`` is (the partial file, the text path its sink writes to); ``viewer`` (spawn, connect).
+    """
+    tmp, target = files
+    spawn, connect = viewer
+    from relattr_viz.viz import static
+    from relattr_viz.viz.queries import (
+        Thumbnail,
+        log_ap_series,
+        log_query_batch,
+        log_query_styles,
+        make_thumbnail,
+    )
+
     try:
-        _open_sinks(rr, rec, blueprint, tmp, spawn, connect)
+        _open_sinks(rr, rec, blueprint, tmp, spawn, connect, target)
         rec.send_recording_name(f"{detail.method} · trial {detail.trial_index} · {queries.name}")
         static.log_annotations(rec, grid)
         static.log_grid(rec, grid)
@@ -244,11 +319,3 @@ def visualize(
             with contextlib.suppress(OSError):
                 tmp.unlink()
         raise
-    if final is None or tmp is None:
-        return None
-    if final.exists() and not force:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise OutputError("appeared while this run was writing it; not replaced", final)
-    tmp.replace(final)
-    return final

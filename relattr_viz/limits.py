@@ -1,0 +1,88 @@
+"""Bounds on values that come from outside: files, file names, headers, options.
+
+Every number that enters the package from a file or the command line is checked against these
+where it enters, so that an absurd value is refused with a message naming it instead of overflowing,
+allocating without bound or running for hours. Each bound is far beyond what a real NCLT session,
+OSR folder or model needs; the comment beside it says why it is where it is.
+"""
+
+from __future__ import annotations
+
+import os
+
+from relattr_viz.errors import ConfigError
+
+__all__ = [
+    "MAX_ABS_ANGLE_RAD",
+    "MAX_ABS_POSITION_M",
+    "MAX_FRAME_BYTES",
+    "MAX_GAP_S",
+    "MAX_GRID_CELLS",
+    "MAX_GRID_SIDE",
+    "MAX_MIN_DISTANCE_M",
+    "MAX_TOP_K",
+    "MAX_TRIALS",
+    "MAX_UTIME_US",
+    "available_cores",
+    "printable",
+    "resolve_workers",
+]
+
+#: A utime (µs since 1970) is written as nanoseconds in a signed 64-bit count: µs x 1000 must fit.
+MAX_UTIME_US = (2**63 - 1) // 1000
+#: A stored Ladybug3 frame is about 6 MB (1616 x 1232 x 3); a file or tarball member larger than
+#: this cannot be a frame (a gzip bomb, a video, a disk image) and is skipped unread.
+MAX_FRAME_BYTES = 64 * 1024 * 1024
+#: NCLT positions are metres from an origin on campus (within a few km); 1000 km is absurd already.
+MAX_ABS_POSITION_M = 1e6
+#: Roll, pitch and yaw are radians; NCLT keeps them within a few turns.
+MAX_ABS_ANGLE_RAD = 1e3
+#: Longest ground-truth gap a pose may be interpolated across (a day).
+MAX_GAP_S = 86_400.0
+#: Longest --min-distance (1000 km).
+MAX_MIN_DISTANCE_M = 1e6
+#: Place-class grids: cells per side, and cells in all (the paper's grid is 10 x 10).
+MAX_GRID_SIDE = 10_000
+MAX_GRID_CELLS = 1_000_000
+#: Trials of the protocol (the paper runs 100; every trial is kept in memory and in the results).
+MAX_TRIALS = 100_000
+#: Matches shown per query in a recording (one view per match).
+MAX_TOP_K = 100
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def resolve_workers(workers: int | None) -> int:
+    """The number of workers to use: all cores for ``None``; ConfigError outside 1..cores.
+
+    More workers than cores give no speed: each worker holds its own frame buffers, OpenCV state
+    and, for convert, tens of MB of memory, so 1000 workers would need tens of GB for nothing.
+    """
+    cores = available_cores()
+    if workers is None:
+        return cores
+    if not 1 <= workers <= cores:
+        raise ConfigError(
+            f"workers must be between 1 and {cores} (the CPU cores here; more than one per core "
+            f"only costs memory), got {workers}"
+        )
+    return int(workers)
+
+
+def printable(text: str) -> str:
+    """``text`` with bytes that are not UTF-8 (surrogate-escaped by the OS layer) shown as ``\\xNN``.
+
+    File names on Linux are bytes; Python hands undecodable ones over as lone surrogates, which
+    cannot be encoded into UTF-8 metadata or JSON-free text. This keeps them readable and exact.
+    """
+    try:
+        raw = text.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:  # a lone surrogate that no file name made (e.g. from JSON)
+        raw = text.encode("utf-8", "backslashreplace")
+    return raw.decode("utf-8", "backslashreplace")
