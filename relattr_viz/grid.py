@@ -9,12 +9,14 @@ A pose outside the grid has no class (``NO_CLASS``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError
+from relattr_viz.limits import MAX_ABS_POSITION_M, MAX_GRID_CELLS, MAX_GRID_SIDE
 
 __all__ = ["NO_CLASS", "PlaceGrid"]
 
@@ -33,6 +35,11 @@ class PlaceGrid:
     rows: int = 10
 
     def __post_init__(self) -> None:
+        bounds = (self.east_min, self.east_max, self.north_min, self.north_max)
+        if not all(math.isfinite(v) and abs(v) <= MAX_ABS_POSITION_M for v in bounds):
+            raise ConfigError(
+                f"grid bounds must be finite metres within ±{MAX_ABS_POSITION_M:g}, got {bounds}"
+            )
         if not (self.east_max > self.east_min and self.north_max > self.north_min):
             raise ConfigError(
                 f"grid bounds are empty: east [{self.east_min}, {self.east_max}], "
@@ -40,6 +47,11 @@ class PlaceGrid:
             )
         if self.cols < 1 or self.rows < 1:
             raise ConfigError(f"grid needs at least 1 x 1 cells, got {self.cols} x {self.rows}")
+        if self.cols > MAX_GRID_SIDE or self.rows > MAX_GRID_SIDE or self.cols * self.rows > MAX_GRID_CELLS:
+            raise ConfigError(
+                f"grid of {self.cols} x {self.rows} cells is too large (at most {MAX_GRID_SIDE} a side "
+                f"and {MAX_GRID_CELLS} in all)"
+            )
 
     @property
     def num_classes(self) -> int:
@@ -109,5 +121,5 @@ class PlaceGrid:
                 cols=int(d["cols"]),
                 rows=int(d["rows"]),
             )
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(f"grid description is incomplete or malformed: {exc}") from exc

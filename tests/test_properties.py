@@ -102,6 +102,10 @@ def _well_formed(row: list[str]) -> bool:
     return True
 
 
+def _out_of_range(row: list[float]) -> bool:
+    return any(abs(v) > 1e6 for v in row[1:4]) or any(abs(v) > 1e3 for v in row[4:])
+
+
 @settings(max_examples=400, deadline=None)
 @given(near_valid_table())
 def test_groundtruth_near_valid_tables_match_a_reference(
@@ -109,16 +113,19 @@ def test_groundtruth_near_valid_tables_match_a_reference(
 ) -> None:
     text, rows, _ = case
     bad_lines = [i + 1 for i, r in enumerate(rows) if not _well_formed(r)]
+    table = [[float(f) for f in r] for r in rows] if not bad_lines else []
+    # finite values beyond what a pose can hold (metres, radians) are refused at their line
+    far = [i + 1 for i, r in enumerate(table) if all(map(math.isfinite, r)) and _out_of_range(r)]
     try:
         gt = parse_groundtruth(text.encode(), GT)
     except DatasetError as exc:
-        if bad_lines:
-            assert exc.line == bad_lines[0], (str(exc), bad_lines)
+        if bad_lines or far:
+            assert exc.line == (bad_lines or far)[0], (str(exc), bad_lines, far)
         return
     assert not bad_lines, "a malformed line was accepted"
+    assert not far, "a value out of range was accepted"
     _assert_valid(gt)
     # reference: finite rows, stable-sorted by integer time, first of each time kept
-    table = [[float(f) for f in r] for r in rows]
     finite = [r for r in table if all(math.isfinite(v) for v in r)]
     finite.sort(key=lambda r: int(r[0]))
     kept: dict[int, list[float]] = {}

@@ -73,8 +73,11 @@ def process_image(
     """Decode, undistort, rotate upright, resize, encode. Raises ValueError if undecodable."""
     buf = np.frombuffer(data, dtype=np.uint8)
     flag = cv2.IMREAD_GRAYSCALE if options.grayscale else cv2.IMREAD_COLOR
-    img = cv2.imdecode(buf, flag) if buf.size else None
-    if img is None:
+    try:
+        img = cv2.imdecode(buf, flag) if buf.size else None
+    except cv2.error as exc:  # e.g. a header that claims more pixels than OpenCV allows
+        raise ValueError(f"not decodable: {_cv2_reason(exc)}") from None
+    if img is None or img.size == 0:
         raise ValueError("not a decodable image")
     if undistort is not None:
         h, w = img.shape[:2]
@@ -89,10 +92,19 @@ def process_image(
         size = (max(1, round(w * options.scale)), max(1, round(h * options.scale)))
         interp = cv2.INTER_AREA if options.scale < 1.0 else cv2.INTER_LINEAR
         img = cv2.resize(img, size, interpolation=interp)
-    ok, enc = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)])
+    try:
+        ok, enc = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(options.jpeg_quality)])
+    except cv2.error as exc:  # e.g. a frame wider than JPEG's 65,535 pixels after --scale
+        raise ValueError(f"JPEG encoding failed: {_cv2_reason(exc)}") from None
     if not ok:
         raise ValueError("JPEG encoding failed")
     return ProcessedFrame(jpeg=enc.tobytes(), image=np.asarray(img, dtype=np.uint8))
+
+
+def _cv2_reason(exc: Exception) -> str:
+    """The one line of an OpenCV error that says what was wrong (its message spans several)."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return (lines[-1] if lines else type(exc).__name__)[:200]
 
 
 # --- NCLT undistortion maps -------------------------------------------------------------------
@@ -174,7 +186,8 @@ def load_u2d(path: Path, cache_dir: Path | None = None) -> UndistortMap:
         st = path.stat()
     except OSError as exc:
         raise DatasetError("undistortion map not found", path) from exc
-    key = hashlib.sha256(f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:24]
+    ident = os.fsencode(path.resolve()) + f"|{st.st_size}|{st.st_mtime_ns}".encode()  # any file name
+    key = hashlib.sha256(ident).hexdigest()[:24]
     cdir = cache_dir or _cache_dir()
     cached = cdir / f"{path.stem}-{key}.npz"
     if cached.is_file():

@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import DatasetError
+from relattr_viz.limits import MAX_ABS_ANGLE_RAD, MAX_ABS_POSITION_M, MAX_UTIME_US
 
 __all__ = [
     "GroundTruth",
@@ -193,6 +194,37 @@ def _find_bad_line(text: str, path: Path) -> DatasetError:
     return DatasetError("not an NCLT ground-truth table", path)
 
 
+def _check_ranges(
+    table: npt.NDArray[np.float64], finite: npt.NDArray[np.bool_], text: str, path: Path
+) -> None:
+    """Refuse values no NCLT row can hold, at their line: they would overflow later stages."""
+    ut = table[:, 0]
+    bad_time = finite & ((ut < 0) | (ut > MAX_UTIME_US))
+    if np.any(bad_time):
+        row = int(np.flatnonzero(bad_time)[0])
+        hint = ""
+        if 1e17 <= ut[row] <= 4.2e18:  # 1973..2100 in nanoseconds
+            hint = " (is it in nanoseconds?)"
+        raise DatasetError(
+            f"utime is out of range for microseconds since the epoch: {ut[row]:.6g} is not in "
+            f"0..{MAX_UTIME_US}{hint}",
+            path,
+            _line_of_row(text, row),
+        )
+    limits = (MAX_ABS_POSITION_M,) * 3 + (MAX_ABS_ANGLE_RAD,) * 3
+    names = ("x", "y", "z", "roll", "pitch", "yaw")
+    bad = finite[:, None] & (np.abs(table[:, 1:]) > np.array(limits))
+    if np.any(bad):
+        row, col = (int(v[0]) for v in np.nonzero(bad))
+        unit = "m" if col < 3 else "rad"
+        raise DatasetError(
+            f"{names[col]} = {table[row, col + 1]:.6g} is out of range (|{names[col]}| <= "
+            f"{limits[col]:g} {unit})",
+            path,
+            _line_of_row(text, row),
+        )
+
+
 def parse_groundtruth(raw: bytes, path: Path) -> GroundTruth:
     """Parse the bytes of a ground-truth CSV (``path`` is used in messages)."""
     try:
@@ -210,12 +242,7 @@ def parse_groundtruth(raw: bytes, path: Path) -> GroundTruth:
         raise _find_bad_line(text, path)
     rows_read = table.shape[0]
     finite = np.all(np.isfinite(table), axis=1)
-    out_of_range = finite & ((table[:, 0] < 0) | (table[:, 0] > 2**62))
-    if np.any(out_of_range):
-        bad = int(np.flatnonzero(out_of_range)[0])
-        raise DatasetError(
-            "utime is out of range for microseconds since the epoch", path, _line_of_row(text, bad)
-        )
+    _check_ranges(table, finite, text, path)
     table = table[finite]
     nonfinite = rows_read - table.shape[0]
     utime = table[:, 0].astype(np.int64)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import gzip
 import re
+import stat
 import tarfile
 import zlib
 from collections.abc import Iterator
@@ -18,21 +19,37 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from relattr_viz.errors import DatasetError
+from relattr_viz.limits import MAX_FRAME_BYTES, MAX_UTIME_US
 
-__all__ = ["CAMERAS", "RawFrame", "iter_folder", "iter_tarball"]
+__all__ = ["CAMERAS", "SKIP_BAD_NAME", "SKIP_TOO_LARGE", "RawFrame", "iter_folder", "iter_tarball"]
 
 CAMERAS = range(6)
 _NAME = re.compile(r"^(\d+)\.tiff?$", re.IGNORECASE)
+#: Skip reasons of frames that are never read (``RawFrame.problem``).
+SKIP_BAD_NAME = "file name is not a utime in range (microseconds since 1970)"
+SKIP_TOO_LARGE = f"file larger than a frame can be ({MAX_FRAME_BYTES // (1024 * 1024)} MB), not read"
 
 
 @dataclass(frozen=True)
 class RawFrame:
-    """One stored image: its time, where it came from, and either a path or the bytes."""
+    """One stored image: its time, where it came from, and either a path or the bytes.
+
+    ``problem`` (a skip reason) marks a frame that is not read at all: it has neither.
+    """
 
     utime: int
     source: str
     path: Path | None = None
     data: bytes | None = None
+    problem: str | None = None
+
+
+def _utime_of(digits: str) -> int | None:
+    """The utime a file name gives, or None when it cannot be one (too large for ns in int64)."""
+    if len(digits) > 19:
+        return None
+    value = int(digits)
+    return value if value <= MAX_UTIME_US else None
 
 
 def _camera_dir_name(camera: int) -> str:
@@ -48,14 +65,30 @@ def iter_folder(folder: Path, camera: int) -> Iterator[RawFrame]:
     folder itself. Files whose names are not ``<utime>.tiff`` are ignored.
     """
     cam_dir = _find_camera_dir(Path(folder), camera)
-    frames = []
+    frames: list[tuple[int, Path, str | None]] = []
     for p in cam_dir.iterdir():
         m = _NAME.match(p.name)
-        if m and p.is_file():
-            frames.append((int(m.group(1)), p))
-    frames.sort()
-    for utime, p in frames:
-        yield RawFrame(utime=utime, source=str(p), path=p)
+        if not m:
+            continue
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        if not stat.S_ISREG(st.st_mode):
+            continue
+        utime = _utime_of(m.group(1))
+        problem = None
+        if utime is None:
+            problem = SKIP_BAD_NAME
+        elif st.st_size > MAX_FRAME_BYTES:
+            problem = SKIP_TOO_LARGE
+        frames.append((-1 if utime is None else utime, p, problem))
+    frames.sort(key=lambda f: (f[0], f[1].name))
+    for utime, p, problem in frames:
+        if problem is not None:
+            yield RawFrame(utime=utime, source=str(p), problem=problem)
+        else:
+            yield RawFrame(utime=utime, source=str(p), path=p)
 
 
 def _find_camera_dir(folder: Path, camera: int) -> Path:
@@ -66,10 +99,15 @@ def _find_camera_dir(folder: Path, camera: int) -> Path:
     for c in candidates:
         if c.is_dir() and c.name.lower() == name.lower():
             return c
-    # One more level: images/<date>/lb3/CamK when given images/
-    for c in sorted(folder.glob(f"*/lb3/{name}")):
-        if c.is_dir():
-            return c
+    # One more level: images/<date>/lb3/CamK when given images/, if that names one session only
+    found = [c for c in sorted(folder.glob(f"*/lb3/{name}")) if c.is_dir()]
+    if len(found) > 1:
+        dates = ", ".join(c.parent.parent.name for c in found[:5])
+        raise DatasetError(
+            f"holds several sessions ({dates}); point at one of them (<folder>/<date>/lb3)", folder
+        )
+    if found:
+        return found[0]
     raise DatasetError(f"no {name} folder here (looked for {name}/ and lb3/{name}/)", folder)
 
 
@@ -105,6 +143,14 @@ def iter_tarball(tarball: Path, camera: int) -> Iterator[RawFrame]:
                 m = _NAME.match(parts[-1])
                 if not m:
                     continue
+                source = f"{tarball}:{member.name}"
+                utime = _utime_of(m.group(1))
+                if utime is None or member.size > MAX_FRAME_BYTES:
+                    # never read: a gzip bomb's member would otherwise be held in memory whole
+                    seen += 1
+                    problem = SKIP_BAD_NAME if utime is None else SKIP_TOO_LARGE
+                    yield RawFrame(utime=-1 if utime is None else utime, source=source, problem=problem)
+                    continue
                 fh = tar.extractfile(member)
                 if fh is None:
                     continue
@@ -112,7 +158,7 @@ def iter_tarball(tarball: Path, camera: int) -> Iterator[RawFrame]:
                 if len(data) != member.size:
                     raise EOFError("member shorter than its header says")
                 seen += 1
-                yield RawFrame(utime=int(m.group(1)), source=f"{tarball}:{member.name}", data=data)
+                yield RawFrame(utime=utime, source=source, data=data)
             if gz is not None:
                 while gz.read(1 << 20):  # to the gzip trailer, whose CRC and length are checked
                     pass

@@ -37,6 +37,24 @@ class SessionSource:
         return p
 
 
+def _session_folder(images: Path, session: str) -> Path:
+    """``images`` itself, or its ``<session>`` subfolder when it holds one folder per session date.
+
+    A folder of sessions (``images/``, holding ``<date>/lb3``) must hold ``session``: taking another
+    date would convert frames that no ground-truth row of ``session`` can place.
+    """
+    if (images / session).is_dir():
+        return images / session
+    try:
+        dates = sorted(p.name for p in images.iterdir() if _DATE.match(p.name) and p.is_dir())
+    except OSError as exc:
+        raise DatasetError(f"cannot list the images folder: {exc.strerror or exc}", images) from exc
+    if dates:
+        shown = ", ".join(dates[:5]) + (", ..." if len(dates) > 5 else "")
+        raise DatasetError(f"holds sessions {shown} but not {session}", images)
+    return images
+
+
 def locate_session(
     root: Path | None,
     session: str,
@@ -58,7 +76,7 @@ def locate_session(
     if images is not None:
         if not Path(images).is_dir():
             raise DatasetError("images folder not found", images)
-        images_dir = Path(images)
+        images_dir = _session_folder(Path(images), session)
     elif tarball is not None:
         if not Path(tarball).is_file():
             raise DatasetError("tarball not found", tarball)
