@@ -10,8 +10,8 @@ leaves nothing at the output path.
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import multiprocessing as mp
-import os
 import signal
 import time
 from collections import Counter
@@ -20,13 +20,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.atomic import atomic_write, check_output_path
+from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.features.preprocess import preprocess
 from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.limits import MAX_GAP_S, MAX_MIN_DISTANCE_M, printable, resolve_workers
 from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
 from relattr_viz.nclt.frames import FrameOptions, UndistortMap, load_u2d, process_image
 from relattr_viz.nclt.groundtruth import PoseStatus, load_groundtruth
@@ -44,6 +46,7 @@ __all__ = [
     "ConvertSummary",
     "Describer",
     "ModelDescriber",
+    "check_convert_paths",
     "convert_session",
     "load_describer",
 ]
@@ -52,6 +55,7 @@ SKIP_OUTSIDE = "no pose: outside the ground-truth time span"
 SKIP_GAP = "no pose: ground-truth gap longer than the tolerance"
 SKIP_UNREADABLE = "unreadable or undecodable image"
 SKIP_SUBSAMPLED = "dropped by subsampling"
+SKIP_DUPLICATE = "duplicate utime (an earlier file has the same time; the first is kept)"
 
 ProgressFn = Callable[[int, int | None], None]
 
@@ -92,14 +96,15 @@ class ConvertOptions:
             raise ConfigError(f"--scale must be in [0.01, 4], got {self.scale}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"--jpeg-quality must be in [1, 100], got {self.jpeg_quality}")
-        if self.min_distance < 0:
-            raise ConfigError(f"--min-distance must be >= 0, got {self.min_distance}")
+        if not (math.isfinite(self.min_distance) and 0 <= self.min_distance <= MAX_MIN_DISTANCE_M):
+            raise ConfigError(
+                f"--min-distance must be in [0, {MAX_MIN_DISTANCE_M:g}] metres, got {self.min_distance}"
+            )
         if self.every < 1:
             raise ConfigError(f"--every must be >= 1, got {self.every}")
-        if self.max_gap_s <= 0:
-            raise ConfigError(f"--max-gap must be > 0 seconds, got {self.max_gap_s}")
-        if self.workers is not None and self.workers < 1:
-            raise ConfigError(f"--workers must be >= 1, got {self.workers}")
+        if not (math.isfinite(self.max_gap_s) and 0 < self.max_gap_s <= MAX_GAP_S):
+            raise ConfigError(f"--max-gap must be in (0, {MAX_GAP_S:g}] seconds, got {self.max_gap_s}")
+        resolve_workers(self.workers)
 
 
 @dataclass
@@ -110,6 +115,7 @@ class ConvertSummary:
     outside_grid: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
     unreadable_examples: list[str] = field(default_factory=list)
+    duplicate_examples: list[str] = field(default_factory=list)
     groundtruth_rows: int = 0
     groundtruth_fixes: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
@@ -149,8 +155,9 @@ class _Worker:
                 assert raw.path is not None
                 data = raw.path.read_bytes()
             frame = process_image(data, self.options, self._map)
-        except (ValueError, OSError) as exc:
-            return index, None, f"{raw.source}: {exc}"
+        except (ValueError, OSError, MemoryError, cv2.error) as exc:  # one bad frame: a counted skip
+            lines = str(exc).strip().splitlines()
+            return index, None, f"{raw.source}: {lines[-1] if lines else type(exc).__name__}"
         model_input = None
         if self.model_input_size is not None:
             model_input = preprocess(frame.image, self.model_input_size)
@@ -176,6 +183,78 @@ def _frames(source: SessionSource, camera: int) -> tuple[Iterator[RawFrame], int
     return iter_tarball(source.tarball, camera), None
 
 
+def check_convert_paths(
+    source: SessionSource,
+    out: Path,
+    options: ConvertOptions,
+    model: Path | None = None,
+    *,
+    force: bool = False,
+) -> Path:
+    """Refuse, before any work, an output that cannot be written or would replace an input.
+
+    ``model`` is the model file (None: the shipped one, or no descriptors). Returns the output path.
+    """
+    out = check_output_path(Path(out), force=force)
+    inputs: list[tuple[str, Path]] = [("ground-truth file", source.groundtruth)]
+    if source.images_dir is not None:
+        inputs.append(("images folder", source.images_dir))
+    if source.tarball is not None:
+        inputs.append(("tarball", source.tarball))
+    if options.undistort_map is not None:
+        inputs.append(("undistortion map", options.undistort_map))
+    if model is not None:
+        inputs.append(("model file", model))
+    check_distinct([("output", out)], inputs)
+    return out
+
+
+def _utc(utime: int) -> str:
+    try:
+        t = _dt.datetime.fromtimestamp(utime / 1e6, _dt.timezone.utc)
+    except (OverflowError, OSError, ValueError):
+        return f"{utime:.3g} µs"
+    return t.strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
+def _why_empty(
+    source: SessionSource,
+    camera: int,
+    summary: ConvertSummary,
+    gt_span: tuple[int, int],
+    image_span: tuple[int, int] | None,
+    max_gap_s: float,
+) -> str:
+    """Why no frame was written, in words a user can act on."""
+    seen = summary.frames_seen
+    where = "tarball" if source.tarball is not None else "folder"
+    if seen == 0:
+        return f"the {where} holds no Cam{camera} frames (<utime>.tiff), so nothing was written"
+    g0, g1 = gt_span
+    if image_span is not None and summary.skipped[SKIP_OUTSIDE] and not summary.skipped[SKIP_GAP]:
+        i0, i1 = image_span
+        msg = (
+            f"no frame gets a pose: ground truth {source.groundtruth} spans {g0:.4g}..{g1:.4g} while "
+            f"the Cam{camera} frame utimes span {i0:.4g}..{i1:.4g}"
+        )
+        ratio = i0 / g1 if g1 > 0 else 0.0
+        if 1e5 <= ratio <= 1e7:
+            return msg + ": are the ground-truth times in seconds? NCLT utimes are microseconds"
+        if 1e2 <= ratio <= 1e4:
+            return msg + ": are the ground-truth times in milliseconds? NCLT utimes are microseconds"
+        if 1e-4 <= ratio <= 1e-2:
+            return msg + ": are the frame utimes in nanoseconds? NCLT utimes are microseconds"
+        return (
+            msg + f" ({_utc(g0)} .. {_utc(g1)} vs {_utc(i0)} .. {_utc(i1)}): "
+            "are the images and the ground truth of the same session?"
+        )
+    reasons = "; ".join(f"{r}: {n}" for r, n in sorted(summary.skipped.items()))
+    msg = f"none of the {seen} Cam{camera} frames could be written ({reasons})"
+    if summary.skipped[SKIP_GAP]:
+        msg += f"; a frame in a ground-truth gap longer than --max-gap {max_gap_s:g} s gets no pose"
+    return msg
+
+
 def convert_session(
     source: SessionSource,
     out: Path,
@@ -188,7 +267,8 @@ def convert_session(
     """Convert one session to ``out`` (MCAP); returns what was written and skipped."""
     options = options or ConvertOptions()
     options.validate()
-    out = check_output_path(Path(out), force=force)
+    model_path = model.model.path if isinstance(model, ModelDescriber) else None
+    out = check_convert_paths(source, Path(out), options, model_path, force=force)
     t0 = time.perf_counter()
     gt = load_groundtruth(source.groundtruth)
     if options.undistort_map is not None:
@@ -206,6 +286,8 @@ def convert_session(
     max_gap_us = int(options.max_gap_s * 1e6)
     # Per selected frame, until it is written: (utime, position, quaternion, class id).
     meta: dict[int, tuple[int, npt.NDArray[np.float64], npt.NDArray[np.float64], int]] = {}
+    first_of: dict[int, str] = {}  # utime -> the frame kept for it (duplicates are skipped)
+    span: list[int] = []  # [min, max] utime of the frames with a usable name
 
     def selected() -> Iterator[_WorkItem]:
         last_xy: npt.NDArray[np.float64] | None = None
@@ -213,6 +295,19 @@ def convert_session(
             summary.frames_seen += 1
             if progress is not None:
                 progress(summary.frames_seen, total)
+            if raw.problem is not None:  # e.g. a name out of range, a member too large to be a frame
+                summary.skipped[raw.problem] += 1
+                if len(summary.unreadable_examples) < 5:
+                    summary.unreadable_examples.append(raw.source)
+                continue
+            if raw.utime in first_of:
+                summary.skipped[SKIP_DUPLICATE] += 1
+                if len(summary.duplicate_examples) < 5:
+                    kept = first_of[raw.utime]
+                    summary.duplicate_examples.append(f"{raw.source} (same utime as {kept}, which is kept)")
+                continue
+            first_of[raw.utime] = raw.source
+            span[:] = [min(span[0], raw.utime), max(span[1], raw.utime)] if span else [raw.utime] * 2
             if i % options.every:
                 summary.skipped[SKIP_SUBSAMPLED] += 1
                 continue
@@ -238,16 +333,16 @@ def convert_session(
         "session": source.session,
         "tool_version": _version(),
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "source_images": str(source.images),
-        "source_groundtruth": str(source.groundtruth),
+        "source_images": printable(str(source.images)),
+        "source_groundtruth": printable(str(source.groundtruth)),
         "options": {
-            k: (str(v) if isinstance(v, Path) else v)
+            k: (printable(str(v)) if isinstance(v, Path) else v)
             for k, v in asdict(options).items()
             if k not in ("grid", "workers", "batch_size")
         },
     }
     channel = model.channel_info() if model is not None else None
-    workers = options.workers or os.cpu_count() or 1
+    workers = resolve_workers(options.workers)
     worker = _Worker(frame_opts, options.undistort_map, model.input_size if model is not None else None)
 
     with atomic_write(out, force=force) as fh:
@@ -309,6 +404,11 @@ def convert_session(
                 f"first: {summary.unreadable_examples[0]}",
                 source.images,
             )
+        if summary.frames_written == 0:
+            # an MCAP with no frame would look whole and hide the cause: say what it is instead
+            image_span = (span[0], span[1]) if span else None
+            why = _why_empty(source, options.camera, summary, gt.span, image_span, options.max_gap_s)
+            raise DatasetError(why, source.images)
         writer.finish()
     summary.seconds = time.perf_counter() - t0
     return summary

@@ -23,6 +23,7 @@ from mcap.reader import SeekingReader, make_reader
 
 from relattr_viz.errors import ConfigError, McapFormatError
 from relattr_viz.grid import PlaceGrid
+from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.writer import DescriptorChannelInfo
 
@@ -179,7 +180,7 @@ class SessionReader:
         try:
             grid = PlaceGrid.from_dict(md["grid"])
             return SessionInfo(
-                session=str(md.get("session", "")),
+                session=printable(str(md.get("session", ""))),
                 camera=int(md.get("camera", 5)),
                 grid=grid,
                 tool_version=str(md.get("tool_version", "")),

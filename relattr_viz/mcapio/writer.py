@@ -17,6 +17,7 @@ from mcap.writer import CompressionType, Writer
 
 from relattr_viz.geo import local_to_latlon
 from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 
 __all__ = ["DescriptorChannelInfo", "FrameRecord", "SessionWriter"]
@@ -109,6 +110,7 @@ class SessionWriter:
                 md = self.descriptors.to_metadata()
             if topic == S.IMAGE_TOPIC:
                 md = {"camera": f"Cam{self.camera}"}
+            md = {k: printable(v) for k, v in md.items()}  # a model file name need not be UTF-8
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding="protobuf", schema_id=schema_id, metadata=md
             )
@@ -192,7 +194,9 @@ class SessionWriter:
         md["frames"] = self._count
         if self.descriptors is not None:
             md["descriptors"] = self.descriptors.to_metadata()
-        flat = {k: (v if isinstance(v, str) else json.dumps(v, sort_keys=True)) for k, v in md.items()}
+        flat = {
+            k: (printable(v) if isinstance(v, str) else json.dumps(v, sort_keys=True)) for k, v in md.items()
+        }
         flat["json"] = json.dumps(md, sort_keys=True)
         self._writer.add_metadata(S.METADATA_NAME, flat)
         self._writer.finish()  # type: ignore[no-untyped-call]
