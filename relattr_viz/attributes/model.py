@@ -42,6 +42,7 @@ from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, FeatureN
 from relattr_viz.errors import ModelError
 from relattr_viz.features import FEATURE_DIMS, FeatureExtractor, get_extractor
 from relattr_viz.features.efficientnet import EfficientNetLite0Extractor
+from relattr_viz.limits import printable
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -74,6 +75,13 @@ _REQUIRED_META = (
     "tensors_sha256",
 )
 _MAX_HEADER = 100 * 1024 * 1024
+# Bounds on the sizes a header may give, checked (with the tensors' shapes) before any module is
+# built, so that a crafted header cannot make loading allocate without bound.
+_MAX_ATTRIBUTES = 64
+_MAX_CATEGORIES = 1024
+_MAX_UNITS = 65_536  # hidden units of a head or of the context ranker
+_MAX_LAYERS = 64
+_MAX_HEADS = 1024
 
 
 @dataclass(frozen=True)
@@ -107,7 +115,7 @@ def save_model(
     from safetensors.torch import save
 
     tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
-    meta = {str(k): str(v) for k, v in metadata.items()}
+    meta = {str(k): printable(str(v)) for k, v in metadata.items()}  # e.g. a folder name not in UTF-8
     meta["format"] = FORMAT
     meta["format_version"] = FORMAT_VERSION
     meta["tensors_sha256"] = tensors_digest(tensors)
@@ -132,14 +140,79 @@ def _read_header(data: bytes, path: Path) -> dict[str, Any]:
     return header
 
 
-def _json_list(meta: Mapping[str, str], key: str, path: Path) -> tuple[str, ...]:
+def _json_list(meta: Mapping[str, str], key: str, path: Path, most: int = _MAX_CATEGORIES) -> tuple[str, ...]:
     try:
         value = json.loads(meta[key])
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise ModelError(f"metadata {key!r} is not JSON: {exc}", path) from exc
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
         raise ModelError(f"metadata {key!r} must be a non-empty JSON list of strings", path)
+    if len(value) > most:
+        raise ModelError(f"metadata {key!r} lists {len(value)} names, more than the {most} allowed", path)
     return tuple(value)
+
+
+def _bounded_int(value: object, key: str, low: int, high: int, path: Path) -> int:
+    """An integer header value in ``low..high``; ModelError naming the key otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | str):
+        raise ModelError(f"metadata {key!r} must be an integer, got {value!r}"[:200], path)
+    try:
+        number = int(value)
+    except ValueError:
+        raise ModelError(f"metadata {key!r} is not an integer: {str(value)[:40]!r}", path) from None
+    if not low <= number <= high:
+        raise ModelError(f"metadata {key!r} = {number} is outside {low}..{high}", path)
+    return number
+
+
+def _context_settings(meta: Mapping[str, str], path: Path) -> dict[str, int]:
+    """The context ranker's sizes from ``context_config``, each within its bound."""
+    try:
+        cfg = json.loads(meta["context_config"])
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ModelError(f"metadata 'context_config' is invalid: {exc}", path) from exc
+    if not isinstance(cfg, dict):
+        raise ModelError("metadata 'context_config' must be a JSON object", path)
+    try:
+        out = {
+            "hidden": _bounded_int(cfg["hidden"], "context_config.hidden", 1, _MAX_UNITS, path),
+            "layers": _bounded_int(cfg["layers"], "context_config.layers", 1, _MAX_LAYERS, path),
+            "heads": _bounded_int(cfg["heads"], "context_config.heads", 1, _MAX_HEADS, path),
+            "base_hidden": _bounded_int(
+                cfg.get("base_hidden", 0), "context_config.base_hidden", 0, _MAX_UNITS, path
+            ),
+        }
+    except KeyError as exc:
+        raise ModelError(f"metadata 'context_config' lacks {exc}", path) from None
+    if out["hidden"] % out["heads"]:
+        raise ModelError(
+            f"metadata 'context_config': hidden {out['hidden']} is not a multiple of heads {out['heads']}",
+            path,
+        )
+    return out
+
+
+def _check_context_shapes(
+    ctx: Mapping[str, torch.Tensor], d: int, m: int, cfg: Mapping[str, int], path: Path
+) -> None:
+    """The context.* tensors must be exactly those of a ContextRanker of ``cfg`` (checked on the
+    meta device: no memory is allocated for the sizes the header claims)."""
+    try:
+        with torch.device("meta"):
+            probe = ContextRanker(d, m, **cfg)
+    except (AssertionError, ValueError, RuntimeError) as exc:
+        raise ModelError(f"metadata 'context_config' is invalid: {exc}", path) from exc
+    want = {n: tuple(t.shape) for n, t in probe.state_dict().items()}
+    got = {n: tuple(t.shape) for n, t in ctx.items()}
+    if want != got:
+        missing = sorted(set(want) - set(got))[:3]
+        extra = sorted(set(got) - set(want))[:3]
+        wrong = sorted(n for n in set(want) & set(got) if want[n] != got[n])[:3]
+        raise ModelError(
+            "context ranker tensors do not fit its context_config "
+            f"(missing {missing}, unexpected {extra}, wrong shape {wrong})",
+            path,
+        )
 
 
 def _expect(
@@ -187,7 +260,7 @@ class AttributeModel:
                 f"({FEATURE_DIMS[self.feature_name]})",
                 p,
             )
-        self.attribute_names = _json_list(self.metadata, "attribute_names", p)
+        self.attribute_names = _json_list(self.metadata, "attribute_names", p, _MAX_ATTRIBUTES)
         self.scene_categories = _json_list(self.metadata, "scene_categories", p)
         rankers = _json_list(self.metadata, "rankers", p)
         if "linear" not in rankers or not set(rankers) <= {"linear", "context"}:
@@ -198,41 +271,37 @@ class AttributeModel:
         self.has_context = "context" in rankers
         d, m, k = self.feature_dim, len(self.attribute_names), len(self.scene_categories)
 
-        self._norm = FeatureNorm(d)
-        self._norm.mean.data = _expect(tensors, "norm.mean", (d,), p)
-        self._norm.std.data = _expect(tensors, "norm.std", (d,), p)
-        if not bool((self._norm.std > 0).all()):
+        hidden = _bounded_int(self.metadata.get("linear_hidden", "0"), "linear_hidden", 0, _MAX_UNITS, p)
+        # Every shape is checked against the header before a module is built (nothing is
+        # allocated for sizes that only the header claims).
+        mean = _expect(tensors, "norm.mean", (d,), p)
+        std = _expect(tensors, "norm.std", (d,), p)
+        if not bool((std > 0).all()):
             raise ModelError("tensor 'norm.std' must be positive", p)
-        try:
-            hidden = int(self.metadata.get("linear_hidden", "0"))
-        except ValueError:
-            raise ModelError("metadata 'linear_hidden' is not an integer", p) from None
-        if hidden < 0:
-            raise ModelError(f"metadata 'linear_hidden' must be >= 0, got {hidden}", p)
+        head = {"linear.fc.weight": (m, hidden or d), "linear.fc.bias": (m,)}
+        if hidden:
+            head |= {"linear.hidden_fc.weight": (hidden, d), "linear.hidden_fc.bias": (hidden,)}
+        head |= {"absolute.fc.weight": (k, d), "absolute.fc.bias": (k,)}
+        checked = {name: _expect(tensors, name, shape, p) for name, shape in head.items()}
+        ctx = {n[len("context.") :]: t.float() for n, t in tensors.items() if n.startswith("context.")}
+        ctx_cfg = _context_settings(self.metadata, p) if self.has_context else None
+        if ctx_cfg is not None:
+            _check_context_shapes(ctx, d, m, ctx_cfg, p)
+
+        self._norm = FeatureNorm(d)
+        self._norm.mean.data, self._norm.std.data = mean, std
         self._linear = LinearRanker(d, m, hidden)
         if self._linear.hidden_fc is not None:
-            self._linear.hidden_fc.weight.data = _expect(tensors, "linear.hidden_fc.weight", (hidden, d), p)
-            self._linear.hidden_fc.bias.data = _expect(tensors, "linear.hidden_fc.bias", (hidden,), p)
-        self._linear.fc.weight.data = _expect(tensors, "linear.fc.weight", (m, hidden or d), p)
-        self._linear.fc.bias.data = _expect(tensors, "linear.fc.bias", (m,), p)
+            self._linear.hidden_fc.weight.data = checked["linear.hidden_fc.weight"]
+            self._linear.hidden_fc.bias.data = checked["linear.hidden_fc.bias"]
+        self._linear.fc.weight.data = checked["linear.fc.weight"]
+        self._linear.fc.bias.data = checked["linear.fc.bias"]
         self._absolute = AbsoluteHead(d, k)
-        self._absolute.fc.weight.data = _expect(tensors, "absolute.fc.weight", (k, d), p)
-        self._absolute.fc.bias.data = _expect(tensors, "absolute.fc.bias", (k,), p)
+        self._absolute.fc.weight.data = checked["absolute.fc.weight"]
+        self._absolute.fc.bias.data = checked["absolute.fc.bias"]
         self._context: ContextRanker | None = None
-        ctx = {n[len("context.") :]: t.float() for n, t in tensors.items() if n.startswith("context.")}
-        if self.has_context:
-            try:
-                cfg = json.loads(self.metadata["context_config"])
-                self._context = ContextRanker(
-                    d,
-                    m,
-                    hidden=int(cfg["hidden"]),
-                    layers=int(cfg["layers"]),
-                    heads=int(cfg["heads"]),
-                    base_hidden=int(cfg.get("base_hidden", 0)),
-                )
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError, AssertionError) as exc:
-                raise ModelError(f"metadata 'context_config' is invalid: {exc}", p) from exc
+        if ctx_cfg is not None:
+            self._context = ContextRanker(d, m, **ctx_cfg)
             try:
                 self._context.load_state_dict(ctx, strict=True)
             except RuntimeError as exc:

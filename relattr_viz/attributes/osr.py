@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from relattr_viz.errors import DatasetError
+from relattr_viz.limits import MAX_FRAME_BYTES
 
 __all__ = [
     "ATTRIBUTE_NAMES",
@@ -232,6 +233,21 @@ def read_osr(root: Path) -> OsrDataset:
     return OsrDataset(base, layout, tuple(images), OSR_CATEGORIES, counts)
 
 
+def _read_gray(path: Path) -> NDArray[np.uint8] | None:
+    """A gray image read through Python (any file name, UTF-8 or not), or None if unreadable.
+
+    OpenCV's own file reading takes a C string: a name that is not UTF-8 crashes it.
+    """
+    try:
+        if path.stat().st_size > MAX_FRAME_BYTES:
+            return None
+        data = np.fromfile(path, dtype=np.uint8)
+        img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    except (OSError, ValueError, MemoryError, cv2.error):  # e.g. a header claiming 2^31 pixels
+        return None
+    return None if img is None else np.asarray(img, dtype=np.uint8)
+
+
 def load_images(
     images: Sequence[OsrImage],
     progress: Callable[[str, int, int], None] | None = None,
@@ -241,7 +257,7 @@ def load_images(
     kept: list[int] = []
     skipped: list[Path] = []
     for i, im in enumerate(images):
-        arr = cv2.imread(str(im.path), cv2.IMREAD_GRAYSCALE)
+        arr = _read_gray(im.path)
         if arr is None or arr.ndim != 2 or arr.size == 0:
             skipped.append(im.path)
         else:

@@ -46,7 +46,7 @@ import torch
 import torch.nn.functional as F
 from numpy.typing import NDArray
 
-from relattr_viz.atomic import atomic_write, check_output_path
+from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.attributes.model import AttributeModel, load_model, save_model
 from relattr_viz.attributes.osr import (
     OSR_CATEGORIES,
@@ -345,6 +345,30 @@ def _finetune_backbone(
     }
 
 
+def _check_orderable(
+    cats_tr: NDArray[np.int64],
+    cats_te: NDArray[np.int64],
+    table: NDArray[np.int64],
+    orderings: Orderings,
+    dataset: OsrDataset,
+) -> None:
+    """Refuse data on which no attribute can be learned or measured (e.g. one category only).
+
+    A pair teaches (or tests) an attribute only when its two images' categories differ in
+    strength; with none, training would write a model that orders nothing, with accuracy 0.
+    """
+    for what, cats in (("training", cats_tr), ("held-out", cats_te)):
+        if not any(len(attribute_pairs(cats, row)[0]) for row in table):
+            present = sorted({dataset.categories[c] for c in np.unique(cats).tolist()})
+            raise DatasetError(
+                f"the {what} images come from {len(present)} OSR categor"
+                f"{'y' if len(present) == 1 else 'ies'} ({', '.join(present)}), which no attribute "
+                f"of {', '.join(orderings.attribute_names)} tells apart: nothing can be ordered; "
+                "relative attributes need images of categories of different strength",
+                dataset.root,
+            )
+
+
 def _half(sd: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
     return {prefix + k: v.detach().to(torch.float16) for k, v in sd.items()}
 
@@ -376,6 +400,10 @@ def train_attributes(
         raise ConfigError(f"train_per_category must be at least 2, got {train_per_category}")
     out = check_output_path(Path(out), force=force)
     card = check_output_path(card_path(out), force=force)
+    inputs = [("OSR folder", Path(osr_dir))]
+    if orderings_csv is not None:
+        inputs.append(("orderings CSV", Path(orderings_csv)))
+    check_distinct([("model file", out), ("model card", card)], inputs)
     ext = extractor if extractor is not None else get_extractor(features, device=device)
     if ext.name != features:
         raise ConfigError(f"extractor {ext.name!r} does not match features={features!r}")
@@ -398,6 +426,7 @@ def train_attributes(
     tr, te = np.nonzero(is_train)[0], np.nonzero(~is_train)[0]
     if len(tr) < 2 or len(te) < 2:
         raise DatasetError("too few readable images for a training and a held-out set", dataset.root)
+    _check_orderable(cats_all[tr], cats_all[te], table, orderings, dataset)
 
     backbone: dict[str, torch.Tensor] = {}
     if s.finetune_epochs > 0:
