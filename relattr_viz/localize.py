@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.atomic import atomic_write
+from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.errors import McapFormatError, ModelError
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.mcapio import SessionReader
@@ -34,6 +34,7 @@ __all__ = [
     "load_session",
     "localize",
     "resolve_model",
+    "run_inputs",
     "write_results",
 ]
 
@@ -73,6 +74,7 @@ def load_session(path: Path) -> LoadedSession:
         desc = reader.descriptors()
     if not np.array_equal(frames.utime, desc.utime):
         raise McapFormatError("descriptor and pose channels do not hold the same frames", path)
+    _check_unique_times(frames.utime, Path(path))
     ds = DescriptorSet(
         utime=frames.utime,
         x=frames.xyz[:, 0].copy(),
@@ -90,6 +92,18 @@ def load_session(path: Path) -> LoadedSession:
         descriptors=ds,
         z_down=frames.xyz[:, 2].copy(),
     )
+
+
+def _check_unique_times(utime: npt.NDArray[np.int64], path: Path) -> None:
+    """Each frame is found by its time (its image, in a recording): two frames may not share one."""
+    ordered = np.sort(utime)
+    same = np.flatnonzero(np.diff(ordered) == 0)
+    if same.size:
+        raise McapFormatError(
+            f"{same.size} frame(s) share their time with another frame (first: utime "
+            f"{int(ordered[same[0]])}); convert the session again, which keeps one frame per time",
+            path,
+        )
 
 
 def _short(info: DescriptorChannelInfo) -> str:
@@ -180,8 +194,18 @@ def localize(
     return LocalizeRun(database=db, queries=q, model=attr_model, results=results)
 
 
+def run_inputs(run: LocalizeRun) -> list[tuple[str, Path]]:
+    """The files a run read (its two MCAPs and its model): no output of it may replace one."""
+    return [
+        ("database MCAP", run.database.path),
+        ("query MCAP", run.queries.path),
+        ("model file", run.model.path),
+    ]
+
+
 def write_results(run: LocalizeRun, path: Path, force: bool = True) -> Path:
     """The machine-readable results (configuration, every trial, summary) as JSON, atomically."""
+    check_distinct([("results file", Path(path))], run_inputs(run))
     data = json.dumps(run.to_dict(), indent=2, sort_keys=False).encode()
     with atomic_write(Path(path), force=force) as fh:
         fh.write(data + b"\n")

@@ -48,7 +48,6 @@ ranked list that :func:`explain_trial` shows. ``map_std`` is the sample standard
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -69,6 +68,7 @@ from relattr_viz.descriptors import (
 )
 from relattr_viz.errors import ConfigError, DatasetError, ModelError
 from relattr_viz.evaluation import chance_average_precision, chance_recall_at_k, metrics_for_block
+from relattr_viz.limits import MAX_TOP_K, MAX_TRIALS, resolve_workers
 
 __all__ = [
     "ALL_METHODS",
@@ -136,8 +136,8 @@ class ProtocolConfig:
     query_block: int = 256
 
     def __post_init__(self) -> None:
-        if self.trials < 1:
-            raise ConfigError(f"trials must be >= 1, got {self.trials}")
+        if not 1 <= self.trials <= MAX_TRIALS:
+            raise ConfigError(f"trials must be in 1..{MAX_TRIALS}, got {self.trials}")
         if self.classes < 1:
             raise ConfigError(f"classes must be >= 1, got {self.classes}")
         if self.prototypes < 1:
@@ -148,8 +148,8 @@ class ProtocolConfig:
             )
         if self.seed < 0:
             raise ConfigError(f"seed must be >= 0, got {self.seed}")
-        if self.top_k < 1:
-            raise ConfigError(f"top_k must be >= 1, got {self.top_k}")
+        if not 1 <= self.top_k <= MAX_TOP_K:
+            raise ConfigError(f"top_k must be in 1..{MAX_TOP_K}, got {self.top_k}")
         if self.query_block < 1:
             raise ConfigError(f"query_block must be >= 1, got {self.query_block}")
         if not self.methods:
@@ -641,12 +641,11 @@ def run_protocol(
     called from several threads at once. ``progress(done, total)`` is called, from the calling
     thread, after each trial.
     """
-    if workers is not None and workers < 1:
-        raise ConfigError(f"workers must be >= 1, got {workers}")
+    wanted = resolve_workers(workers)
     _check_inputs(database, queries, config)
     samples = sample_trials(database, queries, config)
     features = _Features.build(database, queries, config.methods)
-    n_workers = min(workers or os.cpu_count() or 1, len(samples))
+    n_workers = min(wanted, len(samples))
     results: list[TrialResult] = []
     bytes_per: dict[str, int] = {}
     if n_workers == 1:

@@ -26,9 +26,13 @@ def record_run(
     force: bool = False,
 ) -> Path | None:
     """Record trial ``trial`` of ``run`` as seen by ``method``; returns the .rrd written (if any)."""
+    from relattr_viz.atomic import check_distinct
+    from relattr_viz.localize import run_inputs
     from relattr_viz.visualize import visualize
     from relattr_viz.viz.session import session_view
 
+    if rrd is not None:
+        check_distinct([("recording", Path(rrd))], run_inputs(run))
     context = run.model.context_strengths if run.model.has_context else None
     detail = explain_trial(
         run.database.descriptors,

@@ -30,6 +30,7 @@ import numpy as np
 from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.limits import resolve_workers
 from relattr_viz.sample.campus import build_world
 from relattr_viz.sample.render import Renderer
 from relattr_viz.sample.route import Trajectory, drive, follow_route, plan_route
@@ -236,8 +237,7 @@ def generate_sample(
     width, height = (int(v) for v in image_size)
     if width < 8 or height < 8:
         raise ConfigError(f"image_size {image_size} is too small (at least 8 x 8)")
-    if workers < 1:
-        raise ConfigError(f"workers must be at least 1, got {workers}")
+    resolve_workers(workers)
     if frames_per_session < 1:
         raise ConfigError(f"frames_per_session must be at least 1, got {frames_per_session}")
     if not force:
