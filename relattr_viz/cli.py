@@ -6,7 +6,11 @@ on stderr and a non-zero exit code. Heavy imports happen inside the commands so 
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -30,6 +34,12 @@ app = typer.Typer(
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
+#: SIGTERM (kill, systemd, schedulers) and SIGHUP (a closed terminal) are handled as Ctrl-C is; the
+#: exit status is the shell's 128 + signal number: 143 for SIGTERM, 129 for SIGHUP.
+_TERMINATING = (signal.SIGTERM, signal.SIGHUP)
+#: Seconds between the plain progress lines printed when stderr is not a terminal.
+PROGRESS_SECONDS_ENV = "RELATTR_VIZ_PROGRESS_SECONDS"
+_PROGRESS_SECONDS = 10.0
 
 
 @app.callback()
@@ -44,22 +54,76 @@ def _root(
         raise typer.Exit(0)
 
 
+def _say(text: str, err: bool = False) -> None:
+    """Print one line; a file name that is not UTF-8 is written back as the bytes it was."""
+    try:
+        data = text.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:
+        data = text.encode("utf-8", "backslashreplace")
+    typer.echo(data, err=err)
+
+
 def _err(message: str) -> None:
-    typer.echo(f"error: {message}", err=True)
+    _say(f"error: {message}", err=True)
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread so that everything unwinds as on Ctrl-C."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum: int, _frame: object) -> None:
+    raise _Terminated(signum)
+
+
+@contextmanager
+def _terminate_like_interrupt() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, _raise_terminated) for sig in _TERMINATING}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 @contextmanager
 def _reported(out: Path | None = None) -> Iterator[None]:
-    """Turn package errors and Ctrl-C into one line and an exit code."""
+    """Turn package errors, Ctrl-C, SIGTERM and SIGHUP into one line and an exit code."""
+    where = f"; nothing was written at {out}" if out is not None else ""
     try:
-        yield
+        with _terminate_like_interrupt():
+            yield
     except RelattrError as exc:
         _err(str(exc))
         raise typer.Exit(EXIT_ERROR) from None
+    except _Terminated as exc:
+        _err(f"terminated by {signal.Signals(exc.signum).name}{where}")
+        raise typer.Exit(128 + exc.signum) from None
     except KeyboardInterrupt:
-        where = f"; nothing was written at {out}" if out is not None else ""
         _err(f"interrupted{where}")
         raise typer.Exit(EXIT_INTERRUPTED) from None
+    except OSError as exc:  # a last resort: the stages turn the expected ones into RelattrError
+        name = exc.filename if exc.filename is not None else (out or "")
+        _err(f"{os.fsdecode(name)}: {exc.strerror or exc}")
+        raise typer.Exit(EXIT_ERROR) from None
+
+
+def _workers(workers: int | None) -> int | None:
+    """Check ``--workers`` before any work (one rule and one wording for every command)."""
+    from relattr_viz.limits import resolve_workers
+
+    if workers is None:
+        return None
+    try:
+        return resolve_workers(workers)
+    except RelattrError as exc:
+        raise RelattrError(f"--workers: {exc.detail}") from None
 
 
 @contextmanager
@@ -67,6 +131,12 @@ def _progress(description: str) -> Iterator[Callable[[int, int | None], None]]:
     """A single progress bar (``progress(done, total)``)."""
     with _staged_progress() as staged:
         yield lambda done, total: staged(description, done, total)
+
+
+_WORKERS_HELP = (
+    "Worker processes, 1 to the number of cores (default: all cores). Capped there because a "
+    "worker beyond one per core adds no speed, only its ~50 MB of frame buffers."
+)
 
 
 @app.command()
@@ -97,7 +167,7 @@ def convert(
     max_gap: Annotated[
         float, typer.Option(help="Longest ground-truth gap (s) to interpolate a pose across.")
     ] = 1.0,
-    workers: Annotated[int | None, typer.Option(help="Worker processes (default: all cores).")] = None,
+    workers: Annotated[int | None, typer.Option(help=_WORKERS_HELP)] = None,
     model: Annotated[
         Path | None, typer.Option(help="Attribute model file for the descriptor channel (default: shipped).")
     ] = None,
@@ -113,6 +183,7 @@ def convert(
     with _reported(out):
         if not session:
             raise RelattrError("--session DATE is required (e.g. --session 2012-08-04)")
+        workers = _workers(workers)
         source = locate_session(root, session, images=images, tarball=tarball, groundtruth=groundtruth)
         options = ConvertOptions(
             camera=camera,
@@ -125,6 +196,14 @@ def convert(
             max_gap_s=max_gap,
             workers=workers,
         )
+        from relattr_viz.convert import check_convert_paths
+
+        model_file = model
+        if descriptors and model_file is None:
+            from relattr_viz.attributes.model import default_model_path
+
+            model_file = default_model_path()
+        check_convert_paths(source, out, options, model_file if descriptors else None, force=force)
         describer = None
         if descriptors:
             from relattr_viz.convert import load_describer
@@ -132,17 +211,19 @@ def convert(
             describer = load_describer(model)
         with _progress(f"convert {session}") as progress:
             summary = convert_session(source, out, options, model=describer, force=force, progress=progress)
-    typer.echo(f"wrote {summary.output}: {summary.frames_written} frames in {summary.seconds:.1f} s")
-    typer.echo(f"  camera frames seen: {summary.frames_seen}")
+    _say(f"wrote {summary.output}: {summary.frames_written} frames in {summary.seconds:.1f} s")
+    _say(f"  camera frames seen: {summary.frames_seen}")
     for reason, n in sorted(summary.skipped.items()):
-        typer.echo(f"  skipped, {reason}: {n}")
+        _say(f"  skipped, {reason}: {n}")
     if summary.outside_grid:
-        typer.echo(f"  written without a place class (outside the grid): {summary.outside_grid}")
+        _say(f"  written without a place class (outside the grid): {summary.outside_grid}")
     for what, n in summary.groundtruth_fixes.items():
         if n:
-            typer.echo(f"  ground truth, {what}: {n}")
+            _say(f"  ground truth, {what}: {n}")
     for example in summary.unreadable_examples:
-        typer.echo(f"  unreadable: {example}")
+        _say(f"  unreadable: {example}")
+    for example in summary.duplicate_examples:
+        _say(f"  duplicate: {example}")
 
 
 @app.command("train-attributes")
@@ -174,13 +255,13 @@ def train_attributes(
             force=force,
         )
     card = path.with_suffix(".card.json")
-    typer.echo(f"wrote {path}" + (f" and {card}" if card.exists() else ""))
+    _say(f"wrote {path}" + (f" and {card}" if card.exists() else ""))
     if card.exists():
         import json
 
         data = json.loads(card.read_text())
         for kind, acc in _accuracies(data).items():
-            typer.echo(f"  held-out mean pairwise accuracy, {kind}: {acc:.4f}")
+            _say(f"  held-out mean pairwise accuracy, {kind}: {acc:.4f}")
 
 
 def _accuracies(card: dict[str, Any]) -> dict[str, float]:
@@ -220,7 +301,11 @@ def localize(
     show_method: Annotated[str, typer.Option(help="Method shown in the recording.")] = "rrs",
     top_k: Annotated[int, typer.Option(help="Matches shown per query in the recording.")] = 5,
     workers: Annotated[
-        int | None, typer.Option(help="Threads that score the trials (default: all cores).")
+        int | None,
+        typer.Option(
+            help="Threads that score the trials, 1 to the number of cores (default: all cores; "
+            "more than one per core adds no speed)."
+        ),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
 ) -> None:
@@ -234,6 +319,8 @@ def localize(
         config = ProtocolConfig(
             trials=trials, classes=classes, prototypes=prototypes, seed=seed, methods=chosen, top_k=top_k
         )
+        workers = _workers(workers)
+        _check_localize_paths(database, queries, model, results, rrd)
         if results is not None:
             from relattr_viz.atomic import check_output_path
 
@@ -244,11 +331,24 @@ def localize(
         _print_table(run)
         if results is not None:
             write_results(run, results, force=force)
-            typer.echo(f"wrote {results}")
+            _say(f"wrote {results}")
         if visual is not None:
             written = visual(run)
             if written is not None:
-                typer.echo(f"wrote {written} (open it with: rerun {written})")
+                _say(f"wrote {written} (open it with: rerun {written})")
+
+
+def _check_localize_paths(
+    database: Path, queries: Path, model: Path | None, results: Path | None, rrd: Path | None
+) -> None:
+    """No output of localize may be one of its inputs, or the other output."""
+    from relattr_viz.atomic import check_distinct
+
+    inputs = [("database MCAP", database), ("query MCAP", queries)]
+    if model is not None:
+        inputs.append(("model file", model))
+    outputs = [(what, p) for what, p in (("results file", results), ("recording", rrd)) if p is not None]
+    check_distinct(outputs, inputs)
 
 
 def _prepare_recording(
@@ -316,7 +416,7 @@ def demo(
     seed: Annotated[int, typer.Option(help="Seed of the sample world and of the trials.")] = 0,
     frames: Annotated[int, typer.Option(help="Frames per sample session.")] = 400,
     trials: Annotated[int, typer.Option(help="Trials of the protocol.")] = 100,
-    workers: Annotated[int | None, typer.Option(help="Worker processes (default: all cores).")] = None,
+    workers: Annotated[int | None, typer.Option(help=_WORKERS_HELP)] = None,
 ) -> None:
     """The whole job on the built-in sample campus: generate, convert, localize, record."""
     from relattr_viz.demo import run_demo
@@ -324,6 +424,7 @@ def demo(
 
     typer.echo(f"built-in sample (not NCLT; its numbers are not the paper's): {frames} frames per session")
     with _reported(), _staged_progress() as progress:
+        workers = _workers(workers)
         result = run_demo(
             out,
             recording=recording,
@@ -334,17 +435,77 @@ def demo(
             progress=progress,
         )
     for s in result.converted:
-        typer.echo(f"converted {s.output}: {s.frames_written} frames")
+        _say(f"converted {s.output}: {s.frames_written} frames")
     _print_table(result.run)
-    typer.echo(f"wrote {result.results_path}")
+    _say(f"wrote {result.results_path}")
     if result.recording is not None:
-        typer.echo(f"wrote {result.recording}; open it with: rerun {result.recording}")
-    typer.echo(f"done in {result.seconds:.0f} s")
+        _say(f"wrote {result.recording}; open it with: rerun {result.recording}")
+    _say(f"done in {result.seconds:.0f} s")
+
+
+def _clock(seconds: float) -> str:
+    m, sec = divmod(int(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{h}:{m:02d}:{sec:02d}"
+
+
+def _progress_interval() -> float:
+    try:
+        value = float(os.environ.get(PROGRESS_SECONDS_ENV, _PROGRESS_SECONDS))
+    except ValueError:
+        return _PROGRESS_SECONDS
+    return value if value >= 0 else _PROGRESS_SECONDS
+
+
+class _PlainProgress:
+    """Progress as plain stderr lines, one every ``interval`` seconds, for logs and pipes.
+
+    Nothing is printed for a stage shorter than ``interval``; a stage that printed a line prints
+    one more when it completes.
+    """
+
+    def __init__(self, interval: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.interval = interval
+        self.clock = clock
+        self.started: dict[str, float] = {}
+        self.printed: dict[str, float] = {}
+        self.finished: set[str] = set()
+
+    def line(self, stage: str, done: int, total: int | None) -> str | None:
+        """The line to print now, or None when none is due."""
+        now = self.clock()
+        t0 = self.started.setdefault(stage, now)
+        if stage in self.finished:
+            return None
+        finished = total is not None and done >= total
+        due = now - self.printed.get(stage, t0) >= self.interval
+        if not due and not (finished and stage in self.printed):
+            return None
+        self.printed[stage] = now
+        if finished:
+            self.finished.add(stage)
+        elapsed = now - t0
+        text = f"{stage}: {done}" + (f"/{total}" if total is not None else "")
+        if total:
+            text += f" ({100 * done / total:.0f} %)"
+        text += f", {_clock(elapsed)} elapsed"
+        if total and 0 < done < total:
+            text += f", ETA {_clock(elapsed / done * (total - done))}"
+        return text
+
+    def __call__(self, stage: str, done: int, total: int | None) -> None:
+        text = self.line(stage, done, total)
+        if text is not None:
+            _say(text, err=True)
 
 
 @contextmanager
 def _staged_progress() -> Iterator[Callable[[str, int, int | None], None]]:
-    """One progress bar per stage (``progress(stage, done, total)``)."""
+    """One progress bar per stage (``progress(stage, done, total)``) on a terminal; elsewhere
+    (a log, a pipe, a scheduler) a plain line with the count and an ETA every few seconds."""
+    if not sys.stderr.isatty():
+        yield _PlainProgress(_progress_interval())
+        return
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -362,7 +523,7 @@ def _staged_progress() -> Iterator[Callable[[str, int, int | None], None]]:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, disable=not sys.stderr.isatty()) as bar:
+    with Progress(*columns) as bar:
         tasks: dict[str, TaskID] = {}
 
         def update(stage: str, done: int, total: int | None) -> None:
