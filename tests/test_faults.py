@@ -9,11 +9,15 @@ and never a modified input. Run alone with ``pytest -m faults``; docs/reliabilit
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
+import io
 import json
 import os
 import pickle
+import shutil
 import signal
+import stat
 import struct
 import subprocess
 import sys
@@ -31,6 +35,7 @@ import torch
 from typer.testing import CliRunner, Result
 
 from relattr_viz.attributes.model import default_model_path, load_model, tensors_digest
+from relattr_viz.attributes.osr import OSR_CATEGORIES
 from relattr_viz.cli import app
 from relattr_viz.convert import SKIP_UNREADABLE, ConvertOptions, convert_session
 from relattr_viz.errors import DatasetError, McapFormatError, ModelError
@@ -764,3 +769,1000 @@ def test_flipped_byte_in_the_summary_section_is_detected(
     with pytest.raises(McapFormatError, match="summary section fails its CRC check") as ei:
         SessionReader(bad)
     assert str(bad) in str(ei.value)
+
+
+# == hostile inputs (issue 14): paths, aliases, full disks, empty results, bad numbers, limits ==
+
+
+def non_utf8(stem: str) -> str:
+    """A file name holding bytes that are not UTF-8 (as Python sees such a name: surrogates)."""
+    return stem + os.fsdecode(b"-\xff\xfe")
+
+
+def move_session(sess: FakeSession, root: Path) -> FakeSession:
+    """The same session under another root folder (e.g. one whose name is not UTF-8)."""
+    shutil.copytree(sess.root, root)
+    rel = sess.images_dir.relative_to(sess.root)
+    tar = root / sess.tarball.relative_to(sess.root) if sess.tarball is not None else None
+    return dataclasses.replace(
+        sess,
+        root=root,
+        gt_path=root / sess.gt_path.relative_to(sess.root),
+        images_dir=root / rel,
+        tarball=tar,
+    )
+
+
+def osr_folder(root: Path, counts: dict[str, int] | None = None) -> Path:
+    """A tiny OSR folder of coast_0.jpg-style files (written through Python: any file name)."""
+    root.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for k, (cat, n) in enumerate((counts or dict.fromkeys(OSR_CATEGORIES, 3)).items()):
+        for i in range(n):
+            img = np.clip(rng.normal(20 * k + 40, 20, (48, 48)), 0, 255).astype(np.uint8)
+            (root / f"{cat}_{i}.jpg").write_bytes(cv2.imencode(".jpg", img)[1].tobytes())
+    return root
+
+
+def train_cli(osr: Path, out: Path, *extra: object) -> Result:
+    return cli(
+        "train-attributes",
+        "--osr",
+        osr,
+        "--out",
+        out,
+        "--features",
+        "gist",
+        "--ranker",
+        "linear",
+        "--train-per-category",
+        2,
+        *extra,
+    )
+
+
+def tiff_header(width: int, height: int) -> bytes:
+    """A TIFF whose header claims ``width`` x ``height`` 8-bit pixels, with almost no data."""
+    entries = [
+        (256, 4, 1, width),
+        (257, 4, 1, height),
+        (258, 3, 1, 8),
+        (259, 3, 1, 1),
+        (262, 3, 1, 1),
+        (273, 4, 1, 8 + 2 + 12 * 9 + 4),
+        (277, 3, 1, 1),
+        (278, 4, 1, height),
+        (279, 4, 1, min(width * height, 2**32 - 1)),
+    ]
+    ifd = struct.pack("<H", len(entries)) + b"".join(struct.pack("<HHII", *e) for e in entries)
+    return b"II*\x00" + struct.pack("<I", 8) + ifd + b"\x00\x00\x00\x00" + b"\x00" * 64
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path) -> Iterable[Callable[[int], Path]]:
+    """``small_disk(kib)``: a fresh tmpfs of that size (skips where mounting is not allowed)."""
+    mounts: list[Path] = []
+
+    def make(kib: int) -> Path:
+        where = tmp_path / f"disk{len(mounts)}"
+        where.mkdir()
+        r = subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={kib}k", "tmpfs", str(where)],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        if r.returncode != 0:
+            pytest.skip(f"cannot mount a small tmpfs here to fill a disk: {r.stderr.strip()}")
+        mounts.append(where)
+        return where
+
+    yield make
+    for m in mounts:
+        subprocess.run(["umount", str(m)], capture_output=True, check=False)
+
+
+def fill(disk: Path) -> None:
+    """Leave no free byte on ``disk``."""
+    with contextlib.suppress(OSError), (disk / "filler").open("wb") as fh:
+        while True:
+            fh.write(b"\x00" * 4096)
+            fh.flush()
+
+
+# -- 1. paths that are not UTF-8 ------------------------------------------------------------------
+
+
+def test_non_utf8_osr_folder_trains(tmp_path: Path) -> None:
+    """issue 14 #1: cv2.imread on such a path crashed the interpreter (exit 139)."""
+    osr = osr_folder(tmp_path / non_utf8("osr"))
+    (osr / non_utf8("coast_9")).with_suffix(".jpg").write_bytes((osr / "coast_0.jpg").read_bytes())
+    before = snapshot(osr)
+    out = tmp_path / non_utf8("model") / "m.safetensors"
+    r = train_cli(osr, out)
+    assert r.exit_code == 0, r.output
+    assert out.is_file() and (out.parent / "m.card.json").is_file()
+    assert os.fsencode(out) in r.stdout_bytes  # printed as the bytes it is
+    assert load_model(out).attribute_names
+    assert snapshot(osr) == before
+
+
+def test_non_utf8_images_folder_converts(make_session: MakeSession, tmp_path: Path) -> None:
+    """issue 14 #1: the metadata record could not hold the path (UnicodeEncodeError at the end)."""
+    sess = move_session(make_session(n_frames=4), tmp_path / non_utf8("root"))
+    before = snapshot(sess.root)
+    out = tmp_path / "o.mcap"
+    r = cli(
+        "convert",
+        "--images",
+        sess.images_dir,
+        "--groundtruth",
+        sess.gt_path,
+        "-s",
+        sess.date,
+        "-o",
+        out,
+        "--workers",
+        1,
+        "--no-descriptors",
+    )
+    assert r.exit_code == 0, r.output
+    with SessionReader(out) as reader:
+        assert "\\xff" in reader.info.metadata["source_images"]
+    assert len(frames_of(out)[0]) == 4
+    assert snapshot(sess.root) == before
+
+
+def test_non_utf8_tarball_and_groundtruth_paths(make_session: MakeSession, tmp_path: Path) -> None:
+    sess = move_session(make_session(n_frames=4, tarball=True), tmp_path / non_utf8("root"))
+    assert sess.tarball is not None
+    tar = sess.tarball.rename(sess.tarball.with_name(non_utf8("x") + "_lb3.tar.gz"))
+    gt = sess.gt_path.rename(sess.gt_path.with_name(non_utf8("gt") + ".csv"))
+    before = snapshot(sess.root)
+    out = tmp_path / "t.mcap"
+    r = cli(
+        "convert",
+        "--tarball",
+        tar,
+        "--groundtruth",
+        gt,
+        "-s",
+        sess.date,
+        "-o",
+        out,
+        "--workers",
+        1,
+        "--no-descriptors",
+    )
+    assert r.exit_code == 0, r.output
+    assert len(frames_of(out)[0]) == 4
+    assert snapshot(sess.root) == before
+
+
+def test_non_utf8_undistort_map_path(
+    make_session: MakeSession, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The map's cache key hashed its path as UTF-8 text: UnicodeEncodeError."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    sess = make_session(n_frames=3, extra=False)
+    umap = tmp_path / (non_utf8("U2D_Cam5") + ".txt")
+    umap.write_text(_u2d_text(160, 120))
+    before = snapshot(umap)
+    out = tmp_path / "u.mcap"
+    r = convert_cli(sess, out, "--undistort", umap)
+    assert r.exit_code == 0, r.output
+    assert len(frames_of(out)[0]) == 3
+    assert snapshot(umap) == before
+
+
+def test_non_utf8_model_path(make_session: MakeSession, tmp_path: Path) -> None:
+    """The model's file name goes into the descriptor channel's metadata (UTF-8 only)."""
+    sess = make_session(n_frames=3, extra=False)
+    model = tmp_path / (non_utf8("gist") + ".safetensors")
+    shutil.copy(GIST, model)
+    out = tmp_path / "d.mcap"
+    r = cli("convert", sess.root, "-s", sess.date, "-o", out, "--workers", 1, "--scale", 1, "--model", model)
+    assert r.exit_code == 0, r.output
+    with SessionReader(out) as reader:
+        info = reader.descriptor_info()
+    assert info is not None and info.model_sha256 == hashlib.sha256(GIST.read_bytes()).hexdigest()
+
+
+def test_non_utf8_output_paths(converted_sample: ConvertedSample, tmp_path: Path) -> None:
+    """localize with inputs and both outputs named in bytes that are not UTF-8."""
+    folder = tmp_path / non_utf8("runs")
+    folder.mkdir()
+    db = folder / (non_utf8("db") + ".mcap")
+    shutil.copy(converted_sample.database, db)
+    res, rrd = folder / (non_utf8("r") + ".json"), folder / (non_utf8("r") + ".rrd")
+    r = cli(
+        "localize",
+        db,
+        converted_sample.queries,
+        "--trials",
+        2,
+        "--results",
+        res,
+        "--rrd",
+        rrd,
+        "--methods",
+        "brs,rrs",
+    )
+    assert r.exit_code == 0, r.output
+    assert json.loads(res.read_text())["inputs"]["database"]["path"]
+    assert rrd.stat().st_size > 0
+    assert os.fsencode(res) in r.stdout_bytes
+
+
+def test_non_utf8_path_in_an_error_message(tmp_path: Path) -> None:
+    gone = tmp_path / (non_utf8("nope") + ".mcap")
+    r = cli("localize", gone, gone, "--trials", 1)
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert r.stderr_bytes.startswith(b"error: ") and os.fsencode(gone) in r.stderr_bytes
+    assert r.stderr_bytes.count(b"\n") == 1
+
+
+# -- 2. outputs that are inputs --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("target", ["groundtruth", "tiff", "model", "tarball-via-symlink", "u2d-via-dotdot"])
+def test_convert_output_aliasing_an_input_is_refused(
+    make_session: MakeSession, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, target: str
+) -> None:
+    """issue 14 #2 (groundtruth, tiff) and more: --force never lets an output replace an input."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    sess = make_session(n_frames=3, tarball=True)
+    assert sess.tarball is not None
+    model = tmp_path / "gist.safetensors"
+    shutil.copy(GIST, model)
+    umap = tmp_path / "maps" / "U2D_Cam5_160X120.txt"
+    umap.parent.mkdir()
+    umap.write_text(_u2d_text(160, 120))
+    link = tmp_path / "link.mcap"
+    link.symlink_to(sess.tarball)
+    out, extra, needle = {
+        "groundtruth": (sess.gt_path, ["--no-descriptors"], "ground-truth file"),
+        "tiff": (sess.images_dir / "Cam5" / f"{sess.utimes[1]}.tiff", ["--no-descriptors"], "images folder"),
+        "model": (model, ["--model", model], "model file"),
+        "tarball-via-symlink": (link, ["--no-descriptors"], "tarball"),
+        "u2d-via-dotdot": (
+            tmp_path / "maps" / ".." / "maps" / umap.name,
+            ["--undistort", umap, "--no-descriptors"],
+            "undistortion map",
+        ),
+    }[target]
+    src: list[object] = ["--groundtruth", sess.gt_path]
+    src += ["--tarball", sess.tarball] if target == "tarball-via-symlink" else ["--images", sess.images_dir]
+    before = snapshot(sess.root, model, umap)
+    r = cli("convert", *src, "-s", sess.date, "-o", out, "--workers", 1, "--force", *extra)
+    one_line_error(r, str(out), needle, "never", "input")
+    assert snapshot(sess.root, model, umap) == before
+    assert not list(out.parent.glob(f".{out.name}.partial-*"))
+
+
+@pytest.mark.parametrize(
+    "case", ["results-is-the-query", "results-is-the-recording", "rrd-links-to-db", "results-is-the-model"]
+)
+def test_localize_output_aliasing_an_input_is_refused(
+    converted_sample: ConvertedSample, tmp_path: Path, case: str
+) -> None:
+    """issue 14 #2 (query, results = rrd) and more, refused before any work whatever --force says."""
+    db, q = tmp_path / "db.mcap", tmp_path / "q.mcap"
+    shutil.copy(converted_sample.database, db)
+    shutil.copy(converted_sample.queries, q)
+    model = tmp_path / "m.safetensors"
+    shutil.copy(default_model_path(), model)
+    link = tmp_path / "run.rrd"
+    link.symlink_to(db)
+    res = tmp_path / "r.json"
+    args: list[object] = {
+        "results-is-the-query": ["--results", q],
+        "results-is-the-recording": ["--results", tmp_path / "x.rrd", "--rrd", tmp_path / "x.rrd"],
+        "rrd-links-to-db": ["--results", res, "--rrd", link],
+        "results-is-the-model": ["--results", model, "--model", model],
+    }[case]
+    before = snapshot(db, q, model)
+    r = cli("localize", db, q, "--trials", 1, "--force", *args)
+    one_line_error(
+        r, "give each output its own path" if case == "results-is-the-recording" else "never replaced"
+    )
+    assert "wrote" not in r.stdout
+    assert snapshot(db, q, model) == before
+    assert not res.exists() and not (tmp_path / "x.rrd").exists()
+
+
+def test_train_output_inside_the_osr_folder_is_refused(tmp_path: Path) -> None:
+    osr = osr_folder(tmp_path / "osr")
+    before = snapshot(osr)
+    for out in (osr / "m.safetensors", osr / "coast_0.jpg"):
+        one_line_error(train_cli(osr, out, "--force"), str(out), "OSR folder")
+    assert snapshot(osr) == before
+
+
+@pytest.mark.parametrize("kind", ["dev-null", "fifo", "folder"])
+def test_force_never_replaces_a_non_regular_file(
+    make_session: MakeSession, converted_sample: ConvertedSample, tmp_path: Path, kind: str
+) -> None:
+    """issue 14 #2: convert --out and (my case) localize --results on a device, a FIFO, a folder."""
+    sess = make_session(n_frames=2)
+    target = {"dev-null": Path("/dev/null"), "fifo": tmp_path / "pipe", "folder": tmp_path / "dir"}[kind]
+    if kind == "fifo":
+        os.mkfifo(target)
+    if kind == "folder":
+        target.mkdir()
+    one_line_error(convert_cli(sess, target, "--force"), str(target))
+    r = cli(
+        "localize",
+        converted_sample.database,
+        converted_sample.queries,
+        "--trials",
+        1,
+        "--results",
+        target,
+        "--force",
+    )
+    one_line_error(r, str(target))
+    assert target.is_char_device() if kind == "dev-null" else target.exists()
+    if kind == "fifo":
+        assert stat.S_ISFIFO(target.stat().st_mode)
+
+
+# -- 3. full disks ---------------------------------------------------------------------------------
+
+
+def test_full_disk_during_convert(make_session: MakeSession, small_disk: Callable[[int], Path]) -> None:
+    """issue 14 #3: ENOSPC was an OSError traceback."""
+    sess = make_session(n_frames=12)
+    disk = small_disk(64)
+    fill(disk)
+    filler = disk / "filler"
+    with filler.open("r+b") as fh:  # room for the first 8 kB of the MCAP, then the disk is full
+        fh.truncate(filler.stat().st_size - 8192)
+    out = disk / "o.mcap"
+    before = snapshot(sess.root)
+    one_line_error(convert_cli(sess, out, "--scale", 1), str(out), "disk is full")
+    no_output(out)
+    assert snapshot(sess.root) == before
+
+
+def test_full_disk_for_localize_results(
+    converted_sample: ConvertedSample, small_disk: Callable[[int], Path]
+) -> None:
+    """issue 14 #3: localize --results on a full disk."""
+    disk = small_disk(64)
+    fill(disk)
+    res = disk / "r.json"
+    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--results", res)
+    one_line_error(r, str(res), "disk is full")
+    no_output(res)
+
+
+def test_full_disk_for_the_u2d_cache_still_converts(
+    make_session: MakeSession,
+    tmp_path: Path,
+    small_disk: Callable[[int], Path],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The parsed-map cache on a full disk only costs time: convert succeeds, no partial cache."""
+    disk = small_disk(64)
+    fill(disk)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(disk))
+    sess = make_session(n_frames=2, extra=False)
+    umap = tmp_path / "U2D_Cam5_160X120.txt"
+    umap.write_text(_u2d_text(160, 120))
+    out = tmp_path / "o.mcap"
+    r = convert_cli(sess, out, "--undistort", umap)
+    assert r.exit_code == 0, r.output
+    assert not list(disk.rglob("*.partial-*"))
+
+
+# -- 4. no frame: an error, never an empty MCAP ----------------------------------------------------
+
+
+def _shift_names(folder: Path, by: int) -> None:
+    for p in sorted(folder.iterdir()):
+        p.rename(p.with_name(f"{int(p.stem) + by}.tiff"))
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        "empty-cam-folder",
+        "camera-not-in-tarball",
+        "tarball-of-another-date",
+        "gt-in-seconds",
+        "gt-in-nanoseconds",
+        "every-frame-in-a-gap",
+    ],
+)
+def test_no_frame_written_is_an_error_naming_the_cause(
+    make_session: MakeSession, tmp_path: Path, case: str
+) -> None:
+    """issue 14 #4 (and my case: every frame in a gap longer than --max-gap)."""
+    sess = make_session(n_frames=4, tarball=True)
+    assert sess.tarball is not None
+    src: list[object] = [sess.root]
+    extra: list[object] = []
+    needle = ""
+    if case == "empty-cam-folder":
+        for p in (sess.images_dir / "Cam5").iterdir():
+            p.unlink()
+        needle = "holds no Cam5 frames"
+    elif case == "camera-not-in-tarball":
+        src, extra, needle = (
+            ["--tarball", sess.tarball, "--groundtruth", sess.gt_path],
+            ["--camera", 3],
+            "no Cam3",
+        )
+    elif case == "tarball-of-another-date":
+        _shift_names(sess.images_dir / "Cam5", -200 * 86_400_000_000)
+        _shift_names(sess.images_dir / "Cam1", -200 * 86_400_000_000)
+        other = tmp_path / "2012-01-16_lb3.tar.gz"
+        with tarfile.open(other, "w:gz") as tf:
+            for p in sorted((sess.images_dir / "Cam5").iterdir()):
+                tf.add(p, arcname=f"2012-01-16/lb3/Cam5/{p.name}")
+        src, needle = ["--tarball", other, "--groundtruth", sess.gt_path], "same session"
+    elif case == "gt-in-seconds":
+        rows = [ln.split(",") for ln in _gt_lines(sess)]
+        sess.gt_path.write_text("\n".join(",".join([f"{int(r[0]) / 1e6:.6f}", *r[1:]]) for r in rows) + "\n")
+        needle = "in seconds?"
+    elif case == "gt-in-nanoseconds":
+        rows = [ln.split(",") for ln in _gt_lines(sess)]
+        sess.gt_path.write_text("\n".join(",".join([f"{int(r[0]) * 1000}", *r[1:]]) for r in rows) + "\n")
+        needle = "nanoseconds?"
+    else:  # frames off the ground-truth rows, which are 6.7 ms apart
+        _shift_names(sess.images_dir / "Cam5", 1234)
+        extra, needle = ["--max-gap", 0.001], "gap longer than --max-gap 0.001 s"
+    before = snapshot(sess.root)
+    out = tmp_path / "e.mcap"
+    r = cli("convert", *src, "-s", sess.date, "-o", out, "--workers", 1, "--no-descriptors", *extra)
+    one_line_error(r, needle)
+    no_output(out)
+    assert snapshot(sess.root) == before
+
+
+def test_images_folder_of_sessions_uses_the_session(make_session: MakeSession, tmp_path: Path) -> None:
+    """issue 14 #5: --images ROOT/images took the first date in sort order and wrote 0 frames."""
+    sess = make_session(n_frames=3, extra=False)
+    shutil.copytree(sess.images_dir.parent, sess.root / "images" / "2012-01-08")  # sorts first
+    out = tmp_path / "s.mcap"
+    base = [
+        "convert",
+        "--images",
+        sess.root / "images",
+        "--groundtruth",
+        sess.gt_path,
+        "-o",
+        out,
+        "--workers",
+        1,
+        "--no-descriptors",
+    ]
+    r = cli(*base, "-s", sess.date)
+    assert r.exit_code == 0, r.output
+    assert list(frames_of(out)[0]) == sess.utimes
+    one_line_error(cli(*base, "-s", "2012-05-05", "--force"), "holds sessions 2012-01-08, 2012-08-04")
+
+
+def test_mcap_without_frames_given_to_localize(converted_sample: ConvertedSample, tmp_path: Path) -> None:
+    """An MCAP with the right channels and no frame (made by another tool): one line, no results."""
+    from relattr_viz.grid import PlaceGrid
+    from relattr_viz.mcapio.writer import SessionWriter
+
+    with SessionReader(converted_sample.database) as r:
+        info = r.descriptor_info()
+    empty = tmp_path / "empty.mcap"
+    with empty.open("wb") as fh:
+        SessionWriter(
+            stream=fh, grid=PlaceGrid(), camera=5, metadata={"session": "x"}, descriptors=info
+        ).finish()
+    res = tmp_path / "r.json"
+    one_line_error(cli("localize", empty, converted_sample.queries, "--trials", 1, "--results", res))
+    assert not res.exists()
+
+
+# -- 5. duplicate frames ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("layout", ["leading-zero", "tif-beside-tiff", "tarball-member-twice"])
+def test_duplicate_frames_keep_the_first_and_count_the_rest(
+    make_session: MakeSession, tmp_path: Path, layout: str
+) -> None:
+    """issue 14 #6: two files of one utime were both written; localize --rrd then failed."""
+    sess = make_session(n_frames=5, extra=False)
+    cam = sess.images_dir / "Cam5"
+    u = sess.utimes[2]
+    src: list[object] = [sess.root]
+    if layout == "leading-zero":
+        shutil.copy(cam / f"{u}.tiff", cam / f"0{u}.tiff")
+    elif layout == "tif-beside-tiff":
+        shutil.copy(cam / f"{u}.tiff", cam / f"{u}.TIF")
+    else:
+        tar = tar_session(sess, tmp_path / "d_lb3.tar.gz")
+        with tarfile.open(tar, "r:gz") as tf:
+            members = [(m, tf.extractfile(m).read()) for m in tf.getmembers()]  # type: ignore[union-attr]
+        with tarfile.open(tar, "w:gz") as tf:
+            for m, data in [*members, members[-1]]:
+                tf.addfile(m, io.BytesIO(data))
+        src = ["--tarball", tar, "--groundtruth", sess.gt_path]
+    before = snapshot(sess.root)
+    out = tmp_path / "d.mcap"
+    r = cli("convert", *src, "-s", sess.date, "-o", out, "--workers", 1, "--no-descriptors")
+    assert r.exit_code == 0, r.output
+    assert "skipped, duplicate utime" in r.stdout and "duplicate: " in r.stdout
+    ut = frames_of(out)[0]
+    assert list(ut) == sess.utimes
+    assert snapshot(sess.root) == before
+
+
+def test_mcap_with_duplicate_times_is_refused_before_results(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    """A crafted MCAP with two frames at one time: refused on load, not after writing results."""
+    from relattr_viz.grid import PlaceGrid
+    from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
+
+    with SessionReader(converted_sample.database) as r:
+        info = r.descriptor_info()
+        jpeg = next(r.images())[1]
+    assert info is not None
+    dup = tmp_path / "dup.mcap"
+    with dup.open("wb") as fh:
+        w = SessionWriter(stream=fh, grid=PlaceGrid(), camera=5, metadata={"session": "x"}, descriptors=info)
+        for u in (10, 10, 20):
+            w.add(
+                FrameRecord(
+                    utime=u,
+                    jpeg=jpeg,
+                    xyz=np.array([20.0, -700, 0]),
+                    quat_xyzw=np.array([0, 0, 0, 1.0]),
+                    class_id=0,
+                    scores=np.zeros(6, np.float32),
+                    absolute=np.zeros(8, np.float32),
+                    feature=np.zeros(info.feature_dim, np.float16),
+                )
+            )
+        w.finish()
+    res, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
+    r = cli("localize", dup, converted_sample.queries, "--trials", 1, "--results", res, "--rrd", rrd)
+    one_line_error(r, str(dup), "share their time")
+    assert not res.exists() and not rrd.exists()
+
+
+# -- 6. one bad frame never aborts the run ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(("source", "size"), [("folder", (2**20 + 1, 1)), ("tarball", (40_000, 40_000))])
+def test_frame_whose_header_claims_too_many_pixels_is_skipped(
+    make_session: MakeSession, tmp_path: Path, source: str, size: tuple[int, int]
+) -> None:
+    """issue 14 #7: cv2.error escaped the worker and killed the whole convert."""
+    sess = make_session(n_frames=4, extra=False)
+    (sess.images_dir / "Cam5" / f"{sess.utimes[1]}.tiff").write_bytes(tiff_header(*size))
+    src: list[object] = [sess.root]
+    if source == "tarball":
+        src = ["--tarball", tar_session(sess, tmp_path / "h_lb3.tar.gz"), "--groundtruth", sess.gt_path]
+    out = tmp_path / "h.mcap"
+    r = cli(
+        "convert",
+        *src,
+        "-s",
+        sess.date,
+        "-o",
+        out,
+        "--workers",
+        2 if source == "tarball" else 1,
+        "--no-descriptors",
+    )
+    assert r.exit_code == 0, r.output
+    assert f"skipped, {SKIP_UNREADABLE}: 1" in r.stdout
+    assert list(frames_of(out)[0]) == [u for u in sess.utimes if u != sess.utimes[1]]
+
+
+def test_osr_image_whose_header_claims_too_many_pixels_is_skipped(tmp_path: Path) -> None:
+    """issue 14 #7: the same in train-attributes."""
+    osr = osr_folder(tmp_path / "osr")
+    (osr / "coast_1.jpg").write_bytes(tiff_header(40_000, 40_000))
+    out = tmp_path / "m.safetensors"
+    r = train_cli(osr, out)
+    assert r.exit_code == 0, r.output
+    card = json.loads((tmp_path / "m.card.json").read_text())
+    assert card["data"]["skipped_unreadable"] == 1
+
+
+def test_oversized_frame_file_is_skipped_unread(make_session: MakeSession, tmp_path: Path) -> None:
+    """A 65 MB 'frame' (sparse here) cannot be a Ladybug3 image: a counted skip, never read."""
+    sess = make_session(n_frames=3, extra=False)
+    big = sess.images_dir / "Cam5" / f"{sess.utimes[0]}.tiff"
+    with big.open("r+b") as fh:
+        fh.truncate(65 * 1024 * 1024)
+    out = tmp_path / "o.mcap"
+    r = convert_cli(sess, out)
+    assert r.exit_code == 0, r.output
+    assert "skipped, file larger than a frame can be (64 MB), not read: 1" in r.stdout
+    assert list(frames_of(out)[0]) == sess.utimes[1:]
+
+
+def test_gzip_bomb_member_is_skipped_unread(make_session: MakeSession, tmp_path: Path) -> None:
+    """issue 14 #10: a 65 MB member of zeros (small on disk) was read whole."""
+    sess = make_session(n_frames=3, extra=False)
+    tar = tmp_path / "bomb_lb3.tar.gz"
+    with tarfile.open(tar, "w:gz", compresslevel=1) as tf:
+        info = tarfile.TarInfo(f"{sess.date}/lb3/Cam5/{sess.utimes[0]}.tiff")
+        info.size = 65 * 1024 * 1024
+        tf.addfile(info, io.BytesIO(bytes(info.size)))
+        for u in sess.utimes[1:]:
+            tf.add(sess.images_dir / "Cam5" / f"{u}.tiff", arcname=f"{sess.date}/lb3/Cam5/{u}.tiff")
+    assert tar.stat().st_size < 2 * 1024 * 1024
+    code = (
+        "import sys; from relattr_viz.cli import main; sys.argv = sys.argv[1:]; rc = 0\n"
+        "try:\n    main()\nexcept SystemExit as e:\n    rc = e.code\n"
+        "hwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM')][0].split()[1]\n"
+        "print('maxrss', hwm); sys.exit(rc)"
+    )
+    out = tmp_path / "b.mcap"
+    cmd = [
+        sys.executable,
+        "-c",
+        code,
+        "relattr-viz",
+        "convert",
+        "--tarball",
+        str(tar),
+        "--groundtruth",
+        str(sess.gt_path),
+        "-s",
+        sess.date,
+        "-o",
+        str(out),
+        "--workers",
+        "1",
+        "--no-descriptors",
+    ]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+    assert p.returncode == 0, p.stderr
+    assert "skipped, file larger than a frame can be (64 MB), not read: 1" in p.stdout
+    peak_mb = int(p.stdout.split("maxrss")[-1]) / 1024
+    assert peak_mb < 110, peak_mb  # the member is never held (the run alone peaks at about 65 MB)
+    assert list(frames_of(out)[0]) == sess.utimes[1:]
+
+
+# -- 7. extreme numbers ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("source", ["folder", "tarball"])
+def test_frame_name_out_of_range_is_skipped(make_session: MakeSession, tmp_path: Path, source: str) -> None:
+    """issue 14 #8: 99999999999999999999.tiff gave an OverflowError."""
+    sess = make_session(n_frames=3, extra=False)
+    cam = sess.images_dir / "Cam5"
+    shutil.copy(cam / f"{sess.utimes[0]}.tiff", cam / "99999999999999999999.tiff")
+    src: list[object] = [sess.root]
+    if source == "tarball":
+        tar = tmp_path / "n_lb3.tar.gz"
+        with tarfile.open(tar, "w:gz") as tf:
+            for p in sorted(cam.iterdir()):
+                tf.add(p, arcname=f"{sess.date}/lb3/Cam5/{p.name}")
+        src = ["--tarball", tar, "--groundtruth", sess.gt_path]
+    out = tmp_path / "n.mcap"
+    r = cli("convert", *src, "-s", sess.date, "-o", out, "--workers", 1, "--no-descriptors")
+    assert r.exit_code == 0, r.output
+    assert "skipped, file name is not a utime in range (microseconds since 1970): 1" in r.stdout
+    assert list(frames_of(out)[0]) == sess.utimes
+
+
+def test_utimes_beyond_the_nanosecond_range(make_session: MakeSession, tmp_path: Path) -> None:
+    """issue 14 #8: utimes of ~2.1e16 µs passed the check but overflowed the MCAP's ns (struct.error)."""
+    sess = make_session(n_frames=2, extra=False)
+    shift = 21_000_000_000_000_000 - sess.utimes[0]
+    rows = [ln.split(",") for ln in _gt_lines(sess)]
+    sess.gt_path.write_text("\n".join(",".join([str(int(r[0]) + shift), *r[1:]]) for r in rows) + "\n")
+    _shift_names(sess.images_dir / "Cam5", shift)
+    out = tmp_path / "x.mcap"
+    one_line_error(convert_cli(sess, out), str(sess.gt_path), "line 2: utime is out of range")
+    no_output(out)
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("--max-gap", "inf"),
+        ("--max-gap", "nan"),
+        ("--max-gap", "1e300"),
+        ("--min-distance", "nan"),
+        ("--min-distance", "inf"),
+    ],
+)
+def test_option_values_out_of_range(
+    make_session: MakeSession, tmp_path: Path, option: str, value: str
+) -> None:
+    """issue 14 #8 (--max-gap inf/nan) and mine (1e300: an int overflow; --min-distance nan: off)."""
+    sess = make_session(n_frames=2)
+    out = tmp_path / "x.mcap"
+    one_line_error(convert_cli(sess, out, option, value), option, "must be in")
+    no_output(out)
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "needle"),
+    [(2, "1e308", "x = 1e+308"), (3, "-1e308", "y = -1e+308"), (7, "1e5", "yaw = 100000")],
+)
+def test_groundtruth_values_out_of_range(
+    make_session: MakeSession, tmp_path: Path, column: int, value: str, needle: str
+) -> None:
+    """issue 14 #8 (±1e308 positions wrote -inf into /pose, /tf, /gps/fix) and mine (a yaw of 1e5 rad)."""
+    sess = make_session(n_frames=3)
+    lines = _gt_lines(sess)
+    f = lines[40].split(",")
+    f[column - 1] = value
+    lines[40] = ",".join(f)
+    sess.gt_path.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "x.mcap"
+    one_line_error(convert_cli(sess, out), str(sess.gt_path), "line 41", needle, "out of range")
+    no_output(out)
+
+
+# -- 8. crafted files ------------------------------------------------------------------------------
+
+
+def _crafted_model(dest: Path, **meta_changes: str) -> Path:
+    """The shipped gist model with some metadata values replaced (tensors and digest untouched)."""
+    from safetensors.torch import load_file, save_file
+
+    header, _ = _header(GIST.read_bytes())
+    meta = {**header["__metadata__"], **meta_changes}
+    save_file(load_file(str(GIST)), str(dest), metadata=meta)
+    return dest
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"linear_hidden": "100000000000"}, "'linear_hidden' = 100000000000 is outside 0..65536"),
+        ({"context_config": json.dumps({"hidden": 128, "layers": 10**9, "heads": 4})}, "layers"),
+        ({"context_config": json.dumps({"hidden": 128, "layers": 2, "heads": 0})}, "heads"),
+        ({"context_config": json.dumps({"hidden": 60000, "layers": 2, "heads": 4})}, "do not fit"),
+        ({"attribute_names": json.dumps([f"a{i}" for i in range(100_000)])}, "more than the 64 allowed"),
+    ],
+)
+def test_crafted_model_metadata_is_refused_before_allocating(
+    tmp_path: Path, change: dict[str, str], needle: str
+) -> None:
+    """issue 14 #9 (linear_hidden = 1e11: a torch allocation traceback) and mine (context sizes, names)."""
+    import resource
+
+    p = _crafted_model(tmp_path / "crafted.safetensors", **change)
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.monotonic()
+    with pytest.raises(ModelError, match=needle) as ei:
+        load_model(p, device="cpu")
+    assert str(p) in str(ei.value)
+    assert time.monotonic() - t0 < 10
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 < 200 * 1024  # under 200 MB more
+
+
+def _mcap_with_grid(src: Path, dest: Path, grid: dict[str, Any], session: str | None = None) -> Path:
+    """A copy of a converted session whose metadata record says ``grid`` (and ``session``)."""
+    from relattr_viz.grid import PlaceGrid
+    from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
+
+    with SessionReader(src) as r:
+        info, frames, desc = r.descriptor_info(), r.frames(), r.descriptors()
+        jpegs = dict(r.images())
+        md = dict(r.info.metadata)
+    if session is not None:
+        md["session"] = session
+    with dest.open("wb") as fh:
+        w = SessionWriter(stream=fh, grid=PlaceGrid(), camera=5, metadata=md, descriptors=info)
+        for i, u in enumerate(frames.utime):
+            w.add(
+                FrameRecord(
+                    utime=int(u),
+                    jpeg=jpegs[int(u)],
+                    xyz=frames.xyz[i],
+                    quat_xyzw=frames.quat_xyzw[i],
+                    class_id=int(frames.class_id[i]),
+                    scores=desc.scores[i],
+                    absolute=desc.absolute[i],
+                    feature=desc.features[i],
+                )
+            )
+        w.grid = _RawGrid(grid)  # type: ignore[assignment]
+        w.finish()
+    return dest
+
+
+class _RawGrid:
+    """Stands in for a PlaceGrid when writing a crafted metadata record."""
+
+    def __init__(self, d: dict[str, Any]) -> None:
+        self.d = d
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.d
+
+
+@pytest.mark.parametrize(
+    ("grid", "needle"),
+    [
+        ({"cols": 100_000, "rows": 100_000}, "too large"),
+        ({"cols": 10_000, "rows": 1_000}, "too large"),
+        ({"east_max": float("inf")}, "finite"),
+        ({"cols": 1e30}, "malformed"),
+    ],
+)
+def test_crafted_mcap_grid_is_refused_before_allocating(
+    converted_sample: ConvertedSample, tmp_path: Path, grid: dict[str, Any], needle: str
+) -> None:
+    """issue 14 #9 (1e5 x 1e5 cells: a 37 GiB MemoryError during --rrd) and mine (1e7 cells, inf, 1e30)."""
+    full = {
+        "east_min": -740.0,
+        "east_max": 130.0,
+        "north_min": -330.0,
+        "north_max": 120.0,
+        "cols": 10,
+        "rows": 10,
+        **grid,
+    }
+    bad = _mcap_with_grid(converted_sample.database, tmp_path / "g.mcap", full)
+    res, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
+    r = cli("localize", bad, bad, "--trials", 1, "--results", res, "--rrd", rrd)
+    one_line_error(r, str(bad), needle)
+    assert not res.exists() and not rrd.exists()
+
+
+def test_session_name_with_a_lone_surrogate_prints(converted_sample: ConvertedSample, tmp_path: Path) -> None:
+    """A session name of "\\udcff..." (valid JSON in the metadata record) broke printing the table."""
+    with SessionReader(converted_sample.database) as r:
+        grid = r.info.grid.to_dict()
+    bad = _mcap_with_grid(converted_sample.database, tmp_path / "s.mcap", grid, session="\udcff-2026")
+    r = cli("localize", bad, converted_sample.queries, "--trials", 1, "--methods", "brs")
+    assert r.exit_code == 0, r.output
+    assert "\\xff-2026 (database)" in r.stdout
+
+
+# -- 9. resource limits ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--trials", 10**9], "trials must be in 1..100000"),
+        (["--top-k", 10**6], "top_k must be in 1..100"),
+        (["--workers", 1000], "--workers: workers must be between 1 and"),
+    ],
+)
+def test_resource_options_are_capped(
+    converted_sample: ConvertedSample, args: list[object], needle: str
+) -> None:
+    """issue 14 #10 (--trials 1e9 ran for hours; --workers had no cap) and mine (--top-k 1e6)."""
+    r = cli("localize", converted_sample.database, converted_sample.queries, *args)
+    one_line_error(r, needle)
+
+
+def test_workers_cap_is_one_rule_for_every_command(make_session: MakeSession, tmp_path: Path) -> None:
+    sess = make_session(n_frames=2)
+    from relattr_viz.limits import available_cores
+
+    n = available_cores() + 1
+    wording = f"--workers: workers must be between 1 and {n - 1}"
+    r = cli("convert", sess.root, "-s", sess.date, "-o", tmp_path / "x.mcap", "--workers", n)
+    one_line_error(r, wording)
+    one_line_error(
+        cli("convert", sess.root, "-s", sess.date, "-o", tmp_path / "x.mcap", "--workers", 0), wording
+    )
+    one_line_error(cli("demo", "--out", tmp_path / "demo", "--workers", n), wording)
+    assert not (tmp_path / "demo").exists()
+
+
+def test_long_localize_prints_plain_progress_when_not_a_terminal(
+    converted_sample: ConvertedSample, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """issue 14 #10: with stderr not a terminal, nothing showed how far a long run had got."""
+    monkeypatch.setenv("RELATTR_VIZ_PROGRESS_SECONDS", "0")
+    r = cli(
+        "localize", converted_sample.database, converted_sample.queries, "--trials", 4, "--methods", "brs"
+    )
+    assert r.exit_code == 0, r.output
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("localize: ")]
+    assert lines[0].startswith("localize: 1/4 (25 %), ") and "elapsed, ETA " in lines[0], lines
+    assert lines[-1].startswith("localize: 4/4 (100 %)"), lines
+
+
+def test_plain_progress_spacing() -> None:
+    from relattr_viz.cli import _PlainProgress
+
+    now = [0.0]
+    p = _PlainProgress(10.0, clock=lambda: now[0])
+    got = []
+    for done in range(1, 101):
+        now[0] = done * 0.5
+        got.append(p.line("localize", done, 100))
+    shown = [(i + 1, t) for i, t in enumerate(got) if t is not None]
+    assert [d for d, _ in shown] == [21, 41, 61, 81, 100]  # every 10 s of the 50, and the end
+    assert shown[0][1] == "localize: 21/100 (21 %), 0:00:10 elapsed, ETA 0:00:37"
+
+
+# -- 10. training data that orders nothing ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("counts", "needle"),
+    [
+        ({"coast": 4}, "the training images come from 1 OSR category (coast)"),
+        ({"coast": 4, "forest": 2}, "the held-out images come from 1 OSR category (coast)"),
+    ],
+    ids=["one-category", "held-out-of-one-category"],
+)
+def test_training_data_that_orders_no_attribute_is_refused(
+    tmp_path: Path, counts: dict[str, int], needle: str
+) -> None:
+    """issue 14 #11: one category wrote a model and card with accuracy 0.0000 and exit 0; and mine:
+    held-out images of one category, whose accuracy (over no pair) would read 0 as well."""
+    osr = osr_folder(tmp_path / "osr", counts)
+    out = tmp_path / "m.safetensors"
+    one_line_error(train_cli(osr, out), str(osr), needle, "nothing can be ordered")
+    no_output(out)
+    assert not (tmp_path / "m.card.json").exists()
+
+
+# -- 11. SIGTERM and SIGHUP ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_terminated_converter_cleans_up_like_ctrl_c(
+    make_session: MakeSession, tmp_path: Path, sig: str
+) -> None:
+    """issue 14 #12 (SIGTERM left the partial behind with no message) and mine (SIGHUP)."""
+    sess = make_session(n_frames=160, extra=False)
+    out = tmp_path / "k.mcap"
+    proc = _start_convert(sess, out)
+    try:
+        partial = _wait_for_partial(proc, out)
+        time.sleep(0.3)
+        os.kill(proc.pid, getattr(signal, sig))
+        _, err = proc.communicate(timeout=60)
+    finally:
+        _reap(proc)
+    signum = int(getattr(signal, sig))
+    assert proc.returncode == 128 + signum, err.decode()
+    lines = [ln for ln in err.decode().splitlines() if ln.strip()]
+    assert lines == [f"error: terminated by {sig}; nothing was written at {out}"], lines
+    assert not partial.exists()
+    no_output(out)
+
+
+def test_terminated_localize_writes_no_results(converted_sample: ConvertedSample, tmp_path: Path) -> None:
+    """SIGTERM during a long localize: one line, status 143, no results file."""
+    res = tmp_path / "r.json"
+    cmd = [
+        sys.executable,
+        "-m",
+        "relattr_viz.cli",
+        "localize",
+        str(converted_sample.database),
+        str(converted_sample.queries),
+        "--trials",
+        "100000",
+        "--results",
+        str(res),
+        "--workers",
+        "1",
+    ]
+    env = {**os.environ, "RELATTR_VIZ_PROGRESS_SECONDS": "0"}
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, env=env
+    )
+    try:
+        assert proc.stderr is not None
+        for raw in proc.stderr:  # wait until trials are being scored
+            if raw.startswith(b"localize: "):
+                break
+        os.kill(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        _reap(proc)
+    assert proc.returncode == 143, err.decode()
+    assert (
+        err.decode().strip().splitlines()[-1] == f"error: terminated by SIGTERM; nothing was written at {res}"
+    )
+    no_output(res)
