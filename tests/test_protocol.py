@@ -10,6 +10,7 @@ import pytest
 from relattr_viz.descriptors import pointwise_strengths
 from relattr_viz.errors import ConfigError, DatasetError, ModelError
 from relattr_viz.evaluation import average_precision
+from relattr_viz.limits import available_cores
 from relattr_viz.protocol import (
     ALL_METHODS,
     DescriptorSet,
@@ -167,13 +168,15 @@ def test_results_do_not_depend_on_the_number_of_workers(sets: tuple[DescriptorSe
     cfg = ProtocolConfig(trials=6, methods=ALL_METHODS)
     seen: list[tuple[int, int]] = []
     one = run_protocol(db, q, cfg, context_strengths=context, workers=1)
+    many = min(3, available_cores())  # workers are capped at the cores (2 on the reference machine)
     three = run_protocol(
-        db, q, cfg, context_strengths=context, workers=3, progress=lambda d, t: seen.append((d, t))
+        db, q, cfg, context_strengths=context, workers=many, progress=lambda d, t: seen.append((d, t))
     )
     assert one.to_dict() == three.to_dict()  # every trial, bit for bit, in trial order
     assert seen == [(i, 6) for i in range(1, 7)]
-    with pytest.raises(ConfigError, match="workers"):
-        run_protocol(db, q, cfg, workers=0)
+    for bad in (0, available_cores() + 1):
+        with pytest.raises(ConfigError, match="workers must be between 1 and"):
+            run_protocol(db, q, cfg, workers=bad)
 
 
 def test_a_failing_trial_fails_the_run_with_its_error(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
