@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-from relattr_viz.errors import ConfigError
+from relattr_viz.errors import ConfigError, printable  # printable: re-exported, one spelling
 
 __all__ = [
     "MAX_ABS_ANGLE_RAD",
@@ -73,16 +73,3 @@ def resolve_workers(workers: int | None) -> int:
             f"only costs memory), got {workers}"
         )
     return int(workers)
-
-
-def printable(text: str) -> str:
-    """``text`` with bytes that are not UTF-8 (surrogate-escaped by the OS layer) shown as ``\\xNN``.
-
-    File names on Linux are bytes; Python hands undecodable ones over as lone surrogates, which
-    cannot be encoded into UTF-8 metadata or JSON-free text. This keeps them readable and exact.
-    """
-    try:
-        raw = text.encode("utf-8", "surrogateescape")
-    except UnicodeEncodeError:  # a lone surrogate that no file name made (e.g. from JSON)
-        raw = text.encode("utf-8", "backslashreplace")
-    return raw.decode("utf-8", "backslashreplace")
