@@ -14,6 +14,7 @@ from relattr_viz.errors import ConfigError, printable  # printable: re-exported,
 
 __all__ = [
     "MAX_ABS_ANGLE_RAD",
+    "MAX_ABS_MAP_M",
     "MAX_ABS_POSITION_M",
     "MAX_FRAME_BYTES",
     "MAX_GAP_S",
@@ -35,6 +36,8 @@ MAX_UTIME_US = (2**63 - 1) // 1000
 MAX_FRAME_BYTES = 64 * 1024 * 1024
 #: NCLT positions are metres from an origin on campus (within a few km); 1000 km is absurd already.
 MAX_ABS_POSITION_M = 1e6
+#: Map coordinates in a VPR image name (UTM keeps east and north within 0..1e7 m).
+MAX_ABS_MAP_M = 1e8
 #: Roll, pitch and yaw are radians; NCLT keeps them within a few turns.
 MAX_ABS_ANGLE_RAD = 1e3
 #: Longest ground-truth gap a pose may be interpolated across (a day).

@@ -10,6 +10,10 @@ Only the UTM coordinates are required; every other field may be empty. Numbers a
 floats, so the downloader's zero padding (``0543256.96``, ``-083.70468``) is not required. The
 timestamp is ``YYYYMMDD_hhmmss`` with each part optional from the right (``2019``, ``201906``,
 ``20190612_13``), read as UTC and taken at the start of the period it names.
+
+Values are checked where they enter: coordinates must be finite (east and north within ±1e8 m,
+latitude and longitude within their ranges) and a timestamp must lie between 1970 and 2262, the
+times a frame can be stored at (nanoseconds since 1970 in 64 bits).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from relattr_viz.errors import DatasetError
+from relattr_viz.limits import MAX_ABS_MAP_M, MAX_UTIME_US
 
 __all__ = [
     "FIELDS",
@@ -120,7 +125,11 @@ def parse_timestamp(text: str) -> int | None:
     except ValueError as exc:
         raise ValueError(f"{text!r} is not a real date and time ({exc})") from exc
     delta = t - _EPOCH
-    return (delta.days * 86_400 + delta.seconds) * 1_000_000
+    utime = (delta.days * 86_400 + delta.seconds) * 1_000_000
+    if not 0 <= utime <= MAX_UTIME_US:  # frames are stored at nanoseconds since 1970, in 64 bits
+        last = _EPOCH + _dt.timedelta(microseconds=MAX_UTIME_US)
+        raise ValueError(f"{text!r} is outside the times a frame can be stored at (1970 to {last:%Y-%m-%d})")
+    return utime
 
 
 def _float(fields: list[str], i: int, *, lo: float | None = None, hi: float | None = None) -> float | None:
@@ -153,8 +162,8 @@ def _parse(name: str) -> VprName:
         raise ValueError(
             f"extension {ext!r} is not an image extension ({', '.join(sorted(IMAGE_EXTENSIONS))})"
         )
-    east = _float(parts, 0)
-    north = _float(parts, 1)
+    east = _float(parts, 0, lo=-MAX_ABS_MAP_M, hi=MAX_ABS_MAP_M)
+    north = _float(parts, 1, lo=-MAX_ABS_MAP_M, hi=MAX_ABS_MAP_M)
     for i, v in ((0, east), (1, north)):
         if v is None:
             raise ValueError(f"{FIELDS[i]} is empty (the UTM coordinates are required)")

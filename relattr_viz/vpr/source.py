@@ -20,11 +20,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError, DatasetError, McapFormatError, printable
 from relattr_viz.geo import UtmFrame, latlon_to_utm, utm_zone_of
 from relattr_viz.grid import extent_bounds
-from relattr_viz.nclt.images import RawFrame
+from relattr_viz.limits import MAX_ABS_POSITION_M, MAX_FRAME_BYTES
+from relattr_viz.nclt.images import SKIP_TOO_LARGE, RawFrame
 from relattr_viz.source import OpenedSession, PosedFrame, SessionReference, check_reference_format
 from relattr_viz.vpr.folder import default_session_name, list_images
 from relattr_viz.vpr.names import VprName
@@ -151,6 +153,7 @@ class VprSource:
             geo = UtmFrame(float(mid_e), float(mid_n), zone.zone, zone.northern)
             origin_note = "centre of this folder's extent"
         x, y = geo.to_local(east, north)
+        self._check_extent(x, y, images, reference)
         order, utimes, time_source, time_note = _times(images)
         with_heading = sum(n.heading is not None for _, n in images)
         with_ll = sum(n.has_latlon for _, n in images)
@@ -201,8 +204,11 @@ class VprSource:
                 ll = None
                 if n.latitude is not None and n.longitude is not None:
                     ll = (n.latitude, n.longitude)
+                raw = RawFrame(utime=utimes[k], source=printable(str(path)), path=path)
+                if _too_large(path):  # never read: a huge file is no image (as for NCLT frames)
+                    raw = RawFrame(utime=utimes[k], source=raw.source, problem=SKIP_TOO_LARGE)
                 yield PosedFrame(
-                    raw=RawFrame(utime=utimes[k], source=printable(str(path)), path=path),
+                    raw=raw,
                     xyz=np.array([x[i], y[i], 0.0], dtype=np.float64),
                     quat_xyzw=quat,
                     latlon=ll,
@@ -242,6 +248,32 @@ class VprSource:
                 )
         return geo
 
+    def _check_extent(
+        self,
+        x: npt.NDArray[np.float64],
+        y: npt.NDArray[np.float64],
+        images: list[tuple[Path, VprName]],
+        reference: SessionReference | None,
+    ) -> None:
+        """Refuse images farther from the local origin than a session may reach (a wrong
+        coordinate, names from several datasets, or a --grid-from session elsewhere), naming the
+        image farthest from the others (or from the reference's origin)."""
+        if float(np.max(np.maximum(np.abs(x), np.abs(y)))) <= MAX_ABS_POSITION_M:
+            return
+        if reference is None:
+            dist = np.hypot(x - np.median(x), y - np.median(y))
+            what = "the median position of this folder's images"
+        else:
+            dist = np.hypot(x, y)
+            what = f"the local origin of {printable(str(reference.path))} (from --grid-from)"
+        k = int(np.argmax(dist))
+        raise DatasetError(
+            f"lies {dist[k] / 1000:.0f} km from {what}; a session's images must lie within "
+            f"{MAX_ABS_POSITION_M / 1000:.0f} km of its local origin: is a coordinate wrong, or are "
+            "these images from several places?",
+            images[k][0],
+        )
+
     @staticmethod
     def _gps_disagreement(images: list[tuple[Path, VprName]], geo: UtmFrame) -> float | None:
         """Largest distance (m) between a name's latitude/longitude and its UTM coordinates."""
@@ -256,6 +288,13 @@ class VprSource:
         de = e - np.array([n.east for n in rows])
         dn = nn - np.array([n.north for n in rows])
         return float(np.max(np.hypot(de, dn)))
+
+
+def _too_large(path: Path) -> bool:
+    try:
+        return path.stat().st_size > MAX_FRAME_BYTES
+    except OSError:
+        return False  # the worker reads it and counts the error
 
 
 def open_vpr_folder(folder: Path, session: str | None = None) -> VprSource:
