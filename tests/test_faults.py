@@ -1782,6 +1782,54 @@ def vpr_cli(folder: Path, out: Path, *extra: object) -> Result:
     return cli("convert", folder, "-o", out, "--workers", 1, "--no-descriptors", *extra)
 
 
+def test_vpr_non_utf8_folder_converts(tmp_path: Path) -> None:
+    folder = tmp_path / "ds" / non_utf8("database")
+    vpr_folder(folder)
+    before = snapshot(folder)
+    out = tmp_path / non_utf8("out") / "db.mcap"
+    out.parent.mkdir()
+    r = vpr_cli(folder, out)
+    assert r.exit_code == 0, r.output
+    assert os.fsencode(out) in r.stdout_bytes  # printed as the bytes it is
+    with SessionReader(out) as reader:
+        assert reader.info.session.endswith("\\xff\\xfe")
+        assert "\\xff\\xfe" in reader.info.metadata["source_images"]
+        assert len(reader.frames().utime) == 3
+    assert snapshot(folder) == before
+    gone = tmp_path / non_utf8("gone")
+    r = cli("convert", gone, "--format", "vpr", "-o", tmp_path / "g.mcap")
+    one_line_error(r, "VPR image folder not found")
+    assert os.fsencode(gone) in r.stderr_bytes
+
+
+@pytest.mark.parametrize("target", ["an-image", "a-new-file-inside", "the-grid-from-session"])
+def test_vpr_output_aliasing_an_input_is_refused(tmp_path: Path, target: str) -> None:
+    """--out on one of the folder's images, inside the folder, or on the --grid-from session."""
+    db_folder, q_folder = tmp_path / "database", tmp_path / "queries"
+    images = vpr_folder(db_folder)
+    vpr_folder(q_folder)
+    db = tmp_path / "db.mcap"
+    assert vpr_cli(db_folder, db).exit_code == 0
+    before = snapshot(db_folder, q_folder, db)
+    if target == "an-image":
+        r, out, needle = (
+            vpr_cli(db_folder, images[1], "--force"),
+            images[1],
+            "lies inside the VPR image folder",
+        )
+    elif target == "a-new-file-inside":
+        out = db_folder / "db.mcap"
+        r, needle = vpr_cli(db_folder, out, "--force"), "lies inside the VPR image folder"
+    else:
+        out, needle = db, "is the --grid-from session"
+        r = vpr_cli(q_folder, out, "--grid-from", db, "--force")
+    one_line_error(r, str(out), needle, "input")
+    assert snapshot(db_folder, q_folder, db) == before
+    assert not list(out.parent.glob(f".{out.name}.partial-*"))
+    if target == "a-new-file-inside":
+        assert not out.exists()
+
+
 @pytest.mark.parametrize("how", ["undecodable", "over-64-MB"])
 def test_vpr_folder_of_no_usable_image_is_an_error(tmp_path: Path, how: str) -> None:
     """Every image unreadable, or every image too large to be read: an error, never an empty MCAP."""
