@@ -42,6 +42,7 @@ from relattr_viz.descriptors import (
     rrs_code,
     scan_packed,
 )
+from relattr_viz.limits import available_cores
 from relattr_viz.protocol import ALL_METHODS, DescriptorSet, ProtocolConfig, run_protocol
 
 M, N, K_ABS, D = 6, 8, 10, 1280
@@ -99,7 +100,7 @@ def bench_protocol(trials: int) -> None:
     db = make_session(100, 125, seed=1)
     q = make_session(100, 125, seed=2)
     cfg = ProtocolConfig(trials=trials, methods=ALL_METHODS)
-    workers = os.cpu_count() or 1
+    workers = available_cores()  # the cap --workers has (affinity mask, not every core)
     t0 = time.perf_counter()
     res = run_protocol(db, q, cfg, workers=workers)
     total = time.perf_counter() - t0

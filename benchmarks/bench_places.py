@@ -38,6 +38,7 @@ import numpy as np
 from relattr_viz.attributes.model import load_model, shipped_models
 from relattr_viz.convert import ConvertOptions, convert_session, load_describer
 from relattr_viz.grid import GridSpec
+from relattr_viz.limits import available_cores
 from relattr_viz.localize import localize
 from relattr_viz.protocol import ProtocolConfig
 from relattr_viz.source import open_source
@@ -99,7 +100,7 @@ def _sample(work: Path) -> tuple[Path, str, str]:
     root = work / "sample"
     done = root / "SAMPLE_DONE"
     if not done.exists():
-        info = generate_sample(root, seed=0, frames_per_session=400, force=True, workers=os.cpu_count() or 1)
+        info = generate_sample(root, seed=0, frames_per_session=400, force=True, workers=available_cores())
         done.write_text(" ".join(s.date for s in info.sessions))
     dates = done.read_text().split()
     return root, dates[0], dates[1]
