@@ -11,8 +11,8 @@ error or Ctrl-C leaves nothing at the output path.
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import multiprocessing as mp
-import os
 import signal
 import time
 from collections import Counter
@@ -21,13 +21,15 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
+import cv2
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.atomic import atomic_write, check_output_path
+from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.errors import ConfigError, DatasetError, printable
 from relattr_viz.features.preprocess import preprocess
 from relattr_viz.grid import NO_CLASS, GridSpec, PlaceGrid
+from relattr_viz.limits import MAX_GAP_S, MAX_MIN_DISTANCE_M, resolve_workers
 from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
 from relattr_viz.nclt.frames import FrameOptions, UndistortMap, load_u2d, process_image
 from relattr_viz.nclt.images import RawFrame
@@ -45,12 +47,14 @@ __all__ = [
     "ConvertSummary",
     "Describer",
     "ModelDescriber",
+    "check_convert_paths",
     "convert_session",
     "load_describer",
 ]
 
 SKIP_UNREADABLE = "unreadable or undecodable image"
 SKIP_SUBSAMPLED = "dropped by subsampling"
+SKIP_DUPLICATE = "duplicate utime (an earlier file has the same time; the first is kept)"
 
 ProgressFn = Callable[[int, int | None], None]
 
@@ -103,14 +107,15 @@ class ConvertOptions:
             raise ConfigError(f"--scale must be in [0.01, 4], got {self.scale}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"--jpeg-quality must be in [1, 100], got {self.jpeg_quality}")
-        if self.min_distance < 0:
-            raise ConfigError(f"--min-distance must be >= 0, got {self.min_distance}")
+        if not (math.isfinite(self.min_distance) and 0 <= self.min_distance <= MAX_MIN_DISTANCE_M):
+            raise ConfigError(
+                f"--min-distance must be in [0, {MAX_MIN_DISTANCE_M:g}] metres, got {self.min_distance}"
+            )
         if self.every < 1:
             raise ConfigError(f"--every must be >= 1, got {self.every}")
-        if self.max_gap_s <= 0:
-            raise ConfigError(f"--max-gap must be > 0 seconds, got {self.max_gap_s}")
-        if self.workers is not None and self.workers < 1:
-            raise ConfigError(f"--workers must be >= 1, got {self.workers}")
+        if not (math.isfinite(self.max_gap_s) and 0 < self.max_gap_s <= MAX_GAP_S):
+            raise ConfigError(f"--max-gap must be in (0, {MAX_GAP_S:g}] seconds, got {self.max_gap_s}")
+        resolve_workers(self.workers)
         if self.grid_from is not None and self.grid is not None:
             raise ConfigError("give --grid-from or the --grid-* options, not both")
 
@@ -123,6 +128,7 @@ class ConvertSummary:
     outside_grid: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
     unreadable_examples: list[str] = field(default_factory=list)
+    duplicate_examples: list[str] = field(default_factory=list)
     groundtruth_rows: int = 0
     groundtruth_fixes: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
@@ -171,8 +177,9 @@ class _Worker:
                 assert raw.path is not None
                 data = raw.path.read_bytes()
             frame = process_image(data, self.options, self._map)
-        except (ValueError, OSError) as exc:
-            return index, None, f"{raw.source}: {exc}"
+        except (ValueError, OSError, MemoryError, cv2.error) as exc:  # one bad frame: a counted skip
+            lines = str(exc).strip().splitlines()
+            return index, None, f"{raw.source}: {lines[-1] if lines else type(exc).__name__}"
         model_input = None
         if self.model_input_size is not None:
             model_input = preprocess(frame.image, self.model_input_size, self.model_input_fit)
@@ -201,6 +208,42 @@ def _grid(options: ConvertOptions, opened: OpenedSession, reference: SessionRefe
     return (options.grid or GridSpec()).resolve(opened.default_bounds)
 
 
+def check_convert_paths(
+    source: FrameSource,
+    out: Path,
+    options: ConvertOptions,
+    model: Path | None = None,
+    *,
+    force: bool = False,
+) -> Path:
+    """Refuse, before any work, an output that cannot be written or would replace an input.
+
+    The inputs are the source's own (:meth:`FrameSource.inputs`), the undistortion map, the
+    ``--grid-from`` session and ``model``, the model file (None: the shipped one, or no
+    descriptors). Returns the output path.
+    """
+    out = check_output_path(Path(out), force=force)
+    inputs = list(source.inputs())
+    if options.undistort_map is not None:
+        inputs.append(("undistortion map", options.undistort_map))
+    if options.grid_from is not None:
+        inputs.append(("--grid-from session", options.grid_from))
+    if model is not None:
+        inputs.append(("model file", model))
+    check_distinct([("output", out)], inputs)
+    return out
+
+
+def _why_empty(opened: OpenedSession, summary: ConvertSummary) -> str:
+    """Why no frame was written: the source's explanation, else convert's own (any source)."""
+    if opened.why_empty is not None:
+        return opened.why_empty(summary.frames_seen, summary.skipped)
+    if summary.frames_seen == 0:
+        return "no image found, so nothing was written"
+    reasons = "; ".join(f"{r}: {n}" for r, n in sorted(summary.skipped.items()) if n)
+    return f"none of the {summary.frames_seen} images could be written ({reasons})"
+
+
 def convert_session(
     source: FrameSource,
     out: Path,
@@ -213,7 +256,8 @@ def convert_session(
     """Convert one session to ``out`` (MCAP); returns what was written and skipped."""
     options = options or ConvertOptions()
     options.validate()
-    out = check_output_path(Path(out), force=force)
+    model_path = model.model.path if isinstance(model, ModelDescriber) else None
+    out = check_convert_paths(source, Path(out), options, model_path, force=force)
     t0 = time.perf_counter()
     reference = read_reference(options.grid_from) if options.grid_from is not None else None
     opened = source.open(options, reference)
@@ -232,6 +276,7 @@ def convert_session(
     total = opened.total
     # Per selected frame, until it is written: (utime, position, quaternion, class id, GPS fix).
     meta: dict[int, _FrameMeta] = {}
+    first_of: dict[int, str] = {}  # utime -> the frame kept for it (duplicates are skipped)
 
     def selected() -> Iterator[_WorkItem]:
         last_xy: npt.NDArray[np.float64] | None = None
@@ -239,6 +284,21 @@ def convert_session(
             summary.frames_seen += 1
             if progress is not None:
                 progress(summary.frames_seen, total)
+            raw = posed.raw
+            if raw.problem is not None:  # e.g. a name out of range, a file too large to be a frame
+                summary.skipped[raw.problem] += 1
+                if len(summary.unreadable_examples) < 5:
+                    summary.unreadable_examples.append(printable(raw.source))
+                continue
+            if raw.utime in first_of:  # frames are keyed by time: one per utime, whatever the source
+                summary.skipped[SKIP_DUPLICATE] += 1
+                if len(summary.duplicate_examples) < 5:
+                    kept = first_of[raw.utime]
+                    summary.duplicate_examples.append(
+                        printable(f"{raw.source} (same utime as {kept}, which is kept)")
+                    )
+                continue
+            first_of[raw.utime] = raw.source
             if i % options.every:
                 summary.skipped[SKIP_SUBSAMPLED] += 1
                 continue
@@ -261,7 +321,7 @@ def convert_session(
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         **opened.metadata,
         "options": {
-            k: (str(v) if isinstance(v, Path) else v)
+            k: (printable(str(v)) if isinstance(v, Path) else v)
             for k, v in asdict(options).items()
             if k not in _NOT_STORED | opened.unused_options
         },
@@ -269,7 +329,7 @@ def convert_session(
     if reference is not None:
         metadata["grid_from"] = printable(str(reference.path))
     channel = model.channel_info() if model is not None else None
-    workers = options.workers or os.cpu_count() or 1
+    workers = resolve_workers(options.workers)
     worker = _Worker(
         frame_opts,
         options.undistort_map,
@@ -337,11 +397,15 @@ def convert_session(
         unreadable = summary.skipped[SKIP_UNREADABLE]
         if summary.frames_written == 0 and unreadable:
             # e.g. an undistortion map of the wrong size: an empty file would only hide the cause
+            posed = " with a pose" if opened.groundtruth_rows else ""
             raise DatasetError(
-                f"none of the {unreadable} frames with a pose could be read, so nothing was written; "
+                f"none of the {unreadable} frames{posed} could be read, so nothing was written; "
                 f"first: {summary.unreadable_examples[0]}",
                 source.images,
             )
+        if summary.frames_written == 0:
+            # an MCAP with no frame would look whole and hide the cause: say what it is instead
+            raise DatasetError(_why_empty(opened, summary), source.images)
         writer.finish()
     summary.seconds = time.perf_counter() - t0
     return summary

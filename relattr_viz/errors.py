@@ -6,6 +6,7 @@ Every message names what was wrong and where (the file, and the line where one a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 __all__ = [
@@ -21,8 +22,16 @@ __all__ = [
 
 def printable(text: str) -> str:
     """``text`` safe to print and to store as UTF-8: the undecodable bytes of a file name (held as
-    surrogates) are written as ``\\xNN``."""
-    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    surrogates) are written as ``\\xNN``.
+
+    File names on Linux are bytes; Python hands undecodable ones over as lone surrogates, which
+    cannot be encoded into UTF-8 metadata or text. This keeps them readable and exact.
+    """
+    try:
+        raw = text.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:  # a lone surrogate that no file name made (e.g. from JSON)
+        raw = text.encode("utf-8", "backslashreplace")
+    return raw.decode("utf-8", "backslashreplace")
 
 
 class RelattrError(Exception):
@@ -32,13 +41,22 @@ class RelattrError(Exception):
         self.path = Path(path) if path is not None else None
         self.line = line
         self.detail = message
+        super().__init__(self._compose(printable))
+
+    def _compose(self, spell: Callable[[str], str]) -> str:
         where = ""
         if self.path is not None:
-            where = printable(str(self.path))
-            if line is not None:
-                where += f", line {line}"
+            where = spell(str(self.path))
+            if self.line is not None:
+                where += f", line {self.line}"
             where += ": "
-        super().__init__(where + message)
+        return where + self.detail
+
+    def exact(self) -> str:
+        """The message with the file name as the OS gave it (bytes that are not UTF-8 kept as
+        surrogates), for a caller that writes them back as those bytes (the CLI); ``str()`` spells
+        them ``\\xNN``."""
+        return self._compose(lambda text: text)
 
 
 class DatasetError(RelattrError):

@@ -9,7 +9,7 @@ Convert (:mod:`relattr_viz.convert`) only sees the :class:`OpenedSession` a sour
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Protocol
@@ -67,6 +67,9 @@ class OpenedSession:
     notes: list[str] = field(default_factory=list)  # lines for the closing summary
     groundtruth_rows: int = 0
     groundtruth_fixes: dict[str, int] = field(default_factory=dict)
+    #: why no frame was written, in the source's terms, from the frames seen and the skip counts
+    #: (called only then, after every frame was read); None: convert's own wording
+    why_empty: Callable[[int, Mapping[str, int]], str] | None = None
 
 
 class FrameSource(Protocol):
@@ -83,6 +86,11 @@ class FrameSource(Protocol):
     def open(self, options: ConvertOptions, reference: SessionReference | None = None) -> OpenedSession:
         """Frames and metadata; ``reference`` (``--grid-from``) is the session whose local frame
         this one must share. Fails early (DatasetError) on bad input."""
+        ...
+
+    def inputs(self) -> list[tuple[str, Path]]:
+        """Every file or folder this source reads, as ``(what, path)`` for messages: convert
+        refuses an output that is, or lies inside, one of them (see ``check_distinct``)."""
         ...
 
 

@@ -24,6 +24,7 @@ from mcap.reader import SeekingReader, make_reader
 from relattr_viz.errors import ConfigError, McapFormatError
 from relattr_viz.geo import NCLT_GEO, GeoReference, geo_from_dict
 from relattr_viz.grid import PlaceGrid
+from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.writer import DescriptorChannelInfo
 
@@ -196,7 +197,7 @@ class SessionReader:
             grid = PlaceGrid.from_dict(md["grid"])
             camera = md.get("camera", 5)
             return SessionInfo(
-                session=str(md.get("session", "")),
+                session=printable(str(md.get("session", ""))),
                 camera=None if camera is None else int(camera),
                 grid=grid,
                 tool_version=str(md.get("tool_version", "")),
