@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from relattr_viz.attributes.settings import TrainSettings
 from relattr_viz.errors import RelattrError
 
 if TYPE_CHECKING:
@@ -274,15 +275,33 @@ def train_attributes(
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Model file to write (.safetensors).")],
     features: Annotated[
-        str, typer.Option(help="Feature extractor: efficientnet-lite0-layout, efficientnet-lite0 or gist.")
-    ] = ("efficientnet-lite0-layout"),
-    ranker: Annotated[str, typer.Option(help="Ranker kind: linear, context, or both.")] = "both",
+        str,
+        typer.Option(
+            help="Feature extractor: efficientnet-lite0-bands (the default model's), "
+            "efficientnet-lite0-layout, efficientnet-lite0 or gist."
+        ),
+    ] = "efficientnet-lite0-bands",
+    ranker: Annotated[
+        str,
+        typer.Option(help="Ranker kind: linear (per-image, the default model's), context, or both."),
+    ] = "linear",
+    augment_copies: Annotated[
+        int,
+        typer.Option(help="Photometric copies (night, exposure, low-res, haze) of each training image."),
+    ] = TrainSettings.augment_copies,
     seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 0,
     train_per_category: Annotated[int, typer.Option(help="Training images per OSR category.")] = 100,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing model file.")] = False,
 ) -> None:
-    """Train relative-attribute rankers on OSR; writes the model and its model card (JSON)."""
+    """Train relative-attribute rankers on OSR; writes the model and its model card (JSON).
+
+    The defaults reproduce the shipped default model (efficientnet-lite0-bands).
+    """
     from relattr_viz.attributes.train import train_attributes as train
+
+    if not 0 <= augment_copies <= 16:
+        _err(f"--augment-copies must be in 0..16, got {augment_copies}")
+        raise typer.Exit(EXIT_ERROR)
 
     with _reported(out), _progress("train") as progress:
         path = train(
@@ -292,6 +311,7 @@ def train_attributes(
             out,
             seed=seed,
             train_per_category=train_per_category,
+            settings=TrainSettings(augment_copies=augment_copies),
             progress=lambda _stage, done, total: progress(done, total),
             force=force,
         )

@@ -37,7 +37,6 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +58,7 @@ from relattr_viz.attributes.osr import (
     read_osr,
 )
 from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, LinearRanker
+from relattr_viz.attributes.settings import TrainSettings
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.features import FeatureExtractor, get_extractor
 from relattr_viz.features.efficientnet import (
@@ -79,35 +79,6 @@ __all__ = [
 
 Progress = Callable[[str, int, int], None]
 RANKER_CHOICES = ("linear", "context", "both")
-
-
-@dataclass(frozen=True)
-class TrainSettings:
-    """Hyper-parameters (recorded in the model card)."""
-
-    linear_hidden: int = 256
-    linear_steps: int = 300
-    linear_lr: float = 1e-3
-    linear_l2: float = 1e-3
-    absolute_steps: int = 300
-    absolute_l2: float = 1e-3
-    context_steps: int = 1500
-    context_batch: int = 64
-    context_lr: float = 1e-3
-    context_weight_decay: float = 0.05
-    context_hidden: int = 128
-    context_layers: int = 2
-    context_heads: int = 4
-    context_dropout: float = 0.1
-    context_freeze_base: bool = True
-    set_size: int = 9
-    eval_sets: int = 2000
-    finetune_epochs: int = 0
-    finetune_from_block: int = 8
-    finetune_lr: float = 1e-4
-    finetune_batch: int = 64
-    #: photometric copies of each training image added to the training pool (see :mod:`.augment`)
-    augment_copies: int = 3
 
 
 def card_path(out: Path) -> Path:
