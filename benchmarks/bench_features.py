@@ -33,6 +33,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=64)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--device", default=None, help="cpu or cuda (default: CUDA when present)")
+    ap.add_argument(
+        "--only", action="append", default=[], help="time only candidates whose label holds this text"
+    )
     args = ap.parse_args()
     import torch
 
@@ -63,6 +66,8 @@ def main() -> None:
         ext = get_extractor(name, device=str(device))
         candidates[f"features  {name}"] = lambda ext=ext: ext.extract(frames)
 
+    if args.only:
+        candidates = {k: v for k, v in candidates.items() if any(o in k for o in args.only)}
     print(
         f"{args.frames} frames of 1232 x 1616 gray, median of {args.repeats}; device {device}; cores "
         f"{os.cpu_count()}, torch {torch.__version__} ({torch.get_num_threads()} threads); "
