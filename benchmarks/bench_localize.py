@@ -43,7 +43,7 @@ from relattr_viz.descriptors import (
     scan_packed,
 )
 from relattr_viz.limits import available_cores
-from relattr_viz.protocol import ALL_METHODS, DescriptorSet, ProtocolConfig, run_protocol
+from relattr_viz.localization import ALL_METHODS, DescriptorSet, ProtocolConfig, run_protocol
 
 M, N, K_ABS, D = 6, 8, 10, 1280
 

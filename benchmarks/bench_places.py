@@ -39,8 +39,8 @@ from relattr_viz.attributes.model import load_model, shipped_models
 from relattr_viz.convert import ConvertOptions, convert_session, load_describer
 from relattr_viz.grid import GridSpec
 from relattr_viz.limits import available_cores
+from relattr_viz.localization import ProtocolConfig
 from relattr_viz.localize import localize
-from relattr_viz.protocol import ProtocolConfig
 from relattr_viz.source import open_source
 from relattr_viz.vpr.names import format_name
 

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.protocol import (
+from relattr_viz.localization import (
     DescriptorSet,
     LocalizationResults,
     ProtocolConfig,

@@ -2,7 +2,7 @@
 
 Reads two MCAP files made by convert (database session, query session) through
 :class:`~relattr_viz.mcapio.SessionReader`, checks that both hold descriptors made by the same
-attribute model, runs the paper's protocol (:mod:`relattr_viz.protocol`) and returns the results.
+attribute model, runs the paper's protocol (:mod:`relattr_viz.localization`) and returns the results.
 No image is decoded here: everything comes from the descriptor channel.
 """
 
@@ -22,9 +22,9 @@ from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.errors import McapFormatError, ModelError
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
+from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.writer import DescriptorChannelInfo
-from relattr_viz.protocol import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel

@@ -1,6 +1,6 @@
 """Stage 4 glue: a Rerun recording of one trial of a localization run (``localize --rrd``).
 
-Explains the shown trial with :func:`relattr_viz.protocol.explain_trial` and hands it, with the two
+Explains the shown trial with :func:`relattr_viz.localization.explain_trial` and hands it, with the two
 sessions' views, to :func:`relattr_viz.visualize.visualize`. Check a request before the run with
 :func:`relattr_viz.visualize.check_request`.
 """
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from relattr_viz.localization import explain_trial
 from relattr_viz.localize import LocalizeRun
-from relattr_viz.protocol import explain_trial
 
 __all__ = ["record_run"]
 

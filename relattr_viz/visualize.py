@@ -1,8 +1,9 @@
 """Rerun recordings of a localization run: every query, where it was taken, what was retrieved.
 
-:func:`visualize` writes one ``.rrd`` (or streams to a viewer) for one trial and one method of a
-:class:`~relattr_viz.protocol.LocalizationResults`, from the :class:`~relattr_viz.protocol.TrialDetail`
-that :func:`~relattr_viz.protocol.explain_trial` made. Static: the place grid, the trial's cells,
+:func:`visualize` writes one ``.rrd`` (or streams to a viewer) for one trial and one method of
+a :class:`~relattr_viz.localization.LocalizationResults`, from the
+:class:`~relattr_viz.localization.TrialDetail` that :func:`~relattr_viz.localization.explain_trial`
+made. Static: the place grid, the trial's cells,
 both trajectories (metres and lat/lon), the prototypes, a markdown summary and the per-trial mAP
 of every method. Per query (``query`` timeline = position in the trial, and ``utime`` = the
 query's capture time): its image, its position and class, the top-k matches as thumbnails with
@@ -24,7 +25,8 @@ import numpy as np
 from relattr_viz.atomic import check_output_path, partial_path
 from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.protocol import LocalizationResults, ProtocolConfig, TrialDetail
+from relattr_viz.localization import LocalizationResults, ProtocolConfig, TrialDetail, check_trial_index
+from relattr_viz.localization.methods import check_ranked
 from relattr_viz.viz.blueprint import build_blueprint
 from relattr_viz.viz.session import JpegReader, SessionView, session_view
 
@@ -54,12 +56,8 @@ def check_inputs(
     methods = results.config.methods
     if detail.method not in methods or detail.method not in results.summary:
         raise ConfigError(f"method {detail.method!r} is not in this run; it has: {', '.join(methods)}")
-    if detail.method == "chance":
-        raise ConfigError("the chance method has no ranking to show")
-    if not 0 <= detail.trial_index < len(results.trials):
-        raise ConfigError(
-            f"trial {detail.trial_index} is not in this run's trials 0..{len(results.trials) - 1}"
-        )
+    check_ranked(detail.method)
+    check_trial_index(detail.trial_index, len(results.trials))
     trial = results.trials[detail.trial_index]
     if tuple(trial.cells) != tuple(detail.cells) or tuple(trial.prototypes) != tuple(detail.prototypes):
         raise ConfigError(
@@ -120,10 +118,8 @@ def check_request(
             raise OutputError("a Rerun recording must end in .rrd", final)
     if method not in config.methods:
         raise ConfigError(f"method {method!r} is not in this run; it has: {', '.join(config.methods)}")
-    if method == "chance":
-        raise ConfigError("the chance method has no ranking to show")
-    if not 0 <= trial < config.trials:
-        raise ConfigError(f"trial {trial} is not in this run's trials 0..{config.trials - 1}")
+    check_ranked(method)
+    check_trial_index(trial, config.trials)
     return final
 
 
@@ -289,8 +285,7 @@ def _record(
         static.log_plot_styles(rec)
 
         log_query_styles(rec, k)
-        ap = np.array([q.average_precision for q in detail.queries], dtype=np.float64)
-        running = np.cumsum(ap) / np.arange(1, ap.size + 1)
+        running = detail.running_map()
         thumbs: dict[int, Thumbnail] = {}
         for start in range(0, len(detail.queries), QUERY_BATCH):
             batch = detail.queries[start : start + QUERY_BATCH]

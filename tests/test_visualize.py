@@ -19,7 +19,7 @@ from rerun.chunk import RrdReader
 from relattr_viz.errors import ConfigError, DatasetError, OutputError
 from relattr_viz.geo import NCLT_GEO
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.protocol import (
+from relattr_viz.localization import (
     DescriptorSet,
     LocalizationResults,
     MethodTrialMetrics,
@@ -27,6 +27,7 @@ from relattr_viz.protocol import (
     QueryDetail,
     TrialDetail,
     TrialResult,
+    TrialSample,
     explain_trial,
     run_protocol,
 )
@@ -102,8 +103,8 @@ def run() -> Run:
     config = ProtocolConfig(trials=2, classes=2, prototypes=2, methods=("brs", "chance"), top_k=K)
     m = {"brs": MethodTrialMetrics(0.7, 0.5, 0.8, 1.0), "chance": MethodTrialMetrics(0.5, 0.5, 0.5, 1.0)}
     trials = (
-        TrialResult(0, (12, 57), (0, 10), 10, 6, m),
-        TrialResult(1, (13, 88), (5, 15), 10, 6, m),
+        TrialResult(TrialSample(0, (12, 57), (0, 10)), 10, 6, m),
+        TrialResult(TrialSample(1, (13, 88), (5, 15)), 10, 6, m),
     )
     summary = {
         name: {

@@ -13,7 +13,7 @@ import rerun as rr
 
 from relattr_viz.errors import DatasetError
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.protocol import QueryDetail, TrialDetail
+from relattr_viz.localization import QueryDetail, TrialDetail
 from relattr_viz.viz import paths
 from relattr_viz.viz.session import SessionView
 from relattr_viz.viz.static import class_ids
@@ -289,7 +289,7 @@ def log_ap_series(rec: rr.RecordingStream, queries: SessionView, detail: TrialDe
     if n == 0:
         return
     ap = np.array([q.average_precision for q in detail.queries], dtype=np.float64)
-    running = np.cumsum(ap) / np.arange(1, n + 1)
+    running = detail.running_map()
     rows = np.array([q.query_index for q in detail.queries], dtype=np.int64)
     indexes = [
         rr.TimeColumn(paths.QUERY_TIMELINE, sequence=np.arange(n, dtype=np.int64)),

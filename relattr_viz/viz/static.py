@@ -10,7 +10,7 @@ import numpy.typing as npt
 import rerun as rr
 
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.protocol import LocalizationResults, TrialDetail
+from relattr_viz.localization import LocalizationResults, TrialDetail
 from relattr_viz.viz import paths
 from relattr_viz.viz.session import SessionView
 

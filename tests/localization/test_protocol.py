@@ -11,7 +11,7 @@ from relattr_viz.descriptors import pointwise_strengths
 from relattr_viz.errors import ConfigError, DatasetError, ModelError
 from relattr_viz.evaluation import average_precision
 from relattr_viz.limits import available_cores
-from relattr_viz.protocol import (
+from relattr_viz.localization import (
     ALL_METHODS,
     DescriptorSet,
     ProtocolConfig,

@@ -1,0 +1,88 @@
+"""The paper's localization protocol on arrays: sampled trials, every method, tie-aware metrics.
+
+One trial (``docs/method.md``, "Evaluation protocol"): sample ``classes`` cells among those that
+hold at least one database and one query image; draw ``prototypes`` prototype images from the
+sampled cells' database images; the database is every database image in those cells, the queries
+every query image in them; relevant = same cell. Each method ranks the database for each query;
+the trial's score is the mean tie-aware AP over its queries (see :mod:`relattr_viz.evaluation`).
+
+Modules, in the order data flows: :mod:`.methods` (the method table), :mod:`.config`,
+:mod:`.inputs` (descriptor sets), :mod:`.sampling`, :mod:`.trial` (one trial's distances),
+:mod:`.results`, :mod:`.run` (running and explaining).
+
+Prototypes when ``prototypes != classes``: prototype slot ``i`` belongs to sampled cell
+``i mod classes`` (round-robin), and each cell's prototypes are drawn from its database images
+without replacement. With fewer prototypes than classes the last cells get none; a cell that
+lacks enough distinct database images raises :class:`ConfigError`.
+
+Randomness: one ``numpy.random.Generator(seed)`` draws, trial after trial, the cells
+(``choice`` without replacement) and then, cell by cell in sampled order, its prototypes. Every
+method is scored on the same trials.
+
+Methods
+=========================  ==================================================================  =========
+name                       what ranks the database                                              bytes
+=========================  ==================================================================  =========
+``brs``                    BRS on relative-attribute ranks; strengths from the context-aware   ceil(M/2)
+                           ranker when ``context_strengths`` is given, else pointwise scores
+``rrs``                    RRS (the paper's equation, on ranks), same strengths as ``brs``     ceil(M(N+1)/2)
+``rrs-strength``           RRS double sum on the real-valued strengths, same strengths          4 M N
+``brs-pointwise``          BRS with ``S = s(p_i) - s(q)`` from the per-image ``scores``         ceil(M/2)
+``rrs-pointwise``          RRS on ranks, pointwise strengths (equals 2 x BRS without ties)      ceil(M(N+1)/2)
+``rrs-strength-pointwise`` RRS on pointwise real strengths (= N x L1 of the raw scores)         4 M N
+``abs-brs``                BRS machinery on absolute attributes: ``a_k(p_i) - a_k(q)``          ceil(K/2)
+``abs-rrs``                RRS machinery on absolute attributes                                 ceil(K(N+1)/2)
+``nn-feature``             nearest neighbour, L2 on the full feature vector (not compressive)   2 D
+``chance``                 a uniformly random ranking (exact expected values)                   0
+=========================  ==================================================================  =========
+
+Context-aware strengths are made relative to the query by subtracting column 0 (the paper's
+boundary condition ``q = 0``); a provider that already returns 0 there is unchanged.
+
+The database includes the prototype images themselves (the paper's "every database image in the
+cells"); such an item ties with the query column of its own prototype, so even for pointwise
+strengths ``rrs-pointwise`` can differ from ``brs-pointwise`` by a hair (RRS = 2 x BRS holds
+exactly only without ties).
+
+Real-valued strengths are counted as float32 without the always-zero query column (``M N``
+values). Recall@1 and Recall@5 are always reported; ``top_k`` is the default length of the
+ranked list that :func:`explain_trial` shows. ``map_std`` is the sample standard deviation
+(``ddof = 1``) across trials, 0 for a single trial.
+"""
+
+from relattr_viz.localization.config import RECALL_KS, ProtocolConfig, check_trial_index
+from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
+from relattr_viz.localization.methods import ALL_METHODS, METHODS, Family, Kind, MethodSpec, method_spec
+from relattr_viz.localization.results import (
+    LocalizationResults,
+    MethodTrialMetrics,
+    QueryDetail,
+    TrialDetail,
+    TrialResult,
+)
+from relattr_viz.localization.run import Progress, explain_trial, run_protocol
+from relattr_viz.localization.sampling import TrialSample, sample_trials
+
+__all__ = [
+    "ALL_METHODS",
+    "METHODS",
+    "RECALL_KS",
+    "ContextStrengths",
+    "DescriptorSet",
+    "Family",
+    "Kind",
+    "LocalizationResults",
+    "MethodSpec",
+    "MethodTrialMetrics",
+    "Progress",
+    "ProtocolConfig",
+    "QueryDetail",
+    "TrialDetail",
+    "TrialResult",
+    "TrialSample",
+    "check_trial_index",
+    "explain_trial",
+    "method_spec",
+    "run_protocol",
+    "sample_trials",
+]

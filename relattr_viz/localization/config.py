@@ -1,0 +1,74 @@
+"""The numbers that define a localization experiment (written next to every result)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from relattr_viz.descriptors import MAX_PROTOTYPES
+from relattr_viz.errors import ConfigError
+from relattr_viz.limits import MAX_TOP_K, MAX_TRIALS
+from relattr_viz.localization.methods import ALL_METHODS, METHODS
+
+__all__ = ["RECALL_KS", "ProtocolConfig", "check_trial_index"]
+
+RECALL_KS: tuple[int, int] = (1, 5)
+
+
+def check_trial_index(trial: int, trials: int) -> None:
+    """The one check that a trial index belongs to a run of ``trials`` trials."""
+    if not 0 <= trial < trials:
+        raise ConfigError(f"trial {trial} is not in this run's trials 0..{trials - 1}")
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """Numbers that define a localization experiment (written next to every result)."""
+
+    trials: int = 100
+    classes: int = 8
+    prototypes: int = 8
+    seed: int = 0
+    methods: tuple[str, ...] = ALL_METHODS
+    top_k: int = 5
+    query_block: int = 256
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.trials <= MAX_TRIALS:
+            raise ConfigError(f"trials must be in 1..{MAX_TRIALS}, got {self.trials}")
+        if self.classes < 1:
+            raise ConfigError(f"classes must be >= 1, got {self.classes}")
+        if self.prototypes < 1:
+            raise ConfigError(f"prototypes must be >= 1, got {self.prototypes}")
+        if self.prototypes > MAX_PROTOTYPES:
+            raise ConfigError(
+                f"prototypes = {self.prototypes} do not fit 4-bit ranks (at most {MAX_PROTOTYPES})"
+            )
+        if self.seed < 0:
+            raise ConfigError(f"seed must be >= 0, got {self.seed}")
+        if not 1 <= self.top_k <= MAX_TOP_K:
+            raise ConfigError(f"top_k must be in 1..{MAX_TOP_K}, got {self.top_k}")
+        if self.query_block < 1:
+            raise ConfigError(f"query_block must be >= 1, got {self.query_block}")
+        self._check_methods()
+
+    def _check_methods(self) -> None:
+        if not self.methods:
+            raise ConfigError("methods is empty; name at least one of " + ", ".join(ALL_METHODS))
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown:
+            raise ConfigError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(ALL_METHODS)}")
+        if len(set(self.methods)) != len(self.methods):
+            raise ConfigError(f"methods are listed twice: {', '.join(self.methods)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "trials": self.trials,
+            "classes": self.classes,
+            "prototypes": self.prototypes,
+            "seed": self.seed,
+            "methods": list(self.methods),
+            "top_k": self.top_k,
+            "query_block": self.query_block,
+            "recall_ks": list(RECALL_KS),
+        }

@@ -1,0 +1,219 @@
+"""Running the protocol: every trial, every method, on worker threads; and one trial explained."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+
+import numpy as np
+import numpy.typing as npt
+
+from relattr_viz.errors import ConfigError
+from relattr_viz.evaluation import chance_average_precision, chance_recall_at_k, metrics_for_block
+from relattr_viz.limits import resolve_workers
+from relattr_viz.localization.config import RECALL_KS, ProtocolConfig, check_trial_index
+from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
+from relattr_viz.localization.methods import Family, Kind, MethodSpec, check_ranked, method_spec
+from relattr_viz.localization.results import (
+    LocalizationResults,
+    MethodTrialMetrics,
+    QueryDetail,
+    TrialDetail,
+    TrialResult,
+    summarize,
+)
+from relattr_viz.localization.sampling import TrialSample, eligible_cells, sample_trials
+from relattr_viz.localization.trial import FeatureCache, Trial
+
+__all__ = ["Progress", "explain_trial", "run_protocol"]
+
+#: ``progress(done, total)``: the one progress callback of every stage
+Progress = Callable[[int, int | None], None]
+
+F64 = npt.NDArray[np.float64]
+
+
+def _ranked_metrics(
+    trial: Trial, spec: MethodSpec, config: ProtocolConfig, chance: float
+) -> MethodTrialMetrics:
+    n_q = trial.q_idx.size
+    aps: list[F64] = []
+    hits: dict[int, list[F64]] = {k: [] for k in RECALL_KS}
+    for start in range(0, n_q, config.query_block):
+        block = slice(start, min(start + config.query_block, n_q))
+        dist = trial.distances(spec, block)
+        rel = trial.q_cls[block][:, None] == trial.db_cls[None, :]
+        ap, rec = metrics_for_block(dist, rel, RECALL_KS)
+        aps.append(ap)
+        for k in RECALL_KS:
+            hits[k].append(rec[k])
+    return MethodTrialMetrics(
+        map=float(np.concatenate(aps).mean()),
+        chance=chance,
+        recall_at_1=float(np.concatenate(hits[1]).mean()),
+        recall_at_5=float(np.concatenate(hits[5]).mean()),
+    )
+
+
+def _score_trial(trial: Trial, config: ProtocolConfig) -> dict[str, MethodTrialMetrics]:
+    n_db = trial.db_idx.size
+    n_q = trial.q_idx.size
+    num_rel = (trial.q_cls[:, None] == trial.db_cls[None, :]).sum(axis=1) if n_q else np.zeros(0, np.int64)
+    chance_mean = float(np.mean(chance_average_precision(num_rel, np.full(n_q, n_db))))
+    out: dict[str, MethodTrialMetrics] = {}
+    # without a context-aware ranker, brs == brs-pointwise etc.: identical distances, scored once
+    done: dict[tuple[Family, Kind], MethodTrialMetrics] = {}
+    for method in config.methods:
+        spec = method_spec(method)
+        if not spec.ranked:
+            r1 = chance_recall_at_k(num_rel, np.full(n_q, n_db), 1)
+            r5 = chance_recall_at_k(num_rel, np.full(n_q, n_db), 5)
+            out[method] = MethodTrialMetrics(chance_mean, chance_mean, float(r1.mean()), float(r5.mean()))
+            continue
+        key = (trial.resolved(spec.family), spec.kind)
+        if key not in done:
+            done[key] = _ranked_metrics(trial, spec, config, chance_mean)
+        out[method] = done[key]
+    return out
+
+
+def _run_trial(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    sample: TrialSample,
+    config: ProtocolConfig,
+    context_strengths: ContextStrengths | None,
+    features: FeatureCache | None,
+) -> tuple[TrialResult, dict[str, int]]:
+    trial = Trial(database, queries, sample, config, context_strengths, features)
+    result = TrialResult(
+        sample=sample,
+        n_database=int(trial.db_idx.size),
+        n_queries=int(trial.q_idx.size),
+        metrics=_score_trial(trial, config),
+    )
+    return result, {m: trial.bytes_per_descriptor(m) for m in config.methods}
+
+
+def _run_threaded(
+    n_workers: int,
+    samples: list[TrialSample],
+    run_one: Callable[[TrialSample], tuple[TrialResult, dict[str, int]]],
+    progress: Progress | None,
+) -> list[tuple[TrialResult, dict[str, int]]]:
+    with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="relattr-trial") as pool:
+        futures = [pool.submit(run_one, sample) for sample in samples]
+        try:
+            for done, future in enumerate(as_completed(futures), start=1):
+                future.result()  # re-raises a trial's error here, at once
+                if progress is not None:
+                    progress(done, len(samples))
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+        return [future.result() for future in futures]
+
+
+def run_protocol(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    config: ProtocolConfig,
+    context_strengths: ContextStrengths | None = None,
+    progress: Progress | None = None,
+    workers: int | None = None,
+) -> LocalizationResults:
+    """Run ``config.trials`` trials of every method in ``config.methods`` on the same samples.
+
+    Trials are independent and are scored on ``workers`` threads (default: one per core; the
+    heavy work releases the GIL). The samples are drawn up front from the seed and the results
+    are kept in trial order, so they do not depend on ``workers``. ``context_strengths`` is then
+    called from several threads at once. ``progress(done, total)`` is called, from the calling
+    thread, after each trial.
+    """
+    wanted = resolve_workers(workers)
+    check_inputs(database, queries, config.methods)
+    samples = sample_trials(database, queries, config)
+    features = FeatureCache.build(database, queries, config.methods)
+
+    def run_one(sample: TrialSample) -> tuple[TrialResult, dict[str, int]]:
+        return _run_trial(database, queries, sample, config, context_strengths, features)
+
+    n_workers = min(wanted, len(samples))
+    if n_workers == 1:
+        scored = []
+        for sample in samples:
+            scored.append(run_one(sample))
+            if progress is not None:
+                progress(len(scored), len(samples))
+    else:
+        scored = _run_threaded(n_workers, samples, run_one, progress)
+    trials = tuple(result for result, _ in scored)
+    dc = np.asarray(database.classes)
+    qc = np.asarray(queries.classes)
+    return LocalizationResults(
+        config=config,
+        trials=trials,
+        summary=summarize(config.methods, trials, scored[-1][1]),
+        dropped_database=int((dc < 0).sum()),
+        dropped_queries=int((qc < 0).sum()),
+        eligible_cells=tuple(int(c) for c in eligible_cells(database, queries)),
+        context_aware=context_strengths is not None,
+    )
+
+
+def _query_detail(
+    trial: Trial, spec: MethodSpec, pos: int, k: int, q_ranks: npt.NDArray[np.uint8]
+) -> QueryDetail:
+    if not 0 <= pos < trial.q_idx.size:
+        raise ConfigError(f"query position {pos} is not in 0..{trial.q_idx.size - 1}")
+    dist = np.asarray(trial.distances(spec, slice(pos, pos + 1)))[0]
+    rel = trial.db_cls == trial.q_cls[pos]
+    ap, _ = metrics_for_block(dist[None, :], rel[None, :], ())
+    order = np.argsort(dist, kind="stable")[:k]
+    return QueryDetail(
+        query_index=int(trial.q_idx[pos]),
+        query_class=int(trial.q_cls[pos]),
+        top_indices=trial.db_idx[order].astype(np.int64),
+        top_distances=dist[order].astype(np.float64),
+        top_correct=rel[order],
+        average_precision=float(ap[0]),
+        rank_matrix=q_ranks[pos].copy(),
+    )
+
+
+def explain_trial(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    config: ProtocolConfig,
+    trial_index: int,
+    method: str,
+    k: int | None = None,
+    context_strengths: ContextStrengths | None = None,
+    query_subset: Sequence[int] | None = None,
+) -> TrialDetail:
+    """Per-query detail of one trial for one method (for the visualisation stage).
+
+    The shown top-``k`` (default ``config.top_k``) list breaks ties by database row (stable
+    sort); the AP is the tie-aware one. The rank matrix is the method's own (relative or
+    absolute); ``nn-feature`` shows the relative-attribute one. ``query_subset`` restricts the
+    output to those positions among the trial's queries.
+    """
+    spec = check_ranked(method, "explain")
+    check_trial_index(trial_index, config.trials)
+    kk = config.top_k if k is None else k
+    if kk < 1:
+        raise ConfigError(f"k must be >= 1, got {kk}")
+    check_inputs(database, queries, (method,))
+    sample = sample_trials(database, queries, config, count=trial_index + 1)[trial_index]
+    trial = Trial(database, queries, sample, config, context_strengths)
+    rank_family = Family.RELATIVE if spec.family is Family.FEATURE else spec.family
+    q_ranks = trial.ranks(rank_family, "q")
+    positions = range(trial.q_idx.size) if query_subset is None else list(query_subset)
+    return TrialDetail(
+        trial_index=trial_index,
+        method=method,
+        cells=sample.cells,
+        prototypes=sample.prototypes,
+        queries=tuple(_query_detail(trial, spec, pos, kk, q_ranks) for pos in positions),
+    )

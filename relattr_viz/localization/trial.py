@@ -1,0 +1,230 @@
+"""One trial's descriptors and distances: strengths, rank matrices, packed codes, scans.
+
+Context-aware strengths are made relative to the query by subtracting column 0 (the paper's
+boundary condition ``q = 0``); a provider that already returns 0 there is unchanged. BRS and RRS
+codes come from :func:`~relattr_viz.descriptors.brs_code` / :func:`~relattr_viz.descriptors.rrs_code`
+and are scanned packed, so their distances are exactly what the compact descriptors give.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from relattr_viz.descriptors import (
+    PackedDatabase,
+    brs_code,
+    bytes_per_code,
+    pointwise_strengths,
+    rank_matrix,
+    rrs_code,
+    scan_packed,
+    strength_l1_distances,
+)
+from relattr_viz.errors import ConfigError, ModelError
+from relattr_viz.localization.config import ProtocolConfig
+from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
+from relattr_viz.localization.methods import Family, Kind, MethodSpec, method_spec
+from relattr_viz.localization.sampling import TrialSample
+
+__all__ = ["FeatureCache", "Trial"]
+
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+#: which session a row set comes from
+DB, Q = "db", "q"
+
+
+@dataclass(frozen=True)
+class FeatureCache:
+    """float32 copies of both sessions' features and their squared norms, made once per run."""
+
+    db: npt.NDArray[np.float32]
+    q: npt.NDArray[np.float32]
+    db_sqnorm: npt.NDArray[np.float32]
+    q_sqnorm: npt.NDArray[np.float32]
+
+    @classmethod
+    def build(
+        cls, database: DescriptorSet, queries: DescriptorSet, methods: tuple[str, ...]
+    ) -> FeatureCache | None:
+        wanted = any(method_spec(m).kind is Kind.L2 for m in methods)
+        if not wanted or database.features is None or queries.features is None:
+            return None
+        db = np.asarray(database.features).astype(np.float32)
+        q = np.asarray(queries.features).astype(np.float32)
+        return cls(db=db, q=q, db_sqnorm=(db * db).sum(axis=1), q_sqnorm=(q * q).sum(axis=1))
+
+
+class Trial:
+    """Lazily computed descriptors of one trial (database and query rows in the sampled cells)."""
+
+    def __init__(
+        self,
+        database: DescriptorSet,
+        queries: DescriptorSet,
+        sample: TrialSample,
+        config: ProtocolConfig,
+        context: ContextStrengths | None,
+        features: FeatureCache | None = None,
+    ) -> None:
+        self.features = features
+        self.database = database
+        self.queries = queries
+        self.sample = sample
+        self.config = config
+        self.context = context
+        cells = np.asarray(sample.cells, dtype=np.int64)
+        dcls = np.asarray(database.classes, dtype=np.int64)
+        qcls = np.asarray(queries.classes, dtype=np.int64)
+        self.db_idx = np.nonzero(np.isin(dcls, cells))[0]
+        self.q_idx = np.nonzero(np.isin(qcls, cells))[0]
+        self.db_cls = dcls[self.db_idx]
+        self.q_cls = qcls[self.q_idx]
+        self.protos = np.asarray(sample.prototypes, dtype=np.int64)
+        self._strengths: dict[tuple[Family, str], F64] = {}
+        self._ranks: dict[tuple[Family, str], npt.NDArray[np.uint8]] = {}
+        self._cache: dict[tuple[Any, ...], npt.NDArray[Any]] = {}
+        self._packed_db: dict[tuple[Family, Kind], PackedDatabase] = {}
+
+    def _side(self, side: str) -> tuple[DescriptorSet, I64]:
+        return (self.database, self.db_idx) if side == DB else (self.queries, self.q_idx)
+
+    def family_strengths(self, family: Family, side: str) -> F64:
+        key = (family, side)
+        if key in self._strengths:
+            return self._strengths[key]
+        ds, idx = self._side(side)
+        if family is Family.RELATIVE and self.context is not None:
+            s = self._context_strengths(ds, idx)
+        elif family in (Family.RELATIVE, Family.POINTWISE):
+            s = pointwise_strengths(np.asarray(ds.scores)[idx], np.asarray(self.database.scores)[self.protos])
+        elif family is Family.ABSOLUTE:
+            if ds.absolute is None or self.database.absolute is None:
+                raise ConfigError("abs-* methods need absolute attributes in both descriptor sets")
+            s = pointwise_strengths(
+                np.asarray(ds.absolute)[idx], np.asarray(self.database.absolute)[self.protos]
+            )
+        else:  # pragma: no cover - guarded by the method table
+            raise ConfigError(f"no strengths for family {family.value}")
+        self._strengths[key] = s
+        return s
+
+    def _context_strengths(self, ds: DescriptorSet, idx: I64) -> F64:
+        assert self.context is not None
+        if ds.features is None or self.database.features is None:
+            raise ConfigError("the context-aware ranker needs features in both descriptor sets")
+        feats = np.asarray(ds.features)
+        proto_feats = np.asarray(self.database.features)[self.protos]
+        n_plus = self.protos.size + 1
+        blocks: list[F64] = []
+        step = self.config.query_block
+        for start in range(0, idx.size, step):
+            out = np.asarray(self.context(feats[idx[start : start + step]], proto_feats), dtype=np.float64)
+            want = min(step, idx.size - start)
+            if out.ndim != 3 or out.shape[0] != want or out.shape[2] != n_plus:
+                raise ModelError(
+                    f"context_strengths returned shape {out.shape}, expected ({want}, M, {n_plus})"
+                )
+            if not np.isfinite(out).all():
+                raise ModelError("context_strengths returned NaN or infinite strengths")
+            # the boundary condition: strengths are relative to the query (column 0 = 0)
+            blocks.append(out - out[:, :, :1])
+        if not blocks:
+            return np.zeros((0, 0, n_plus), dtype=np.float64)
+        return np.concatenate(blocks, axis=0)
+
+    def ranks(self, family: Family, side: str) -> npt.NDArray[np.uint8]:
+        key = (family, side)
+        if key not in self._ranks:
+            self._ranks[key] = rank_matrix(self.family_strengths(family, side))
+        return self._ranks[key]
+
+    def resolved(self, family: Family) -> Family:
+        """``relative`` is ``pointwise`` when no context-aware ranker is given."""
+        return Family.POINTWISE if family is Family.RELATIVE and self.context is None else family
+
+    def codes(self, family: Family, kind: Kind, side: str) -> npt.NDArray[np.uint8]:
+        """The packed codes (the compact form) of one side's rows."""
+        code = brs_code if kind is Kind.BRS else rrs_code
+        return code(self.ranks(family, side))
+
+    def _packed(self, family: Family, kind: Kind) -> PackedDatabase:
+        key = (family, kind)
+        if key not in self._packed_db:
+            self._packed_db[key] = PackedDatabase.from_codes(self.codes(family, kind, DB))
+        return self._packed_db[key]
+
+    def _query_codes(self, family: Family, kind: Kind) -> npt.NDArray[np.uint8]:
+        key = ("codes", family, kind, Q)
+        if key not in self._cache:
+            self._cache[key] = self.codes(family, kind, Q)
+        return self._cache[key]
+
+    def _rows(self, attr: str, side: str, dtype: type[np.generic]) -> npt.NDArray[Any]:
+        key = (attr, side, np.dtype(dtype).str)
+        if key not in self._cache:
+            ds, idx = self._side(side)
+            arr = getattr(ds, attr)
+            if arr is None:
+                raise ConfigError(f"the {attr} arrays are missing from a descriptor set")
+            self._cache[key] = np.asarray(arr)[idx].astype(dtype)
+        return self._cache[key]
+
+    def distances(self, method: str | MethodSpec, block: slice) -> npt.NDArray[Any]:
+        """``(b, n_db)`` distances of query rows ``block`` of this trial for ``method``."""
+        spec = method if isinstance(method, MethodSpec) else method_spec(method)
+        family = self.resolved(spec.family)
+        if spec.kind in (Kind.BRS, Kind.RRS):
+            return scan_packed(self._query_codes(family, spec.kind)[block], self._packed(family, spec.kind))
+        if spec.kind is Kind.STRENGTH:
+            return self._strength_distances(family, block)
+        if spec.kind is Kind.L2:
+            return self._feature_distances(block)
+        raise ConfigError(f"method {spec.name} has no distances")  # chance
+
+    def _strength_distances(self, family: Family, block: slice) -> F64:
+        if family is Family.POINTWISE:
+            # S - S' = s(q') - s(q) in every prototype column: N x L1 of the raw scores.
+            sq = self._rows("scores", Q, np.float64)[block]
+            sd = self._rows("scores", DB, np.float64)
+            return float(self.protos.size) * strength_l1_distances(sq, sd)
+        s_db = self.family_strengths(family, DB)
+        s_q = self.family_strengths(family, Q)[block]
+        return strength_l1_distances(
+            s_q[:, :, 1:].reshape(s_q.shape[0], -1), s_db[:, :, 1:].reshape(s_db.shape[0], -1)
+        )
+
+    def _feature_distances(self, block: slice) -> npt.NDArray[np.float32]:
+        if self.features is None:
+            self.features = FeatureCache.build(self.database, self.queries, ("nn-feature",))
+        if self.features is None:
+            raise ConfigError("nn-feature needs features in both descriptor sets")
+        f = self.features
+        if ("features", DB) not in self._cache:
+            self._cache[("features", DB)] = f.db[self.db_idx]
+        qi = self.q_idx[block]
+        d2 = f.q[qi] @ self._cache[("features", DB)].T
+        d2 *= -2.0
+        d2 += f.q_sqnorm[qi][:, None]
+        d2 += f.db_sqnorm[self.db_idx][None, :]
+        out: npt.NDArray[np.float32] = np.maximum(d2, np.float32(0.0))
+        return out
+
+    def bytes_per_descriptor(self, method: str) -> int:
+        spec = method_spec(method)
+        if spec.kind is Kind.CHANCE:
+            return 0
+        if spec.kind is Kind.L2:
+            feats = self.database.features
+            return 0 if feats is None else 2 * int(np.asarray(feats).shape[1])
+        s = self.family_strengths(spec.family, DB)
+        m, n_plus = int(s.shape[1]), int(s.shape[2])
+        if spec.kind is Kind.BRS:
+            return bytes_per_code(m)
+        if spec.kind is Kind.RRS:
+            return bytes_per_code(m * n_plus)
+        return 4 * m * (n_plus - 1)
