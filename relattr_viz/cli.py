@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -23,7 +23,6 @@ from relattr_viz.errors import RelattrError
 
 if TYPE_CHECKING:
     from relattr_viz.localize import LocalizeRun
-    from relattr_viz.protocol import ProtocolConfig
 
 app = typer.Typer(
     name="relattr-viz",
@@ -101,7 +100,7 @@ def _reported(out: Path | None = None) -> Iterator[None]:
         with _terminate_like_interrupt():
             yield
     except RelattrError as exc:
-        _err(exc.exact())  # a file name that is not UTF-8 goes out as its bytes
+        _err(exc.exact(_flag))  # a file name that is not UTF-8 goes out as its bytes
         raise typer.Exit(EXIT_ERROR) from None
     except _Terminated as exc:
         _err(f"terminated by {signal.Signals(exc.signum).name}{where}")
@@ -115,16 +114,13 @@ def _reported(out: Path | None = None) -> Iterator[None]:
         raise typer.Exit(EXIT_ERROR) from None
 
 
-def _workers(workers: int | None) -> int | None:
-    """Check ``--workers`` before any work (one rule and one wording for every command)."""
-    from relattr_viz.limits import resolve_workers
+#: option names (fields of the options dataclasses) that the CLI spells otherwise
+_FLAGS = {"max_gap_s": "max-gap", "grayscale": "gray", "undistort_map": "undistort"}
 
-    if workers is None:
-        return None
-    try:
-        return resolve_workers(workers)
-    except RelattrError as exc:
-        raise RelattrError(f"--workers: {exc.detail}") from None
+
+def _flag(option: str) -> str:
+    """The command-line flag of an option named in a library error (``max_gap_s`` -> ``--max-gap``)."""
+    return "--" + _FLAGS.get(option, option.replace("_", "-"))
 
 
 @contextmanager
@@ -210,19 +206,13 @@ def convert(
 ) -> None:
     """Convert one session (NCLT, or a VPR image folder) into one MCAP file (images, poses, place
     classes, descriptors)."""
-    from relattr_viz.convert import ConvertOptions, convert_session
-    from relattr_viz.grid import GridSpec
-    from relattr_viz.source import open_source
+    from relattr_viz.convert import ConvertOptions
+    from relattr_viz.stages import ConvertRequest, GridOptions, SourceOptions, run_convert
 
-    with _reported(out):
-        workers = _workers(workers)
-        source = open_source(  # says that NCLT needs --session
-            root, fmt, session=session, images=images, tarball=tarball, groundtruth=groundtruth
-        )
-        grid = None
-        if grid_cells is not None or grid_bounds is not None or grid_cell_size is not None:
-            grid = GridSpec.parse(grid_cells, grid_bounds, grid_cell_size)
-        options = ConvertOptions(
+    request = ConvertRequest(
+        source=SourceOptions(root, fmt, session, images=images, tarball=tarball, groundtruth=groundtruth),
+        out=out,
+        options=ConvertOptions(
             camera=camera,
             scale=scale,
             grayscale=gray,
@@ -231,26 +221,16 @@ def convert(
             min_distance=min_distance,
             every=every,
             max_gap_s=max_gap,
-            grid=grid,
             grid_from=grid_from,
             workers=workers,
-        )
-        options.validate()  # before loading the model
-        from relattr_viz.convert import check_convert_paths
-
-        model_file = model
-        if descriptors and model_file is None:
-            from relattr_viz.attributes.model import default_model_path
-
-            model_file = default_model_path()
-        check_convert_paths(source, out, options, model_file if descriptors else None, force=force)
-        describer = None
-        if descriptors:
-            from relattr_viz.convert import load_describer
-
-            describer = load_describer(model)
-        with _progress(f"convert {source.session}") as progress:
-            summary = convert_session(source, out, options, model=describer, force=force, progress=progress)
+        ),
+        grid=GridOptions(grid_cells, grid_bounds, grid_cell_size),
+        model=model,
+        descriptors=descriptors,
+        force=force,
+    )
+    with _reported(out), _staged_progress() as progress:
+        summary = run_convert(request, progress)
     _say(f"wrote {summary.output}: {summary.frames_written} frames in {summary.seconds:.1f} s")
     _say(f"  {'camera frames' if summary.groundtruth_rows else 'images'} seen: {summary.frames_seen}")
     for reason, n in sorted(summary.skipped.items()):
@@ -297,14 +277,14 @@ def train_attributes(
 
     The defaults reproduce the shipped default model (efficientnet-lite0-bands).
     """
-    from relattr_viz.attributes.train import train_attributes as train
+    from relattr_viz.attributes.train import train_model
 
     if not 0 <= augment_copies <= 16:
         _err(f"--augment-copies must be in 0..16, got {augment_copies}")
         raise typer.Exit(EXIT_ERROR)
 
     with _reported(out), _progress("train") as progress:
-        path = train(
+        result = train_model(
             osr,
             features,
             ranker,
@@ -315,23 +295,9 @@ def train_attributes(
             progress=lambda _stage, done, total: progress(done, total),
             force=force,
         )
-    card = path.with_suffix(".card.json")
-    _say(f"wrote {path}" + (f" and {card}" if card.exists() else ""))
-    if card.exists():
-        import json
-
-        data = json.loads(card.read_text())
-        for kind, acc in _accuracies(data).items():
-            _say(f"  held-out mean pairwise accuracy, {kind}: {acc:.4f}")
-
-
-def _accuracies(card: dict[str, Any]) -> dict[str, float]:
-    """Held-out mean pairwise accuracy of each ranker in a model card."""
-    out: dict[str, float] = {}
-    for kind, entry in dict(card.get("accuracy", {})).items():
-        if isinstance(entry, dict) and isinstance(entry.get("mean_accuracy"), float):
-            out[kind] = float(entry["mean_accuracy"])
-    return out
+    _say(f"wrote {result.model} and {result.card}")
+    for kind, acc in result.mean_accuracies().items():
+        _say(f"  held-out mean pairwise accuracy, {kind}: {acc:.4f}")
 
 
 @app.command()
@@ -371,68 +337,30 @@ def localize(
     force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
 ) -> None:
     """Place recognition between two converted sessions with the paper's protocol."""
-    from relattr_viz.localize import localize as run_localize
-    from relattr_viz.localize import write_results
-    from relattr_viz.protocol import ALL_METHODS, ProtocolConfig
+    from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+    from relattr_viz.stages import LocalizeRequest, RecordOptions, run_localize
 
     with _reported(results):
         chosen = tuple(m.strip() for m in methods.split(",") if m.strip()) or ALL_METHODS
         config = ProtocolConfig(
             trials=trials, classes=classes, prototypes=prototypes, seed=seed, methods=chosen, top_k=top_k
         )
-        workers = _workers(workers)
-        _check_localize_paths(database, queries, model, results, rrd)
-        if results is not None:
-            from relattr_viz.atomic import check_output_path
-
-            check_output_path(results, force=force)
-        visual = _prepare_recording(rrd, spawn, connect, show_trial, show_method, config, force)
-        with _progress("localize") as progress:
-            run = run_localize(database, queries, config, model=model, progress=progress, workers=workers)
-        _print_table(run)
-        if results is not None:
-            write_results(run, results, force=force)
-            _say(f"wrote {results}")
-        if visual is not None:
-            written = visual(run)
-            if written is not None:
-                _say(f"wrote {written} (open it with: rerun {written})")
-
-
-def _check_localize_paths(
-    database: Path, queries: Path, model: Path | None, results: Path | None, rrd: Path | None
-) -> None:
-    """No output of localize may be one of its inputs, or the other output."""
-    from relattr_viz.atomic import check_distinct
-
-    inputs = [("database MCAP", database), ("query MCAP", queries)]
-    if model is not None:
-        inputs.append(("model file", model))
-    outputs = [(what, p) for what, p in (("results file", results), ("recording", rrd)) if p is not None]
-    check_distinct(outputs, inputs)
-
-
-def _prepare_recording(
-    rrd: Path | None,
-    spawn: bool,
-    connect: str | None,
-    trial: int,
-    method: str,
-    config: ProtocolConfig,
-    force: bool,
-) -> Callable[[LocalizeRun], Path | None] | None:
-    """Check the recording options before any work; return the function that records later."""
-    if rrd is None and not spawn and connect is None:
-        return None
-    from relattr_viz.record import record_run
-    from relattr_viz.visualize import check_request
-
-    check_request(rrd, trial=trial, method=method, config=config, spawn=spawn, connect=connect, force=force)
-
-    def record(run: LocalizeRun) -> Path | None:
-        return record_run(run, rrd, trial=trial, method=method, spawn=spawn, connect=connect, force=force)
-
-    return record
+        request = LocalizeRequest(
+            database,
+            queries,
+            config,
+            model=model,
+            results=results,
+            recording=RecordOptions(rrd, spawn, connect, show_trial, show_method, force=force),
+            workers=workers,
+            force=force,
+        )
+        with _staged_progress() as progress:
+            outcome = run_localize(request, progress, on_run=_print_table)
+        if outcome.results is not None:
+            _say(f"wrote {outcome.results}")
+        if outcome.recording is not None:
+            _say(f"wrote {outcome.recording} (open it with: rerun {outcome.recording})")
 
 
 def _print_table(run: LocalizeRun) -> None:
@@ -481,11 +409,10 @@ def demo(
 ) -> None:
     """The whole job on the built-in sample campus: generate, convert, localize, record."""
     from relattr_viz.demo import run_demo
-    from relattr_viz.protocol import ProtocolConfig
+    from relattr_viz.localization import ProtocolConfig
 
     typer.echo(f"built-in sample (not NCLT; its numbers are not the paper's): {frames} frames per session")
     with _reported(), _staged_progress() as progress:
-        workers = _workers(workers)
         result = run_demo(
             out,
             recording=recording,

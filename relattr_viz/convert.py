@@ -102,19 +102,22 @@ class ConvertOptions:
 
     def validate(self) -> None:
         if self.camera not in range(6):
-            raise ConfigError(f"--camera must be 0..5, got {self.camera}")
+            raise ConfigError(f"must be 0..5, got {self.camera}", option="camera")
         if self.scale is not None and not 0.01 <= self.scale <= 4.0:
-            raise ConfigError(f"--scale must be in [0.01, 4], got {self.scale}")
+            raise ConfigError(f"must be in [0.01, 4], got {self.scale}", option="scale")
         if not 1 <= self.jpeg_quality <= 100:
-            raise ConfigError(f"--jpeg-quality must be in [1, 100], got {self.jpeg_quality}")
+            raise ConfigError(f"must be in [1, 100], got {self.jpeg_quality}", option="jpeg_quality")
         if not (math.isfinite(self.min_distance) and 0 <= self.min_distance <= MAX_MIN_DISTANCE_M):
             raise ConfigError(
-                f"--min-distance must be in [0, {MAX_MIN_DISTANCE_M:g}] metres, got {self.min_distance}"
+                f"must be in [0, {MAX_MIN_DISTANCE_M:g}] metres, got {self.min_distance}",
+                option="min_distance",
             )
         if self.every < 1:
-            raise ConfigError(f"--every must be >= 1, got {self.every}")
+            raise ConfigError(f"must be >= 1, got {self.every}", option="every")
         if not (math.isfinite(self.max_gap_s) and 0 < self.max_gap_s <= MAX_GAP_S):
-            raise ConfigError(f"--max-gap must be in (0, {MAX_GAP_S:g}] seconds, got {self.max_gap_s}")
+            raise ConfigError(
+                f"must be in (0, {MAX_GAP_S:g}] seconds, got {self.max_gap_s}", option="max_gap_s"
+            )
         resolve_workers(self.workers)
         if self.grid_from is not None and self.grid is not None:
             raise ConfigError("give --grid-from or the --grid-* options, not both")

@@ -9,19 +9,26 @@ The sample is not NCLT: its numbers are not the paper's.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from relattr_viz.convert import ConvertOptions, ConvertSummary, convert_session, load_describer
-from relattr_viz.localize import LocalizeRun, localize, write_results
+from relattr_viz.convert import ConvertOptions, ConvertSummary
+from relattr_viz.limits import resolve_workers
+from relattr_viz.localization import ProtocolConfig
+from relattr_viz.localize import LocalizeRun
 from relattr_viz.nclt.session import locate_session
-from relattr_viz.protocol import ProtocolConfig
+from relattr_viz.progress import StageProgress
 from relattr_viz.sample.generate import SampleInfo, generate_sample
+from relattr_viz.stages import (
+    ConvertRequest,
+    LocalizeRequest,
+    RecordOptions,
+    check_record,
+    run_convert,
+    run_localize,
+)
 
 __all__ = ["DemoResult", "run_demo"]
-
-StageProgress = Callable[[str, int, int | None], None]
 
 
 @dataclass(frozen=True)
@@ -47,53 +54,45 @@ def run_demo(
 ) -> DemoResult:
     """Generate, convert, localize and record; every output under ``out_dir`` is replaced."""
     t0 = time.perf_counter()
+    resolve_workers(workers)
     out_dir = Path(out_dir)
     config = config or ProtocolConfig(seed=seed)
-    if recording is not None:
-        from relattr_viz.visualize import check_request
-
-        check_request(recording, trial=0, method="rrs", config=config, force=True)
-
-    def stage(name: str) -> Callable[[int, int | None], None]:
-        def report(done: int, total: int | None) -> None:
-            if progress is not None:
-                progress(name, done, total)
-
-        return report
-
+    shown = RecordOptions(recording, trial=0, method="rrs", force=True) if recording is not None else None
+    if shown is not None:
+        check_record(shown, config)
     sample = generate_sample(
         out_dir / "sample",
         seed=seed,
         frames_per_session=frames_per_session,
         force=True,
         workers=workers or 1,
-        progress=lambda name, done, total: stage(name)(done, total),
+        progress=progress,
     )
-    describer = load_describer(model)
     options = ConvertOptions(scale=1.0, workers=workers)
     summaries = []
-    mcaps = []
-    for sess in sample.sessions:
+    mcaps = [out_dir / f"{sess.date}.mcap" for sess in sample.sessions]
+    for sess, mcap in zip(sample.sessions, mcaps, strict=True):
         source = locate_session(sample.root, sess.date)
-        out = out_dir / f"{sess.date}.mcap"
         summaries.append(
-            convert_session(
-                source, out, options, model=describer, force=True, progress=stage(f"convert {sess.date}")
-            )
+            run_convert(ConvertRequest(source, mcap, options, model=model, force=True), progress)
         )
-        mcaps.append(out)
-    run = localize(mcaps[0], mcaps[1], config, model=model, progress=stage("localize"), workers=workers)
-    results_path = write_results(run, out_dir / "results.json", force=True)
-    written = None
-    if recording is not None:
-        from relattr_viz.record import record_run
-
-        written = record_run(run, recording, trial=0, method="rrs", force=True)
+    request = LocalizeRequest(
+        mcaps[0],
+        mcaps[1],
+        config,
+        model=model,
+        results=out_dir / "results.json",
+        recording=shown,
+        workers=workers,
+        force=True,
+    )
+    outcome = run_localize(request, progress)
+    assert outcome.results is not None
     return DemoResult(
         sample=sample,
         converted=tuple(summaries),
-        run=run,
-        results_path=results_path,
-        recording=written,
+        run=outcome.run,
+        results_path=outcome.results,
+        recording=outcome.recording,
         seconds=time.perf_counter() - t0,
     )

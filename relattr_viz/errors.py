@@ -35,28 +35,44 @@ def printable(text: str) -> str:
 
 
 class RelattrError(Exception):
-    """Base class of every error this package raises on purpose."""
+    """Base class of every error this package raises on purpose.
 
-    def __init__(self, message: str, path: Path | str | None = None, line: int | None = None) -> None:
+    ``option`` names the option (a field of an options dataclass, e.g. ``max_gap_s``) whose value
+    is wrong; the message then starts with it (``max_gap_s must be ...``), and a front end that
+    calls the option something else (the CLI: ``--max-gap``) passes its own name to :meth:`exact`.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        path: Path | str | None = None,
+        line: int | None = None,
+        *,
+        option: str | None = None,
+    ) -> None:
         self.path = Path(path) if path is not None else None
         self.line = line
         self.detail = message
-        super().__init__(self._compose(printable))
+        self.option = option
+        super().__init__(self._compose(printable, option))
 
-    def _compose(self, spell: Callable[[str], str]) -> str:
+    def _compose(self, spell: Callable[[str], str], label: str | None) -> str:
         where = ""
         if self.path is not None:
             where = spell(str(self.path))
             if self.line is not None:
                 where += f", line {self.line}"
             where += ": "
-        return where + self.detail
+        return where + (f"{label} " if label else "") + self.detail
 
-    def exact(self) -> str:
+    def exact(self, option_label: Callable[[str], str] | None = None) -> str:
         """The message with the file name as the OS gave it (bytes that are not UTF-8 kept as
         surrogates), for a caller that writes them back as those bytes (the CLI); ``str()`` spells
-        them ``\\xNN``."""
-        return self._compose(lambda text: text)
+        them ``\\xNN``. ``option_label`` turns :attr:`option` into the caller's name for it."""
+        label = self.option
+        if label is not None and option_label is not None:
+            label = option_label(label)
+        return self._compose(lambda text: text, label)
 
 
 class DatasetError(RelattrError):

@@ -72,7 +72,8 @@ def resolve_workers(workers: int | None) -> int:
         return cores
     if not 1 <= workers <= cores:
         raise ConfigError(
-            f"workers must be between 1 and {cores} (the CPU cores here; more than one per core "
-            f"only costs memory), got {workers}"
+            f"must be between 1 and {cores} (the CPU cores here; more than one per core "
+            f"only costs memory), got {workers}",
+            option="workers",
         )
     return int(workers)

@@ -1628,7 +1628,7 @@ def test_session_name_with_a_lone_surrogate_prints(converted_sample: ConvertedSa
     [
         (["--trials", 10**9], "trials must be in 1..100000"),
         (["--top-k", 10**6], "top_k must be in 1..100"),
-        (["--workers", 1000], "--workers: workers must be between 1 and"),
+        (["--workers", 1000], "--workers must be between 1 and"),
     ],
 )
 def test_resource_options_are_capped(
@@ -1644,7 +1644,7 @@ def test_workers_cap_is_one_rule_for_every_command(make_session: MakeSession, tm
     from relattr_viz.limits import available_cores
 
     n = available_cores() + 1
-    wording = f"--workers: workers must be between 1 and {n - 1}"
+    wording = f"--workers must be between 1 and {n - 1}"
     r = cli("convert", sess.root, "-s", sess.date, "-o", tmp_path / "x.mcap", "--workers", n)
     one_line_error(r, wording)
     one_line_error(
