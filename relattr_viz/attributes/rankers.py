@@ -132,6 +132,24 @@ class AbsoluteHead(nn.Module):
         return out
 
 
-def ranknet_loss(s_hi: torch.Tensor, s_lo: torch.Tensor) -> torch.Tensor:
-    """RankNet loss for pairs where the first item should score higher: mean softplus(lo - hi)."""
-    return F.softplus(s_lo - s_hi).mean()
+def pair_differences(scores: torch.Tensor) -> torch.Tensor:
+    """``scores[..., i, :] - scores[..., j, :]`` for every ordered pair.
+
+    ``(..., L, M)`` -> ``(..., L, L, M)``.
+    """
+    return scores[..., :, None, :] - scores[..., None, :, :]
+
+
+def stronger_pairs(strengths: torch.Tensor) -> torch.Tensor:
+    """Where item ``i`` is stronger than item ``j`` on an attribute: ``(..., L, M)`` -> ``(..., L, L, M)``."""
+    return strengths[..., :, None, :] > strengths[..., None, :, :]
+
+
+def ranknet_loss(differences: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """The RankNet loss, the one pair loss of training: ``sum(softplus(-(s_i - s_j)) * w_ij)``.
+
+    ``differences`` from :func:`pair_differences`; ``weight`` is what each ordered pair counts
+    (0 where ``i`` is not stronger than ``j``; a mask from :func:`stronger_pairs`, possibly
+    normalised).
+    """
+    return (F.softplus(-differences) * weight).sum()

@@ -29,6 +29,7 @@ __all__ = [
     "FeatureExtractor",
     "GistExtractor",
     "center_crop_square",
+    "extract_batches",
     "extractor_names",
     "get_extractor",
     "preprocess",
@@ -58,6 +59,22 @@ class FeatureExtractor(Protocol):
     def fingerprint(self) -> str: ...
 
     def extract(self, images: Sequence[NDArray[np.generic]]) -> NDArray[np.float32]: ...
+
+
+def extract_batches(
+    extractor: FeatureExtractor,
+    images: Sequence[NDArray[np.generic]],
+    batch: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> NDArray[np.float32]:
+    """``(len(images), dim)`` features of ``images``, ``batch`` at a time; ``progress(done, total)``
+    after each batch."""
+    feats = np.zeros((len(images), extractor.dim), dtype=np.float32)
+    for start in range(0, len(images), batch):
+        feats[start : start + batch] = extractor.extract(images[start : start + batch])
+        if progress is not None:
+            progress(min(start + batch, len(images)), len(images))
+    return feats
 
 
 def _efficientnet(device: str | None) -> FeatureExtractor:

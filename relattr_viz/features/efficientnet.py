@@ -153,6 +153,11 @@ class EfficientNetLite0(nn.Module):
             y = block(y)
         return y
 
+    def top_parameters(self, start: int) -> list[nn.Parameter]:
+        """The weights of blocks ``[start, 16)``, the head conv and its batch-norm: what fine-tuning
+        the top of the network moves (see :meth:`trunk` and :meth:`top`)."""
+        return [*self._blocks[start:].parameters(), *self._conv_head.parameters(), *self._bn1.parameters()]
+
     def top(self, y: torch.Tensor, start: int) -> torch.Tensor:
         """Blocks ``[start, 16)``, head and global pooling: ``trunk`` output -> ``(B, 1280)``."""
         for block in self._blocks[start:]:
