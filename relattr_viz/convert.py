@@ -247,7 +247,7 @@ def _why_empty(opened: OpenedSession, summary: ConvertSummary) -> str:
     return f"none of the {summary.frames_seen} images could be written ({reasons})"
 
 
-def convert_session(
+def convert_session(  # noqa: C901, PLR0915 - issue 12: still to split
     source: FrameSource,
     out: Path,
     options: ConvertOptions | None = None,

@@ -231,7 +231,7 @@ def _expect(
 class AttributeModel:
     """A loaded, validated attribute model: feature extractor + heads (see the module docstring)."""
 
-    def __init__(
+    def __init__(  # noqa: C901, PLR0912, PLR0915 - issue 12: file parsing still to move out
         self,
         path: Path,
         sha256: str,

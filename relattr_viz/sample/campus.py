@@ -184,7 +184,7 @@ def _assign_zones(rng: np.random.Generator, ncols: int, nrows: int) -> list[list
     return out
 
 
-def _fill_block(b: _Builder, bounds: tuple[float, float, float, float], zone: Zone) -> None:
+def _fill_block(b: _Builder, bounds: tuple[float, float, float, float], zone: Zone) -> None:  # noqa: C901, PLR0912, PLR0915 - a data table of lot kinds
     """Put buildings, trees and ground of ``zone`` into one lot (any size from a strip to a block)."""
     rng = b.rng
     e0, n0, e1, n1 = bounds
