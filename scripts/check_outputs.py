@@ -8,8 +8,10 @@ The job, run through the CLI both times: ``demo`` (sample, two converts, localiz
 recording), ``convert`` of one sample session without descriptors, ``localize`` of the demo's two
 MCAPs with ``--results`` and ``--rrd``, ``train-attributes`` on a tiny synthetic OSR folder, and a
 fine-tuning run through the library. Compared: the printed lines (less the wall-clock ones), the
-results and model files byte for byte, the model cards less ``train_seconds``, the MCAPs record by
-record with the metadata's ``created_utc`` left out (the only time-dependent field; the file sizes
+results files byte for byte, the model files as header mapping and data (safetensors writes its
+metadata keys in hash-map order, different in each process), the model cards less
+``train_seconds`` and that file's ``sha256``, the MCAPs record by record with the metadata's
+``created_utc`` left out (the only time-dependent field; the file sizes
 must agree too), and the recordings with ``rerun rrd compare`` after compaction, unordered, without
 the log clocks (a recording id, log times and the SDK's time-based chunking are fresh each run).
 Both runs write under the same path, since paths are stored in the outputs.
@@ -153,7 +155,19 @@ def _card(path: Path) -> Any:
 
     data = json.loads(path.read_text())
     data.pop("train_seconds", None)  # wall time
+    data.pop("sha256", None)  # of the model file, whose header order varies (see _safetensors)
     return data
+
+
+def _safetensors(path: Path) -> Any:
+    """Header (as a mapping) and data of a safetensors file: the library writes the metadata
+    keys in hash-map order, which differs from one process to the next."""
+    import json
+    import struct
+
+    raw = path.read_bytes()
+    (n,) = struct.unpack("<Q", raw[:8])
+    return json.loads(raw[8 : 8 + n]), raw[8 + n :]
 
 
 def _compare_recordings(rerun: Path, a: Path, b: Path) -> subprocess.CompletedProcess[str]:
@@ -197,6 +211,9 @@ def compare(ref: Path, new: Path, rerun: Path) -> list[str]:
             done = _compare_recordings(rerun, a, b)
             if done.returncode != 0:
                 problems.append(f"{rel}: recordings differ: {done.stderr.strip()[-500:]}")
+        elif rel.suffix == ".safetensors":
+            if _safetensors(a) != _safetensors(b):
+                problems.append(f"{rel}: model files differ")
         elif rel.name.endswith(".card.json"):
             if _card(a) != _card(b):
                 problems.append(f"{rel}: model cards differ")
