@@ -19,7 +19,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -46,7 +46,10 @@ __all__ = [
     "Describer",
     "ModelDescriber",
     "convert_session",
+    "creation_time",
     "load_describer",
+    "output_metadata",
+    "resolve_grid",
 ]
 
 SKIP_UNREADABLE = "unreadable or undecodable image"
@@ -95,6 +98,7 @@ class ConvertOptions:
     workers: int | None = None
     batch_size: int = 32
     grid_from: Path | None = None
+    created_utc: str | None = None  # the record's creation time; None: see creation_time()
 
     def validate(self) -> None:
         if self.camera not in range(6):
@@ -113,6 +117,11 @@ class ConvertOptions:
             raise ConfigError(f"--workers must be >= 1, got {self.workers}")
         if self.grid_from is not None and self.grid is not None:
             raise ConfigError("give --grid-from or the --grid-* options, not both")
+        if self.created_utc is not None:
+            try:
+                _dt.datetime.fromisoformat(self.created_utc)
+            except ValueError:
+                raise ConfigError(f"created_utc must be an ISO 8601 time, got {self.created_utc!r}") from None
 
 
 @dataclass
@@ -190,7 +199,53 @@ def _init_worker() -> None:
 # -- main side -------------------------------------------------------------------------------------
 
 #: options that are not stored in the metadata's ``options`` (the grid is stored on its own)
-_NOT_STORED = frozenset({"grid", "workers", "batch_size", "grid_from"})
+_NOT_STORED = frozenset({"grid", "workers", "batch_size", "grid_from", "created_utc"})
+
+
+def creation_time(source_date_epoch: str | None = None) -> str:
+    """The metadata record's ``created_utc``: now, or ``source_date_epoch`` (Unix seconds, the
+    reproducible-builds ``SOURCE_DATE_EPOCH`` convention) so that the same input and options give
+    the same bytes. :func:`convert_session` reads ``SOURCE_DATE_EPOCH`` from the environment when
+    ``ConvertOptions.created_utc`` is None."""
+    if source_date_epoch is None or not source_date_epoch.strip():
+        when = _dt.datetime.now(_dt.timezone.utc)
+    else:
+        try:
+            when = _dt.datetime.fromtimestamp(int(source_date_epoch), _dt.timezone.utc)
+        except (ValueError, OverflowError, OSError):
+            raise ConfigError(
+                f"SOURCE_DATE_EPOCH must be whole seconds since 1970, got {source_date_epoch!r}"
+            ) from None
+    return when.isoformat(timespec="seconds")
+
+
+def output_metadata(
+    source: FrameSource, options: ConvertOptions, opened: OpenedSession, reference: SessionReference | None
+) -> dict[str, Any]:
+    """The metadata record convert writes for ``source`` (``options`` with the scale resolved);
+    the writer adds grid, camera, frame count, geo and descriptors. A rerun checks an existing
+    output against it."""
+    metadata: dict[str, Any] = {
+        "session": printable(source.session),
+        "tool_version": _version(),
+        "created_utc": options.created_utc or creation_time(os.environ.get("SOURCE_DATE_EPOCH")),
+        **opened.metadata,
+        "options": {
+            k: (str(v) if isinstance(v, Path) else v)
+            for k, v in asdict(options).items()
+            if k not in _NOT_STORED | opened.unused_options
+        },
+    }
+    if reference is not None:
+        metadata["grid_from"] = printable(str(reference.path))
+    return metadata
+
+
+def resolve_grid(
+    options: ConvertOptions, opened: OpenedSession, reference: SessionReference | None
+) -> PlaceGrid:
+    """The place grid of the output: the reference's, the given one, or the source's default."""
+    return _grid(options, opened, reference)
 
 
 def _grid(options: ConvertOptions, opened: OpenedSession, reference: SessionReference | None) -> PlaceGrid:
@@ -255,19 +310,7 @@ def convert_session(
             meta[i] = (posed.raw.utime, xyz, posed.quat_xyzw, cid, posed.latlon)
             yield i, posed.raw
 
-    metadata = {
-        "session": printable(source.session),
-        "tool_version": _version(),
-        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        **opened.metadata,
-        "options": {
-            k: (str(v) if isinstance(v, Path) else v)
-            for k, v in asdict(options).items()
-            if k not in _NOT_STORED | opened.unused_options
-        },
-    }
-    if reference is not None:
-        metadata["grid_from"] = printable(str(reference.path))
+    metadata = output_metadata(source, options, opened, reference)
     channel = model.channel_info() if model is not None else None
     workers = options.workers or os.cpu_count() or 1
     worker = _Worker(
