@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = [
+    "ClusterError",
     "ConfigError",
     "DatasetError",
     "McapFormatError",
@@ -59,3 +60,7 @@ class ConfigError(RelattrError):
 
 class OutputError(RelattrError):
     """An output path cannot be written, or exists and may not be replaced."""
+
+
+class ClusterError(RelattrError):
+    """The Ray cluster cannot be started or reached, or lost work it could not recover."""
