@@ -1,0 +1,310 @@
+"""Every session pair localized on Ray, as one long-term matrix (``relattr-viz localize-many``).
+
+Each converted session is loaded once, by a Ray task, into the object store; each ordered pair
+(database session, query session) is one Ray task that calls the localize stage itself,
+:func:`relattr_viz.localize.localize`, with the same :class:`~relattr_viz.protocol.ProtocolConfig`
+(and so the same seeds) as a single ``localize``: a cell is exactly what ``localize`` gives on that
+pair. The result is one JSON file: per method a matrix of mAP ± std and chance, rows the database
+sessions and columns the query sessions, with the time gap between the two sessions of every cell.
+A single pair is written in the single-pair shape of ``localize --results``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from relattr_viz.atomic import atomic_write
+from relattr_viz.cluster.engine import import_ray
+from relattr_viz.errors import ConfigError, McapFormatError, RelattrError, printable
+from relattr_viz.protocol import ProtocolConfig
+
+__all__ = [
+    "MATRIX_KIND",
+    "Cell",
+    "MatrixRun",
+    "SessionEntry",
+    "collect_mcaps",
+    "localize_many",
+    "read_entries",
+    "resolve_pairs",
+    "write_matrix",
+]
+
+MATRIX_KIND = "relattr-viz localize matrix"
+_DAY_US = 86_400 * 1_000_000
+
+
+@dataclass(frozen=True)
+class SessionEntry:
+    """One converted session of the matrix; ``error`` when its file cannot be read."""
+
+    path: Path
+    session: str
+    start_utime: int | None = None  # its first frame
+    error: str | None = None
+
+    @property
+    def start_utc(self) -> str | None:
+        if self.start_utime is None:
+            return None
+        t = _dt.datetime.fromtimestamp(self.start_utime / 1e6, _dt.timezone.utc)
+        return t.isoformat(timespec="seconds")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One (database, queries) pair: the single-pair results of ``localize``, or why it failed."""
+
+    database: int  # index into MatrixRun.sessions
+    queries: int
+    result: dict[str, Any] | None = None  # LocalizeRun.to_dict()
+    error: str | None = None
+
+
+@dataclass(frozen=True)
+class MatrixRun:
+    sessions: tuple[SessionEntry, ...]
+    cells: tuple[Cell, ...]
+    config: ProtocolConfig
+    seconds: float
+
+    @property
+    def failed(self) -> list[Cell]:
+        return [c for c in self.cells if c.error is not None]
+
+    def gap_days(self, cell: Cell) -> float | None:
+        """Start of the query session minus start of the database session, in days."""
+        a, b = self.sessions[cell.database].start_utime, self.sessions[cell.queries].start_utime
+        return None if a is None or b is None else (b - a) / _DAY_US
+
+    def to_dict(self) -> dict[str, Any]:
+        """The matrix JSON (see the module docstring); a single pair: ``localize``'s own shape."""
+        if len(self.cells) == 1 and self.cells[0].result is not None:
+            return self.cells[0].result
+        from relattr_viz import __version__
+
+        names = [s.session for s in self.sessions]
+        n = len(names)
+        methods = list(self.config.methods)
+        grids: dict[str, dict[str, list[list[float | None]]]] = {
+            m: {k: [[None] * n for _ in range(n)] for k in ("map_mean", "map_std", "chance_mean")}
+            for m in methods
+        }
+        cells = []
+        first: dict[str, Any] | None = None
+        for c in self.cells:
+            gap = self.gap_days(c)
+            entry: dict[str, Any] = {
+                "database": names[c.database],
+                "queries": names[c.queries],
+                "gap_days": None if gap is None else round(gap, 6),
+            }
+            if c.result is None:
+                entry["error"] = c.error
+            else:
+                first = first or c.result
+                entry["dropped"] = c.result.get("dropped")
+                entry["summary"] = c.result["summary"]
+                for m, s in c.result["summary"].items():
+                    for k in ("map_mean", "map_std", "chance_mean"):
+                        grids[m][k][c.database][c.queries] = s[k]
+            cells.append(entry)
+        inputs = (first or {}).get("inputs", {})
+        return {
+            "kind": MATRIX_KIND,
+            "config": self.config.to_dict(),
+            "sessions": [
+                {
+                    "session": s.session,
+                    "path": str(s.path),
+                    "start_utc": s.start_utc,
+                    **({"error": s.error} if s.error else {}),
+                }
+                for s in self.sessions
+            ],
+            "model": inputs.get("model"),
+            "grid": inputs.get("grid"),
+            "methods": methods,
+            "matrix": {"rows": "database", "columns": "queries", "sessions": names, "methods": grids},
+            "cells": cells,
+            "failed": [
+                {"database": names[c.database], "queries": names[c.queries], "error": c.error}
+                for c in self.failed
+            ],
+            "seconds": round(self.seconds, 3),
+            "tool_version": __version__,
+        }
+
+
+def collect_mcaps(inputs: Sequence[Path]) -> list[Path]:
+    """The MCAP files named, and those directly inside the folders named (sorted), once each."""
+    found: list[Path] = []
+    for p in inputs:
+        p = Path(p)
+        if p.is_dir():
+            found.extend(sorted(f for f in p.glob("*.mcap") if not f.name.startswith(".") and f.is_file()))
+        elif p.is_file():
+            found.append(p)
+        else:
+            raise ConfigError(f"{printable(str(p))} is neither an MCAP file nor a folder")
+    unique = list(dict.fromkeys(found))
+    if len(unique) < 2:
+        raise ConfigError(f"give at least two converted sessions (MCAP files), found {len(unique)}")
+    return unique
+
+
+def read_entries(paths: Sequence[Path]) -> list[SessionEntry]:
+    """Session name and start time of each file, from its metadata and statistics (cheap)."""
+    from mcap.reader import make_reader
+
+    from relattr_viz.mcapio.reader import SessionReader
+
+    entries = []
+    for p in paths:
+        try:
+            with SessionReader(p) as reader:
+                name = reader.info.session or p.stem
+            with p.open("rb") as fh:
+                summary = make_reader(fh).get_summary()
+            stats = summary.statistics if summary is not None else None
+            start = None if stats is None or not stats.message_count else stats.message_start_time // 1000
+            entries.append(SessionEntry(path=p, session=name, start_utime=start))
+        except McapFormatError as exc:
+            entries.append(SessionEntry(path=p, session=p.stem, error=printable(str(exc))))
+    order = sorted(range(len(entries)), key=lambda i: (entries[i].start_utime or 0, entries[i].session))
+    ordered = [entries[i] for i in order]
+    names = [e.session for e in ordered]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ConfigError(f"session {twice[0]!r} is given more than once (files of the same session)")
+    return ordered
+
+
+def resolve_pairs(entries: Sequence[SessionEntry], named: Sequence[str]) -> list[tuple[int, int]]:
+    """Every ordered pair of different sessions, or the pairs named ``DB:QUERIES`` (each side a
+    session name, a file's path or its stem)."""
+    n = len(entries)
+    if not named:
+        return [(i, j) for i in range(n) for j in range(n) if i != j]
+
+    def find(key: str) -> int:
+        hits = [
+            i
+            for i, e in enumerate(entries)
+            if key in (e.session, str(e.path), e.path.name, e.path.stem) or Path(key) == e.path
+        ]
+        if len(hits) != 1:
+            known = ", ".join(e.session for e in entries)
+            what = "is not one of the sessions" if not hits else "names more than one session"
+            raise ConfigError(f"--pair side {key!r} {what} ({known})")
+        return hits[0]
+
+    pairs = []
+    for spec in named:
+        parts = spec.split(":")
+        if len(parts) != 2 or not all(parts):
+            raise ConfigError(f"--pair must be DATABASE:QUERIES, got {spec!r}")
+        pairs.append((find(parts[0]), find(parts[1])))
+    return list(dict.fromkeys(pairs))
+
+
+# -- tasks (run on workers) -------------------------------------------------------------------------
+
+
+def load_task(path: str) -> Any:
+    """A converted session as arrays (LoadedSession), or its error as a string (a Ray task)."""
+    from relattr_viz.localize import load_session
+
+    try:
+        return load_session(Path(path))
+    except RelattrError as exc:
+        return printable(str(exc))
+
+
+def pair_task(database: Any, queries: Any, config: ProtocolConfig, model: str | None) -> dict[str, Any] | str:
+    """``localize`` on one pair of loaded sessions (a Ray task): its results dict, or its error."""
+    from relattr_viz.localize import localize
+
+    for side in (database, queries):
+        if isinstance(side, str):
+            return side
+    try:
+        run = localize(database, queries, config, model=None if model is None else Path(model), workers=1)
+    except RelattrError as exc:
+        return printable(str(exc))
+    return run.to_dict()
+
+
+# -- the driver ----------------------------------------------------------------------------------------
+
+
+def localize_many(
+    entries: Sequence[SessionEntry],
+    pairs: Sequence[tuple[int, int]],
+    config: ProtocolConfig | None = None,
+    *,
+    model: Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    max_retries: int = 3,
+    poll_s: float = 0.5,
+) -> MatrixRun:
+    """Run every pair on the connected cluster; a failed pair fails alone (its ``error``)."""
+    ray = import_ray()
+    t0 = time.perf_counter()
+    config = config or ProtocolConfig()
+    if not pairs:
+        raise ConfigError("no session pairs to localize")
+    model_arg = None if model is None else str(Path(model).resolve())
+    used = sorted({i for p in pairs for i in p})
+    load = ray.remote(load_task).options(num_cpus=1, max_retries=max_retries)
+    loaded = {i: load.remote(str(entries[i].path)) for i in used if entries[i].error is None}
+    task = ray.remote(pair_task).options(num_cpus=1, max_retries=max_retries, retry_exceptions=False)
+    refs: dict[Any, tuple[int, int]] = {}
+    cells: dict[tuple[int, int], Cell] = {}
+    for db, q in pairs:
+        bad = entries[db].error or entries[q].error
+        if bad is not None:
+            cells[(db, q)] = Cell(db, q, error=bad)
+        else:
+            refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
+    if progress is not None:
+        progress(len(cells), len(pairs))
+    try:
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=len(pending), timeout=poll_s)
+            for ref in done:
+                db, q = refs[ref]
+                try:
+                    out = ray.get(ref)
+                except ray.exceptions.RayError as exc:
+                    cause = getattr(exc, "cause", None) or exc
+                    lines = [ln for ln in str(cause).splitlines() if ln.strip()]
+                    out = printable(f"{type(cause).__name__}: {lines[-1] if lines else ''}")
+                cells[(db, q)] = Cell(db, q, error=out) if isinstance(out, str) else Cell(db, q, result=out)
+            if progress is not None and done:
+                progress(len(cells), len(pairs))
+    except BaseException:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        raise
+    return MatrixRun(
+        sessions=tuple(entries),
+        cells=tuple(cells[p] for p in pairs),
+        config=config,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def write_matrix(run: MatrixRun, path: Path, force: bool = True) -> Path:
+    """The matrix JSON (or, for one pair, the single-pair JSON), written atomically."""
+    data = json.dumps(run.to_dict(), indent=2, sort_keys=False).encode()
+    with atomic_write(Path(path), force=force) as fh:
+        fh.write(data + b"\n")
+    return Path(path)
