@@ -414,6 +414,16 @@ def _staged_progress() -> Iterator[Callable[[str, int, int | None], None]]:
         yield update
 
 
+def _register_cluster_commands() -> None:
+    """``convert-many`` and ``localize-many`` (Ray, imported only when they run)."""
+    from relattr_viz.cluster.commands import register
+
+    register(app)
+
+
+_register_cluster_commands()
+
+
 def main() -> None:
     app()
 
