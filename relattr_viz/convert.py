@@ -222,9 +222,10 @@ def creation_time(source_date_epoch: str | None = None) -> str:
 def output_metadata(
     source: FrameSource, options: ConvertOptions, opened: OpenedSession, reference: SessionReference | None
 ) -> dict[str, Any]:
-    """The metadata record convert writes for ``source`` (``options`` with the scale resolved);
+    """The metadata record convert writes for ``source`` (the scale resolved to the source's default);
     the writer adds grid, camera, frame count, geo and descriptors. A rerun checks an existing
     output against it."""
+    options = replace(options, scale=opened.default_scale if options.scale is None else options.scale)
     metadata: dict[str, Any] = {
         "session": printable(source.session),
         "tool_version": _version(),
