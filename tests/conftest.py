@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import tarfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -146,3 +146,88 @@ def converted_sample(tmp_path_factory: pytest.TempPathFactory) -> ConvertedSampl
         database=outs[0],
         queries=outs[1],
     )
+
+
+# -- a real local Ray cluster for the cluster tests (tests/test_cluster.py) ---------------------------
+
+
+@dataclass(frozen=True)
+class RayTestCluster:
+    """A ``ray start --head --block`` of this test session, on 127.0.0.1 only."""
+
+    address: str
+    pid: int  # the `ray start --block` process: every process of the cluster descends from it
+    temp_dir: Path
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="session")
+def ray_cluster() -> Iterator[RayTestCluster]:
+    """One cluster for the whole test session: 2 CPUs, token authentication with a private token,
+    Ray's local-only mode (every socket on loopback), stopped by SIGTERM to its own process only."""
+    import os
+    import secrets
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    if "ray" in sys.modules:
+        pytest.fail("Ray was imported before the cluster fixture could set its local-only mode")
+    temp = Path(tempfile.mkdtemp(prefix="rt", dir="/tmp"))  # short: Ray keeps unix sockets under it
+    token = temp / "token"
+    token.write_text(secrets.token_hex(32) + "\n")
+    token.chmod(0o600)
+    env = {
+        "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+        "RAY_USAGE_STATS_ENABLED": "0",
+        "RAY_AUTH_TOKEN_PATH": str(token),
+    }
+    mp = pytest.MonkeyPatch()
+    for k, v in env.items():
+        mp.setenv(k, v)
+    mp.delenv("RAY_ADDRESS", raising=False)
+    mp.delenv("RAY_AUTH_TOKEN", raising=False)
+    port = _free_port()
+    log = temp / "ray-start.log"
+    cmd = [
+        str(Path(sys.executable).parent / "ray"),
+        "start",
+        "--head",
+        "--block",
+        f"--port={port}",
+        "--num-cpus=2",
+        f"--temp-dir={temp / 'r'}",
+        "--include-dashboard=false",
+        "--node-ip-address=127.0.0.1",
+    ]
+    # no drain on SIGTERM: nothing serves traffic, and the 30 s wait would only slow the suite
+    proc_env = {**os.environ, "RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S": "0"}
+    with log.open("wb") as out:
+        proc = subprocess.Popen(cmd, env=proc_env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 90
+        while b"Ray runtime started" not in log.read_bytes():
+            if proc.poll() is not None or time.monotonic() > deadline:
+                pytest.fail(f"ray start did not come up: {log.read_text(errors='replace')[-2000:]}")
+            time.sleep(0.2)
+        yield RayTestCluster(address=f"127.0.0.1:{port}", pid=proc.pid, temp_dir=temp)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=10)
+        mp.undo()
+        shutil.rmtree(temp, ignore_errors=True)

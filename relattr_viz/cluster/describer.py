@@ -61,22 +61,35 @@ class DescriberInfo:
     pid: int
 
 
+def _probe() -> subprocess.Popen[str] | None:
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    try:
+        return subprocess.Popen(
+            [sys.executable, "-c", "import torch; print(torch.get_num_threads())"],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+    except OSError:
+        return None
+
+
+def _probe_result(probe: subprocess.Popen[str] | None) -> int:
+    if probe is not None:
+        try:
+            out, _ = probe.communicate(timeout=300)
+            if probe.returncode == 0:
+                return max(1, int(out.strip()))
+        except (ValueError, subprocess.SubprocessError):
+            probe.kill()
+    return os.cpu_count() or 1
+
+
 def plain_torch_threads() -> int:
     """The intra-op thread count torch picks in a plain process on this machine (its physical
     cores), asked of a fresh interpreter: Ray sets ``OMP_NUM_THREADS`` in its workers."""
-    env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    try:
-        out = subprocess.run(
-            [sys.executable, "-c", "import torch; print(torch.get_num_threads())"],
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=True,
-        )
-        return max(1, int(out.stdout.strip()))
-    except (OSError, ValueError, subprocess.SubprocessError):
-        return os.cpu_count() or 1
+    return _probe_result(_probe())
 
 
 class DescriberActor:
@@ -88,19 +101,24 @@ class DescriberActor:
         self._describer: ModelDescriber | None = None
         self._threads = 0
         self._device = device
+        # torch's own thread count is asked of a fresh interpreter while the model loads here
+        probe = _probe() if device == "cpu" and threads is None else None
         try:
             import torch
 
-            if device == "cpu":
-                torch.set_num_threads(threads or plain_torch_threads())
-            self._threads = int(torch.get_num_threads())
             from relattr_viz.attributes.model import load_model
 
             describer = ModelDescriber(load_model(None if model is None else Path(model), device=device))
             describer.input_size  # noqa: B018  (builds the extractor and checks its weights now)
+            if device == "cpu":
+                torch.set_num_threads(threads or _probe_result(probe))
+            self._threads = int(torch.get_num_threads())
             self._describer = describer
         except RelattrError as exc:
             self._error = str(exc)
+        finally:
+            if probe is not None and probe.poll() is None:
+                probe.kill()
 
     def info(self) -> DescriberInfo | str:
         if self._describer is None:
