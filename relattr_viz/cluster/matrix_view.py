@@ -113,21 +113,22 @@ def column_key(i: int) -> str:
 
 
 def matrix_blueprint(methods: Sequence[str], n: int, gaps: tuple[int, int] = (0, 1)) -> Any:
-    """Heatmaps in a grid on the left; the trend plot (x framed on ``gaps``, whole days, with a
-    margin) and the table on the right."""
+    """Heatmaps in a grid on the left; the trend plot (x framed on ``gaps``, whole days, with room
+    for the legend on the right) and the table on the right."""
     import rerun as rr
     import rerun.blueprint as rrb
 
     bounds = rrb.VisualBounds2D(x_range=(-3.4, n + 0.2), y_range=(-1.0, n + 0.2))
-    margin = max(1, round(0.06 * (gaps[1] - gaps[0])))
+    # empty room right of the largest gap for the legend, so that it covers no point
+    span = gaps[1] - gaps[0]
     x_range = rr.encodings.TimeRange(
-        start=rr.encodings.TimeRangeBoundary.absolute(seq=gaps[0] - margin),
-        end=rr.encodings.TimeRangeBoundary.absolute(seq=gaps[1] + margin),
+        start=rr.encodings.TimeRangeBoundary.absolute(seq=gaps[0] - max(1, round(0.05 * span))),
+        end=rr.encodings.TimeRangeBoundary.absolute(seq=gaps[1] + max(2, round(0.45 * span))),
     )
     heatmaps = [
         rrb.Spatial2DView(
             origin=f"matrix/{m}",
-            name=f"{m} (rows: database, columns: queries)",
+            name=f"{m} mAP",
             visual_bounds=bounds,
             background=(24, 24, 28),
         )
@@ -137,8 +138,8 @@ def matrix_blueprint(methods: Sequence[str], n: int, gaps: tuple[int, int] = (0,
         origin="gap",
         name="mAP against the time gap between the sessions (days)",
         axis_x=rrb.archetypes.TimeAxis(view_range=x_range),
-        axis_y=rrb.ScalarAxis(range=(0.0, 1.05)),
-        plot_legend=rrb.PlotLegend(rrb.Corner2D.RightBottom),
+        axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
+        plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop),
     )
     table = rrb.TextDocumentView(origin="summary", name="Matrix")
     return rrb.Blueprint(
@@ -170,7 +171,7 @@ def _summary_markdown(run: MatrixRun) -> str:
     keys = ", ".join(f"{column_key(i)} {n}" for i, n in enumerate(names))
     lines += [
         "",
-        f"Columns: {keys}",
+        f"Heatmaps: rows are the database sessions, columns the query sessions ({keys}).",
         "",
         "| database → queries | gap (days) | " + " | ".join(cfg.methods) + " |",
     ]
