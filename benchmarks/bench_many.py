@@ -25,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -74,34 +75,56 @@ def cli(*args: str | Path) -> float:
     return dt
 
 
-def per_core_rates(root: Path, model: Path | None, frames: int = 24) -> dict[str, float]:
-    """Frames per second of decoding (read, decode, rotate, resize 0.5, JPEG; one core) and of the
-    describer (model inputs prepared; 1 and 2 torch threads)."""
+def per_core_rates(root: Path, model: Path | None, frames: int = 24) -> dict[str, tuple[float, float]]:
+    """Frames per second of decoding (read, decode, rotate, resize 0.5, JPEG; one core), of
+    streaming a session's tarball (gzip and tar, six cameras, one kept), and of the describer
+    (model inputs prepared; 1 and 2 torch threads): (per wall second, per CPU second of this
+    process). On a shared machine the second is the per-core figure; the first depends on the load.
+    """
+    import tarfile
+
     import torch
 
     from relattr_viz.convert import load_describer
     from relattr_viz.features.preprocess import preprocess
+    from relattr_viz.nclt.images import iter_tarball
+
+    def timed(fn: Callable[[], int]) -> tuple[float, float]:
+        t, c = time.perf_counter(), time.process_time()
+        n = fn()
+        return n / (time.perf_counter() - t), n / (time.process_time() - c)
 
     files = sorted((root / "images" / DATES[0] / "lb3" / "Cam5").glob("*.tiff"))[:frames]
-    out: dict[str, float] = {}
-    t = time.perf_counter()
-    uprights = []
-    for f in files:
-        img = cv2.imdecode(np.frombuffer(f.read_bytes(), np.uint8), cv2.IMREAD_COLOR)
-        img = cv2.rotate(img, cv2.ROTATE_90_CLOCKWISE)
-        img = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-        cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
-        uprights.append(img)
-    out["decode, 1 core"] = len(files) / (time.perf_counter() - t)
+    uprights: list[np.ndarray] = []  # type: ignore[type-arg]
+
+    def decode() -> int:
+        for f in files:
+            img = cv2.imdecode(np.frombuffer(f.read_bytes(), np.uint8), cv2.IMREAD_COLOR)
+            img = cv2.rotate(img, cv2.ROTATE_90_CLOCKWISE)
+            img = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+            cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+            uprights.append(img)
+        return len(files)
+
+    out = {"decode (1 core)": timed(decode)}
+    tar = root.parent / "six-cameras_lb3.tar.gz"
+    with tarfile.open(tar, "w:gz") as tf:
+        for f in files:
+            for cam in range(6):
+                tf.add(f, arcname=f"{DATES[0]}/lb3/Cam{cam}/{f.name}")
+    mb = tar.stat().st_size / 1e6 / len(files)  # of six cameras' frames
+    fps = timed(lambda: sum(1 for _ in iter_tarball(tar, 5)))
+    out["tarball stream, MB/s of .tar.gz (1 core)"] = (fps[0] * mb, fps[1] * mb)
+    tar.unlink()
     describer = load_describer(model)
     inputs = [preprocess(u, describer.input_size, describer.input_fit) for u in uprights]
     describer.describe_prepared(inputs[:4])  # warm up
     default_threads = torch.get_num_threads()
     for threads in (1, 2):
         torch.set_num_threads(threads)
-        t = time.perf_counter()
-        describer.describe_prepared(inputs)
-        out[f"describer, {threads} torch thread(s)"] = len(inputs) / (time.perf_counter() - t)
+        out[f"describer ({threads} torch thread(s))"] = timed(
+            lambda: len(describer.describe_prepared(inputs)[0])
+        )
     torch.set_num_threads(default_threads)
     return out
 
@@ -159,6 +182,13 @@ def in_process(
     return out
 
 
+def print_rates(rates: dict[str, tuple[float, float]]) -> None:
+    if rates:
+        print("\nrates (frames/s, or MB/s where named): per wall second, per CPU second of the process")
+        for k, (wall, cpu) in rates.items():
+            print(f"  {k:45s} {wall:8.2f} {cpu:8.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100, help="frames per session")
@@ -166,6 +196,7 @@ def main() -> None:
     ap.add_argument("--model", type=Path, default=None, help="attribute model (default: shipped)")
     ap.add_argument("--no-descriptors", action="store_true", help="convert without the descriptor channel")
     ap.add_argument("--skip-in-process", action="store_true")
+    ap.add_argument("--rates-only", action="store_true", help="only the per-core rates")
     args = ap.parse_args()
     descriptors = not args.no_descriptors
     model_args = (["--model", args.model] if args.model else []) if descriptors else ["--no-descriptors"]
@@ -175,6 +206,9 @@ def main() -> None:
         for date, day in zip(DATES, DAYS, strict=True):
             make_session(root, date, day, args.frames)
         rates = per_core_rates(root, args.model) if descriptors else {}
+        if args.rates_only:
+            print_rates(rates)
+            return
         times: dict[str, list[float]] = {}
         grid = grid_args(args.frames)
         for _ in range(args.repeats):
@@ -227,10 +261,7 @@ def main() -> None:
             print(f"  convert ratio: {ip[keys[0]] / ip[keys[1]]:.2f}x")
             if descriptors:
                 print(f"  localize ratio: {ip[keys[2]] / ip[keys[3]]:.2f}x")
-        if rates:
-            print("\nper-core rates (frames/s):")
-            for k, v in rates.items():
-                print(f"  {k:35s} {v:7.2f}")
+        print_rates(rates)
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
 
 
