@@ -196,7 +196,24 @@ def _descends_from(pid: int, ancestor: int) -> bool:
     return False
 
 
-def test_a_killed_session_worker_is_retried_and_the_file_is_identical(
+def _processes(prefix: bytes, ancestor: int) -> list[int]:
+    """Processes of the test cluster whose title starts with ``prefix`` (Ray names its workers
+    ``ray::<task or actor>``)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            if (proc / "cmdline").read_bytes().startswith(prefix) and _descends_from(
+                int(proc.name), ancestor
+            ):
+                found.append(int(proc.name))
+        except (OSError, ValueError, IndexError):
+            continue
+    return found
+
+
+def test_killed_workers_are_recovered_and_the_file_is_identical(
     dataset: Dataset,
     converted: Converted,
     ray_cluster: RayTestCluster,
@@ -204,7 +221,8 @@ def test_a_killed_session_worker_is_retried_and_the_file_is_identical(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """SIGKILL the worker process that is writing a session (its pid is in the temporary file's
-    name): Ray runs the task again, and the file is the clean run's, byte for byte."""
+    name), then the describer actor's process, both mid-conversion: Ray runs the session task
+    again and restarts the actor, and the file is the clean run's, byte for byte."""
     monkeypatch.setenv("SOURCE_DATE_EPOCH", EPOCH)
     out = tmp_path / "killed"
     date = dataset.slow
@@ -218,26 +236,33 @@ def test_a_killed_session_worker_is_retried_and_the_file_is_identical(
 
     thread = threading.Thread(target=run)
     thread.start()
-    killed = None
+    killed: list[int] = []
     deadline = time.monotonic() + 120
-    while killed is None and thread.is_alive() and time.monotonic() < deadline:
-        partials = list(out.glob(f".{date}.mcap.partial-*")) if out.is_dir() else []
-        if partials:
+    while len(killed) < 2 and thread.is_alive() and time.monotonic() < deadline:
+        partials = [
+            p for p in out.glob(f".{date}.mcap.partial-*") if int(p.name.rsplit("-", 1)[1]) not in killed
+        ]
+        if not killed and partials:
             pid = int(partials[0].name.rsplit("-", 1)[1])
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-            assert cmdline.startswith(b"ray::"), cmdline  # a Ray worker running the session task
+            assert Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::")  # a Ray worker
             assert _descends_from(pid, ray_cluster.pid)  # of this test's cluster, nothing else
             assert not (out / f"{date}.mcap").exists()  # mid-conversion
             os.kill(pid, signal.SIGKILL)
-            killed = pid
+            killed.append(pid)
+        elif len(killed) == 1 and partials:  # the session's second attempt is writing
+            actors = _processes(b"ray::DescriberActor", ray_cluster.pid)
+            if actors:
+                assert not (out / f"{date}.mcap").exists()
+                os.kill(actors[0], signal.SIGKILL)
+                killed.append(actors[0])
         time.sleep(0.02)
-    thread.join(timeout=180)
-    assert killed is not None, "the session finished before its worker could be killed"
+    thread.join(timeout=240)
+    assert len(killed) == 2, f"the session finished before both could be killed ({killed})"
     code, output = result["run"]
     assert code == 0, (output, ERRORS)
     assert "1 converted, 0 skipped, 0 failed" in output
     assert (out / f"{date}.mcap").read_bytes() == (converted.out / f"{date}.mcap").read_bytes()
-    assert not list(out.glob(f".{date}.mcap.partial-{killed}"))
+    assert not list(out.glob(f".{date}.mcap.partial-{killed[0]}"))
 
 
 # -- localize-many ------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ A single pair is written in the single-pair shape of ``localize --results``.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import time
@@ -292,7 +293,8 @@ def localize_many(
                 progress(len(cells), len(pairs))
     except BaseException:
         for ref in refs:
-            ray.cancel(ref, force=True)
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
         raise
     return MatrixRun(
         sessions=tuple(entries),

@@ -14,6 +14,7 @@ so a rerun resumes an interrupted run.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import time
@@ -346,11 +347,12 @@ def convert_many(
                 if i not in outcomes:
                     rows[i] = replace(rows[i], status="running", seen=seen, total=total, described=described)
             for i, o in outcomes.items():
-                rows[i] = _final_row(rows[i], o)
+                rows[i] = _final_row(rows[i], o, described=pool is not None)
             show()
     except BaseException:
         for ref in refs:
-            ray.cancel(ref, force=True)
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
         raise
     finally:
         stop_describers(pool)
@@ -364,7 +366,7 @@ def convert_many(
     )
 
 
-def _final_row(row: SessionProgress, outcome: SessionOutcome) -> SessionProgress:
+def _final_row(row: SessionProgress, outcome: SessionOutcome, described: bool) -> SessionProgress:
     s = outcome.summary
     if s is None:
         return replace(row, status=outcome.status, error=outcome.error)
@@ -376,7 +378,7 @@ def _final_row(row: SessionProgress, outcome: SessionOutcome) -> SessionProgress
         status=outcome.status,
         seen=s.frames_seen,
         total=s.frames_seen,
-        described=s.frames_written if row.described else 0,
+        described=s.frames_written if described else 0,
         written=s.frames_written,
         skipped=sum(s.skipped.values()) - unreadable,
         unreadable=unreadable,
