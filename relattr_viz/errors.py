@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 __all__ = [
+    "ClusterError",
     "ConfigError",
     "DatasetError",
     "McapFormatError",
@@ -93,3 +94,7 @@ class ConfigError(RelattrError):
 
 class OutputError(RelattrError):
     """An output path cannot be written, or exists and may not be replaced."""
+
+
+class ClusterError(RelattrError):
+    """The Ray cluster cannot be started or reached, or lost work it could not recover."""
