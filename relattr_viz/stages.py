@@ -15,15 +15,18 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from relattr_viz.atomic import check_distinct, check_output_path
 from relattr_viz.convert import ConvertOptions, ConvertSummary, check_convert_paths, convert_session
 from relattr_viz.grid import GridSpec
 from relattr_viz.limits import resolve_workers
-from relattr_viz.localization import ProtocolConfig
-from relattr_viz.localize import LocalizeRun, localize, write_results
 from relattr_viz.progress import StageProgress, for_stage
 from relattr_viz.source import FrameSource, open_source
+
+if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.localize import LocalizeRun
 
 __all__ = [
     "ConvertRequest",
@@ -94,19 +97,20 @@ def run_convert(request: ConvertRequest, progress: StageProgress | None = None) 
 
     Progress is reported as stage ``convert <session>``.
     """
-    from relattr_viz.attributes.model import default_model_path
-    from relattr_viz.convert import load_describer
-
     resolve_workers(request.options.workers)
     source = request.source.open() if isinstance(request.source, SourceOptions) else request.source
     grid = request.grid.spec()
     options = request.options if grid is None else replace(request.options, grid=grid)
     options.validate()  # before loading the model
-    model_file = None
-    if request.descriptors:
+    model_file = describer = None
+    if request.descriptors:  # torch is imported only for descriptors
+        from relattr_viz.attributes.model import default_model_path
+        from relattr_viz.convert import load_describer
+
         model_file = request.model if request.model is not None else default_model_path()
     check_convert_paths(source, request.out, options, model_file, force=request.force)
-    describer = load_describer(request.model) if request.descriptors else None
+    if request.descriptors:
+        describer = load_describer(request.model)
     return convert_session(
         source,
         request.out,
@@ -169,7 +173,7 @@ class LocalizeRequest:
 
     database: Path
     queries: Path
-    config: ProtocolConfig = field(default_factory=ProtocolConfig)
+    config: ProtocolConfig | None = None  # None: the paper's settings
     model: Path | None = None  # None: the shipped model that made the descriptors
     results: Path | None = None
     recording: RecordOptions | None = None
@@ -207,17 +211,21 @@ def run_localize(
     prints the table there, so that it is shown even when a write fails). Progress is reported
     as stage ``localize``.
     """
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.localize import localize, write_results
+
+    config = request.config or ProtocolConfig()
     resolve_workers(request.workers)
     _check_localize_paths(request)
     if request.results is not None:
         check_output_path(request.results, force=request.force)
     recording = request.recording if request.recording is not None and request.recording.wanted else None
     if recording is not None:
-        check_record(recording, request.config)
+        check_record(recording, config)
     run = localize(
         request.database,
         request.queries,
-        request.config,
+        config,
         model=request.model,
         progress=for_stage(progress, "localize"),
         workers=request.workers,
