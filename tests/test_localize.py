@@ -41,7 +41,7 @@ def test_descriptor_channel_round_trip(converted_sample: ConvertedSample) -> Non
     inputs = []
     for i in picks:
         frame = process_image((cam / f"{int(desc.utime[i])}.tiff").read_bytes(), FrameOptions(scale=1.0))
-        inputs.append(preprocess(frame.image, model.extractor.input_size))
+        inputs.append(preprocess(frame.image, model.extractor.input_size, model.extractor.input_fit))
     again = model.describe(inputs)
     np.testing.assert_array_equal(again.features, desc.features[picks])
     np.testing.assert_allclose(again.scores, desc.scores[picks], rtol=1e-5, atol=1e-5)
@@ -76,23 +76,38 @@ def test_localize_end_to_end_results_file(converted_sample: ConvertedSample, tmp
 
 
 def test_context_ranker_breaks_the_pointwise_collapse(converted_sample: ConvertedSample) -> None:
-    """On real descriptors: per-image scores give RRS = 2 x BRS exactly; the context ranker does not."""
-    db = load_session(converted_sample.database).descriptors
-    q = load_session(converted_sample.queries).descriptors
-    model = load_model()
+    """On real frames: per-image scores give RRS = 2 x BRS exactly; the context ranker does not.
+
+    The default model has no context ranker, so the shipped model that has one describes a few of
+    the sample's frames (read back from the converted sessions)."""
+    import cv2
+
+    model = load_model(shipped_models()["efficientnet-lite0-layout"])
+    assert model.has_context
+
+    def described(path: Path, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        with SessionReader(path) as r:
+            utimes = r.frames().utime[rows]
+            jpegs = dict(r.images([int(u) for u in utimes]))
+        gray = [cv2.imdecode(np.frombuffer(jpegs[int(u)], np.uint8), cv2.IMREAD_GRAYSCALE) for u in utimes]
+        d = model.describe(gray)
+        return d.scores, d.features
+
+    n_db = len(load_session(converted_sample.database).descriptors)
     rng = np.random.default_rng(0)
-    protos = rng.choice(len(db), size=8, replace=False)
-    others = np.setdiff1d(np.arange(len(db)), protos)[:60]  # a prototype ties with its own column
-    queries = np.arange(min(40, len(q)))
+    picked = rng.choice(n_db, size=8 + 30, replace=False)  # 8 prototypes, then 30 others
+    db_scores, db_feats = described(converted_sample.database, np.sort(picked))
+    order = np.argsort(np.argsort(picked))  # rows of picked within the sorted read
+    protos, others = order[:8], order[8:]  # a prototype ties with its own column: kept apart
+    q_scores, q_feats = described(converted_sample.queries, np.arange(20))
 
     def ranks(scores: np.ndarray) -> np.ndarray:
-        return rank_matrix(pointwise_strengths(scores, db.scores[protos]))
+        return rank_matrix(pointwise_strengths(scores, db_scores[protos]))
 
-    rq, rd = ranks(q.scores[queries]), ranks(db.scores[others])
+    rq, rd = ranks(q_scores), ranks(db_scores[others])
     assert np.array_equal(rrs_distance(rq, rd), 2 * brs_distance(rq, rd))
-    assert db.features is not None and q.features is not None
-    cq = rank_matrix(model.context_strengths(q.features[queries], db.features[protos]))
-    cd = rank_matrix(model.context_strengths(db.features[others], db.features[protos]))
+    cq = rank_matrix(model.context_strengths(q_feats, db_feats[protos]))
+    cd = rank_matrix(model.context_strengths(db_feats[others], db_feats[protos]))
     rrs, brs = rrs_distance(cq, cd), brs_distance(cq, cd)
     assert not np.array_equal(rrs, 2 * brs)
     assert np.mean(rrs != 2 * brs) > 0.2  # not a rare exception: the set model changes the ranking
