@@ -10,9 +10,16 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_TOP_K, MAX_TRIALS
 from relattr_viz.localization.methods import ALL_METHODS, METHODS
 
-__all__ = ["RECALL_KS", "ProtocolConfig", "check_trial_index"]
+__all__ = ["METRIC_KS", "RECALL_KS", "ProtocolConfig", "check_trial_index"]
 
+#: Recall@K of the class protocol (a hit: a database frame of the query's place class)
 RECALL_KS: tuple[int, int] = (1, 5)
+#: Recall@K in metric space (a hit: a database frame within ``positive_radius`` metres)
+METRIC_KS: tuple[int, ...] = (1, 5, 10, 20)
+#: the VPR convention for a correct match, in metres
+DEFAULT_POSITIVE_RADIUS = 25.0
+#: the longest radius accepted (metres); beyond it every frame of a campus is "correct"
+MAX_POSITIVE_RADIUS = 100_000.0
 
 
 def check_trial_index(trial: int, trials: int) -> None:
@@ -32,6 +39,7 @@ class ProtocolConfig:
     methods: tuple[str, ...] = ALL_METHODS
     top_k: int = 5
     query_block: int = 256
+    positive_radius: float = DEFAULT_POSITIVE_RADIUS
 
     def __post_init__(self) -> None:
         if not 1 <= self.trials <= MAX_TRIALS:
@@ -50,6 +58,11 @@ class ProtocolConfig:
             raise ConfigError(f"top_k must be in 1..{MAX_TOP_K}, got {self.top_k}")
         if self.query_block < 1:
             raise ConfigError(f"query_block must be >= 1, got {self.query_block}")
+        if not 0.0 < self.positive_radius <= MAX_POSITIVE_RADIUS:  # also refuses NaN
+            raise ConfigError(
+                f"must be a distance in metres in (0, {MAX_POSITIVE_RADIUS:g}], got {self.positive_radius}",
+                option="positive_radius",
+            )
         self._check_methods()
 
     def _check_methods(self) -> None:
