@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -28,6 +27,7 @@ from relattr_viz.cluster.engine import ClusterInfo, import_ray
 from relattr_viz.cluster.verify import check_output
 from relattr_viz.convert import ConvertOptions, ConvertSummary, convert_session, creation_time
 from relattr_viz.errors import ConfigError, OutputError, RelattrError, printable
+from relattr_viz.nclt.session import nclt_sessions
 
 __all__ = [
     "EngineOptions",
@@ -41,7 +41,6 @@ __all__ = [
 ]
 
 Status = Literal["waiting", "running", "converted", "skipped", "failed"]
-_DATE = re.compile(r"^(\d{4}-\d{2}-\d{2})(?:_lb3\.tar\.gz)?$")
 
 
 @dataclass(frozen=True)
@@ -75,11 +74,11 @@ class EngineOptions:
 
     def validate(self) -> None:
         if not 0 < self.session_cpus <= 1024:
-            raise ConfigError(f"--session-cpus must be > 0, got {self.session_cpus}")
+            raise ConfigError(f"must be > 0, got {self.session_cpus}", option="session_cpus")
         if self.session_cpus > 1 and self.session_cpus != int(self.session_cpus):
-            raise ConfigError(f"--session-cpus above 1 must be whole, got {self.session_cpus}")
+            raise ConfigError(f"above 1 must be whole, got {self.session_cpus}", option="session_cpus")
         if self.max_retries < 0:
-            raise ConfigError(f"--max-retries must be >= 0, got {self.max_retries}")
+            raise ConfigError(f"must be >= 0, got {self.max_retries}", option="max_retries")
 
 
 @dataclass(frozen=True)
@@ -125,23 +124,6 @@ ProgressFn = Callable[[Sequence[SessionProgress]], None]
 
 
 # -- planning -------------------------------------------------------------------------------------
-
-
-def nclt_sessions(root: Path) -> list[str]:
-    """Dates of the sessions whose images are under an NCLT root: ``images/<date>/lb3``,
-    ``images/<date>_lb3.tar.gz``, or the same at the top level."""
-    root = Path(root)
-    found: set[str] = set()
-    for folder in (root / "images", root):
-        if not folder.is_dir():
-            continue
-        for entry in folder.iterdir():
-            m = _DATE.match(entry.name)
-            if not m:
-                continue
-            if (entry.name.endswith(".tar.gz") and entry.is_file()) or (entry / "lb3").is_dir():
-                found.add(m.group(1))
-    return sorted(found)
 
 
 def plan_jobs(

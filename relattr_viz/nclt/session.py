@@ -21,9 +21,12 @@ if TYPE_CHECKING:
     from relattr_viz.convert import ConvertOptions
     from relattr_viz.source import OpenedSession, SessionReference
 
-__all__ = ["SessionSource", "locate_session"]
+__all__ = ["SessionSource", "locate_session", "nclt_sessions"]
 
 _DATE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
+_SESSION_ENTRY = re.compile(r"^(\d{4}-\d{2}-\d{2})(?:_lb3\.tar\.gz)?$")
+#: the most session dates an error message lists
+_LISTED = 8
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,35 @@ class SessionSource:
         if self.tarball is not None:
             found.append(("tarball", self.tarball))
         return found
+
+
+def nclt_sessions(root: Path) -> list[str]:
+    """Dates of the sessions whose images are under an NCLT root: ``images/<date>/lb3``,
+    ``images/<date>_lb3.tar.gz``, or the same at the top level."""
+    root = Path(root)
+    found: set[str] = set()
+    for folder in (root / "images", root):
+        if not folder.is_dir():
+            continue
+        for entry in folder.iterdir():
+            m = _SESSION_ENTRY.match(entry.name)
+            if not m:
+                continue
+            if (entry.name.endswith(".tar.gz") and entry.is_file()) or (entry / "lb3").is_dir():
+                found.add(m.group(1))
+    return sorted(found)
+
+
+def _sessions_found(root: Path) -> str:
+    """What the root holds, for an error about a session it does not hold."""
+    try:
+        dates = nclt_sessions(root)
+    except OSError:
+        return "its sessions cannot be listed"
+    if not dates:
+        return "it holds no NCLT session (images/<date>/lb3 or images/<date>_lb3.tar.gz)"
+    shown = ", ".join(dates[:_LISTED]) + (f", ... ({len(dates)} in all)" if len(dates) > _LISTED else "")
+    return f"it holds {shown}"
 
 
 def _session_folder(images: Path, session: str) -> Path:
@@ -112,7 +144,9 @@ def locate_session(
             tar = next((t for t in tars if t.is_file()), None)
         if images_dir is None and tar is None:
             looked = ", ".join(str(p) for p in (*dirs, *tars))
-            raise DatasetError(f"no images for session {session} (looked for {looked})", root)
+            raise DatasetError(
+                f"no images for session {session}; {_sessions_found(root)} (looked for {looked})", root
+            )
 
     if groundtruth is not None:
         gt = Path(groundtruth)
