@@ -12,13 +12,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from relattr_viz.atomic import check_output_path
 from relattr_viz.convert import ConvertOptions, ConvertSummary
 from relattr_viz.limits import resolve_workers
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.localize import LocalizeRun
 from relattr_viz.nclt.session import locate_session
 from relattr_viz.progress import StageProgress
-from relattr_viz.sample.generate import SampleInfo, generate_sample
+from relattr_viz.sample.generate import SAMPLE_DATES, SampleInfo, generate_sample
 from relattr_viz.stages import (
     ConvertRequest,
     LocalizeRequest,
@@ -28,7 +29,21 @@ from relattr_viz.stages import (
     run_localize,
 )
 
-__all__ = ["DemoResult", "run_demo"]
+__all__ = [
+    "DEFAULT_FRAMES",
+    "DEFAULT_OUT_DIR",
+    "DEFAULT_RECORDING",
+    "SHOWN_METHOD",
+    "DemoResult",
+    "check_demo_outputs",
+    "run_demo",
+]
+
+DEFAULT_OUT_DIR = Path("demo-out")
+DEFAULT_RECORDING = Path("recordings/demo.rrd")
+DEFAULT_FRAMES = 400
+#: the method the demo's recording shows: the paper's RRS
+SHOWN_METHOD = "rrs"
 
 
 @dataclass(frozen=True)
@@ -41,30 +56,44 @@ class DemoResult:
     seconds: float
 
 
+def check_demo_outputs(out_dir: Path, recording: Path | None, force: bool = False) -> None:
+    """Refuse, before any work, outputs that exist (without ``force``) or cannot be written: the
+    MCAPs and results file under ``out_dir`` and the recording (the sample checks its own files)."""
+    paths = [out_dir / f"{date}.mcap" for date in SAMPLE_DATES] + [out_dir / "results.json"]
+    for path in paths:
+        check_output_path(path, force=force)
+    if recording is not None:
+        check_output_path(recording, force=force)
+
+
 def run_demo(
-    out_dir: Path = Path("demo-out"),
+    out_dir: Path = DEFAULT_OUT_DIR,
     *,
-    recording: Path | None = Path("recordings/demo.rrd"),
+    recording: Path | None = DEFAULT_RECORDING,
     seed: int = 0,
-    frames_per_session: int = 400,
+    frames_per_session: int = DEFAULT_FRAMES,
     config: ProtocolConfig | None = None,
     workers: int | None = None,
     model: Path | None = None,
     progress: StageProgress | None = None,
+    force: bool = False,
 ) -> DemoResult:
-    """Generate, convert, localize and record; every output under ``out_dir`` is replaced."""
+    """Generate, convert, localize and record; outputs that exist are replaced only with ``force``."""
     t0 = time.perf_counter()
     resolve_workers(workers)
     out_dir = Path(out_dir)
     config = config or ProtocolConfig(seed=seed)
-    shown = RecordOptions(recording, trial=0, method="rrs", force=True) if recording is not None else None
+    check_demo_outputs(out_dir, recording, force)
+    shown = (
+        RecordOptions(recording, trial=0, method=SHOWN_METHOD, force=force) if recording is not None else None
+    )
     if shown is not None:
         check_record(shown, config)
     sample = generate_sample(
         out_dir / "sample",
         seed=seed,
         frames_per_session=frames_per_session,
-        force=True,
+        force=force,
         workers=workers or 1,
         progress=progress,
     )
@@ -74,7 +103,7 @@ def run_demo(
     for sess, mcap in zip(sample.sessions, mcaps, strict=True):
         source = locate_session(sample.root, sess.date)
         summaries.append(
-            run_convert(ConvertRequest(source, mcap, options, model=model, force=True), progress)
+            run_convert(ConvertRequest(source, mcap, options, model=model, force=force), progress)
         )
     request = LocalizeRequest(
         mcaps[0],
@@ -84,7 +113,7 @@ def run_demo(
         results=out_dir / "results.json",
         recording=shown,
         workers=workers,
-        force=True,
+        force=force,
     )
     outcome = run_localize(request, progress)
     assert outcome.results is not None

@@ -36,6 +36,7 @@ __all__ = [
     "RecordOptions",
     "SourceOptions",
     "check_record",
+    "default_shown_method",
     "run_convert",
     "run_localize",
     "run_record",
@@ -135,6 +136,18 @@ class RecordOptions:
     @property
     def wanted(self) -> bool:
         return self.rrd is not None or self.spawn or self.connect is not None
+
+
+def default_shown_method(methods: tuple[str, ...] | None) -> str:
+    """The method a recording shows when none is named: the first of the chosen ``methods`` that
+    ranks the database (the first one named when none does, so that the check says why), and
+    without a choice of methods (None) the paper's RRS."""
+    if not methods:
+        return RecordOptions.method
+    from relattr_viz.localization import METHODS
+
+    ranked = [m for m in methods if m in METHODS and METHODS[m].ranked]
+    return ranked[0] if ranked else methods[0]
 
 
 def check_record(options: RecordOptions, config: ProtocolConfig) -> None:

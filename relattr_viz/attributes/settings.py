@@ -5,7 +5,23 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["TrainSettings"]
+from relattr_viz.errors import ConfigError
+
+__all__ = [
+    "DEFAULT_FEATURES",
+    "DEFAULT_RANKER",
+    "DEFAULT_TRAIN_PER_CATEGORY",
+    "MAX_AUGMENT_COPIES",
+    "TrainSettings",
+]
+
+#: the feature extractor and ranker of the shipped default model
+DEFAULT_FEATURES = "efficientnet-lite0-bands"
+DEFAULT_RANKER = "linear"
+#: training images per OSR category (the rest are held out)
+DEFAULT_TRAIN_PER_CATEGORY = 100
+#: the most photometric copies of a training image
+MAX_AUGMENT_COPIES = 16
 
 
 @dataclass(frozen=True)
@@ -35,3 +51,9 @@ class TrainSettings:
     finetune_batch: int = 64
     #: photometric copies of each training image added to the training pool (see :mod:`.augment`)
     augment_copies: int = 3
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.augment_copies <= MAX_AUGMENT_COPIES:
+            raise ConfigError(
+                f"must be in 0..{MAX_AUGMENT_COPIES}, got {self.augment_copies}", option="augment_copies"
+            )

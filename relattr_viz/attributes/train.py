@@ -48,7 +48,7 @@ from relattr_viz.attributes.osr import (
     read_osr,
 )
 from relattr_viz.attributes.rankers import ContextRanker, LinearRanker
-from relattr_viz.attributes.settings import TrainSettings
+from relattr_viz.attributes.settings import DEFAULT_TRAIN_PER_CATEGORY, TrainSettings
 from relattr_viz.attributes.split import check_orderable, split_images
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.features import FeatureExtractor, extract_batches, get_extractor
@@ -214,7 +214,7 @@ def train_model(
     ranker: str,
     out: Path,
     seed: int = 0,
-    train_per_category: int = 100,
+    train_per_category: int = DEFAULT_TRAIN_PER_CATEGORY,
     test_per_category: int | None = None,
     orderings_csv: Path | None = None,
     settings: TrainSettings | None = None,
@@ -308,7 +308,7 @@ def train_attributes(
     ranker: str,
     out: Path,
     seed: int = 0,
-    train_per_category: int = 100,
+    train_per_category: int = DEFAULT_TRAIN_PER_CATEGORY,
     test_per_category: int | None = None,
     orderings_csv: Path | None = None,
     settings: TrainSettings | None = None,

@@ -37,7 +37,14 @@ from relattr_viz.sample.route import Trajectory, drive, follow_route, plan_route
 from relattr_viz.sample.season import SUMMER, WINTER, Season
 from relattr_viz.sample.world import World
 
-__all__ = ["DEFAULT_IMAGE_SIZE", "SampleInfo", "SessionInfo", "generate_sample", "plan_sessions"]
+__all__ = [
+    "DEFAULT_IMAGE_SIZE",
+    "SAMPLE_DATES",
+    "SampleInfo",
+    "SessionInfo",
+    "generate_sample",
+    "plan_sessions",
+]
 
 DEFAULT_IMAGE_SIZE = (308, 404)
 """Upright (width, height): a quarter-size Ladybug3 frame (stored on its side as 404 x 308)."""
@@ -60,6 +67,8 @@ class _Day:
 
 
 _DAYS = (_Day("2026-06-21", SUMMER, -4), _Day("2026-12-21", WINTER, -5))
+#: the dates of the sample's sessions, database first
+SAMPLE_DATES: tuple[str, ...] = tuple(day.date for day in _DAYS)
 
 
 @dataclass(frozen=True)
