@@ -1,32 +1,30 @@
-"""The ``convert-many`` and ``localize-many`` commands (registered on the CLI by :func:`register`).
+"""``relattr-viz convert-many``: many sessions at once on Ray.
 
-Like the rest of the CLI they parse, call one stage (:func:`~relattr_viz.cluster.runner.convert_many`,
-:func:`~relattr_viz.cluster.matrix.localize_many`), and report. Ray is imported only when one of
-them runs. Exit status: 0 when everything succeeded, 1 when the run finished but some sessions or
-pairs failed (each is listed with its error), 2 for an error that stopped the run, 130 on Ctrl-C.
+Like the rest of the CLI it parses, calls one stage (:func:`~relattr_viz.cluster.runner.convert_many`)
+and reports. Ray is imported only when it runs. Exit status: 0 when everything succeeded, 1 when
+the run finished but some sessions failed (each is listed with its error), 2 for an error that
+stopped the run, 130 on Ctrl-C.
 """
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from relattr_viz.errors import RelattrError
+from relattr_viz.cli.app import app
+from relattr_viz.cli.defaults import default
+from relattr_viz.cli.report import EXIT_FAILED, reported
+from relattr_viz.cluster.runner import EngineOptions  # no Ray: it is imported when a command runs
+from relattr_viz.convert import ConvertOptions
+from relattr_viz.stages import GridOptions
 
 if TYPE_CHECKING:
-    from relattr_viz.cluster.matrix import MatrixRun
     from relattr_viz.cluster.runner import ManyResult, SessionProgress
 
-__all__ = ["register"]
-
-EXIT_FAILED = 1
-EXIT_ERROR = 2
-EXIT_INTERRUPTED = 130
+__all__ = ["NumCpus", "RayAddress", "convert_many_command", "many_reported"]
 
 RayAddress = Annotated[
     str | None,
@@ -37,19 +35,13 @@ RayAddress = Annotated[
     ),
 ]
 NumCpus = Annotated[int | None, typer.Option(help="CPUs of the local Ray instance (default: all cores).")]
+#: what an interrupted many-session run keeps
+_KEPT = "finished sessions are kept, a rerun resumes"
 
 
-@contextmanager
-def _reported() -> Iterator[None]:
-    """Package errors and Ctrl-C as one line and an exit code."""
-    try:
-        yield
-    except RelattrError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(EXIT_ERROR) from None
-    except KeyboardInterrupt:
-        typer.echo("error: interrupted; finished sessions are kept, a rerun resumes", err=True)
-        raise typer.Exit(EXIT_INTERRUPTED) from None
+def many_reported() -> Any:
+    """Package errors, Ctrl-C, SIGTERM and SIGHUP as one line and an exit code."""
+    return reported(interrupted=_KEPT)
 
 
 # -- convert-many ---------------------------------------------------------------------------------
@@ -169,28 +161,40 @@ def convert_many_command(
         bool, typer.Option("--all", help="Every NCLT session with images under the root.")
     ] = False,
     fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = "auto",
-    camera: Annotated[int, typer.Option(help="Ladybug3 camera 0..5; Cam5 faces forward.")] = 5,
+    camera: Annotated[int, typer.Option(help="Ladybug3 camera 0..5; Cam5 faces forward.")] = default(
+        ConvertOptions, "camera"
+    ),
     scale: Annotated[
         float | None, typer.Option(help="Resize factor of the upright frame (default: NCLT 0.5, VPR 1).")
-    ] = None,
-    gray: Annotated[bool, typer.Option("--gray", help="Keep grayscale frames.")] = False,
-    jpeg_quality: Annotated[int, typer.Option(help="JPEG quality 1..100.")] = 90,
-    undistort: Annotated[Path | None, typer.Option(help="NCLT U2D map to undistort with.")] = None,
+    ] = default(ConvertOptions, "scale"),
+    gray: Annotated[bool, typer.Option("--gray", help="Keep grayscale frames.")] = default(
+        ConvertOptions, "grayscale"
+    ),
+    jpeg_quality: Annotated[int, typer.Option(help="JPEG quality 1..100.")] = default(
+        ConvertOptions, "jpeg_quality"
+    ),
+    undistort: Annotated[Path | None, typer.Option(help="NCLT U2D map to undistort with.")] = default(
+        ConvertOptions, "undistort_map"
+    ),
     min_distance: Annotated[
         float, typer.Option(help="Keep a frame only after moving this many metres (0: off).")
-    ] = 0.0,
-    every: Annotated[int, typer.Option(help="Keep every k-th frame.")] = 1,
+    ] = default(ConvertOptions, "min_distance"),
+    every: Annotated[int, typer.Option(help="Keep every k-th frame.")] = default(ConvertOptions, "every"),
     max_gap: Annotated[
         float, typer.Option(help="Longest ground-truth gap (s) to interpolate a pose across.")
-    ] = 1.0,
-    grid_cells: Annotated[str | None, typer.Option(help="Place-class grid COLSxROWS.")] = None,
-    grid_bounds: Annotated[str | None, typer.Option(help="Grid bounds E0,E1,N0,N1 in local metres.")] = None,
+    ] = default(ConvertOptions, "max_gap_s"),
+    grid_cells: Annotated[str | None, typer.Option(help="Place-class grid COLSxROWS.")] = default(
+        GridOptions, "cells"
+    ),
+    grid_bounds: Annotated[str | None, typer.Option(help="Grid bounds E0,E1,N0,N1 in local metres.")] = (
+        default(GridOptions, "bounds")
+    ),
     grid_cell_size: Annotated[
         float | None, typer.Option(help="Square grid cells of this many metres.")
-    ] = None,
+    ] = default(GridOptions, "cell_size"),
     grid_from: Annotated[
         Path | None, typer.Option(help="Share the grid and local frame of this converted session.")
-    ] = None,
+    ] = default(ConvertOptions, "grid_from"),
     workers: Annotated[int, typer.Option(help="Decoding processes per session task.")] = 1,
     model: Annotated[
         Path | None, typer.Option(help="Attribute model file (default: shipped); on every node.")
@@ -206,7 +210,7 @@ def convert_many_command(
     describers: Annotated[
         int | None,
         typer.Option(help="Describer actors (default: one per GPU, or one per node without GPUs)."),
-    ] = None,
+    ] = default(EngineOptions, "describers"),
     describer_threads: Annotated[
         int | None,
         typer.Option(
@@ -214,8 +218,12 @@ def convert_many_command(
             "another value gives slightly different floats)."
         ),
     ] = None,
-    session_cpus: Annotated[float, typer.Option(help="Logical CPUs a session task reserves.")] = 1.0,
-    max_retries: Annotated[int, typer.Option(help="Reruns of a session whose worker process died.")] = 3,
+    session_cpus: Annotated[float, typer.Option(help="Logical CPUs a session task reserves.")] = default(
+        EngineOptions, "session_cpus"
+    ),
+    max_retries: Annotated[
+        int, typer.Option(help="Reruns of a session whose worker process died.")
+    ] = default(EngineOptions, "max_retries"),
 ) -> None:
     """Convert many sessions at once on Ray: one task per session, the model in a pool of actors.
 
@@ -224,15 +232,11 @@ def convert_many_command(
     output exists and verifies.
     """
     from relattr_viz.cluster.engine import ray_cluster
-    from relattr_viz.cluster.runner import EngineOptions, convert_many, plan_jobs
-    from relattr_viz.convert import ConvertOptions
-    from relattr_viz.grid import GridSpec
+    from relattr_viz.cluster.runner import convert_many, plan_jobs
 
-    with _reported():
+    with many_reported():
         jobs = plan_jobs(roots, session or [], all_sessions, out, fmt)
-        grid = None
-        if grid_cells is not None or grid_bounds is not None or grid_cell_size is not None:
-            grid = GridSpec.parse(grid_cells, grid_bounds, grid_cell_size)
+        grid = GridOptions(grid_cells, grid_bounds, grid_cell_size).spec()
         options = ConvertOptions(
             camera=camera,
             scale=scale,
@@ -271,131 +275,4 @@ def convert_many_command(
         raise typer.Exit(EXIT_FAILED)
 
 
-# -- localize-many --------------------------------------------------------------------------------
-
-
-def _print_matrix(run: MatrixRun) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    from relattr_viz.cluster.matrix_view import method_trends
-
-    n_ok = len(run.cells) - len(run.failed)
-    table = Table(
-        title=(
-            f"{n_ok} of {len(run.cells)} pairs of {len(run.sessions)} sessions: {run.config.trials} trials, "
-            f"{run.config.classes} classes, N = {run.config.prototypes}, seed {run.config.seed}"
-        )
-    )
-    for col in ("method", "mean mAP", "min", "max", "chance", "per 100 days"):
-        table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
-    for t in method_trends(run):
-        slope = "" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
-        table.add_row(t.method, f"{t.mean:.3f}", f"{t.low:.3f}", f"{t.high:.3f}", f"{t.chance:.3f}", slope)
-    Console().print(table)
-    names = [s.session for s in run.sessions]
-    for c in run.failed:
-        typer.echo(f"{names[c.database]} -> {names[c.queries]}: FAILED: {c.error}")
-
-
-def localize_many_command(
-    inputs: Annotated[list[Path], typer.Argument(help="Converted sessions: MCAP files, or folders of them.")],
-    results: Annotated[
-        Path, typer.Option("--results", help="The matrix JSON to write (one pair: localize's JSON).")
-    ],
-    pair: Annotated[
-        list[str] | None,
-        typer.Option("--pair", help="DATABASE:QUERIES, by session name or file (repeatable; default: all)."),
-    ] = None,
-    trials: Annotated[int, typer.Option(help="Trials of sampled place classes.")] = 100,
-    classes: Annotated[int, typer.Option(help="Place classes sampled per trial.")] = 8,
-    prototypes: Annotated[int, typer.Option(help="Prototype images N per trial.")] = 8,
-    seed: Annotated[int, typer.Option(help="Seed of every random choice (as in localize).")] = 0,
-    methods: Annotated[str, typer.Option(help="Comma-separated methods (default: all).")] = "",
-    model: Annotated[
-        Path | None, typer.Option(help="Attribute model that made the descriptors (default: shipped).")
-    ] = None,
-    rrd: Annotated[
-        Path | None, typer.Option("--rrd", help="Write a Rerun recording of the matrix here (.rrd).")
-    ] = None,
-    ray_address: RayAddress = None,
-    num_cpus: NumCpus = None,
-    max_retries: Annotated[int, typer.Option(help="Reruns of a pair whose worker process died.")] = 3,
-    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
-) -> None:
-    """Localize every ordered pair (database session, query session) on Ray, into one matrix.
-
-    Each cell is what `localize DB QUERIES` gives with the same options and seed. The JSON holds,
-    per method, mAP ± std and chance for every pair with the time gap between its sessions.
-    """
-    from relattr_viz.atomic import check_output_path
-    from relattr_viz.cluster.engine import ray_cluster
-    from relattr_viz.cluster.matrix import (
-        collect_mcaps,
-        localize_many,
-        read_entries,
-        resolve_pairs,
-        write_matrix,
-    )
-    from relattr_viz.errors import ConfigError, OutputError
-    from relattr_viz.protocol import ALL_METHODS, ProtocolConfig
-
-    with _reported():
-        chosen = tuple(m.strip() for m in methods.split(",") if m.strip()) or ALL_METHODS
-        config = ProtocolConfig(
-            trials=trials, classes=classes, prototypes=prototypes, seed=seed, methods=chosen
-        )
-        if max_retries < 0:
-            raise ConfigError(f"--max-retries must be >= 0, got {max_retries}")
-        check_output_path(results, force=force)
-        if rrd is not None:
-            check_output_path(rrd, force=force)
-            if rrd.suffix != ".rrd":
-                raise OutputError("a Rerun recording must end in .rrd", rrd)
-        entries = read_entries(collect_mcaps(inputs))
-        pairs = resolve_pairs(entries, pair or [])
-        with ray_cluster(ray_address, num_cpus=num_cpus), _pairs_progress() as progress:
-            run = localize_many(
-                entries, pairs, config, model=model, progress=progress, max_retries=max_retries
-            )
-        if len(run.cells) - len(run.failed):
-            _print_matrix(run)
-        else:
-            for c in run.failed:
-                typer.echo(
-                    f"{entries[c.database].session} -> {entries[c.queries].session}: FAILED: {c.error}"
-                )
-        write_matrix(run, results, force=force)
-        typer.echo(f"wrote {results}")
-        if rrd is not None:
-            from relattr_viz.cluster.matrix_view import record_matrix
-
-            written = record_matrix(run, rrd, force=force)
-            typer.echo(f"wrote {written} (open it with: rerun {written})")
-    if run.failed:
-        raise typer.Exit(EXIT_FAILED)
-
-
-@contextmanager
-def _pairs_progress() -> Iterator[Any]:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    with Progress(
-        TextColumn("pairs"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        disable=not sys.stderr.isatty(),
-    ) as bar:
-        task = bar.add_task("pairs", total=None)
-
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        yield update
-
-
-def register(app: typer.Typer) -> None:
-    """Add ``convert-many`` and ``localize-many`` to the ``relattr-viz`` command line."""
-    app.command("convert-many")(convert_many_command)
-    app.command("localize-many")(localize_many_command)
+app.command("convert-many")(convert_many_command)

@@ -1,0 +1,67 @@
+"""``relattr-viz demo``: the whole job on the built-in sample campus."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from relattr_viz.cli import protocol_options as po
+from relattr_viz.cli.app import app
+from relattr_viz.cli.convert_cmd import WORKERS_HELP
+from relattr_viz.cli.progress import staged_progress
+from relattr_viz.cli.report import one_of, reported, say
+from relattr_viz.cli.table import print_results
+from relattr_viz.demo import DEFAULT_FRAMES, DEFAULT_OUT_DIR, DEFAULT_RECORDING
+
+__all__ = ["demo"]
+
+
+@app.command()
+def demo(
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Folder for the sample, MCAPs and results.")
+    ] = DEFAULT_OUT_DIR,
+    rrd: Annotated[
+        Path | None, typer.Option("--rrd", help=f"Rerun recording to write (default: {DEFAULT_RECORDING}).")
+    ] = None,
+    recording: Annotated[Path | None, typer.Option("--recording", hidden=True)] = None,  # old name of --rrd
+    seed: Annotated[int, typer.Option(help="Seed of the sample world and of the trials.")] = po.seed_default,
+    frames: Annotated[int, typer.Option(help="Frames per sample session.")] = DEFAULT_FRAMES,
+    trials: po.Trials = po.trials_default,
+    positive_radius: po.PositiveRadius = po.radius_default,
+    wide: Annotated[
+        bool, typer.Option("--wide", help="Also show the metric-space results (recall in metres, errors).")
+    ] = False,
+    workers: Annotated[int | None, typer.Option(help=WORKERS_HELP)] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+) -> None:
+    """The whole job on the built-in sample campus: generate, convert, localize, record."""
+    from relattr_viz.demo import run_demo
+    from relattr_viz.localization import ProtocolConfig
+
+    shown_rrd = one_of(rrd, recording, "--rrd", "--recording") or DEFAULT_RECORDING
+    with reported():
+        config = ProtocolConfig(trials=trials, seed=seed, positive_radius=positive_radius)
+        typer.echo(
+            f"built-in sample (not NCLT; its numbers are not the paper's): {frames} frames per session"
+        )
+        with staged_progress() as progress:
+            result = run_demo(
+                out,
+                recording=shown_rrd,
+                seed=seed,
+                frames_per_session=frames,
+                config=config,
+                workers=workers,
+                progress=progress,
+                force=force,
+            )
+    for s in result.converted:
+        say(f"converted {s.output}: {s.frames_written} frames")
+    print_results(result.run, wide=wide)
+    say(f"wrote {result.results_path}")
+    if result.recording is not None:
+        say(f"wrote {result.recording}; open it with: rerun {result.recording}")
+    say(f"done in {result.seconds:.0f} s")

@@ -1,0 +1,133 @@
+"""``relattr-viz localize``: place recognition between two converted sessions."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from relattr_viz.cli import protocol_options as po
+from relattr_viz.cli.app import app
+from relattr_viz.cli.defaults import default
+from relattr_viz.cli.progress import staged_progress
+from relattr_viz.cli.report import one_of, reported, say, warn
+from relattr_viz.cli.table import print_results
+from relattr_viz.stages import RecordOptions
+
+if TYPE_CHECKING:
+    from relattr_viz.localize import LocalizeRun
+
+__all__ = ["localize", "same_session"]
+
+
+def same_session(run: LocalizeRun) -> str | None:
+    """Why the database and the queries look like one session (one file, or one session name),
+    or None."""
+    db, q = run.database, run.queries
+    if db.path.resolve() == q.path.resolve():
+        return f"the database and the queries are the same file ({db.path}): every query finds itself"
+    if db.session == q.session:
+        return (
+            f"the database and the queries are the same session ({db.session}): "
+            "the results measure no change between sessions"
+        )
+    return None
+
+
+def _show_run(wide: bool) -> Callable[[LocalizeRun], None]:
+    def show(run: LocalizeRun) -> None:
+        why = same_session(run)
+        if why is not None:
+            warn(why)
+        print_results(run, wide=wide)
+
+    return show
+
+
+@app.command()
+def localize(
+    database: Annotated[Path, typer.Argument(help="MCAP of the database session (from convert).")],
+    queries: Annotated[Path, typer.Argument(help="MCAP of the query session (from convert).")],
+    trials: po.Trials = po.trials_default,
+    classes: po.Classes = po.classes_default,
+    prototypes: po.Prototypes = po.prototypes_default,
+    seed: po.Seed = po.seed_default,
+    methods: po.Methods = "",
+    positive_radius: po.PositiveRadius = po.radius_default,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Write the machine-readable results (JSON) here.")
+    ] = None,
+    results: Annotated[Path | None, typer.Option("--results", hidden=True)] = None,  # the old name of -o
+    model: Annotated[
+        Path | None, typer.Option(help="Attribute model that made the descriptors (default: shipped).")
+    ] = None,
+    rrd: Annotated[
+        Path | None, typer.Option("--rrd", help="Write a Rerun recording of one trial here (.rrd).")
+    ] = default(RecordOptions, "rrd"),
+    spawn: Annotated[bool, typer.Option("--spawn", help="Stream the recording to a new viewer.")] = default(
+        RecordOptions, "spawn"
+    ),
+    connect: Annotated[
+        str | None, typer.Option(help="Stream the recording to a running viewer at this URL.")
+    ] = default(RecordOptions, "connect"),
+    show_trial: Annotated[int, typer.Option(help="Trial shown in the recording.")] = default(
+        RecordOptions, "trial"
+    ),
+    show_method: Annotated[
+        str | None,
+        typer.Option(
+            help="Method shown in the recording (default: the first of --methods that ranks; "
+            f"{RecordOptions.method} without --methods)."
+        ),
+    ] = None,
+    top_k: Annotated[int, typer.Option(help="Matches shown per query in the recording.")] = po.top_k_default,
+    wide: Annotated[
+        bool, typer.Option("--wide", help="Also show the metric-space results (recall in metres, errors).")
+    ] = False,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            help="Threads that score the trials, 1 to the number of cores (default: all cores; "
+            "more than one per core adds no speed)."
+        ),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+) -> None:
+    """Place recognition between two converted sessions with the paper's protocol."""
+    from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+    from relattr_viz.stages import LocalizeRequest, default_shown_method, run_localize
+
+    t0 = time.perf_counter()
+    out = one_of(out, results, "--out", "--results")
+    with reported(out):
+        chosen = po.chosen_methods(methods)
+        config = ProtocolConfig(
+            trials=trials,
+            classes=classes,
+            prototypes=prototypes,
+            seed=seed,
+            methods=chosen or ALL_METHODS,
+            top_k=top_k,
+            positive_radius=positive_radius,
+        )
+        shown = show_method if show_method is not None else default_shown_method(chosen)
+        request = LocalizeRequest(
+            database,
+            queries,
+            config,
+            model=model,
+            results=out,
+            recording=RecordOptions(rrd, spawn, connect, show_trial, shown, force=force),
+            workers=workers,
+            force=force,
+        )
+        with staged_progress() as progress:
+            outcome = run_localize(request, progress, on_run=_show_run(wide))
+        if outcome.results is not None:
+            say(f"wrote {outcome.results}")
+        if outcome.recording is not None:
+            say(f"wrote {outcome.recording} (open it with: rerun {outcome.recording})")
+    say(f"done in {time.perf_counter() - t0:.1f} s")

@@ -1,0 +1,161 @@
+"""``relattr-viz localize-many``: every ordered pair of converted sessions on Ray, into one matrix.
+
+Exit status: 0 when every pair succeeded, 1 when the run finished but some pairs failed (each is
+listed with its error), 2 for an error that stopped the run, 130 on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import click
+import typer
+
+from relattr_viz.cli import protocol_options as po
+from relattr_viz.cli.app import app
+from relattr_viz.cli.defaults import default
+from relattr_viz.cli.many_cmd import NumCpus, RayAddress, many_reported
+from relattr_viz.cli.report import EXIT_FAILED, one_of, say
+from relattr_viz.cluster.runner import EngineOptions
+
+if TYPE_CHECKING:
+    from relattr_viz.cluster.matrix import MatrixRun
+
+__all__ = ["localize_many_command"]
+
+
+def _print_matrix(run: MatrixRun) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from relattr_viz.cluster.matrix_view import method_trends
+
+    n_ok = len(run.cells) - len(run.failed)
+    table = Table(
+        title=(
+            f"{n_ok} of {len(run.cells)} pairs of {len(run.sessions)} sessions: {run.config.trials} trials, "
+            f"{run.config.classes} classes, N = {run.config.prototypes}, seed {run.config.seed}"
+        )
+    )
+    for col in ("method", "mean mAP", "min", "max", "chance", "per 100 days"):
+        table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
+    for t in method_trends(run):
+        slope = "" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
+        table.add_row(t.method, f"{t.mean:.3f}", f"{t.low:.3f}", f"{t.high:.3f}", f"{t.chance:.3f}", slope)
+    Console().print(table)
+    names = [s.session for s in run.sessions]
+    for c in run.failed:
+        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {c.error}")
+
+
+def localize_many_command(
+    inputs: Annotated[list[Path], typer.Argument(help="Converted sessions: MCAP files, or folders of them.")],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="The matrix JSON to write (one pair: localize's JSON); required."),
+    ] = None,
+    results: Annotated[Path | None, typer.Option("--results", hidden=True)] = None,  # the old name of -o
+    pair: Annotated[
+        list[str] | None,
+        typer.Option("--pair", help="DATABASE:QUERIES, by session name or file (repeatable; default: all)."),
+    ] = None,
+    trials: po.Trials = po.trials_default,
+    classes: po.Classes = po.classes_default,
+    prototypes: po.Prototypes = po.prototypes_default,
+    seed: po.Seed = po.seed_default,
+    methods: po.Methods = "",
+    positive_radius: po.PositiveRadius = po.radius_default,
+    model: Annotated[
+        Path | None, typer.Option(help="Attribute model that made the descriptors (default: shipped).")
+    ] = None,
+    rrd: Annotated[
+        Path | None, typer.Option("--rrd", help="Write a Rerun recording of the matrix here (.rrd).")
+    ] = None,
+    ray_address: RayAddress = None,
+    num_cpus: NumCpus = None,
+    max_retries: Annotated[int, typer.Option(help="Reruns of a pair whose worker process died.")] = default(
+        EngineOptions, "max_retries"
+    ),
+    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+) -> None:
+    """Localize every ordered pair (database session, query session) on Ray, into one matrix.
+
+    Each cell is what `localize DB QUERIES` gives with the same options and seed. The JSON holds,
+    per method, mAP ± std and chance for every pair with the time gap between its sessions.
+    """
+    from relattr_viz.atomic import check_output_path
+    from relattr_viz.cluster.engine import ray_cluster
+    from relattr_viz.cluster.matrix import (
+        collect_mcaps,
+        localize_many,
+        read_entries,
+        resolve_pairs,
+        write_matrix,
+    )
+    from relattr_viz.errors import OutputError
+    from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+
+    results = one_of(out, results, "--out", "--results")
+    if results is None:
+        raise click.UsageError("Missing option '--out' / '-o': the matrix JSON to write.")
+    with many_reported():
+        config = ProtocolConfig(
+            trials=trials,
+            classes=classes,
+            prototypes=prototypes,
+            seed=seed,
+            methods=po.chosen_methods(methods) or ALL_METHODS,
+            positive_radius=positive_radius,
+        )
+        EngineOptions(max_retries=max_retries).validate()
+        check_output_path(results, force=force)
+        if rrd is not None:
+            check_output_path(rrd, force=force)
+            if rrd.suffix != ".rrd":
+                raise OutputError("a Rerun recording must end in .rrd", rrd)
+        entries = read_entries(collect_mcaps(inputs))
+        pairs = resolve_pairs(entries, pair or [])
+        with ray_cluster(ray_address, num_cpus=num_cpus), _pairs_progress() as progress:
+            run = localize_many(
+                entries, pairs, config, model=model, progress=progress, max_retries=max_retries
+            )
+        if len(run.cells) - len(run.failed):
+            _print_matrix(run)
+        else:
+            for c in run.failed:
+                say(f"{entries[c.database].session} -> {entries[c.queries].session}: FAILED: {c.error}")
+        write_matrix(run, results, force=force)
+        say(f"wrote {results}")
+        if rrd is not None:
+            from relattr_viz.cluster.matrix_view import record_matrix
+
+            written = record_matrix(run, rrd, force=force)
+            say(f"wrote {written} (open it with: rerun {written})")
+    if run.failed:
+        raise typer.Exit(EXIT_FAILED)
+
+
+@contextmanager
+def _pairs_progress() -> Iterator[Any]:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        TextColumn("pairs"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        disable=not sys.stderr.isatty(),
+    ) as bar:
+        task = bar.add_task("pairs", total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update
+
+
+app.command("localize-many")(localize_many_command)

@@ -1,0 +1,53 @@
+"""The options that every command running the protocol shares, with their defaults from
+:class:`~relattr_viz.localization.ProtocolConfig`."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from relattr_viz.cli.defaults import default
+from relattr_viz.localization.config import ProtocolConfig
+from relattr_viz.localization.methods import ALL_METHODS
+
+__all__ = [
+    "Classes",
+    "Methods",
+    "PositiveRadius",
+    "Prototypes",
+    "Seed",
+    "Trials",
+    "chosen_methods",
+    "classes_default",
+    "prototypes_default",
+    "radius_default",
+    "seed_default",
+    "top_k_default",
+    "trials_default",
+]
+
+METHODS_HELP = "Comma-separated methods (default: all): " + ", ".join(ALL_METHODS) + "."
+
+Trials = Annotated[int, typer.Option(help="Trials of sampled place classes.")]
+Classes = Annotated[int, typer.Option(help="Place classes sampled per trial.")]
+Prototypes = Annotated[int, typer.Option(help="Prototype images N per trial.")]
+Seed = Annotated[int, typer.Option(help="Seed of every random choice.")]
+Methods = Annotated[str, typer.Option(help=METHODS_HELP)]
+PositiveRadius = Annotated[
+    float,
+    typer.Option(help="Metric-space protocol: a database frame within this many metres is a correct match."),
+]
+
+trials_default: int = default(ProtocolConfig, "trials")
+classes_default: int = default(ProtocolConfig, "classes")
+prototypes_default: int = default(ProtocolConfig, "prototypes")
+seed_default: int = default(ProtocolConfig, "seed")
+top_k_default: int = default(ProtocolConfig, "top_k")
+radius_default: float = default(ProtocolConfig, "positive_radius")
+
+
+def chosen_methods(text: str) -> tuple[str, ...] | None:
+    """The methods named in ``--methods`` (comma-separated); None when none is named (all)."""
+    chosen = tuple(m.strip() for m in text.split(",") if m.strip())
+    return chosen or None

@@ -1,0 +1,132 @@
+"""How every command reports: one line per message, package errors as one line and an exit code.
+
+Library errors name the option they are about by its dataclass field (``max_gap_s``); the CLI
+turns that into its flag (``--max-gap``) here, for every command alike.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TypeVar
+
+import click
+import typer
+
+from relattr_viz.errors import RelattrError
+
+__all__ = [
+    "EXIT_ERROR",
+    "EXIT_FAILED",
+    "EXIT_INTERRUPTED",
+    "err",
+    "flag",
+    "one_of",
+    "reported",
+    "say",
+    "warn",
+]
+
+EXIT_FAILED = 1  # a many-session run finished, but some sessions or pairs failed
+EXIT_ERROR = 2
+EXIT_INTERRUPTED = 130
+#: SIGTERM (kill, systemd, schedulers) and SIGHUP (a closed terminal) are handled as Ctrl-C is; the
+#: exit status is the shell's 128 + signal number: 143 for SIGTERM, 129 for SIGHUP.
+_TERMINATING = (signal.SIGTERM, signal.SIGHUP)
+
+#: option names (fields of the options dataclasses) that the CLI spells otherwise
+_FLAGS = {
+    "max_gap_s": "max-gap",
+    "grayscale": "gray",
+    "undistort_map": "undistort",
+    "frames_per_session": "frames",
+}
+
+T = TypeVar("T")
+
+
+def flag(option: str) -> str:
+    """The command-line flag of an option named in a library error (``max_gap_s`` -> ``--max-gap``)."""
+    return "--" + _FLAGS.get(option, option.replace("_", "-"))
+
+
+def say(text: str, err: bool = False) -> None:
+    """Print one line; a file name that is not UTF-8 is written back as the bytes it was."""
+    try:
+        data = text.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:
+        data = text.encode("utf-8", "backslashreplace")
+    typer.echo(data, err=err)
+
+
+def err(message: str) -> None:
+    say(f"error: {message}", err=True)
+
+
+def warn(message: str) -> None:
+    say(f"warning: {message}", err=True)
+
+
+def one_of(value: T | None, alias: T | None, name: str, old: str) -> T | None:
+    """The value of an option that also has an old, hidden name; both at once is a usage error."""
+    if alias is None:
+        return value
+    if value is not None and value != alias:
+        raise click.UsageError(f"give {name} or its old name {old}, not both")
+    return alias
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread so that everything unwinds as on Ctrl-C."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum: int, _frame: object) -> None:
+    raise _Terminated(signum)
+
+
+@contextmanager
+def _terminate_like_interrupt() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, _raise_terminated) for sig in _TERMINATING}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@contextmanager
+def reported(out: Path | None = None, interrupted: str | None = None) -> Iterator[None]:
+    """Turn package errors, Ctrl-C, SIGTERM and SIGHUP into one line and an exit code.
+
+    ``interrupted`` is what the interruption line adds (default: that nothing was written at ``out``).
+    """
+    where = f"; nothing was written at {out}" if out is not None else ""
+    if interrupted is not None:
+        where = f"; {interrupted}"
+    try:
+        with _terminate_like_interrupt():
+            yield
+    except RelattrError as exc:
+        err(exc.exact(flag))  # a file name that is not UTF-8 goes out as its bytes
+        raise typer.Exit(EXIT_ERROR) from None
+    except _Terminated as exc:
+        err(f"terminated by {signal.Signals(exc.signum).name}{where}")
+        raise typer.Exit(128 + exc.signum) from None
+    except KeyboardInterrupt:
+        err(f"interrupted{where}")
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    except OSError as exc:  # a last resort: the stages turn the expected ones into RelattrError
+        name = exc.filename if exc.filename is not None else (out or "")
+        err(f"{os.fsdecode(name)}: {exc.strerror or exc}")
+        raise typer.Exit(EXIT_ERROR) from None

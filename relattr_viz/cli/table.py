@@ -1,0 +1,111 @@
+"""The results table of a localize run, and the notes printed under it.
+
+The table fits 80 columns (title included) for NCLT's session names. ``±`` is the sample
+standard deviation over the trials; the chance column is the mAP a random ranking is expected to
+score on the same trials. The metric-space columns (``wide``) are shown where the summary has them.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from relattr_viz.cli.report import say
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
+    from relattr_viz.localize import LocalizeRun
+
+__all__ = ["METRIC_COLUMNS", "print_results", "results_tables", "table_notes"]
+
+#: the metric-space summary keys of a method, with their column headers and formats
+METRIC_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("metric_recall_at_1", "R@1", "{:.3f}"),
+    ("metric_recall_at_5", "R@5", "{:.3f}"),
+    ("metric_recall_at_10", "R@10", "{:.3f}"),
+    ("metric_recall_at_20", "R@20", "{:.3f}"),
+    ("error_median_m", "err p50 m", "{:.1f}"),
+    ("error_p90_m", "err p90 m", "{:.1f}"),
+    ("auc_pr", "AUC-PR", "{:.3f}"),
+    ("recall_at_100_precision", "R@100%P", "{:.3f}"),
+)
+_NO_VALUE = "-"
+
+
+def _class_table(run: LocalizeRun) -> Table:
+    from rich.table import Table
+
+    res = run.results
+    table = Table(title=f"{run.database.session} (database) vs {run.queries.session} (queries)")
+    for col in ("method", "bytes", "mAP ± std", "chance mAP", "R@1", "R@5"):
+        table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
+    for name, s in res.summary.items():
+        is_chance = name == "chance"  # its mAP is the chance level itself
+        table.add_row(
+            name,
+            f"{int(s['bytes_per_descriptor'])}",
+            f"{s['map_mean']:.3f} ± {s['map_std']:.3f}",
+            _NO_VALUE if is_chance else f"{s['chance_mean']:.3f}",
+            f"{s['recall_at_1']:.3f}",
+            f"{s['recall_at_5']:.3f}",
+        )
+    return table
+
+
+def _metric_table(run: LocalizeRun) -> Table | None:
+    from rich.table import Table
+
+    summary = run.results.summary
+    columns = [c for c in METRIC_COLUMNS if any(c[0] in s for s in summary.values())]
+    if not columns:
+        return None
+    radius = run.results.config.positive_radius
+    table = Table(title=f"metric space: a match within {radius:g} m of the query")
+    table.add_column("method", justify="left", no_wrap=True)
+    for _key, header, _fmt in columns:
+        table.add_column(header, justify="right", no_wrap=True)
+    for name, s in summary.items():
+        cells = [fmt.format(s[key]) if key in s else _NO_VALUE for key, _header, fmt in columns]
+        table.add_row(name, *cells)
+    return table
+
+
+def results_tables(run: LocalizeRun, wide: bool = False) -> list[Table]:
+    """The class-protocol table, and with ``wide`` the metric-space one where the run has it."""
+    tables = [_class_table(run)]
+    metric = _metric_table(run) if wide else None
+    if metric is not None:
+        tables.append(metric)
+    return tables
+
+
+def table_notes(run: LocalizeRun) -> list[str]:
+    """The lines under the table: the protocol, what the columns mean, the model, what was dropped."""
+    res = run.results
+    cfg = res.config
+    notes = [
+        f"{cfg.trials} trials of {cfg.classes} place classes, N = {cfg.prototypes} prototypes, "
+        f"seed {cfg.seed}",
+        "± : the standard deviation over the trials",
+        "chance mAP: the mAP a random ranking is expected to score on the same trials",
+    ]
+    if "chance" in res.summary:
+        notes.append("chance row: the expected mAP and R@K of a random ranking")
+    notes.append(f"model: {run.model.name} (context-aware ranker: {'yes' if res.context_aware else 'no'})")
+    if res.dropped_database or res.dropped_queries:
+        notes.append(
+            f"dropped outside the grid: {res.dropped_database} database, {res.dropped_queries} query images"
+        )
+    return notes
+
+
+def print_results(run: LocalizeRun, wide: bool = False, console: Console | None = None) -> None:
+    """Print the table(s) and the notes under them."""
+    from rich.console import Console
+
+    console = console or Console()
+    for table in results_tables(run, wide):
+        console.print(table)
+    for note in table_notes(run):
+        say(note)

@@ -1,0 +1,77 @@
+"""``relattr-viz train-attributes``: relative-attribute rankers trained on OSR."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from relattr_viz.attributes.settings import (
+    DEFAULT_FEATURES,
+    DEFAULT_RANKER,
+    DEFAULT_TRAIN_PER_CATEGORY,
+    MAX_AUGMENT_COPIES,
+    TrainSettings,
+)
+from relattr_viz.cli.app import app
+from relattr_viz.cli.defaults import default
+from relattr_viz.cli.progress import progress
+from relattr_viz.cli.report import reported, say
+
+__all__ = ["train_attributes"]
+
+
+@app.command("train-attributes")
+def train_attributes(
+    osr: Annotated[
+        Path, typer.Option("--osr", help="OSR images: per-category folders or coast_*.jpg names.")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Model file to write (.safetensors).")],
+    features: Annotated[
+        str,
+        typer.Option(
+            help="Feature extractor: efficientnet-lite0-bands (the default model's), "
+            "efficientnet-lite0-layout, efficientnet-lite0 or gist."
+        ),
+    ] = DEFAULT_FEATURES,
+    ranker: Annotated[
+        str,
+        typer.Option(help="Ranker kind: linear (per-image, the default model's), context, or both."),
+    ] = DEFAULT_RANKER,
+    augment_copies: Annotated[
+        int,
+        typer.Option(
+            help="Photometric copies (night, exposure, low-res, haze) of each training image, "
+            f"0..{MAX_AUGMENT_COPIES}."
+        ),
+    ] = default(TrainSettings, "augment_copies"),
+    seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 0,
+    train_per_category: Annotated[
+        int, typer.Option(help="Training images per OSR category.")
+    ] = DEFAULT_TRAIN_PER_CATEGORY,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing model file.")] = False,
+) -> None:
+    """Train relative-attribute rankers on OSR; writes the model and its model card (JSON).
+
+    The defaults reproduce the shipped default model (efficientnet-lite0-bands).
+    """
+    with reported(out):
+        settings = TrainSettings(augment_copies=augment_copies)  # checked before torch is imported
+        from relattr_viz.attributes.train import train_model
+
+        with progress("train") as bar:
+            result = train_model(
+                osr,
+                features,
+                ranker,
+                out,
+                seed=seed,
+                train_per_category=train_per_category,
+                settings=settings,
+                progress=lambda _stage, done, total: bar(done, total),
+                force=force,
+            )
+    say(f"wrote {result.model} and {result.card}")
+    for kind, acc in result.mean_accuracies().items():
+        say(f"  held-out mean pairwise accuracy, {kind}: {acc:.4f}")
