@@ -8,7 +8,7 @@ the long-term matrix has pairs from the same season and pairs across seasons:
 
     python scripts/matrix_sample.py OUT [--frames 120] [--size 154x202]
     relattr-viz convert-many OUT/nclt --all --out OUT/mcap --scale 1
-    relattr-viz localize-many OUT/mcap --results OUT/matrix.json --rrd recordings/matrix.rrd
+    relattr-viz localize-many OUT/mcap -o OUT/matrix.json --rrd recordings/matrix.rrd
 
 The sample is not NCLT: its numbers are not the paper's.
 """

@@ -12,7 +12,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
-import click
 import typer
 
 from relattr_viz.cli import protocol_options as po
@@ -101,7 +100,7 @@ def localize_many_command(
 
     results = one_of(out, results, "--out", "--results")
     if results is None:
-        raise click.UsageError("Missing option '--out' / '-o': the matrix JSON to write.")
+        raise typer.BadParameter("missing: give the matrix JSON to write", param_hint="'--out' / '-o'")
     with many_reported():
         config = ProtocolConfig(
             trials=trials,

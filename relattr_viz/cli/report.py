@@ -14,7 +14,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
 
-import click
 import typer
 
 from relattr_viz.errors import RelattrError
@@ -76,7 +75,7 @@ def one_of(value: T | None, alias: T | None, name: str, old: str) -> T | None:
     if alias is None:
         return value
     if value is not None and value != alias:
-        raise click.UsageError(f"give {name} or its old name {old}, not both")
+        raise typer.BadParameter(f"old name of {name}: give only one", param_hint=f"'{old}'")
     return alias
 
 

@@ -6,7 +6,7 @@ Each converted session is loaded once, by a Ray task, into the object store; eac
 (and so the same seeds) as a single ``localize``: a cell is exactly what ``localize`` gives on that
 pair. The result is one JSON file: per method a matrix of mAP ± std and chance, rows the database
 sessions and columns the query sessions, with the time gap between the two sessions of every cell.
-A single pair is written in the single-pair shape of ``localize --results``.
+A single pair is written in the single-pair shape of ``localize -o``.
 """
 
 from __future__ import annotations

@@ -1,0 +1,87 @@
+"""The results table: 80 columns, title included; what ± and the chance column mean; --wide."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+
+import pytest
+from rich.console import Console
+
+from relattr_viz.cli.table import METRIC_COLUMNS, results_tables, table_notes
+from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+from relattr_viz.localize import LocalizeRun
+from relattr_viz.stages import LocalizeRequest, run_localize
+
+from ..conftest import ConvertedSample
+
+
+@pytest.fixture(scope="module")
+def run(converted_sample: ConvertedSample) -> LocalizeRun:
+    config = ProtocolConfig(trials=3, classes=4, prototypes=4, methods=ALL_METHODS)
+    request = LocalizeRequest(converted_sample.database, converted_sample.queries, config, workers=1)
+    return run_localize(request).run
+
+
+def _rendered(run: LocalizeRun, width: int, wide: bool = False) -> list[str]:
+    buf = io.StringIO()
+    console = Console(file=buf, width=width, color_system=None)
+    for table in results_tables(run, wide):
+        console.print(table)
+    return buf.getvalue().splitlines()
+
+
+def _with_metrics(run: LocalizeRun, keys: list[str]) -> LocalizeRun:
+    summary = {m: {**s, **{k: 0.5 + i for i, k in enumerate(keys)}} for m, s in run.results.summary.items()}
+    return dataclasses.replace(run, results=dataclasses.replace(run.results, summary=summary))
+
+
+def test_the_table_fits_80_columns_with_every_method(run: LocalizeRun) -> None:
+    lines = _rendered(run, width=200)  # its natural width, not squeezed by the console
+    assert max(len(ln) for ln in lines) <= 80, "\n".join(lines)
+    assert "…" not in "\n".join(_rendered(run, width=80))  # nothing cut at 80 columns
+    for name in ALL_METHODS:
+        assert any(ln.split("│")[1].strip() == name for ln in lines if ln.count("│") > 2), name
+    assert all(len(n) <= 80 for n in table_notes(run))
+
+
+def test_the_table_says_what_plus_minus_and_chance_are(run: LocalizeRun) -> None:
+    lines = _rendered(run, width=200)
+    header = next(ln for ln in lines if "method" in ln)
+    assert "mAP ± std" in header and "chance mAP" in header
+    notes = table_notes(run)
+    assert any("±" in n and "standard deviation over the trials" in n for n in notes)
+    chance = next(ln for ln in lines if ln.count("│") > 2 and ln.split("│")[1].strip() == "chance")
+    cells = [c.strip() for c in chance.split("│")[1:-1]]
+    assert cells[3] == "-"  # no chance level beside chance's own mAP
+    s = run.results.summary["chance"]
+    assert cells[2] == f"{s['map_mean']:.3f} ± {s['map_std']:.3f}"
+    assert cells[4] == f"{s['recall_at_1']:.3f}"
+    brs = next(ln for ln in lines if ln.count("│") > 2 and ln.split("│")[1].strip() == "brs")
+    assert brs.split("│")[4].strip() == f"{run.results.summary['brs']['chance_mean']:.3f}"
+
+
+def test_wide_shows_the_metric_columns_only_when_the_summary_has_them(run: LocalizeRun) -> None:
+    assert len(results_tables(run, wide=True)) == (
+        2 if any(c[0] in s for c in METRIC_COLUMNS for s in run.results.summary.values()) else 1
+    )
+    plain = _with_metrics(run, [])
+    plain = dataclasses.replace(
+        plain,
+        results=dataclasses.replace(
+            plain.results,
+            summary={
+                m: {k: v for k, v in s.items() if k not in dict((c[0], c) for c in METRIC_COLUMNS)}
+                for m, s in plain.results.summary.items()
+            },
+        ),
+    )
+    assert len(results_tables(plain, wide=True)) == 1
+    keys = ["metric_recall_at_1", "error_median_m", "auc_pr"]
+    with_metrics = _with_metrics(plain, keys)
+    assert len(results_tables(with_metrics, wide=False)) == 1
+    text = "\n".join(_rendered(with_metrics, width=200, wide=True))
+    assert f"within {run.results.config.positive_radius:g} m" in text
+    assert "R@1" in text and "err p50 m" in text and "AUC-PR" in text
+    assert "R@20" not in text  # absent from the summary, so not shown
+    assert "0.500" in text and "1.5" in text and "2.500" in text
