@@ -8,6 +8,8 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "relattr_viz"
 TOP = {"relattr_viz.cli", "relattr_viz.demo"}
+#: ``python -m relattr_viz``: the entry point, above everything
+ENTRY = "relattr_viz.__main__"
 ABOVE_LOCALIZATION = {
     "relattr_viz.localize",
     "relattr_viz.record",
@@ -42,7 +44,7 @@ def _under(name: str, prefixes: set[str]) -> bool:
 def test_no_library_module_imports_the_cli_or_the_demo() -> None:
     for path in PACKAGE.rglob("*.py"):
         module = _module(path)
-        if module in TOP or "_pb" in path.parts:
+        if _under(module, TOP) or module == ENTRY or "_pb" in path.parts:
             continue
         bad = {n for n in _imports(path) if _under(n, TOP)}
         assert not bad, f"{module} imports {bad}"
