@@ -7,7 +7,7 @@ listed with its error), 2 for an error that stopped the run, 130 on Ctrl-C.
 from __future__ import annotations
 
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -25,6 +25,16 @@ if TYPE_CHECKING:
     from relattr_viz.cluster.matrix import MatrixRun
 
 __all__ = ["localize_many_command"]
+
+
+def _show_matrix(run: MatrixRun) -> None:
+    """The matrix table when a pair succeeded, and every failed pair."""
+    if len(run.cells) - len(run.failed):
+        _print_matrix(run)
+        return
+    names = [s.session for s in run.sessions]
+    for c in run.failed:
+        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {c.error}")
 
 
 def _print_matrix(run: MatrixRun) -> None:
@@ -86,16 +96,7 @@ def localize_many_command(
     Each cell is what `localize DB QUERIES` gives with the same options and seed. The JSON holds,
     per method, mAP ± std and chance for every pair with the time gap between its sessions.
     """
-    from relattr_viz.atomic import check_output_path
-    from relattr_viz.cluster.engine import ray_cluster
-    from relattr_viz.cluster.matrix import (
-        collect_mcaps,
-        localize_many,
-        read_entries,
-        resolve_pairs,
-        write_matrix,
-    )
-    from relattr_viz.errors import OutputError
+    from relattr_viz.cluster.stages import LocalizeManyRequest, RayOptions, run_localize_many
     from relattr_viz.localization import ALL_METHODS, ProtocolConfig
 
     results = one_of(out, results, "--out", "--results")
@@ -110,36 +111,44 @@ def localize_many_command(
             methods=po.chosen_methods(methods) or ALL_METHODS,
             positive_radius=positive_radius,
         )
-        EngineOptions(max_retries=max_retries).validate()
-        check_output_path(results, force=force)
-        if rrd is not None:
-            check_output_path(rrd, force=force)
-            if rrd.suffix != ".rrd":
-                raise OutputError("a Rerun recording must end in .rrd", rrd)
-        entries = read_entries(collect_mcaps(inputs))
-        pairs = resolve_pairs(entries, pair or [])
-        with ray_cluster(ray_address, num_cpus=num_cpus), _pairs_progress() as progress:
-            run = localize_many(
-                entries, pairs, config, model=model, progress=progress, max_retries=max_retries
+        request = LocalizeManyRequest(
+            inputs, results, pair or (), config, model=model, rrd=rrd, max_retries=max_retries, force=force
+        )
+        with _pairs_progress() as progress:
+            outcome = run_localize_many(
+                request,
+                RayOptions(ray_address, num_cpus),
+                progress.update,
+                on_run=progress.then(_show_matrix),
             )
-        if len(run.cells) - len(run.failed):
-            _print_matrix(run)
-        else:
-            for c in run.failed:
-                say(f"{entries[c.database].session} -> {entries[c.queries].session}: FAILED: {c.error}")
-        write_matrix(run, results, force=force)
-        say(f"wrote {results}")
-        if rrd is not None:
-            from relattr_viz.cluster.matrix_view import record_matrix
-
-            written = record_matrix(run, rrd, force=force)
-            say(f"wrote {written} (open it with: rerun {written})")
+        say(f"wrote {outcome.results}")
+        if outcome.recording is not None:
+            say(f"wrote {outcome.recording} (open it with: rerun {outcome.recording})")
+    run = outcome.run
     if run.failed:
         raise typer.Exit(EXIT_FAILED)
 
 
+class _PairsBar:
+    """The pairs' progress bar; it is closed before anything else is printed."""
+
+    def __init__(self, bar: Any) -> None:
+        self.bar = bar
+        self.task = bar.add_task("pairs", total=None)
+
+    def update(self, done: int, total: int) -> None:
+        self.bar.update(self.task, completed=done, total=total)
+
+    def then(self, show: Callable[[MatrixRun], None]) -> Callable[[MatrixRun], None]:
+        def stop_and_show(run: MatrixRun) -> None:
+            self.bar.stop()
+            show(run)
+
+        return stop_and_show
+
+
 @contextmanager
-def _pairs_progress() -> Iterator[Any]:
+def _pairs_progress() -> Iterator[_PairsBar]:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(
@@ -149,12 +158,7 @@ def _pairs_progress() -> Iterator[Any]:
         TimeElapsedColumn(),
         disable=not sys.stderr.isatty(),
     ) as bar:
-        task = bar.add_task("pairs", total=None)
-
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        yield update
+        yield _PairsBar(bar)
 
 
 app.command("localize-many")(localize_many_command)

@@ -18,6 +18,7 @@ from relattr_viz.cli.app import app
 from relattr_viz.cli.defaults import default
 from relattr_viz.cli.report import EXIT_FAILED, reported
 from relattr_viz.cluster.runner import EngineOptions  # no Ray: it is imported when a command runs
+from relattr_viz.cluster.stages import ConvertManyRequest, RayOptions
 from relattr_viz.convert import ConvertOptions
 from relattr_viz.stages import GridOptions
 
@@ -62,7 +63,11 @@ class _ManyDisplay:
         self._task: Any = None
 
     def __enter__(self) -> _ManyDisplay:
-        if self.live:
+        return self
+
+    def _start(self) -> None:
+        """The live display, from the first update on (after the lines printed before the run)."""
+        if self.live and self._display is None:
             from rich.live import Live
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -72,7 +77,6 @@ class _ManyDisplay:
             self._task = self._bar.add_task("frames", total=None)
             self._display = Live(self._bar, console=self.console, refresh_per_second=4)
             self._display.__enter__()
-        return self
 
     def __exit__(self, *exc: object) -> None:
         if self._display is not None:
@@ -87,6 +91,8 @@ class _ManyDisplay:
             return
         from rich.console import Group
         from rich.table import Table
+
+        self._start()
 
         seen = sum(r.seen for r in rows)
         totals = [r.total for r in rows]
@@ -160,7 +166,9 @@ def convert_many_command(
     all_sessions: Annotated[
         bool, typer.Option("--all", help="Every NCLT session with images under the root.")
     ] = False,
-    fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = "auto",
+    fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = default(
+        ConvertManyRequest, "fmt"
+    ),
     camera: Annotated[int, typer.Option(help="Ladybug3 camera 0..5; Cam5 faces forward.")] = default(
         ConvertOptions, "camera"
     ),
@@ -195,13 +203,15 @@ def convert_many_command(
     grid_from: Annotated[
         Path | None, typer.Option(help="Share the grid and local frame of this converted session.")
     ] = default(ConvertOptions, "grid_from"),
-    workers: Annotated[int, typer.Option(help="Decoding processes per session task.")] = 1,
+    workers: Annotated[int, typer.Option(help="Decoding processes per session task.")] = default(
+        ConvertManyRequest, "options"
+    ).workers,
     model: Annotated[
         Path | None, typer.Option(help="Attribute model file (default: shipped); on every node.")
     ] = None,
     descriptors: Annotated[
         bool, typer.Option("--descriptors/--no-descriptors", help="Write the descriptor channel.")
-    ] = True,
+    ] = default(ConvertManyRequest, "descriptors"),
     force: Annotated[
         bool, typer.Option("--force", help="Convert again and replace outputs that exist.")
     ] = False,
@@ -231,13 +241,15 @@ def convert_many_command(
     SOURCE_DATE_EPOCH). A failed session does not stop the others; a rerun skips the sessions whose
     output exists and verifies.
     """
-    from relattr_viz.cluster.engine import ray_cluster
-    from relattr_viz.cluster.runner import convert_many, plan_jobs
+    from relattr_viz.cluster.stages import run_convert_many
 
-    with many_reported():
-        jobs = plan_jobs(roots, session or [], all_sessions, out, fmt)
-        grid = GridOptions(grid_cells, grid_bounds, grid_cell_size).spec()
-        options = ConvertOptions(
+    request = ConvertManyRequest(
+        roots,
+        out,
+        sessions=session or (),
+        all_sessions=all_sessions,
+        fmt=fmt,
+        options=ConvertOptions(
             camera=camera,
             scale=scale,
             grayscale=gray,
@@ -246,30 +258,26 @@ def convert_many_command(
             min_distance=min_distance,
             every=every,
             max_gap_s=max_gap,
-            grid=grid,
             grid_from=grid_from,
             workers=workers,
-        )
-        options.validate()
-        engine = EngineOptions(
+        ),
+        grid=GridOptions(grid_cells, grid_bounds, grid_cell_size),
+        engine=EngineOptions(
             describers=describers,
             describer_threads=describer_threads,
             session_cpus=session_cpus,
             max_retries=max_retries,
-        )
-        engine.validate()
+        ),
+        model=model,
+        descriptors=descriptors,
+        force=force,
+    )
+
+    def planned(jobs: Sequence[object]) -> None:
         typer.echo(f"{len(jobs)} session(s) to {out}", err=True)
-        with ray_cluster(ray_address, num_cpus=num_cpus) as cluster, _ManyDisplay() as display:
-            result = convert_many(
-                jobs,
-                cluster,
-                options,
-                descriptors=descriptors,
-                model=model,
-                force=force,
-                engine=engine,
-                progress=display,
-            )
+
+    with many_reported(), _ManyDisplay() as display:
+        result = run_convert_many(request, RayOptions(ray_address, num_cpus), display, on_plan=planned)
     _print_many(result)
     if result.failed:
         raise typer.Exit(EXIT_FAILED)
