@@ -11,12 +11,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from relattr_viz.atomic import check_output_path
 from relattr_viz.convert import ConvertOptions, ConvertSummary
 from relattr_viz.limits import resolve_workers
 from relattr_viz.localization import ProtocolConfig
-from relattr_viz.localize import LocalizeRun
 from relattr_viz.nclt.session import locate_session
 from relattr_viz.progress import StageProgress
 from relattr_viz.sample.generate import SAMPLE_DATES, SampleInfo, generate_sample
@@ -28,6 +28,9 @@ from relattr_viz.stages import (
     run_convert,
     run_localize,
 )
+
+if TYPE_CHECKING:  # the localize stage loads its kernels when it runs, not when the CLI starts
+    from relattr_viz.localize import LocalizeRun
 
 __all__ = [
     "DEFAULT_FRAMES",

@@ -43,6 +43,7 @@ import numpy.typing as npt
 
 from relattr_viz._jit import inline_kernel, kernel
 from relattr_viz.errors import ConfigError
+from relattr_viz.limits import MAX_PROTOTYPES, RANK_BITS  # re-exported: ranks are stored in RANK_BITS
 
 __all__ = [
     "MAX_PROTOTYPES",
@@ -64,10 +65,6 @@ __all__ = [
     "strength_l1_distances",
     "unpack_ranks",
 ]
-
-RANK_BITS = 4
-#: Ranks run 1..N+1 and are stored as 0..N in 4 bits, so at most 15 prototypes.
-MAX_PROTOTYPES = (1 << RANK_BITS) - 1
 
 
 U8 = npt.NDArray[np.uint8]

@@ -21,9 +21,11 @@ __all__ = [
     "MAX_GRID_CELLS",
     "MAX_GRID_SIDE",
     "MAX_MIN_DISTANCE_M",
+    "MAX_PROTOTYPES",
     "MAX_TOP_K",
     "MAX_TRIALS",
     "MAX_UTIME_US",
+    "RANK_BITS",
     "available_cores",
     "printable",
     "resolve_workers",
@@ -51,6 +53,10 @@ MAX_GRID_CELLS = 1_000_000
 MAX_TRIALS = 100_000
 #: Matches shown per query in a recording (one view per match).
 MAX_TOP_K = 100
+#: Bits of a stored rank; ranks run 1..N+1 and are stored as 0..N, so at most 15 prototypes (here,
+#: not in :mod:`relattr_viz.descriptors`, so that the protocol's config loads without its kernels).
+RANK_BITS = 4
+MAX_PROTOTYPES = (1 << RANK_BITS) - 1
 
 
 def available_cores() -> int:

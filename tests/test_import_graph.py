@@ -4,6 +4,9 @@ package imports nothing that lies above it (sessions, recording, stages)."""
 from __future__ import annotations
 
 import ast
+import importlib
+import subprocess
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "relattr_viz"
@@ -61,3 +64,24 @@ def test_the_protocol_module_is_a_re_export() -> None:
     import relattr_viz.protocol as protocol
 
     assert all(getattr(protocol, name) is getattr(loc, name) for name in protocol.__all__)
+
+
+def test_the_localization_package_names_every_export_lazily() -> None:
+    import relattr_viz.localization as loc
+
+    assert set(loc._EXPORTS) == set(loc.__all__)
+    for name in loc.__all__:
+        assert getattr(loc, name) is getattr(
+            importlib.import_module(f"{loc.__name__}.{loc._EXPORTS[name]}"), name
+        )
+
+
+def test_the_cli_starts_without_the_heavy_libraries() -> None:
+    """``--help`` stays fast and a command's memory stays its own: numba, torch, Ray and rerun are
+    imported by the stages that use them, when they run."""
+    heavy = ("numba", "torch", "ray", "rerun")
+    code = f"import sys, relattr_viz.cli; print(*sorted(m for m in {heavy!r} if m in sys.modules))"
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert done.stdout.strip() == "", done.stdout

@@ -50,18 +50,60 @@ ranked list that :func:`explain_trial` shows. ``map_std`` is the sample standard
 (``ddof = 1``) across trials, 0 for a single trial.
 """
 
-from relattr_viz.localization.config import RECALL_KS, ProtocolConfig, check_trial_index
-from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
-from relattr_viz.localization.methods import ALL_METHODS, METHODS, Family, Kind, MethodSpec, method_spec
-from relattr_viz.localization.results import (
-    LocalizationResults,
-    MethodTrialMetrics,
-    QueryDetail,
-    TrialDetail,
-    TrialResult,
-)
-from relattr_viz.localization.run import Progress, explain_trial, run_protocol
-from relattr_viz.localization.sampling import TrialSample, sample_trials
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from relattr_viz.localization.config import RECALL_KS, ProtocolConfig, check_trial_index
+    from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
+    from relattr_viz.localization.methods import ALL_METHODS, METHODS, Family, Kind, MethodSpec, method_spec
+    from relattr_viz.localization.results import (
+        LocalizationResults,
+        MethodTrialMetrics,
+        QueryDetail,
+        TrialDetail,
+        TrialResult,
+    )
+    from relattr_viz.localization.run import Progress, explain_trial, run_protocol
+    from relattr_viz.localization.sampling import TrialSample, sample_trials
+
+#: where each name lives; a name is imported on first use (PEP 562), so that the light modules
+#: (``methods``, ``config``) load without the scoring kernels (numba), e.g. for the CLI's defaults
+_EXPORTS: dict[str, str] = {
+    "ALL_METHODS": "methods",
+    "ContextStrengths": "inputs",
+    "DescriptorSet": "inputs",
+    "Family": "methods",
+    "Kind": "methods",
+    "LocalizationResults": "results",
+    "METHODS": "methods",
+    "MethodSpec": "methods",
+    "MethodTrialMetrics": "results",
+    "Progress": "run",
+    "ProtocolConfig": "config",
+    "QueryDetail": "results",
+    "RECALL_KS": "config",
+    "TrialDetail": "results",
+    "TrialResult": "results",
+    "TrialSample": "sampling",
+    "check_trial_index": "config",
+    "explain_trial": "run",
+    "method_spec": "methods",
+    "run_protocol": "run",
+    "sample_trials": "sampling",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "ALL_METHODS",

@@ -5,9 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from relattr_viz.descriptors import MAX_PROTOTYPES
 from relattr_viz.errors import ConfigError
-from relattr_viz.limits import MAX_TOP_K, MAX_TRIALS
+from relattr_viz.limits import MAX_PROTOTYPES, MAX_TOP_K, MAX_TRIALS
 from relattr_viz.localization.methods import ALL_METHODS, METHODS
 
 __all__ = ["METRIC_KS", "RECALL_KS", "ProtocolConfig", "check_trial_index"]
