@@ -280,3 +280,24 @@ def test_wrong_session_lists_the_sessions_under_the_root(make_session, tmp_path:
     (empty / "ground_truth").mkdir()
     r = runner.invoke(app, ["convert", str(empty), "-s", "2012-05-26", "-o", str(tmp_path / "x.mcap")])
     _one_line_error(r, "it holds no NCLT session")
+
+
+# -- the many-session commands report like the others --------------------------------------------
+
+
+def test_many_session_errors_name_the_flag_before_ray_starts(make_session, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    sess = make_session(n_frames=2)
+    base = ["convert-many", str(sess.root), "-s", sess.date, "-o", str(tmp_path / "many")]
+    _one_line_error(runner.invoke(app, [*base, "--session-cpus", "0"]), "--session-cpus must be > 0")
+    _one_line_error(runner.invoke(app, [*base, "--max-retries", "-1"]), "--max-retries must be >= 0")
+    r = runner.invoke(
+        app, ["localize-many", str(tmp_path), "-o", str(tmp_path / "m.json"), "--max-retries", "-1"]
+    )
+    _one_line_error(r, "--max-retries must be >= 0")
+    r = runner.invoke(app, ["localize-many", str(tmp_path), "-o", str(tmp_path / "m.json"), "--rrd", "m.txt"])
+    _one_line_error(r, "must end in .rrd")
+    r = runner.invoke(
+        app, ["localize-many", str(tmp_path), "-o", str(tmp_path / "m.json"), "--positive-radius", "0"]
+    )
+    _one_line_error(r, "--positive-radius must be")
+    assert not (tmp_path / "many").exists() and not (tmp_path / "m.json").exists()
