@@ -10,8 +10,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import platform
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.atomic import atomic_write, check_distinct
-from relattr_viz.errors import McapFormatError, ModelError
+from relattr_viz.errors import McapFormatError, ModelError, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
@@ -30,8 +34,10 @@ if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel
 
 __all__ = [
+    "RESULTS_SCHEMA_VERSION",
     "LoadedSession",
     "LocalizeRun",
+    "file_sha256",
     "load_session",
     "localize",
     "resolve_model",
@@ -53,6 +59,17 @@ class LoadedSession:
     descriptors: DescriptorSet
     z_down: npt.NDArray[np.float64]
     geo: GeoReference = NCLT_GEO
+    sha256: str = ""  # of the MCAP file as read
+
+    def describe(self) -> dict[str, Any]:
+        """What the results file says of this input: where it is, its hash, its session and model."""
+        return {
+            "path": printable(str(self.path.resolve())),
+            "sha256": self.sha256,
+            "session": self.session,
+            "frames": int(self.descriptors.utime.shape[0]),
+            "model": {"name": self.channel.model_name, "sha256": self.channel.model_sha256},
+        }
 
     def jpeg(self, rows: Sequence[int]) -> dict[int, bytes]:
         """JPEG bytes of the given rows, read from the MCAP on demand."""
@@ -75,8 +92,17 @@ class LoadedSession:
         return out
 
 
+def file_sha256(path: Path) -> str:
+    """The sha256 of a file's bytes, read in chunks."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
 def load_session(path: Path) -> LoadedSession:
-    """Frames, poses, classes and descriptors of one converted session."""
+    """Frames, poses, classes and descriptors of one converted session (and the file's sha256)."""
     with SessionReader(Path(path)) as reader:
         info = reader.info
         if reader.descriptor_info() is None:
@@ -107,6 +133,7 @@ def load_session(path: Path) -> LoadedSession:
         descriptors=ds,
         z_down=frames.xyz[:, 2].copy(),
         geo=info.geo,
+        sha256=file_sha256(Path(path)),
     )
 
 
@@ -150,30 +177,97 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
     )
 
 
+#: the layout of the results file (schemas/localize-results.schema.json); raised on any change
+RESULTS_SCHEMA_VERSION = 2
+#: the distributions whose versions a results file records
+VERSIONED = ("relattr-viz", "numpy", "numba", "torch", "rerun-sdk", "mcap")
+
+#: what a reader of the results file needs to know to read the numbers
+RESULTS_NOTES = {
+    "ties": (
+        "Every AP, recall, error quantile and PR figure is its exact expected value when database "
+        "frames at equal descriptor distance are put in uniformly random order (never sampled); "
+        "hence fractional recalls such as 0.65 for a single query."
+    ),
+    "class_protocol": (
+        "map/recall_at_K: a match is correct when it lies in the query's place class (grid cell); "
+        "map_std is the sample std over trials."
+    ),
+    "metric_space": (
+        "metric_recall_at_K: a database frame within positive_radius_m metres is a positive; queries "
+        "with none in the trial's database are left out (n_metric_queries were kept). error_*_m: "
+        "metres from the query to its top match (tied top matches weighted equally, inverse-CDF "
+        "quantiles). auc_pr, recall_at_100_precision: the top-1 precision-recall curve over the "
+        "queries, ranked by their top match's descriptor distance (VPR-Bench), trapezoid from "
+        "(recall 0, precision 1). NaN is written as null."
+    ),
+    "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
+    "rankings": "top_utime lists each query's first database frames, ties broken by database row",
+}
+
+
+def _versions() -> dict[str, str | None]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out: dict[str, str | None] = {"python": platform.python_version()}
+    for name in VERSIONED:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every NaN or infinity replaced by None (JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
 @dataclass(frozen=True)
 class LocalizeRun:
     database: LoadedSession
     queries: LoadedSession
     model: AttributeModel
     results: LocalizationResults
+    started: str = ""  # UTC, ISO 8601
+    wall_s: float = 0.0
+    command: tuple[str, ...] | None = None
+
+    @property
+    def same_session(self) -> bool:
+        """Whether database and queries are the same file or the same session."""
+        db, q = self.database, self.queries
+        return db.path.resolve() == q.path.resolve() or (bool(db.session) and db.session == q.session)
 
     def to_dict(self) -> dict[str, Any]:
-        from relattr_viz import __version__
-
-        out = self.results.to_dict()
-        out["inputs"] = {
-            "database": {"path": str(self.database.path), "session": self.database.session},
-            "queries": {"path": str(self.queries.path), "session": self.queries.session},
-            "model": {
-                "name": self.model.name,
-                "sha256": self.model.sha256,
-                "feature_name": self.model.feature_name,
-                "context_ranker": self.model.has_context,
+        """The whole results file: what ran, on what, with what, and every figure (JSON-ready)."""
+        out: dict[str, Any] = {
+            "schema_version": RESULTS_SCHEMA_VERSION,
+            "created": self.started,
+            "command": list(self.command) if self.command is not None else None,
+            "wall_s": round(self.wall_s, 3),
+            "versions": _versions(),
+            "inputs": {
+                "database": self.database.describe(),
+                "queries": self.queries.describe(),
+                "model": {
+                    "name": self.model.name,
+                    "path": printable(str(self.model.path.resolve())),
+                    "sha256": self.model.sha256,
+                    "feature_name": self.model.feature_name,
+                },
+                "grid": self.database.grid.to_dict(),
             },
-            "grid": self.database.grid.to_dict(),
-            "tool_version": __version__,
+            "notes": dict(RESULTS_NOTES),
         }
-        return out
+        out.update(self.results.to_dict())
+        return _finite(out)  # type: ignore[no-any-return]
 
 
 def localize(
@@ -184,11 +278,17 @@ def localize(
     model: Path | None = None,
     progress: Progress | None = None,
     workers: int | None = None,
+    rankings: int = 0,
+    command: Sequence[str] | None = None,
 ) -> LocalizeRun:
     """Run the protocol on two converted sessions (paths, or sessions already loaded).
 
     ``workers`` threads score the trials (default: one per core); results do not depend on it.
+    ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
+    ``command`` is the command line recorded in the results file.
     """
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    clock = time.perf_counter()
     config = config or ProtocolConfig()
     db = database if isinstance(database, LoadedSession) else load_session(database)
     q = queries if isinstance(queries, LoadedSession) else load_session(queries)
@@ -212,9 +312,23 @@ def localize(
     attr_model = resolve_model(db.channel, model)
     context = attr_model.context_strengths if attr_model.has_context else None
     results = run_protocol(
-        db.descriptors, q.descriptors, config, context_strengths=context, progress=progress, workers=workers
+        db.descriptors,
+        q.descriptors,
+        config,
+        context_strengths=context,
+        progress=progress,
+        workers=workers,
+        rankings=rankings,
     )
-    return LocalizeRun(database=db, queries=q, model=attr_model, results=results)
+    return LocalizeRun(
+        database=db,
+        queries=q,
+        model=attr_model,
+        results=results,
+        started=started,
+        wall_s=time.perf_counter() - clock,
+        command=None if command is None else tuple(command),
+    )
 
 
 def run_inputs(run: LocalizeRun) -> list[tuple[str, Path]]:
@@ -229,7 +343,7 @@ def run_inputs(run: LocalizeRun) -> list[tuple[str, Path]]:
 def write_results(run: LocalizeRun, path: Path, force: bool = True) -> Path:
     """The machine-readable results (configuration, every trial, summary) as JSON, atomically."""
     check_distinct([("results file", Path(path))], run_inputs(run))
-    data = json.dumps(run.to_dict(), indent=2, sort_keys=False).encode()
+    data = json.dumps(run.to_dict(), indent=2, sort_keys=False, allow_nan=False).encode()
     with atomic_write(Path(path), force=force) as fh:
         fh.write(data + b"\n")
     return Path(path)

@@ -179,6 +179,8 @@ class LocalizeRequest:
     recording: RecordOptions | None = None
     workers: int | None = None
     force: bool = False
+    rankings: int = 0  # > 0: the results file keeps each query's first ``rankings`` matches
+    command: tuple[str, ...] | None = None  # the command line, recorded in the results file
 
 
 @dataclass(frozen=True)
@@ -229,6 +231,8 @@ def run_localize(
         model=request.model,
         progress=for_stage(progress, "localize"),
         workers=request.workers,
+        rankings=request.rankings,
+        command=request.command,
     )
     if on_run is not None:
         on_run(run)

@@ -13,6 +13,7 @@ from relattr_viz.convert import ConvertOptions, convert_session, load_describer
 from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matrix, rrs_distance
 from relattr_viz.errors import ConfigError, McapFormatError, ModelError
 from relattr_viz.features.preprocess import preprocess
+from relattr_viz.localization.results import METRIC_KEYS
 from relattr_viz.localize import load_session, localize, write_results
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.nclt.frames import FrameOptions, process_image
@@ -61,13 +62,14 @@ def test_localize_end_to_end_results_file(converted_sample: ConvertedSample, tmp
             "recall_at_1",
             "recall_at_5",
             "bytes_per_descriptor",
+            *METRIC_KEYS,
         }
         assert 0.0 <= s["map_mean"] <= 1.0, name
     assert res.summary["brs"]["bytes_per_descriptor"] == 3
     assert res.summary["rrs"]["bytes_per_descriptor"] == (6 * (4 + 1) + 1) // 2  # M x (N+1) nibbles
     out = write_results(run, tmp_path / "r.json")
     data = json.loads(out.read_text())
-    assert data["config"]["trials"] == SMALL.trials and len(data["trials"]) == SMALL.trials
+    assert data["protocol"]["trials"] == SMALL.trials and len(data["trials"]) == SMALL.trials
     assert data["inputs"]["model"]["sha256"] == run.model.sha256
     assert set(data["summary"]) == set(SMALL.methods)
     # same seed, same trials and numbers

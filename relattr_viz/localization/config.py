@@ -75,13 +75,22 @@ class ProtocolConfig:
             raise ConfigError(f"methods are listed twice: {', '.join(self.methods)}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The protocol: every number the results depend on (display and execution options apart)."""
         return {
             "trials": self.trials,
             "classes": self.classes,
             "prototypes": self.prototypes,
             "seed": self.seed,
             "methods": list(self.methods),
-            "top_k": self.top_k,
-            "query_block": self.query_block,
             "recall_ks": list(RECALL_KS),
+            "metric_recall_ks": list(METRIC_KS),
+            "positive_radius_m": self.positive_radius,
         }
+
+    def display_dict(self) -> dict[str, Any]:
+        """Options of what is shown (the recording's matches per query), not of the results."""
+        return {"top_k": self.top_k}
+
+    def execution_dict(self) -> dict[str, Any]:
+        """Options of how the run is computed; the results do not depend on them."""
+        return {"query_block": self.query_block}

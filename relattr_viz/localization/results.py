@@ -8,32 +8,89 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.localization.config import ProtocolConfig
+from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
 from relattr_viz.localization.sampling import TrialSample
 
 __all__ = [
+    "METRIC_KEYS",
     "LocalizationResults",
     "MethodTrialMetrics",
+    "MetricTrialMetrics",
     "QueryDetail",
+    "Rankings",
     "TrialDetail",
     "TrialResult",
     "summarize",
 ]
 
 
+#: the metric-space figures of a method in a trial and in the summary (NaN: not defined, e.g. no
+#: query of the trial has a database frame within the radius)
+METRIC_KEYS: tuple[str, ...] = (
+    *(f"metric_recall_at_{k}" for k in METRIC_KS),
+    "error_median_m",
+    "error_p90_m",
+    "auc_pr",
+    "recall_at_100_precision",
+)
+
+
+@dataclass(frozen=True)
+class MetricTrialMetrics:
+    """One method's metric-space figures in one trial (see :mod:`relattr_viz.localization.metric`)."""
+
+    recall_at: dict[int, float]
+    error_median_m: float
+    error_p90_m: float
+    auc_pr: float
+    recall_at_100_precision: float
+
+    def to_dict(self) -> dict[str, float]:
+        out = {f"metric_recall_at_{k}": self.recall_at[k] for k in METRIC_KS}
+        out.update(
+            error_median_m=self.error_median_m,
+            error_p90_m=self.error_p90_m,
+            auc_pr=self.auc_pr,
+            recall_at_100_precision=self.recall_at_100_precision,
+        )
+        return out
+
+
 @dataclass(frozen=True)
 class MethodTrialMetrics:
+    """One method's figures in one trial: the class protocol's, then the metric-space ones."""
+
     map: float
     chance: float
     recall_at_1: float
     recall_at_5: float
+    metric: MetricTrialMetrics | None = None
 
     def to_dict(self) -> dict[str, float]:
-        return {
+        out = {
             "map": self.map,
             "chance": self.chance,
             "recall_at_1": self.recall_at_1,
             "recall_at_5": self.recall_at_5,
+        }
+        if self.metric is not None:
+            out.update(self.metric.to_dict())
+        return out
+
+
+@dataclass(frozen=True)
+class Rankings:
+    """One method's top-k database frames for every query of a trial (ties broken by database row)."""
+
+    query_utime: npt.NDArray[np.int64]
+    top_utime: npt.NDArray[np.int64]
+    top_distance: npt.NDArray[np.float64]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "query_utime": self.query_utime.tolist(),
+            "top_utime": self.top_utime.tolist(),
+            "top_distance": self.top_distance.tolist(),
         }
 
 
@@ -45,6 +102,11 @@ class TrialResult:
     n_database: int
     n_queries: int
     metrics: dict[str, MethodTrialMetrics]
+    #: the database utime of each prototype (``sample.prototypes`` are its rows)
+    prototype_utimes: tuple[int, ...] = ()
+    #: queries with a database frame within the positive radius (the metric recalls' denominator)
+    n_metric_queries: int = 0
+    rankings: dict[str, Rankings] | None = None
 
     @property
     def index(self) -> int:
@@ -59,20 +121,33 @@ class TrialResult:
         return self.sample.prototypes
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "index": self.index,
             "cells": list(self.cells),
-            "prototypes": list(self.prototypes),
+            "prototype_utimes": list(self.prototype_utimes),
+            "prototype_rows": list(self.prototypes),
             "n_database": self.n_database,
             "n_queries": self.n_queries,
+            "n_metric_queries": self.n_metric_queries,
             "methods": {m: v.to_dict() for m, v in self.metrics.items()},
         }
+        if self.rankings is not None:
+            out["rankings"] = {m: r.to_dict() for m, r in self.rankings.items()}
+        return out
+
+
+def _nanmean(values: list[float]) -> float:
+    arr = np.asarray(values, dtype=np.float64)
+    arr = arr[~np.isnan(arr)]
+    return float(arr.mean()) if arr.size else float("nan")
 
 
 def summarize(
     methods: tuple[str, ...], trials: tuple[TrialResult, ...], bytes_per: dict[str, int]
 ) -> dict[str, dict[str, float]]:
-    """Per method: mean and sample std (``ddof = 1``; 0 for one trial) of mAP, chance and recalls."""
+    """Per method: mean and sample std (``ddof = 1``; 0 for one trial) of mAP, the means of chance
+    and the recalls, and the means over trials of the metric-space figures (trials where one is
+    not defined are left out of its mean; NaN when it is defined in none)."""
     summary: dict[str, dict[str, float]] = {}
     for m in methods:
         maps = np.array([t.metrics[m].map for t in trials])
@@ -84,6 +159,10 @@ def summarize(
             "recall_at_5": float(np.mean([t.metrics[m].recall_at_5 for t in trials])),
             "bytes_per_descriptor": float(bytes_per[m]),
         }
+        per_trial = [t.metrics[m].metric for t in trials]
+        if all(x is not None for x in per_trial):
+            dicts = [x.to_dict() for x in per_trial if x is not None]
+            summary[m].update({key: _nanmean([d[key] for d in dicts]) for key in METRIC_KEYS})
     return summary
 
 
@@ -100,10 +179,11 @@ class LocalizationResults:
     context_aware: bool
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: configuration, every trial, and ``summary`` per method."""
+        """JSON-ready: the protocol, display and execution options, every trial, ``summary``."""
         return {
-            "config": self.config.to_dict(),
-            "context_aware": self.context_aware,
+            "protocol": {**self.config.to_dict(), "context_aware": self.context_aware},
+            "display": self.config.display_dict(),
+            "execution": self.config.execution_dict(),
             "dropped": {"database": self.dropped_database, "queries": self.dropped_queries},
             "eligible_cells": list(self.eligible_cells),
             "trials": [t.to_dict() for t in self.trials],

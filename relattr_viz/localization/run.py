@@ -4,20 +4,25 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.evaluation import chance_average_precision, chance_recall_at_k, metrics_for_block
-from relattr_viz.limits import resolve_workers
-from relattr_viz.localization.config import RECALL_KS, ProtocolConfig, check_trial_index
+from relattr_viz.limits import MAX_TOP_K, resolve_workers
+from relattr_viz.localization.config import METRIC_KS, RECALL_KS, ProtocolConfig, check_trial_index
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, check_ranked, method_spec
+from relattr_viz.localization.metric import TopMatches, pr_curve, top_matches, weighted_quantile
 from relattr_viz.localization.results import (
     LocalizationResults,
     MethodTrialMetrics,
+    MetricTrialMetrics,
     QueryDetail,
+    Rankings,
     TrialDetail,
     TrialResult,
     summarize,
@@ -31,50 +36,117 @@ __all__ = ["Progress", "explain_trial", "run_protocol"]
 Progress = Callable[[int, int | None], None]
 
 F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
 
 
-def _ranked_metrics(
-    trial: Trial, spec: MethodSpec, config: ProtocolConfig, chance: float
-) -> MethodTrialMetrics:
-    n_q = trial.q_idx.size
-    aps: list[F64] = []
-    hits: dict[int, list[F64]] = {k: [] for k in RECALL_KS}
-    for start in range(0, n_q, config.query_block):
-        block = slice(start, min(start + config.query_block, n_q))
-        dist = trial.distances(spec, block)
+@dataclass
+class _Accumulator:
+    """One method's per-block results in a trial, joined at the end."""
+
+    aps: list[F64] = field(default_factory=list)
+    hits: dict[int, list[F64]] = field(default_factory=lambda: {k: [] for k in RECALL_KS})
+    metric_hits: dict[int, list[F64]] = field(default_factory=lambda: {k: [] for k in METRIC_KS})
+    tops: list[TopMatches] = field(default_factory=list)
+    top_rows: list[I64] = field(default_factory=list)
+    top_dist: list[F64] = field(default_factory=list)
+
+    def add_block(self, trial: Trial, dist: npt.NDArray[Any], block: slice, radius: float, keep: int) -> None:
         rel = trial.q_cls[block][:, None] == trial.db_cls[None, :]
         ap, rec = metrics_for_block(dist, rel, RECALL_KS)
-        aps.append(ap)
+        self.aps.append(ap)
         for k in RECALL_KS:
-            hits[k].append(rec[k])
-    return MethodTrialMetrics(
-        map=float(np.concatenate(aps).mean()),
-        chance=chance,
-        recall_at_1=float(np.concatenate(hits[1]).mean()),
-        recall_at_5=float(np.concatenate(hits[5]).mean()),
-    )
+            self.hits[k].append(rec[k])
+        error = trial.metres(block)
+        positive = error <= radius
+        _, metric_rec = metrics_for_block(dist, positive, METRIC_KS)
+        for k in METRIC_KS:
+            self.metric_hits[k].append(metric_rec[k])
+        self.tops.append(top_matches(dist, error, positive))
+        if keep:
+            order = np.argsort(dist, axis=1, kind="stable")[:, :keep]
+            self.top_rows.append(trial.db_idx[order])
+            self.top_dist.append(np.take_along_axis(dist, order, axis=1).astype(np.float64))
+
+    def metric(self) -> MetricTrialMetrics:
+        top = TopMatches.concatenate(self.tops)
+        keep = top.has_positive
+        curve = pr_curve(top)
+        return MetricTrialMetrics(
+            recall_at={
+                k: float(np.concatenate(self.metric_hits[k])[keep].mean()) if keep.any() else float("nan")
+                for k in METRIC_KS
+            },
+            error_median_m=weighted_quantile(top.errors, top.weights, 0.5),
+            error_p90_m=weighted_quantile(top.errors, top.weights, 0.9),
+            auc_pr=curve.auc,
+            recall_at_100_precision=curve.recall_at_full_precision,
+        )
+
+    def metrics(self, chance: float) -> MethodTrialMetrics:
+        return MethodTrialMetrics(
+            map=float(np.concatenate(self.aps).mean()),
+            chance=chance,
+            recall_at_1=float(np.concatenate(self.hits[1]).mean()),
+            recall_at_5=float(np.concatenate(self.hits[5]).mean()),
+            metric=self.metric(),
+        )
+
+    def rankings(self, trial: Trial) -> Rankings:
+        rows = np.concatenate(self.top_rows) if self.top_rows else np.zeros((0, 0), dtype=np.int64)
+        return Rankings(
+            query_utime=np.asarray(trial.queries.utime)[trial.q_idx].astype(np.int64),
+            top_utime=np.asarray(trial.database.utime)[rows].astype(np.int64),
+            top_distance=np.concatenate(self.top_dist) if self.top_dist else np.zeros((0, 0)),
+        )
 
 
-def _score_trial(trial: Trial, config: ProtocolConfig) -> dict[str, MethodTrialMetrics]:
+def _scan_method(trial: Trial, spec: MethodSpec | None, config: ProtocolConfig, keep: int) -> _Accumulator:
+    """Every block of the trial's queries through one method (``None``: chance, all tied)."""
+    n_q = trial.q_idx.size
+    acc = _Accumulator()
+    for start in range(0, n_q, config.query_block):
+        block = slice(start, min(start + config.query_block, n_q))
+        if spec is None:  # a random ranking: one tie group, so every figure is its chance level
+            dist: npt.NDArray[Any] = np.zeros((block.stop - block.start, trial.db_idx.size), np.int64)
+        else:
+            dist = trial.distances(spec, block)
+        acc.add_block(trial, dist, block, config.positive_radius, keep)
+    return acc
+
+
+def _chance_metrics(trial: Trial, config: ProtocolConfig, chance: float) -> MethodTrialMetrics:
+    n_q, n_db = trial.q_idx.size, trial.db_idx.size
+    num_rel = (trial.q_cls[:, None] == trial.db_cls[None, :]).sum(axis=1)
+    r1 = chance_recall_at_k(num_rel, np.full(n_q, n_db), 1)
+    r5 = chance_recall_at_k(num_rel, np.full(n_q, n_db), 5)
+    metric = _scan_method(trial, None, config, 0).metric()
+    return MethodTrialMetrics(chance, chance, float(r1.mean()), float(r5.mean()), metric)
+
+
+def _score_trial(
+    trial: Trial, config: ProtocolConfig, keep: int
+) -> tuple[dict[str, MethodTrialMetrics], dict[str, Rankings] | None]:
     n_db = trial.db_idx.size
     n_q = trial.q_idx.size
     num_rel = (trial.q_cls[:, None] == trial.db_cls[None, :]).sum(axis=1) if n_q else np.zeros(0, np.int64)
     chance_mean = float(np.mean(chance_average_precision(num_rel, np.full(n_q, n_db))))
     out: dict[str, MethodTrialMetrics] = {}
+    rankings: dict[str, Rankings] = {}
     # without a context-aware ranker, brs == brs-pointwise etc.: identical distances, scored once
-    done: dict[tuple[Family, Kind], MethodTrialMetrics] = {}
+    done: dict[tuple[Family, Kind], tuple[MethodTrialMetrics, Rankings | None]] = {}
     for method in config.methods:
         spec = method_spec(method)
         if not spec.ranked:
-            r1 = chance_recall_at_k(num_rel, np.full(n_q, n_db), 1)
-            r5 = chance_recall_at_k(num_rel, np.full(n_q, n_db), 5)
-            out[method] = MethodTrialMetrics(chance_mean, chance_mean, float(r1.mean()), float(r5.mean()))
+            out[method] = _chance_metrics(trial, config, chance_mean)
             continue
         key = (trial.resolved(spec.family), spec.kind)
         if key not in done:
-            done[key] = _ranked_metrics(trial, spec, config, chance_mean)
-        out[method] = done[key]
-    return out
+            acc = _scan_method(trial, spec, config, keep)
+            done[key] = (acc.metrics(chance_mean), acc.rankings(trial) if keep else None)
+        out[method], ranked = done[key]
+        if ranked is not None:
+            rankings[method] = ranked
+    return out, (rankings if keep else None)
 
 
 def _run_trial(
@@ -84,13 +156,18 @@ def _run_trial(
     config: ProtocolConfig,
     context_strengths: ContextStrengths | None,
     features: FeatureCache | None,
+    keep_rankings: int = 0,
 ) -> tuple[TrialResult, dict[str, int]]:
     trial = Trial(database, queries, sample, config, context_strengths, features)
+    metrics, rankings = _score_trial(trial, config, keep_rankings)
     result = TrialResult(
         sample=sample,
         n_database=int(trial.db_idx.size),
         n_queries=int(trial.q_idx.size),
-        metrics=_score_trial(trial, config),
+        metrics=metrics,
+        prototype_utimes=tuple(int(u) for u in np.asarray(database.utime)[trial.protos]),
+        n_metric_queries=trial.metric_queries(config.positive_radius),
+        rankings=rankings,
     )
     return result, {m: trial.bytes_per_descriptor(m) for m in config.methods}
 
@@ -122,6 +199,7 @@ def run_protocol(
     context_strengths: ContextStrengths | None = None,
     progress: Progress | None = None,
     workers: int | None = None,
+    rankings: int = 0,
 ) -> LocalizationResults:
     """Run ``config.trials`` trials of every method in ``config.methods`` on the same samples.
 
@@ -129,15 +207,18 @@ def run_protocol(
     heavy work releases the GIL). The samples are drawn up front from the seed and the results
     are kept in trial order, so they do not depend on ``workers``. ``context_strengths`` is then
     called from several threads at once. ``progress(done, total)`` is called, from the calling
-    thread, after each trial.
+    thread, after each trial. ``rankings > 0`` keeps, for every trial, method and query, the first
+    ``rankings`` database frames (ties broken by database row) with their distances.
     """
     wanted = resolve_workers(workers)
+    if not 0 <= rankings <= MAX_TOP_K:
+        raise ConfigError(f"must be in 0..{MAX_TOP_K}, got {rankings}", option="rankings")
     check_inputs(database, queries, config.methods)
     samples = sample_trials(database, queries, config)
     features = FeatureCache.build(database, queries, config.methods)
 
     def run_one(sample: TrialSample) -> tuple[TrialResult, dict[str, int]]:
-        return _run_trial(database, queries, sample, config, context_strengths, features)
+        return _run_trial(database, queries, sample, config, context_strengths, features, rankings)
 
     n_workers = min(wanted, len(samples))
     if n_workers == 1:

@@ -28,6 +28,7 @@ from relattr_viz.errors import ConfigError, ModelError
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, method_spec
+from relattr_viz.localization.metric import planar_distances
 from relattr_viz.localization.sampling import TrialSample
 
 __all__ = ["FeatureCache", "Trial"]
@@ -89,6 +90,24 @@ class Trial:
         self._ranks: dict[tuple[Family, str], npt.NDArray[np.uint8]] = {}
         self._cache: dict[tuple[Any, ...], npt.NDArray[Any]] = {}
         self._packed_db: dict[tuple[Family, Kind], PackedDatabase] = {}
+
+    def metres(self, block: slice) -> F64:
+        """``(b, n_db)`` distances in metres from query rows ``block`` of this trial to its database."""
+        qi = self.q_idx[block]
+        return planar_distances(
+            np.asarray(self.queries.x)[qi],
+            np.asarray(self.queries.y)[qi],
+            np.asarray(self.database.x)[self.db_idx],
+            np.asarray(self.database.y)[self.db_idx],
+        )
+
+    def metric_queries(self, radius: float) -> int:
+        """How many of the trial's queries have a database frame within ``radius`` metres."""
+        step = self.config.query_block
+        return sum(
+            int((self.metres(slice(s, s + step)) <= radius).any(axis=1).sum())
+            for s in range(0, self.q_idx.size, step)
+        )
 
     def _side(self, side: str) -> tuple[DescriptorSet, I64]:
         return (self.database, self.db_idx) if side == DB else (self.queries, self.q_idx)

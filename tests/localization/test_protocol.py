@@ -19,9 +19,18 @@ from relattr_viz.localization import (
     run_protocol,
     sample_trials,
 )
+from relattr_viz.localization.results import METRIC_KEYS
 
 M, K, D = 6, 5, 16
-SUMMARY_KEYS = {"map_mean", "map_std", "chance_mean", "recall_at_1", "recall_at_5", "bytes_per_descriptor"}
+SUMMARY_KEYS = {
+    "map_mean",
+    "map_std",
+    "chance_mean",
+    "recall_at_1",
+    "recall_at_5",
+    "bytes_per_descriptor",
+    *METRIC_KEYS,
+}
 
 
 def make_set(n: int, cells: list[int], seed: int, noise: float = 1.0) -> DescriptorSet:
@@ -130,7 +139,7 @@ def test_run_protocol_results(sets: tuple[DescriptorSet, DescriptorSet]) -> None
     res = run_protocol(db, q, cfg, progress=lambda i, n: seen.append((i, n)))
     assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
     d = json.loads(json.dumps(res.to_dict()))
-    assert d["config"]["seed"] == 1
+    assert d["protocol"]["seed"] == 1
     assert len(d["trials"]) == 4
     assert set(d["summary"]) == set(ALL_METHODS)
     for v in d["summary"].values():
