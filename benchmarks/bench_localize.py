@@ -12,6 +12,9 @@ Run: ``.venv/bin/python benchmarks/bench_localize.py`` (``--quick`` for a short 
    (``np.bitwise_xor.reduce`` over the byte planes, one thread: the bandwidth floor).
 3. Peak traced memory (tracemalloc, numpy allocations) of a one-query scan as the database
    grows, and of one protocol trial as the number of queries grows with a fixed database.
+4. What the metric-space figures (Recall@K within the radius, top-match error, top-1 PR) add
+   to scoring one paper-scale trial: per method, the distances and class metrics alone against
+   the same plus the metric-space figures, timed interleaved.
 
 Figures are medians over ``--repeats`` runs, in milliseconds unless said otherwise.
 """
@@ -86,8 +89,8 @@ def make_session(cells: int, per_cell: int, seed: int) -> DescriptorSet:
     a = np.random.default_rng(1002).normal(size=(D, K_ABS)).astype(np.float32) / np.sqrt(D)
     return DescriptorSet(
         utime=np.arange(n, dtype=np.int64),
-        x=rng.normal(size=n),
-        y=rng.normal(size=n),
+        x=classes % 10 * 90.0 + rng.uniform(0, 90, size=n),  # cells of 90 x 90 m, as the paper's grid
+        y=classes // 10 * 45.0 + rng.uniform(0, 45, size=n),
         classes=classes,
         scores=(feats @ w + 0.3 * rng.standard_normal((n, M), dtype=np.float32)).astype(np.float32),
         absolute=(feats @ a).astype(np.float32),
@@ -258,6 +261,43 @@ def bench_memory(sizes: list[int]) -> None:
         print(f"protocol trial, {len(db)} database x {len(q)} queries (query_block 256): peak {peak:8.2f}")
 
 
+def bench_metric_cost(repeats: int) -> None:
+    from relattr_viz.evaluation import metrics_for_block
+    from relattr_viz.localization import sample_trials
+    from relattr_viz.localization.config import RECALL_KS
+    from relattr_viz.localization.methods import method_spec
+    from relattr_viz.localization.run import _Accumulator
+    from relattr_viz.localization.trial import Trial
+
+    print("\n== 4. metric-space figures: cost per trial (1 thread, ms, medians) ==")
+    db = make_session(100, 125, seed=1)
+    q = make_session(100, 125, seed=2)
+    cfg = ProtocolConfig(trials=1, methods=ALL_METHODS)
+    sample = sample_trials(db, q, cfg)[0]
+    print(f"{'method':14s} {'class only':>11s} {'+ metric':>9s} {'ratio':>6s}")
+    for name in ("brs", "rrs", "rrs-strength", "nn-feature"):
+        spec = method_spec(name)
+        trial = Trial(db, q, sample, cfg, None)
+
+        def blocks(trial: Trial = trial) -> list[slice]:
+            n = trial.q_idx.size
+            return [slice(s, min(s + cfg.query_block, n)) for s in range(0, n, cfg.query_block)]
+
+        def class_only(trial: Trial = trial, spec: Any = spec) -> None:
+            for b in blocks():
+                rel = trial.q_cls[b][:, None] == trial.db_cls[None, :]
+                metrics_for_block(trial.distances(spec, b), rel, RECALL_KS)
+
+        def with_metric(trial: Trial = trial, spec: Any = spec) -> None:
+            acc = _Accumulator()
+            for b in blocks():
+                acc.add_block(trial, trial.distances(spec, b), b, 0)
+            acc.metric()
+
+        a, b = interleaved_ms(class_only, with_metric, repeats)
+        print(f"{name:14s} {a:11.1f} {b:9.1f} {b / a:6.2f}")
+
+
 def warm_up() -> None:
     """Compile (or load from cache) every kernel once, so that no timing includes it."""
     db = make_session(8, 4, seed=0)
@@ -289,6 +329,7 @@ def main() -> None:
     bench_protocol(trials)
     bench_scans(sizes, repeats)
     bench_memory(sizes)
+    bench_metric_cost(repeats)
     print(f"load average at the end {os.getloadavg()}")
 
 

@@ -51,6 +51,7 @@ __all__ = [
     "chance_recall_at_k",
     "metrics_for_block",
     "recall_at_k",
+    "sort_order",
     "tie_groups",
 ]
 
@@ -212,14 +213,32 @@ def recall_at_k(distances: npt.ArrayLike, relevant: npt.ArrayLike, k: int) -> F6
     return rec[k]
 
 
+def sort_order(distances: npt.ArrayLike) -> npt.NDArray[np.intp] | None:
+    """The per-row sort :func:`metrics_for_block` would make of ``distances`` (None: it counts
+    instead), for a caller that scores the same distances against several relevance matrices."""
+    d = np.asarray(distances)
+    if d.ndim != 2 or d.size == 0 or _counted(d):
+        return None
+    return np.argsort(np.ascontiguousarray(d), axis=1)
+
+
+def _counted(d: npt.NDArray[np.generic]) -> bool:
+    n = d.shape[1]
+    return bool(np.issubdtype(d.dtype, np.integer) and int(d.min()) >= 0 and int(d.max()) <= 4 * n + 1024)
+
+
 def metrics_for_block(
-    distances: npt.ArrayLike, relevant: npt.ArrayLike, ks: tuple[int, ...] = (1, 5)
+    distances: npt.ArrayLike,
+    relevant: npt.ArrayLike,
+    ks: tuple[int, ...] = (1, 5),
+    order: npt.NDArray[np.intp] | None = None,
 ) -> tuple[F64, dict[int, F64]]:
     """AP ``(Q,)`` and ``{k: recall@k (Q,)}`` from one grouping of a block of queries.
 
     Small non-negative integer distances are counted per distance value (no sort); other
-    distances are sorted per row (numpy) and grouped by exact equality. The per-query sums run
-    in compiled kernels on the calling thread, with the GIL released.
+    distances are sorted per row (numpy; or ``order``, from :func:`sort_order` of the same
+    distances) and grouped by exact equality. The per-query sums run in compiled kernels on the
+    calling thread, with the GIL released.
     """
     for k in ks:
         if k < 1:
@@ -232,11 +251,15 @@ def metrics_for_block(
         harm = _harmonic(n)
         karr = np.asarray(ks, dtype=np.int64)
         rr = np.ascontiguousarray(r)
-        if np.issubdtype(d.dtype, np.integer) and int(d.min()) >= 0 and int(d.max()) <= 4 * n + 1024:
+        if _counted(d):
             _metrics_counted(np.ascontiguousarray(d), rr, int(d.max()) + 1, harm, karr, ap, rec)
         else:
             dd = np.ascontiguousarray(d)
-            _metrics_sorted(dd, rr, np.argsort(dd, axis=1), harm, karr, ap, rec)
+            if order is None:
+                order = np.argsort(dd, axis=1)
+            elif order.shape != dd.shape:
+                raise ConfigError(f"order must be {dd.shape} like the distances, got {order.shape}")
+            _metrics_sorted(dd, rr, order, harm, karr, ap, rec)
     return ap, {k: rec[:, i] for i, k in enumerate(ks)}
 
 

@@ -52,6 +52,7 @@ __all__ = [
     "TopMatches",
     "planar_distances",
     "pr_curve",
+    "squared_distances",
     "top_matches",
     "weighted_quantile",
 ]
@@ -59,11 +60,19 @@ __all__ = [
 F64 = npt.NDArray[np.float64]
 
 
+def squared_distances(qx: F64, qy: F64, dx: F64, dy: F64) -> F64:
+    """``(Q, n)`` squared distances in square metres between query and database positions."""
+    out: F64 = np.subtract.outer(np.asarray(qx, dtype=np.float64), np.asarray(dx, dtype=np.float64))
+    np.square(out, out=out)
+    ey = np.subtract.outer(np.asarray(qy, dtype=np.float64), np.asarray(dy, dtype=np.float64))
+    np.square(ey, out=ey)
+    out += ey
+    return out
+
+
 def planar_distances(qx: F64, qy: F64, dx: F64, dy: F64) -> F64:
     """``(Q, n)`` distances in metres between query and database positions in one local frame."""
-    ex = np.asarray(qx, dtype=np.float64)[:, None] - np.asarray(dx, dtype=np.float64)[None, :]
-    ey = np.asarray(qy, dtype=np.float64)[:, None] - np.asarray(dy, dtype=np.float64)[None, :]
-    out: F64 = np.hypot(ex, ey)
+    out: F64 = np.sqrt(squared_distances(qx, qy, dx, dy))
     return out
 
 
@@ -96,25 +105,34 @@ class TopMatches:
         )
 
 
-def top_matches(distances: npt.ArrayLike, error_m: F64, positive: npt.NDArray[np.bool_]) -> TopMatches:
-    """The top-1 statistics of a block: descriptor ``distances``, metric errors, positives, ``(Q, n)``."""
+def top_matches(
+    distances: npt.ArrayLike, positive: npt.NDArray[np.bool_], query_xy: F64, database_xy: F64
+) -> TopMatches:
+    """The top-1 statistics of a block: descriptor ``distances`` and positives ``(Q, n)``, and the
+    positions ``(Q, 2)`` and ``(n, 2)`` (metres) whose distances are the errors."""
     d = np.asarray(distances)
-    if d.ndim != 2 or d.shape != error_m.shape or d.shape != positive.shape:
+    qxy, dxy = np.asarray(query_xy, dtype=np.float64), np.asarray(database_xy, dtype=np.float64)
+    if (
+        d.ndim != 2
+        or d.shape != positive.shape
+        or qxy.shape != (d.shape[0], 2)
+        or dxy.shape != (d.shape[1], 2)
+    ):
         raise ConfigError(
-            f"distances, errors and positives must all be (Q, n), got {d.shape}, "
-            f"{error_m.shape} and {positive.shape}"
+            f"distances and positives must be (Q, n) with positions (Q, 2) and (n, 2), got {d.shape}, "
+            f"{positive.shape}, {qxy.shape} and {dxy.shape}"
         )
     if d.shape[1] == 0:
         raise ConfigError("a trial's database is empty: no top match to measure")
     dmin = d.min(axis=1)
     tied = d == dmin[:, None]
     ties = tied.sum(axis=1)
-    rows, _ = np.nonzero(tied)
+    rows, cols = np.nonzero(tied)
     return TopMatches(
         distance=dmin.astype(np.float64),
         p_correct=(tied & positive).sum(axis=1) / ties,
         has_positive=np.asarray(positive.any(axis=1), dtype=bool),
-        errors=error_m[tied].astype(np.float64),
+        errors=np.hypot(*(qxy[rows] - dxy[cols]).T),
         weights=1.0 / ties[rows].astype(np.float64),
     )
 

@@ -11,7 +11,12 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError
-from relattr_viz.evaluation import chance_average_precision, chance_recall_at_k, metrics_for_block
+from relattr_viz.evaluation import (
+    chance_average_precision,
+    chance_recall_at_k,
+    metrics_for_block,
+    sort_order,
+)
 from relattr_viz.limits import MAX_TOP_K, resolve_workers
 from relattr_viz.localization.config import METRIC_KS, RECALL_KS, ProtocolConfig, check_trial_index
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
@@ -50,18 +55,18 @@ class _Accumulator:
     top_rows: list[I64] = field(default_factory=list)
     top_dist: list[F64] = field(default_factory=list)
 
-    def add_block(self, trial: Trial, dist: npt.NDArray[Any], block: slice, radius: float, keep: int) -> None:
+    def add_block(self, trial: Trial, dist: npt.NDArray[Any], block: slice, keep: int) -> None:
         rel = trial.q_cls[block][:, None] == trial.db_cls[None, :]
-        ap, rec = metrics_for_block(dist, rel, RECALL_KS)
+        order = sort_order(dist)  # one sort of the block for both relevance matrices
+        ap, rec = metrics_for_block(dist, rel, RECALL_KS, order)
         self.aps.append(ap)
         for k in RECALL_KS:
             self.hits[k].append(rec[k])
-        error = trial.metres(block)
-        positive = error <= radius
-        _, metric_rec = metrics_for_block(dist, positive, METRIC_KS)
+        positive = trial.positives(block)
+        _, metric_rec = metrics_for_block(dist, positive, METRIC_KS, order)
         for k in METRIC_KS:
             self.metric_hits[k].append(metric_rec[k])
-        self.tops.append(top_matches(dist, error, positive))
+        self.tops.append(top_matches(dist, positive, trial.xy("q")[block], trial.xy("db")))
         if keep:
             order = np.argsort(dist, axis=1, kind="stable")[:, :keep]
             self.top_rows.append(trial.db_idx[order])
@@ -110,7 +115,7 @@ def _scan_method(trial: Trial, spec: MethodSpec | None, config: ProtocolConfig, 
             dist: npt.NDArray[Any] = np.zeros((block.stop - block.start, trial.db_idx.size), np.int64)
         else:
             dist = trial.distances(spec, block)
-        acc.add_block(trial, dist, block, config.positive_radius, keep)
+        acc.add_block(trial, dist, block, keep)
     return acc
 
 
@@ -166,7 +171,7 @@ def _run_trial(
         n_queries=int(trial.q_idx.size),
         metrics=metrics,
         prototype_utimes=tuple(int(u) for u in np.asarray(database.utime)[trial.protos]),
-        n_metric_queries=trial.metric_queries(config.positive_radius),
+        n_metric_queries=trial.metric_queries(),
         rankings=rankings,
     )
     return result, {m: trial.bytes_per_descriptor(m) for m in config.methods}

@@ -28,7 +28,7 @@ from relattr_viz.errors import ConfigError, ModelError
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, method_spec
-from relattr_viz.localization.metric import planar_distances
+from relattr_viz.localization.metric import squared_distances
 from relattr_viz.localization.sampling import TrialSample
 
 __all__ = ["FeatureCache", "Trial"]
@@ -91,22 +91,31 @@ class Trial:
         self._cache: dict[tuple[Any, ...], npt.NDArray[Any]] = {}
         self._packed_db: dict[tuple[Family, Kind], PackedDatabase] = {}
 
-    def metres(self, block: slice) -> F64:
-        """``(b, n_db)`` distances in metres from query rows ``block`` of this trial to its database."""
-        qi = self.q_idx[block]
-        return planar_distances(
-            np.asarray(self.queries.x)[qi],
-            np.asarray(self.queries.y)[qi],
-            np.asarray(self.database.x)[self.db_idx],
-            np.asarray(self.database.y)[self.db_idx],
-        )
+    def xy(self, side: str) -> F64:
+        """``(n, 2)`` positions (metres, the sessions' local frame) of one side's trial rows."""
+        key = ("xy", side)
+        if key not in self._cache:
+            self._cache[key] = np.stack(
+                [self._rows("x", side, np.float64), self._rows("y", side, np.float64)], 1
+            )
+        return self._cache[key]
 
-    def metric_queries(self, radius: float) -> int:
-        """How many of the trial's queries have a database frame within ``radius`` metres."""
+    def positives(self, block: slice) -> npt.NDArray[np.bool_]:
+        """``(b, n_db)``: which database frames lie within the positive radius of query rows ``block``
+        (made once per block and shared by every method: ``Q x n_db`` bytes for the trial)."""
+        key = ("positives", block.start, block.stop)
+        if key not in self._cache:
+            q, d = self.xy(Q)[block], self.xy(DB)
+            sq = squared_distances(q[:, 0], q[:, 1], d[:, 0], d[:, 1])
+            self._cache[key] = sq <= self.config.positive_radius**2
+        return self._cache[key]
+
+    def metric_queries(self) -> int:
+        """How many of the trial's queries have a database frame within the positive radius."""
         step = self.config.query_block
+        n = self.q_idx.size
         return sum(
-            int((self.metres(slice(s, s + step)) <= radius).any(axis=1).sum())
-            for s in range(0, self.q_idx.size, step)
+            int(self.positives(slice(s, min(s + step, n))).any(axis=1).sum()) for s in range(0, n, step)
         )
 
     def _side(self, side: str) -> tuple[DescriptorSet, I64]:

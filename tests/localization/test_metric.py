@@ -33,9 +33,7 @@ def _deterministic_pr(dist: F64, correct: npt.NDArray[np.bool_], n_pos: int) -> 
     return np.array(precision), np.array(recall), auc, max(full, default=0.0)
 
 
-def _brute_force(
-    d: npt.NDArray[np.int64], err: F64, pos: npt.NDArray[np.bool_]
-) -> tuple[F64, F64, float, float]:
+def _brute_force(d: npt.NDArray[np.int64], pos: npt.NDArray[np.bool_]) -> tuple[F64, F64, float, float]:
     """Expected curve, AUC and R@100%P over every choice of each query's top match among its ties."""
     n_pos = int(pos.any(axis=1).sum())
     tied = [np.flatnonzero(row == row.min()) for row in d]
@@ -58,13 +56,10 @@ def test_pr_curve_auc_and_full_precision_recall_match_enumeration(seed: int) -> 
     rng = np.random.default_rng(seed)
     n_q, n_db = int(rng.integers(2, 6)), int(rng.integers(2, 6))
     d = rng.integers(0, 3, size=(n_q, n_db))  # few values: many ties at the top and between queries
-    err = rng.uniform(0, 60, size=(n_q, n_db))
-    pos = err <= 25.0
-    if not pos.any():
-        pos[0, 0] = True
-        err[0, 0] = 10.0
-    curve = pr_curve(top_matches(d, err, pos))
-    p, r, auc, full = _brute_force(d, err, pos)
+    pos = rng.random((n_q, n_db)) < 0.4
+    pos[0, 0] = True
+    curve = pr_curve(top_matches(d, pos, np.zeros((n_q, 2)), np.zeros((n_db, 2))))
+    p, r, auc, full = _brute_force(d, pos)
     np.testing.assert_allclose(curve.precision, p, atol=1e-12)
     np.testing.assert_allclose(curve.recall, r, atol=1e-12)
     assert curve.auc == pytest.approx(auc, abs=1e-12)
@@ -75,7 +70,7 @@ def test_pr_curve_auc_and_full_precision_recall_match_enumeration(seed: int) -> 
 def test_pr_curve_without_ties_is_the_plain_curve() -> None:
     d = np.array([[1.0, 9.0], [2.0, 9.0], [3.0, 9.0], [4.0, 9.0]])
     pos = np.array([[True, False], [False, True], [True, False], [False, False]])
-    curve = pr_curve(top_matches(d, np.zeros_like(d), pos))
+    curve = pr_curve(top_matches(d, pos, np.zeros((4, 2)), np.zeros((2, 2))))
     # top matches: correct, wrong, correct, wrong (the last query has no positive at all)
     np.testing.assert_allclose(curve.precision, [1.0, 0.5, 2 / 3, 0.5])
     np.testing.assert_allclose(curve.recall, [1 / 3, 1 / 3, 2 / 3, 2 / 3])
@@ -86,7 +81,7 @@ def test_pr_curve_without_ties_is_the_plain_curve() -> None:
 
 def test_pr_curve_is_nan_when_no_query_has_a_positive() -> None:
     d = np.array([[1, 2]])
-    curve = pr_curve(top_matches(d, np.ones((1, 2)), np.zeros((1, 2), dtype=bool)))
+    curve = pr_curve(top_matches(d, np.zeros((1, 2), dtype=bool), np.zeros((1, 2)), np.ones((2, 2))))
     assert math.isnan(curve.auc) and math.isnan(curve.recall_at_full_precision)
 
 
@@ -95,8 +90,10 @@ def test_pr_curve_is_nan_when_no_query_has_a_positive() -> None:
 def test_error_quantiles_weight_each_querys_tied_top_matches_equally(seed: int, q: float) -> None:
     rng = np.random.default_rng(seed)
     d = rng.integers(0, 3, size=(5, 6))
-    err = np.round(rng.uniform(0, 100, size=(5, 6)), 1)
-    top = top_matches(d, err, err <= 25)
+    qxy = np.round(rng.uniform(0, 100, size=(5, 2)))
+    dxy = np.round(rng.uniform(0, 100, size=(6, 2)))
+    err = planar_distances(qxy[:, 0], qxy[:, 1], dxy[:, 0], dxy[:, 1])
+    top = top_matches(d, err <= 25, qxy, dxy)
     # brute force: each query's tied errors repeated so that every query carries the same count
     ties = [np.flatnonzero(row == row.min()) for row in d]
     lcm = math.lcm(*(len(t) for t in ties))
