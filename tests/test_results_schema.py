@@ -1,0 +1,92 @@
+"""The results file against its documented JSON Schema (schemas/localize-results.schema.json)."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+
+from relattr_viz.localization import ProtocolConfig
+from relattr_viz.localize import RESULTS_SCHEMA_VERSION, file_sha256, localize, write_results
+from tests.conftest import ConvertedSample
+
+SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "localize-results.schema.json"
+CONFIG = ProtocolConfig(trials=3, classes=4, prototypes=4, seed=1, positive_radius=20.0)
+
+
+@pytest.fixture(scope="module")
+def validator() -> jsonschema.protocols.Validator:
+    schema = json.loads(SCHEMA.read_text())
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+@pytest.fixture(scope="module")
+def written(converted_sample: ConvertedSample, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    run = localize(
+        converted_sample.database,
+        converted_sample.queries,
+        CONFIG,
+        rankings=3,
+        command=("relattr-viz", "localize", "a.mcap", "b.mcap"),
+    )
+    out = write_results(run, tmp_path_factory.mktemp("results") / "results.json")
+    data: dict[str, Any] = json.loads(out.read_text())  # strict JSON: no NaN may be written
+    return data
+
+
+def test_written_file_validates(validator: jsonschema.protocols.Validator, written: dict[str, Any]) -> None:
+    validator.validate(written)
+    assert written["schema_version"] == RESULTS_SCHEMA_VERSION
+    assert written["protocol"]["positive_radius_m"] == 20.0
+    assert "top_k" not in written["protocol"] and written["display"]["top_k"] == CONFIG.top_k
+
+
+def test_file_says_what_ran_on_what(written: dict[str, Any], converted_sample: ConvertedSample) -> None:
+    db = written["inputs"]["database"]
+    assert Path(db["path"]) == converted_sample.database.resolve()
+    assert db["sha256"] == file_sha256(converted_sample.database)
+    assert written["inputs"]["queries"]["sha256"] == file_sha256(converted_sample.queries)
+    assert written["command"] == ["relattr-viz", "localize", "a.mcap", "b.mcap"]
+    assert written["versions"]["numpy"] and written["versions"]["relattr-viz"]
+    assert written["wall_s"] > 0
+
+
+def test_prototypes_are_database_frames_and_rankings_are_per_query(written: dict[str, Any]) -> None:
+    from relattr_viz.mcapio import SessionReader
+
+    path = Path(written["inputs"]["database"]["path"])
+    with SessionReader(path) as reader:
+        utimes = reader.frames().utime.tolist()
+    for trial in written["trials"]:
+        assert [utimes[r] for r in trial["prototype_rows"]] == trial["prototype_utimes"]
+        assert set(trial["rankings"]) == {m for m in CONFIG.methods if m != "chance"}
+        ranked = trial["rankings"]["brs"]
+        assert len(ranked["query_utime"]) == trial["n_queries"]
+        assert all(len(row) == 3 and set(row) <= set(utimes) for row in ranked["top_utime"])
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda d: d.pop("schema_version"),
+        lambda d: d.update(schema_version=1),
+        lambda d: d["summary"]["brs"].update(map_mean="NaN"),
+        lambda d: d["summary"]["brs"].update(auc_pr=1.5),
+        lambda d: d["inputs"]["database"].update(sha256="abc"),
+        lambda d: d["trials"][0]["methods"]["rrs"].pop("error_p90_m"),
+        lambda d: d["protocol"].update(top_k=5),
+    ],
+)
+def test_schema_rejects_a_damaged_file(
+    validator: jsonschema.protocols.Validator, written: dict[str, Any], damage: Any
+) -> None:
+    bad = copy.deepcopy(written)
+    damage(bad)
+    with pytest.raises(jsonschema.ValidationError):
+        validator.validate(bad)
