@@ -8,8 +8,8 @@ The job, run through the CLI both times: ``demo`` (sample, two converts, localiz
 recording), ``convert`` of one sample session without descriptors, ``localize`` of the demo's two
 MCAPs with ``--results`` and ``--rrd``, ``train-attributes`` on a tiny synthetic OSR folder, and a
 fine-tuning run through the library. Compared: the printed lines (less the wall-clock ones), the
-results files byte for byte, the model files as header mapping and data (safetensors writes its
-metadata keys in hash-map order, different in each process), the model cards less
+results files less their ``created`` and ``wall_s``, the model files as header mapping and data
+(safetensors writes its metadata keys in hash-map order, different in each process), the model cards less
 ``train_seconds`` and that file's ``sha256``, the MCAPs record by record with the metadata's
 ``created_utc`` left out (the only time-dependent field; the file sizes
 must agree too), and the recordings with ``rerun rrd compare`` after compaction, unordered, without
@@ -159,6 +159,16 @@ def _card(path: Path) -> Any:
     return data
 
 
+def _results(path: Path) -> Any:
+    """A results file less what is fresh each run: when it ran and for how long (schema 2 on)."""
+    import json
+
+    data = json.loads(path.read_text())
+    for key in ("created", "wall_s"):
+        data.pop(key, None)
+    return data
+
+
 def _safetensors(path: Path) -> Any:
     """Header (as a mapping) and data of a safetensors file: the library writes the metadata
     keys in hash-map order, which differs from one process to the next."""
@@ -217,6 +227,9 @@ def compare(ref: Path, new: Path, rerun: Path) -> list[str]:
         elif rel.name.endswith(".card.json"):
             if _card(a) != _card(b):
                 problems.append(f"{rel}: model cards differ")
+        elif rel.suffix == ".json":
+            if _results(a) != _results(b):
+                problems.append(f"{rel}: results files differ (beyond their run time)")
         elif a.read_bytes() != b.read_bytes():
             problems.append(f"{rel}: bytes differ")
     return problems
