@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -21,7 +22,13 @@ from relattr_viz.limits import MAX_TOP_K, resolve_workers
 from relattr_viz.localization.config import METRIC_KS, RECALL_KS, ProtocolConfig, check_trial_index
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, check_ranked, method_spec
-from relattr_viz.localization.metric import TopMatches, pr_curve, top_matches, weighted_quantile
+from relattr_viz.localization.metric import (
+    TopMatches,
+    pr_curve,
+    squared_distances,
+    top_matches,
+    weighted_quantile,
+)
 from relattr_viz.localization.results import (
     LocalizationResults,
     MethodTrialMetrics,
@@ -124,8 +131,51 @@ def _chance_metrics(trial: Trial, config: ProtocolConfig, chance: float) -> Meth
     num_rel = (trial.q_cls[:, None] == trial.db_cls[None, :]).sum(axis=1)
     r1 = chance_recall_at_k(num_rel, np.full(n_q, n_db), 1)
     r5 = chance_recall_at_k(num_rel, np.full(n_q, n_db), 5)
-    metric = _scan_method(trial, None, config, 0).metric()
-    return MethodTrialMetrics(chance, chance, float(r1.mean()), float(r5.mean()), metric)
+    return MethodTrialMetrics(
+        chance, chance, float(r1.mean()), float(r5.mean()), _chance_metric(trial, config)
+    )
+
+
+def _chance_metric(trial: Trial, config: ProtocolConfig) -> MetricTrialMetrics:
+    """The metric-space figures of a random ranking, in closed form: its top match is any database
+    frame with equal probability, so its errors are all query-frame distances equally weighted."""
+    n_q, n_db = trial.q_idx.size, trial.db_idx.size
+    num_pos = np.zeros(n_q, dtype=np.int64)
+    squared: list[F64] = []
+    for start in range(0, n_q, config.query_block):
+        block = slice(start, min(start + config.query_block, n_q))
+        num_pos[block] = trial.positives(block).sum(axis=1)
+        q = trial.xy("q")[block]
+        d = trial.xy("db")
+        squared.append(squared_distances(q[:, 0], q[:, 1], d[:, 0], d[:, 1]).ravel())
+    keep = num_pos > 0
+    total = np.full(n_q, n_db)
+    recall = {
+        k: float(chance_recall_at_k(num_pos, total, k)[keep].mean()) if keep.any() else float("nan")
+        for k in METRIC_KS
+    }
+    every = np.concatenate(squared) if squared else np.zeros(0)
+    median, p90 = _equal_weight_quantiles(every, (0.5, 0.9))
+    # one tie group per query at the same "distance": a single threshold accepts every query
+    top = TopMatches(
+        distance=np.zeros(n_q),
+        p_correct=num_pos / max(n_db, 1),
+        has_positive=keep,
+        errors=np.zeros(0),
+        weights=np.zeros(0),
+    )
+    curve = pr_curve(top)
+    return MetricTrialMetrics(recall, median, p90, curve.auc, curve.recall_at_full_precision)
+
+
+def _equal_weight_quantiles(squared: F64, qs: tuple[float, ...]) -> tuple[float, ...]:
+    """Inverse-CDF quantiles of the square roots of ``squared`` (a partial sort, not a full one)."""
+    n = squared.size
+    if n == 0:
+        return tuple(float("nan") for _ in qs)
+    at = [max(math.ceil(q * n) - 1, 0) for q in qs]
+    part = np.partition(squared, at)
+    return tuple(float(np.sqrt(part[i])) for i in at)
 
 
 def _score_trial(
