@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -29,7 +30,7 @@ def same_session(run: LocalizeRun) -> str | None:
     db, q = run.database, run.queries
     if db.path.resolve() == q.path.resolve():
         return f"the database and the queries are the same file ({db.path}): every query finds itself"
-    if db.session == q.session:
+    if db.session and db.session == q.session:
         return (
             f"the database and the queries are the same session ({db.session}): "
             "the results measure no change between sessions"
@@ -123,6 +124,7 @@ def localize(
             recording=RecordOptions(rrd, spawn, connect, show_trial, shown, force=force),
             workers=workers,
             force=force,
+            command=("relattr-viz", *sys.argv[1:]),
         )
         with staged_progress() as progress:
             outcome = run_localize(request, progress, on_run=_show_run(wide))
