@@ -2,7 +2,8 @@
 
 The table fits 80 columns (title included) for NCLT's session names. ``±`` is the sample
 standard deviation over the trials; the chance column is the mAP a random ranking is expected to
-score on the same trials. The metric-space columns (``wide``) are shown where the summary has them.
+score on the same trials. The metric-space table (``wide``, also within 80 columns) is shown where
+the summary has its keys.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ METRIC_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("metric_recall_at_5", "R@5", "{:.3f}"),
     ("metric_recall_at_10", "R@10", "{:.3f}"),
     ("metric_recall_at_20", "R@20", "{:.3f}"),
-    ("error_median_m", "err p50 m", "{:.1f}"),
-    ("error_p90_m", "err p90 m", "{:.1f}"),
+    ("error_median_m", "med m", "{:.1f}"),
+    ("error_p90_m", "p90 m", "{:.1f}"),
     ("auc_pr", "AUC-PR", "{:.3f}"),
     ("recall_at_100_precision", "R@100%P", "{:.3f}"),
 )
@@ -61,7 +62,12 @@ def _metric_table(run: LocalizeRun) -> Table | None:
     if not columns:
         return None
     radius = run.results.config.positive_radius
-    table = Table(title=f"metric space: a match within {radius:g} m of the query")
+    table = Table(
+        title=f"metric space: a match lies within {radius:g} m; med, p90: the top match's error",
+        box=None,
+        padding=(0, 0, 0, 1),  # one space between columns, so that it fits 80 columns as well
+        pad_edge=False,
+    )
     table.add_column("method", justify="left", no_wrap=True)
     for _key, header, _fmt in columns:
         table.add_column(header, justify="right", no_wrap=True)

@@ -82,6 +82,20 @@ def test_wide_shows_the_metric_columns_only_when_the_summary_has_them(run: Local
     assert len(results_tables(with_metrics, wide=False)) == 1
     text = "\n".join(_rendered(with_metrics, width=200, wide=True))
     assert f"within {run.results.config.positive_radius:g} m" in text
-    assert "R@1" in text and "err p50 m" in text and "AUC-PR" in text
+    assert "R@1" in text and "med m" in text and "AUC-PR" in text
     assert "R@20" not in text  # absent from the summary, so not shown
     assert "0.500" in text and "1.5" in text and "2.500" in text
+
+
+def test_the_wide_table_fits_80_columns_too(run: LocalizeRun) -> None:
+    keys = [c[0] for c in METRIC_COLUMNS]
+    full = _with_metrics(run, keys)
+    summary = {
+        m: {**s, **{k: 1234.5 if k.startswith("error") else 0.123 for k in keys}}
+        for m, s in full.results.summary.items()
+    }
+    full = dataclasses.replace(full, results=dataclasses.replace(full.results, summary=summary))
+    lines = _rendered(full, width=200, wide=True)
+    assert max(len(ln) for ln in lines) <= 80, "\n".join(lines)
+    text = "\n".join(_rendered(full, width=80, wide=True))
+    assert "…" not in text and "1234.5" in text and "R@100%P" in text
