@@ -25,17 +25,17 @@ __all__ = ["localize", "same_session"]
 
 
 def same_session(run: LocalizeRun) -> str | None:
-    """Why the database and the queries look like one session (one file, or one session name),
-    or None."""
+    """Why the database and the queries are one session (:attr:`LocalizeRun.same_session`: one
+    file, or one session name), or None."""
+    if not run.same_session:
+        return None
     db, q = run.database, run.queries
     if db.path.resolve() == q.path.resolve():
         return f"the database and the queries are the same file ({db.path}): every query finds itself"
-    if db.session and db.session == q.session:
-        return (
-            f"the database and the queries are the same session ({db.session}): "
-            "the results measure no change between sessions"
-        )
-    return None
+    return (
+        f"the database and the queries are the same session ({db.session}): "
+        "the results measure no change between sessions"
+    )
 
 
 def _show_run(wide: bool) -> Callable[[LocalizeRun], None]:
