@@ -31,7 +31,8 @@ from relattr_viz.errors import ConfigError, DatasetError, printable
 from relattr_viz.features.preprocess import preprocess
 from relattr_viz.grid import NO_CLASS, GridSpec, PlaceGrid
 from relattr_viz.limits import MAX_GAP_S, MAX_MIN_DISTANCE_M, resolve_workers
-from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
+from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
 from relattr_viz.nclt.frames import FrameOptions, UndistortMap, load_u2d, process_image
 from relattr_viz.nclt.images import RawFrame
 from relattr_viz.nclt.source import SKIP_GAP, SKIP_OUTSIDE

@@ -24,7 +24,7 @@ from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
 from relattr_viz.mcapio import SessionReader
-from relattr_viz.mcapio.writer import DescriptorChannelInfo
+from relattr_viz.mcapio.channels import DescriptorChannelInfo
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel

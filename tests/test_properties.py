@@ -28,7 +28,8 @@ from relattr_viz.evaluation import (
 )
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.mcapio import SessionReader
-from relattr_viz.mcapio.writer import DescriptorChannelInfo, FrameRecord, SessionWriter
+from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
 from relattr_viz.nclt.frames import parse_u2d
 from relattr_viz.nclt.groundtruth import GroundTruth, parse_groundtruth
 

@@ -31,7 +31,7 @@ import numpy.typing as npt
 from relattr_viz.cluster.engine import ClusterInfo, import_ray
 from relattr_viz.convert import ModelDescriber
 from relattr_viz.errors import ClusterError, ConfigError, ModelError, RelattrError
-from relattr_viz.mcapio.writer import DescriptorChannelInfo
+from relattr_viz.mcapio.channels import DescriptorChannelInfo
 
 __all__ = [
     "DescriberActor",

@@ -17,8 +17,8 @@ from typing import Any
 from relattr_viz.convert import ConvertOptions, output_metadata, resolve_grid
 from relattr_viz.errors import McapFormatError, RelattrError
 from relattr_viz.mcapio import schemas as S
+from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.reader import SessionReader
-from relattr_viz.mcapio.writer import DescriptorChannelInfo
 from relattr_viz.source import FrameSource, read_reference
 
 __all__ = ["check_output"]

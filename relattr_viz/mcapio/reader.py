@@ -26,7 +26,7 @@ from relattr_viz.geo import NCLT_GEO, GeoReference, geo_from_dict
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
-from relattr_viz.mcapio.writer import DescriptorChannelInfo
+from relattr_viz.mcapio.channels import DescriptorChannelInfo
 
 __all__ = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader"]
 
