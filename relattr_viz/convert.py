@@ -17,7 +17,7 @@ import os
 import signal
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -36,6 +36,7 @@ from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
 from relattr_viz.nclt.frames import FrameOptions, UndistortMap, load_u2d, process_image
 from relattr_viz.nclt.images import RawFrame
 from relattr_viz.nclt.source import SKIP_GAP, SKIP_OUTSIDE
+from relattr_viz.progress import Progress
 from relattr_viz.source import FrameSource, OpenedSession, SessionReference, read_reference
 
 if TYPE_CHECKING:
@@ -60,8 +61,6 @@ __all__ = [
 SKIP_UNREADABLE = "unreadable or undecodable image"
 SKIP_SUBSAMPLED = "dropped by subsampling"
 SKIP_DUPLICATE = "duplicate utime (an earlier file has the same time; the first is kept)"
-
-ProgressFn = Callable[[int, int | None], None]
 
 
 class Describer(Protocol):
@@ -312,7 +311,7 @@ def convert_session(  # noqa: C901, PLR0915 - issue 12: still to split
     *,
     model: Describer | None = None,
     force: bool = False,
-    progress: ProgressFn | None = None,
+    progress: Progress | None = None,
 ) -> ConvertSummary:
     """Convert one session to ``out`` (MCAP); returns what was written and skipped."""
     options = options or ConvertOptions()

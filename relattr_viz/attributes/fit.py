@@ -12,8 +12,6 @@ Every ranking loss is :func:`~relattr_viz.attributes.rankers.ranknet_loss`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -34,11 +32,9 @@ from relattr_viz.features.efficientnet import (
     load_imagenet_state_dict,
 )
 from relattr_viz.features.preprocess import preprocess_batch
+from relattr_viz.progress import StageProgress
 
 __all__ = ["finetune_backbone", "fit_absolute", "fit_context", "fit_linear", "sample_sets", "set_loss"]
-
-#: ``progress(stage, done, total)``
-TrainProgress = Callable[[str, int, int], None]
 
 
 def _strengths(table: NDArray[np.int64], cats: NDArray[np.int64]) -> torch.Tensor:
@@ -123,7 +119,7 @@ def fit_context(
     init: LinearRanker,
     s: TrainSettings,
     rng: np.random.Generator,
-    progress: TrainProgress | None,
+    progress: StageProgress | None,
 ) -> ContextRanker:
     model = _context_model(z.shape[1], table.shape[0], init, s)
     strengths = _strengths(table, cats)
@@ -165,7 +161,7 @@ def finetune_backbone(
     table: NDArray[np.int64],
     s: TrainSettings,
     rng: np.random.Generator,
-    progress: TrainProgress | None,
+    progress: StageProgress | None,
 ) -> dict[str, torch.Tensor]:
     """Fine-tune EfficientNet-Lite0 blocks ``finetune_from_block``.. and the head with RankNet.
 

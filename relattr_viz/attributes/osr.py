@@ -20,7 +20,7 @@ CVPR 2006, for the 15-Scene copy). Accepted layouts, category names matched case
 from __future__ import annotations
 
 import csv
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from relattr_viz.errors import DatasetError
 from relattr_viz.limits import MAX_FRAME_BYTES
+from relattr_viz.progress import StageProgress
 
 __all__ = [
     "ATTRIBUTE_NAMES",
@@ -250,7 +251,7 @@ def _read_gray(path: Path) -> NDArray[np.uint8] | None:
 
 def load_images(
     images: Sequence[OsrImage],
-    progress: Callable[[str, int, int], None] | None = None,
+    progress: StageProgress | None = None,
 ) -> tuple[list[NDArray[np.uint8]], list[int], list[Path]]:
     """Read images as gray uint8. Returns (arrays, indices kept, paths skipped as unreadable)."""
     arrays: list[NDArray[np.uint8]] = []

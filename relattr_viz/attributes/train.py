@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,9 +52,9 @@ from relattr_viz.attributes.split import check_orderable, split_images
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.features import FeatureExtractor, extract_batches, get_extractor
 from relattr_viz.features.efficientnet import EfficientNetLite0Extractor
+from relattr_viz.progress import StageProgress, for_stage
 
 __all__ = [
-    "Progress",
     "TrainResult",
     "TrainSettings",
     "card_path",
@@ -65,7 +64,6 @@ __all__ = [
     "train_model",
 ]
 
-Progress = Callable[[str, int, int], None]
 RANKER_CHOICES = ("linear", "context", "both")
 
 
@@ -84,7 +82,11 @@ class _Images:
 
 
 def _read(
-    osr_dir: Path, rng: np.random.Generator, per_cat: int, test_per_cat: int | None, progress: Progress | None
+    osr_dir: Path,
+    rng: np.random.Generator,
+    per_cat: int,
+    test_per_cat: int | None,
+    progress: StageProgress | None,
 ) -> _Images:
     dataset = read_osr(Path(osr_dir))
     all_idx = list(range(len(dataset.images)))
@@ -105,21 +107,15 @@ def _features(
     images: _Images,
     s: TrainSettings,
     rng: np.random.Generator,
-    progress: Progress | None,
+    progress: StageProgress | None,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Features of every image, and of the photometric copies of the training images."""
     copies: list[NDArray[np.uint8]] = []
     for round_ in augmented_copies([images.arrays[i] for i in images.tr], s.augment_copies, rng):
         copies.extend(round_)
 
-    def report(stage: str) -> Callable[[int, int], None] | None:
-        if progress is None:
-            return None
-        staged = progress
-        return lambda done, total: staged(stage, done, total)
-
-    feats = extract_batches(ext, images.arrays, 64, report("features"))
-    feats_aug = extract_batches(ext, copies, 64, report("features-augmented"))
+    feats = extract_batches(ext, images.arrays, 64, for_stage(progress, "features"))
+    feats_aug = extract_batches(ext, copies, 64, for_stage(progress, "features-augmented"))
     return feats, feats_aug
 
 
@@ -220,7 +216,7 @@ def train_model(
     settings: TrainSettings | None = None,
     device: str | None = None,
     extractor: FeatureExtractor | None = None,
-    progress: Progress | None = None,
+    progress: StageProgress | None = None,
     force: bool = False,
 ) -> TrainResult:
     """Train on OSR, write ``out`` (safetensors) and ``<stem>.card.json``; returns what was done.
@@ -314,7 +310,7 @@ def train_attributes(
     settings: TrainSettings | None = None,
     device: str | None = None,
     extractor: FeatureExtractor | None = None,
-    progress: Progress | None = None,
+    progress: StageProgress | None = None,
     force: bool = False,
 ) -> Path:
     """:func:`train_model`, returning the path of the model written."""

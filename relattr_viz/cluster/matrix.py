@@ -15,7 +15,7 @@ import contextlib
 import datetime as _dt
 import json
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +23,7 @@ from typing import Any
 from relattr_viz.atomic import atomic_write
 from relattr_viz.cluster.engine import import_ray
 from relattr_viz.errors import ConfigError, McapFormatError, RelattrError, printable
+from relattr_viz.progress import Progress
 from relattr_viz.protocol import ProtocolConfig
 
 __all__ = [
@@ -251,7 +252,7 @@ def localize_many(
     config: ProtocolConfig | None = None,
     *,
     model: Path | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
     max_retries: int = 3,
     poll_s: float = 0.5,
 ) -> MatrixRun:

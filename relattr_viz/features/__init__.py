@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.features.preprocess import center_crop_square, preprocess, preprocess_batch
+from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
     from relattr_viz.features.efficientnet import EfficientNetLite0Extractor
@@ -65,7 +66,7 @@ def extract_batches(
     extractor: FeatureExtractor,
     images: Sequence[NDArray[np.generic]],
     batch: int,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> NDArray[np.float32]:
     """``(len(images), dim)`` features of ``images``, ``batch`` at a time; ``progress(done, total)``
     after each batch."""

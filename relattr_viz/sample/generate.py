@@ -17,7 +17,6 @@ ground-truth row, and are subsampled by distance to ``frames_per_session`` frame
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
@@ -31,6 +30,7 @@ from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import NO_CLASS, PlaceGrid
 from relattr_viz.limits import resolve_workers
+from relattr_viz.progress import StageProgress
 from relattr_viz.sample.campus import build_world
 from relattr_viz.sample.render import Renderer
 from relattr_viz.sample.route import Trajectory, drive, follow_route, plan_route
@@ -47,9 +47,6 @@ CAMERA_PHASE_S = 0.0093
 """Offset of the camera clock from the ground-truth clock, so no image time equals a row time."""
 MIN_COMMON_CELLS = 15
 ROUTE_LENGTHS = (2400.0, 2100.0)
-
-ProgressFn = Callable[[str, int, int], None]
-"""``progress(stage, done, total)``; ``stage`` is e.g. ``"render 2026-06-21"``."""
 
 
 @dataclass(frozen=True)
@@ -194,7 +191,7 @@ def _run_jobs(
     jobs: list[tuple[str, Renderer, Path, list[_FrameJob]]],
     workers: int,
     force: bool,
-    progress: ProgressFn | None,
+    progress: StageProgress | None,
     total: int,
 ) -> None:
     """Render all chunks, in this process or in ``workers`` processes; report progress per chunk."""
@@ -218,7 +215,7 @@ def generate_sample(
     seed: int = 0,
     frames_per_session: int = 400,
     image_size: tuple[int, int] = DEFAULT_IMAGE_SIZE,
-    progress: ProgressFn | None = None,
+    progress: StageProgress | None = None,
     force: bool = False,
     workers: int = 1,
 ) -> SampleInfo:
