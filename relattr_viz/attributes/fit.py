@@ -26,6 +26,7 @@ from relattr_viz.attributes.rankers import (
     stronger_pairs,
 )
 from relattr_viz.attributes.settings import TrainSettings
+from relattr_viz.batching import batch_slices
 from relattr_viz.features.efficientnet import (
     EfficientNetLite0,
     EfficientNetLite0Extractor,
@@ -147,8 +148,8 @@ def _trunk_activations(net: EfficientNetLite0, arrays: list[NDArray[np.uint8]], 
     cached: list[torch.Tensor] = []
     with torch.inference_mode():
         for flip in (False, True):
-            for start in range(0, len(squares), 32):
-                sq = squares[start : start + 32]
+            for part in batch_slices(len(squares), 32):
+                sq = squares[part]
                 if flip:
                     sq = np.ascontiguousarray(sq[:, :, ::-1])
                 cached.append(net.trunk(to_t(sq), upto).clone())

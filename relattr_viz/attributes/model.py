@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from relattr_viz.atomic import atomic_write
 from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, FeatureNorm, LinearRanker
+from relattr_viz.batching import batch_slices
 from relattr_viz.errors import ModelError
 from relattr_viz.features import FEATURE_DIMS, FeatureExtractor, get_extractor
 from relattr_viz.features.efficientnet import EfficientNetLite0Extractor
@@ -376,12 +377,10 @@ class AttributeModel:
         absolute = np.zeros((n, k), dtype=np.float32)
         feats = np.zeros((n, self.feature_dim), dtype=np.float16)
         ext = self.extractor
-        for start in range(0, n, max(1, batch_size)):
-            chunk = gray_images[start : start + max(1, batch_size)]
-            f = ext.extract(chunk)
+        for part in batch_slices(n, batch_size):
+            f = ext.extract(gray_images[part])
             s, a = self.heads_from_features(f)
-            sl = slice(start, start + len(chunk))
-            scores[sl], absolute[sl], feats[sl] = s, a, f.astype(np.float16)
+            scores[part], absolute[part], feats[part] = s, a, f.astype(np.float16)
         return FrameDescriptors(scores=scores, absolute=absolute, features=feats)
 
     def context_scores(self, sets: NDArray[np.floating[Any]], chunk: int = 4096) -> NDArray[np.float32]:
@@ -392,10 +391,10 @@ class AttributeModel:
         if arr.ndim != 3 or arr.shape[2] != self.feature_dim:
             raise ModelError(f"sets must have shape (S, L, {self.feature_dim}), got {arr.shape}", self.path)
         out = np.zeros((arr.shape[0], arr.shape[1], len(self.attribute_names)), dtype=np.float32)
-        for start in range(0, arr.shape[0], chunk):
-            x = torch.from_numpy(np.ascontiguousarray(arr[start : start + chunk])).to(self.device)
+        for part in batch_slices(arr.shape[0], chunk):
+            x = torch.from_numpy(np.ascontiguousarray(arr[part])).to(self.device)
             with torch.inference_mode():
-                out[start : start + len(x)] = self._context(self._norm(x)).cpu().numpy()
+                out[part] = self._context(self._norm(x)).cpu().numpy()
         return out
 
     def context_strengths(

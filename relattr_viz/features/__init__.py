@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from relattr_viz.batching import batch_slices
 from relattr_viz.errors import ConfigError
 from relattr_viz.features.preprocess import center_crop_square, preprocess, preprocess_batch
 from relattr_viz.progress import Progress
@@ -71,10 +72,10 @@ def extract_batches(
     """``(len(images), dim)`` features of ``images``, ``batch`` at a time; ``progress(done, total)``
     after each batch."""
     feats = np.zeros((len(images), extractor.dim), dtype=np.float32)
-    for start in range(0, len(images), batch):
-        feats[start : start + batch] = extractor.extract(images[start : start + batch])
+    for part in batch_slices(len(images), batch):
+        feats[part] = extractor.extract(images[part])
         if progress is not None:
-            progress(min(start + batch, len(images)), len(images))
+            progress(part.stop, len(images))
     return feats
 
 

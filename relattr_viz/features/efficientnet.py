@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from numpy.typing import NDArray
 from torch import nn
 
+from relattr_viz.batching import batch_slices
 from relattr_viz.errors import ModelError
 from relattr_viz.features.preprocess import preprocess_batch
 
@@ -311,11 +312,10 @@ class EfficientNetLite0Extractor:
     def extract(self, images: Sequence[NDArray[np.generic]]) -> NDArray[np.float32]:
         """Gray uint8 images of any size -> ``(B, dim)`` float32 features, in batches."""
         out = np.zeros((len(images), self.dim), dtype=np.float32)
-        for start in range(0, len(images), self.batch_size):
-            chunk = images[start : start + self.batch_size]
-            x = self.to_tensor(preprocess_batch(chunk, self.input_size, self.input_fit))
+        for part in batch_slices(len(images), self.batch_size):
+            x = self.to_tensor(preprocess_batch(images[part], self.input_size, self.input_fit))
             with torch.inference_mode():
-                out[start : start + len(chunk)] = self._features(x).float().cpu().numpy()
+                out[part] = self._features(x).float().cpu().numpy()
         return out
 
     def _features(self, x: torch.Tensor) -> torch.Tensor:

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from relattr_viz.batching import batch_slices
 from relattr_viz.features.preprocess import preprocess_batch
 
 __all__ = ["GistExtractor", "gabor_bank"]
@@ -121,8 +122,6 @@ class GistExtractor:
     def extract(self, images: Sequence[NDArray[np.generic]]) -> NDArray[np.float32]:
         """Gray uint8 images of any size -> ``(B, 512)`` float32 GIST."""
         out = np.zeros((len(images), self.dim), dtype=np.float32)
-        for start in range(0, len(images), self.batch_size):
-            chunk = images[start : start + self.batch_size]
-            squares = preprocess_batch(chunk, self.input_size, self.input_fit)
-            out[start : start + len(chunk)] = self._gist(squares)
+        for part in batch_slices(len(images), self.batch_size):
+            out[part] = self._gist(preprocess_batch(images[part], self.input_size, self.input_fit))
         return out
