@@ -1,33 +1,12 @@
-"""The attribute-model bundle and its file format (one safetensors file, never pickle).
-
-File layout (``.safetensors``; every value of the metadata is a string):
-
-Tensors
-    ``norm.mean``, ``norm.std`` (D,) float32: training-set feature statistics;
-    ``linear.fc.weight`` (M, D), ``linear.fc.bias`` (M,): the per-image RankNet ranker; with
-    ``linear_hidden`` = H > 0 also ``linear.hidden_fc.weight`` (H, D), ``linear.hidden_fc.bias``
-    (H,), and then ``linear.fc.weight`` is (M, H);
-    ``absolute.fc.weight`` (K, D), ``absolute.fc.bias`` (K,): the scene-category classifier;
-    ``context.*``: the :class:`~relattr_viz.attributes.rankers.ContextRanker` (only if present);
-    ``backbone.*``: fine-tuned backbone weights (only if the backbone was fine-tuned).
-    Heads are stored as float16 (accuracy in the model card is measured on the stored weights).
-Metadata
-    ``format`` = ``relattr-viz-attribute-model``, ``format_version`` = ``1``, ``feature_name``,
-    ``feature_dim``, ``feature_fingerprint``, ``attribute_names`` and ``scene_categories`` (JSON
-    lists), ``rankers`` (JSON list, ``linear`` and optionally ``context``), ``linear_hidden``
-    (optional, default 0), ``context_config`` (JSON object; ``base_hidden`` optional, default 0:
-    the context ranker's per-image part), ``backbone`` (``pretrained`` or ``fine-tuned``),
-    ``tensors_sha256`` (sha256 over every tensor's name, dtype, shape and bytes, in name order:
-    catches edited tensor bytes, which safetensors itself does not).
+"""The attribute-model bundle: a loaded, checked model file (its format and parsing are in
+:mod:`relattr_viz.attributes.model_file`) that turns gray images into per-image scores, scene
+probabilities and features, and sets of features into context scores.
 
 A model's identity is the sha256 of its file bytes (:attr:`AttributeModel.sha256`).
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,13 +16,19 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from relattr_viz.atomic import atomic_write
-from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, FeatureNorm, LinearRanker
+from relattr_viz.attributes.model_file import (
+    FORMAT,
+    FORMAT_VERSION,
+    ModelParts,
+    parse_model,
+    read_model_file,
+    save_model,
+    tensors_digest,
+)
 from relattr_viz.batching import batch_slices
 from relattr_viz.errors import ModelError
-from relattr_viz.features import FEATURE_DIMS, FeatureExtractor, get_extractor
+from relattr_viz.features import FeatureExtractor, get_extractor
 from relattr_viz.features.efficientnet import EfficientNetLite0Extractor
-from relattr_viz.limits import printable
 
 __all__ = [
     "DEFAULT_MODEL",
@@ -58,31 +43,8 @@ __all__ = [
     "tensors_digest",
 ]
 
-FORMAT = "relattr-viz-attribute-model"
-FORMAT_VERSION = "1"
 #: File name (in ``relattr_viz/models/``) of the shipped default model.
 DEFAULT_MODEL = "efficientnet-lite0-bands.safetensors"
-_REQUIRED_META = (
-    "format",
-    "format_version",
-    "feature_name",
-    "feature_dim",
-    "feature_fingerprint",
-    "attribute_names",
-    "scene_categories",
-    "rankers",
-    "context_config",
-    "backbone",
-    "tensors_sha256",
-)
-_MAX_HEADER = 100 * 1024 * 1024
-# Bounds on the sizes a header may give, checked (with the tensors' shapes) before any module is
-# built, so that a crafted header cannot make loading allocate without bound.
-_MAX_ATTRIBUTES = 64
-_MAX_CATEGORIES = 1024
-_MAX_UNITS = 65_536  # hidden units of a head or of the context ranker
-_MAX_LAYERS = 64
-_MAX_HEADS = 1024
 
 
 @dataclass(frozen=True)
@@ -94,150 +56,16 @@ class FrameDescriptors:
     features: NDArray[np.float16]  # (B, D) raw features, what the context ranker needs
 
 
-def tensors_digest(tensors: Mapping[str, torch.Tensor]) -> str:
-    """sha256 over every tensor's name, dtype, shape and bytes, in name order."""
-    h = hashlib.sha256()
-    for name in sorted(tensors):
-        t = tensors[name].detach().cpu().contiguous()
-        h.update(name.encode())
-        h.update(str(t.dtype).encode())
-        h.update(repr(tuple(t.shape)).encode())
-        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    return h.hexdigest()
-
-
-def save_model(
-    path: Path,
-    tensors: Mapping[str, torch.Tensor],
-    metadata: Mapping[str, str],
-    force: bool = False,
-) -> str:
-    """Write a model file atomically; returns the sha256 of its bytes."""
-    from safetensors.torch import save
-
-    tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
-    meta = {str(k): printable(str(v)) for k, v in metadata.items()}  # e.g. a folder name not in UTF-8
-    meta["format"] = FORMAT
-    meta["format_version"] = FORMAT_VERSION
-    meta["tensors_sha256"] = tensors_digest(tensors)
-    data = save(tensors, metadata=meta)
-    with atomic_write(Path(path), force=force) as fh:
-        fh.write(data)
-    return hashlib.sha256(data).hexdigest()
-
-
-def _read_header(data: bytes, path: Path) -> dict[str, Any]:
-    if len(data) < 8:
-        raise ModelError("not a safetensors file (shorter than its 8-byte header length)", path)
-    (n,) = struct.unpack("<Q", data[:8])
-    if n > _MAX_HEADER or 8 + n > len(data):
-        raise ModelError("truncated or not a safetensors file (header length exceeds the file)", path)
-    try:
-        header = json.loads(data[8 : 8 + n].decode("utf-8"))
-    except (UnicodeDecodeError, ValueError, RecursionError) as exc:  # JSONDecodeError is a ValueError
-        raise ModelError(f"corrupt safetensors header: {exc}", path) from exc
-    if not isinstance(header, dict):
-        raise ModelError("corrupt safetensors header (not a JSON object)", path)
-    return header
-
-
-def _json_list(meta: Mapping[str, str], key: str, path: Path, most: int = _MAX_CATEGORIES) -> tuple[str, ...]:
-    try:
-        value = json.loads(meta[key])
-    except (json.JSONDecodeError, RecursionError) as exc:
-        raise ModelError(f"metadata {key!r} is not JSON: {exc}", path) from exc
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
-        raise ModelError(f"metadata {key!r} must be a non-empty JSON list of strings", path)
-    if len(value) > most:
-        raise ModelError(f"metadata {key!r} lists {len(value)} names, more than the {most} allowed", path)
-    return tuple(value)
-
-
-def _bounded_int(value: object, key: str, low: int, high: int, path: Path) -> int:
-    """An integer header value in ``low..high``; ModelError naming the key otherwise."""
-    if isinstance(value, bool) or not isinstance(value, int | str):
-        raise ModelError(f"metadata {key!r} must be an integer, got {value!r}"[:200], path)
-    try:
-        number = int(value)
-    except ValueError:
-        raise ModelError(f"metadata {key!r} is not an integer: {str(value)[:40]!r}", path) from None
-    if not low <= number <= high:
-        raise ModelError(f"metadata {key!r} = {number} is outside {low}..{high}", path)
-    return number
-
-
-def _context_settings(meta: Mapping[str, str], path: Path) -> dict[str, int]:
-    """The context ranker's sizes from ``context_config``, each within its bound."""
-    try:
-        cfg = json.loads(meta["context_config"])
-    except (json.JSONDecodeError, RecursionError) as exc:
-        raise ModelError(f"metadata 'context_config' is invalid: {exc}", path) from exc
-    if not isinstance(cfg, dict):
-        raise ModelError("metadata 'context_config' must be a JSON object", path)
-    try:
-        out = {
-            "hidden": _bounded_int(cfg["hidden"], "context_config.hidden", 1, _MAX_UNITS, path),
-            "layers": _bounded_int(cfg["layers"], "context_config.layers", 1, _MAX_LAYERS, path),
-            "heads": _bounded_int(cfg["heads"], "context_config.heads", 1, _MAX_HEADS, path),
-            "base_hidden": _bounded_int(
-                cfg.get("base_hidden", 0), "context_config.base_hidden", 0, _MAX_UNITS, path
-            ),
-        }
-    except KeyError as exc:
-        raise ModelError(f"metadata 'context_config' lacks {exc}", path) from None
-    if out["hidden"] % out["heads"]:
-        raise ModelError(
-            f"metadata 'context_config': hidden {out['hidden']} is not a multiple of heads {out['heads']}",
-            path,
-        )
-    return out
-
-
-def _check_context_shapes(
-    ctx: Mapping[str, torch.Tensor], d: int, m: int, cfg: Mapping[str, int], path: Path
-) -> None:
-    """The context.* tensors must be exactly those of a ContextRanker of ``cfg`` (checked on the
-    meta device: no memory is allocated for the sizes the header claims)."""
-    try:
-        with torch.device("meta"):
-            probe = ContextRanker(d, m, **cfg)
-    except (AssertionError, ValueError, RuntimeError) as exc:
-        raise ModelError(f"metadata 'context_config' is invalid: {exc}", path) from exc
-    want = {n: tuple(t.shape) for n, t in probe.state_dict().items()}
-    got = {n: tuple(t.shape) for n, t in ctx.items()}
-    if want != got:
-        missing = sorted(set(want) - set(got))[:3]
-        extra = sorted(set(got) - set(want))[:3]
-        wrong = sorted(n for n in set(want) & set(got) if want[n] != got[n])[:3]
-        raise ModelError(
-            "context ranker tensors do not fit its context_config "
-            f"(missing {missing}, unexpected {extra}, wrong shape {wrong})",
-            path,
-        )
-
-
-def _expect(
-    tensors: Mapping[str, torch.Tensor], name: str, shape: tuple[int, ...], path: Path
-) -> torch.Tensor:
-    if name not in tensors:
-        raise ModelError(f"missing tensor {name!r}", path)
-    t = tensors[name]
-    if tuple(t.shape) != shape:
-        raise ModelError(f"tensor {name!r} has shape {tuple(t.shape)}, expected {shape}", path)
-    if not torch.isfinite(t.float()).all():
-        raise ModelError(f"tensor {name!r} holds non-finite values", path)
-    return t.float()
-
-
 class AttributeModel:
-    """A loaded, validated attribute model: feature extractor + heads (see the module docstring)."""
+    """A loaded, validated attribute model: feature extractor + heads (see
+    :mod:`~relattr_viz.attributes.model_file` for the file)."""
 
-    def __init__(  # noqa: C901, PLR0912, PLR0915 - issue 12: file parsing still to move out
+    def __init__(
         self,
         path: Path,
         sha256: str,
         metadata: Mapping[str, str],
-        tensors: Mapping[str, torch.Tensor],
+        parts: ModelParts,
         device: str | None = None,
     ) -> None:
         self.path = Path(path)
@@ -245,89 +73,21 @@ class AttributeModel:
         self.name = self.path.stem
         self.metadata = dict(metadata)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-        p = self.path
-        self.feature_name = self.metadata["feature_name"]
-        if self.feature_name not in FEATURE_DIMS:
-            raise ModelError(
-                f"unknown feature extractor {self.feature_name!r}; expected one of {sorted(FEATURE_DIMS)}", p
-            )
-        try:
-            self.feature_dim = int(self.metadata["feature_dim"])
-        except ValueError:
-            raise ModelError("metadata 'feature_dim' is not an integer", p) from None
-        if self.feature_dim != FEATURE_DIMS[self.feature_name]:
-            raise ModelError(
-                f"feature_dim {self.feature_dim} does not match {self.feature_name} "
-                f"({FEATURE_DIMS[self.feature_name]})",
-                p,
-            )
-        self.attribute_names = _json_list(self.metadata, "attribute_names", p, _MAX_ATTRIBUTES)
-        self.scene_categories = _json_list(self.metadata, "scene_categories", p)
-        rankers = _json_list(self.metadata, "rankers", p)
-        if "linear" not in rankers or not set(rankers) <= {"linear", "context"}:
-            raise ModelError(
-                f"metadata 'rankers' must hold 'linear' and optionally 'context', got {rankers}", p
-            )
-        self.rankers = rankers
-        self.has_context = "context" in rankers
-        d, m, k = self.feature_dim, len(self.attribute_names), len(self.scene_categories)
-
-        hidden = _bounded_int(self.metadata.get("linear_hidden", "0"), "linear_hidden", 0, _MAX_UNITS, p)
-        # Every shape is checked against the header before a module is built (nothing is
-        # allocated for sizes that only the header claims).
-        mean = _expect(tensors, "norm.mean", (d,), p)
-        std = _expect(tensors, "norm.std", (d,), p)
-        if not bool((std > 0).all()):
-            raise ModelError("tensor 'norm.std' must be positive", p)
-        head = {"linear.fc.weight": (m, hidden or d), "linear.fc.bias": (m,)}
-        if hidden:
-            head |= {"linear.hidden_fc.weight": (hidden, d), "linear.hidden_fc.bias": (hidden,)}
-        head |= {"absolute.fc.weight": (k, d), "absolute.fc.bias": (k,)}
-        checked = {name: _expect(tensors, name, shape, p) for name, shape in head.items()}
-        ctx = {n[len("context.") :]: t.float() for n, t in tensors.items() if n.startswith("context.")}
-        ctx_cfg = _context_settings(self.metadata, p) if self.has_context else None
-        if ctx_cfg is not None:
-            _check_context_shapes(ctx, d, m, ctx_cfg, p)
-
-        self._norm = FeatureNorm(d)
-        self._norm.mean.data, self._norm.std.data = mean, std
-        self._linear = LinearRanker(d, m, hidden)
-        if self._linear.hidden_fc is not None:
-            self._linear.hidden_fc.weight.data = checked["linear.hidden_fc.weight"]
-            self._linear.hidden_fc.bias.data = checked["linear.hidden_fc.bias"]
-        self._linear.fc.weight.data = checked["linear.fc.weight"]
-        self._linear.fc.bias.data = checked["linear.fc.bias"]
-        self._absolute = AbsoluteHead(d, k)
-        self._absolute.fc.weight.data = checked["absolute.fc.weight"]
-        self._absolute.fc.bias.data = checked["absolute.fc.bias"]
-        self._context: ContextRanker | None = None
-        if ctx_cfg is not None:
-            self._context = ContextRanker(d, m, **ctx_cfg)
-            try:
-                self._context.load_state_dict(ctx, strict=True)
-            except RuntimeError as exc:
-                first = str(exc).strip().splitlines()
-                raise ModelError(f"context ranker tensors do not fit: {' '.join(first[:3])}", p) from exc
-            for n, t in ctx.items():
-                if not torch.isfinite(t).all():
-                    raise ModelError(f"tensor 'context.{n}' holds non-finite values", p)
-        elif ctx:
-            raise ModelError("file holds context.* tensors but 'rankers' does not list 'context'", p)
+        self.feature_name = parts.feature_name
+        self.feature_dim = parts.feature_dim
+        self.attribute_names = parts.attribute_names
+        self.scene_categories = parts.scene_categories
+        self.rankers = parts.rankers
+        self.has_context = parts.context is not None
+        self.backbone = parts.backbone
+        self._norm = parts.norm
+        self._linear = parts.linear
+        self._absolute = parts.absolute
+        self._context = parts.context
         for module in (self._norm, self._linear, self._absolute, self._context):
             if module is not None:
                 module.eval().to(self.device)
-        self.backbone = self.metadata["backbone"]
-        self._backbone_sd = {
-            n[len("backbone.") :]: t for n, t in tensors.items() if n.startswith("backbone.")
-        }
-        if self.backbone not in ("pretrained", "fine-tuned"):
-            raise ModelError(
-                f"metadata 'backbone' must be 'pretrained' or 'fine-tuned', got {self.backbone!r}", p
-            )
-        if (self.backbone == "fine-tuned") != bool(self._backbone_sd):
-            raise ModelError("metadata 'backbone' disagrees with the backbone.* tensors present", p)
-        if self._backbone_sd and self.feature_name != "efficientnet-lite0":
-            raise ModelError("only efficientnet-lite0 backbones can be fine-tuned", p)
+        self._backbone_sd = parts.backbone_state
         self._extractor: FeatureExtractor | None = None
 
     @property
@@ -416,35 +176,10 @@ class AttributeModel:
 
 def load_model(path: Path | None = None, device: str | None = None) -> AttributeModel:
     """Load and validate a model file (``None``: the shipped default). Problems -> :class:`ModelError`."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load
-
     path = default_model_path() if path is None else Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ModelError(f"cannot read the model file: {exc.strerror or exc}", path) from exc
-    header = _read_header(data, path)
-    raw_meta = header.get("__metadata__")
-    if not isinstance(raw_meta, dict):
-        raise ModelError("no metadata in the safetensors header; not a relattr-viz model", path)
-    meta = {str(k): str(v) for k, v in raw_meta.items()}
-    missing = [k for k in _REQUIRED_META if k not in meta]
-    if missing:
-        raise ModelError(f"metadata lacks {missing}", path)
-    if meta["format"] != FORMAT:
-        raise ModelError(f"format is {meta['format']!r}, expected {FORMAT!r}", path)
-    if meta["format_version"] != FORMAT_VERSION:
-        raise ModelError(
-            f"format_version {meta['format_version']!r} is not supported (expected {FORMAT_VERSION})", path
-        )
-    try:
-        tensors = load(data)
-    except (SafetensorError, ValueError, RuntimeError) as exc:
-        raise ModelError(f"corrupt or truncated safetensors data: {exc}", path) from exc
-    if tensors_digest(tensors) != meta["tensors_sha256"]:
-        raise ModelError("tensor data does not match its recorded sha256 (tampered or corrupt)", path)
-    return AttributeModel(path, hashlib.sha256(data).hexdigest(), meta, tensors, device=device)
+    file = read_model_file(path)
+    parts = parse_model(file.metadata, file.tensors, path)
+    return AttributeModel(path, file.sha256, file.metadata, parts, device=device)
 
 
 def _models_dir() -> Path:
