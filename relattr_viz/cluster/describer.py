@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.cluster.engine import ClusterInfo, import_ray
-from relattr_viz.convert import ModelDescriber
+from relattr_viz.conversion.describer import ModelDescriber
 from relattr_viz.errors import ClusterError, ConfigError, ModelError, RelattrError
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 

@@ -1,0 +1,87 @@
+"""What a conversion is asked to do (:class:`ConvertOptions`) and what it reports
+(:class:`ConvertSummary`, whose ``skipped`` counts frames by the reasons named here)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from relattr_viz.errors import ConfigError
+from relattr_viz.grid import GridSpec, PlaceGrid
+from relattr_viz.limits import MAX_GAP_S, MAX_MIN_DISTANCE_M, resolve_workers
+
+__all__ = ["SKIP_DUPLICATE", "SKIP_SUBSAMPLED", "SKIP_UNREADABLE", "ConvertOptions", "ConvertSummary"]
+
+SKIP_UNREADABLE = "unreadable or undecodable image"
+SKIP_SUBSAMPLED = "dropped by subsampling"
+SKIP_DUPLICATE = "duplicate utime (an earlier file has the same time; the first is kept)"
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """How a session is converted. ``camera``, ``undistort_map`` and ``max_gap_s`` apply to NCLT.
+
+    ``scale`` None is the source's default (NCLT 0.5, VPR 1). ``grid`` None is the source's
+    default grid (NCLT: the paper's; VPR: 10 x 10 over the folder's extent), a :class:`GridSpec`
+    is resolved over the source's bounds where it gives none. ``grid_from`` is a converted
+    session whose grid and local frame this one shares (a query session and its database).
+    """
+
+    camera: int = 5
+    scale: float | None = None
+    grayscale: bool = False
+    jpeg_quality: int = 90
+    undistort_map: Path | None = None
+    min_distance: float = 0.0
+    every: int = 1
+    max_gap_s: float = 1.0
+    grid: PlaceGrid | GridSpec | None = None
+    workers: int | None = None
+    batch_size: int = 32
+    grid_from: Path | None = None
+    created_utc: str | None = None  # the record's creation time; None: see creation_time()
+
+    def validate(self) -> None:
+        if self.camera not in range(6):
+            raise ConfigError(f"must be 0..5, got {self.camera}", option="camera")
+        if self.scale is not None and not 0.01 <= self.scale <= 4.0:
+            raise ConfigError(f"must be in [0.01, 4], got {self.scale}", option="scale")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ConfigError(f"must be in [1, 100], got {self.jpeg_quality}", option="jpeg_quality")
+        if not (math.isfinite(self.min_distance) and 0 <= self.min_distance <= MAX_MIN_DISTANCE_M):
+            raise ConfigError(
+                f"must be in [0, {MAX_MIN_DISTANCE_M:g}] metres, got {self.min_distance}",
+                option="min_distance",
+            )
+        if self.every < 1:
+            raise ConfigError(f"must be >= 1, got {self.every}", option="every")
+        if not (math.isfinite(self.max_gap_s) and 0 < self.max_gap_s <= MAX_GAP_S):
+            raise ConfigError(
+                f"must be in (0, {MAX_GAP_S:g}] seconds, got {self.max_gap_s}", option="max_gap_s"
+            )
+        resolve_workers(self.workers)
+        if self.grid_from is not None and self.grid is not None:
+            raise ConfigError("give --grid-from or the --grid-* options, not both")
+        if self.created_utc is not None:
+            try:
+                _dt.datetime.fromisoformat(self.created_utc)
+            except ValueError:
+                raise ConfigError(f"created_utc must be an ISO 8601 time, got {self.created_utc!r}") from None
+
+
+@dataclass
+class ConvertSummary:
+    output: Path
+    frames_seen: int = 0
+    frames_written: int = 0
+    outside_grid: int = 0
+    skipped: Counter[str] = field(default_factory=Counter)
+    unreadable_examples: list[str] = field(default_factory=list)
+    duplicate_examples: list[str] = field(default_factory=list)
+    groundtruth_rows: int = 0
+    groundtruth_fixes: dict[str, int] = field(default_factory=dict)
+    seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)  # what the reader chose (e.g. VPR times, origin)
