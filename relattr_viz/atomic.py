@@ -77,11 +77,12 @@ def check_output_path(path: Path, force: bool = False) -> Path:
         raise OutputError("is a directory, not a file path", path)
     if st is not None and not stat.S_ISREG(st.st_mode):
         raise OutputError(
-            "is not a regular file (a device, FIFO or socket); it is never replaced, even with --force",
+            "is not a regular file (a device, FIFO or socket); it is never replaced, "
+            "even when outputs may be",
             path,
         )
     if st is not None and not force:
-        raise OutputError("already exists (use --force to replace it)", path)
+        raise OutputError("is off, and the output already exists", path, option="force")
     parent = path.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -122,7 +123,7 @@ def check_distinct(outputs: Sequence[tuple[str, Path]], inputs: Sequence[tuple[s
             same = real == in_real or (ident is not None and ident == in_ident)
             if same and not is_dir:
                 raise OutputError(
-                    f"is the {in_what} ({in_path}); an input is never replaced, even with --force", out
+                    f"is the {in_what} ({in_path}); an input is never replaced, even when outputs may be", out
                 )
             if is_dir and (same or real.startswith(in_real.rstrip(os.sep) + os.sep)):
                 raise OutputError(

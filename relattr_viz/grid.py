@@ -165,18 +165,26 @@ class GridSpec:
 
     def __post_init__(self) -> None:
         if (self.cols is None) != (self.rows is None):
-            raise ConfigError("give both the columns and the rows of the grid (--grid-cells COLSxROWS)")
+            raise ConfigError(
+                "needs both the columns and the rows of the grid (COLSxROWS)", option="grid_cells"
+            )
         if self.cols is not None and self.cell_size is not None:
-            raise ConfigError("give --grid-cells or --grid-cell-size, not both")
+            raise ConfigError(
+                "cannot be combined with a number of cells (COLSxROWS): give one or the other, not both",
+                option="grid_cell_size",
+            )
         if self.cols is not None and self.rows is not None and (self.cols < 1 or self.rows < 1):
-            raise ConfigError(f"--grid-cells needs at least 1x1, got {self.cols}x{self.rows}")
+            raise ConfigError(f"needs at least 1x1, got {self.cols}x{self.rows}", option="grid_cells")
         if self.cell_size is not None and not (math.isfinite(self.cell_size) and self.cell_size > 0):
-            raise ConfigError(f"--grid-cell-size must be a positive number of metres, got {self.cell_size}")
+            raise ConfigError(
+                f"must be a positive number of metres, got {self.cell_size}", option="grid_cell_size"
+            )
         if self.bounds is not None:
             e0, e1, n0, n1 = self.bounds
             if not all(math.isfinite(v) for v in self.bounds) or not (e1 > e0 and n1 > n0):
                 raise ConfigError(
-                    f"--grid-bounds E0,E1,N0,N1 needs E1 > E0 and N1 > N0 (finite), got {e0},{e1},{n0},{n1}"
+                    f"E0,E1,N0,N1 needs E1 > E0 and N1 > N0 (finite), got {e0},{e1},{n0},{n1}",
+                    option="grid_bounds",
                 )
 
     @classmethod
@@ -188,7 +196,7 @@ class GridSpec:
         if cells is not None:
             parts = cells.lower().replace(" ", "").split("x")
             if len(parts) != 2 or not all(p.isdigit() for p in parts):
-                raise ConfigError(f"--grid-cells must be COLSxROWS, e.g. 10x10, got {cells!r}")
+                raise ConfigError(f"must be COLSxROWS, e.g. 10x10, got {cells!r}", option="grid_cells")
             cols, rows = int(parts[0]), int(parts[1])
         box: Bounds | None = None
         if bounds is not None:
@@ -197,7 +205,9 @@ class GridSpec:
             except ValueError:
                 values = []
             if len(values) != 4:
-                raise ConfigError(f"--grid-bounds must be four numbers E0,E1,N0,N1 (metres), got {bounds!r}")
+                raise ConfigError(
+                    f"must be four numbers E0,E1,N0,N1 (metres), got {bounds!r}", option="grid_bounds"
+                )
             box = (values[0], values[1], values[2], values[3])
         return cls(cols=cols, rows=rows, bounds=box, cell_size=cell_size)
 

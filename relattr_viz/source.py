@@ -136,10 +136,10 @@ def open_source(
     from relattr_viz.vpr.source import open_vpr_folder
 
     if fmt not in FORMATS:
-        raise ConfigError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        raise ConfigError(f"must be one of {', '.join(FORMATS)}, got {fmt!r}", option="format")
     nclt_parts = [
         name
-        for name, v in (("--images", images), ("--tarball", tarball), ("--groundtruth", groundtruth))
+        for name, v in (("images", images), ("tarball", tarball), ("groundtruth", groundtruth))
         if v is not None
     ]
     if fmt == "auto":
@@ -150,12 +150,12 @@ def open_source(
             fmt = "vpr" if vpr else "nclt"
     if fmt == "vpr":
         if nclt_parts:
-            raise ConfigError(f"{', '.join(nclt_parts)} apply to NCLT sessions only, not to a VPR folder")
+            raise ConfigError("applies to NCLT sessions only, not to a VPR folder", option=nclt_parts[0])
         if root is None:
             raise DatasetError("give the VPR image folder (e.g. <dataset>/images/test/database)")
         return open_vpr_folder(Path(root), session=session or None)
     if not session:
-        raise ConfigError("--session DATE is required for an NCLT session (e.g. --session 2012-08-04)")
+        raise ConfigError("is required for an NCLT session: its date, e.g. 2012-08-04", option="session")
     return locate_session(root, session, images=images, tarball=tarball, groundtruth=groundtruth)
 
 
@@ -168,6 +168,7 @@ def check_reference_format(reference: SessionReference, fmt: str, what: str) -> 
 
         raise McapFormatError(
             f"is {named(reference.format)} session, so its grid and local frame cannot be shared with "
-            f"{what}; give --grid-from {named(fmt)} session",
+            f"{what}; give {named(fmt)} session",
             reference.path,
+            option="grid_from",
         )

@@ -164,7 +164,7 @@ def test_convert_vpr_folders_and_their_one_line_errors(tmp_path: Path) -> None:
         (["--grid-from", str(db), "--grid-cells", "2x2"], "not both"),
         (["--grid-cells", "3"], "COLSxROWS"),
         (["--grid-bounds", "0,1,2"], "four numbers"),
-        (["--groundtruth", str(db)], "--groundtruth apply to NCLT"),
+        (["--groundtruth", str(db)], "--groundtruth applies to NCLT"),
         (["--format", "vpr", "--undistort", str(db)], "--undistort applies to NCLT"),
         (["--format", "mp4"], "--format"),
     ]:

@@ -247,16 +247,18 @@ def test_grid_spec_resolves_over_bounds() -> None:
     sized = GridSpec(cell_size=50.0).resolve((0.0, 120.0, 0.0, 100.0))
     assert (sized.cols, sized.rows, sized.east_max, sized.north_max) == (3, 2, 150.0, 100.0)
     assert extent_bounds([5.0, 5.0], [2.0, 4.0]) == (2.0, 4.0, 4.5, 5.5)  # a line gets 1 m of width
-    for args, needle in [
-        (("10",), "COLSxROWS"),
-        (("0x3",), "at least 1x1"),
-        ((None, "1,2,3"), "four numbers"),
-        ((None, "5,1,0,1"), "E1 > E0"),
-        (("3x3", None, 10.0), "not both"),
-        ((None, None, -1.0), "positive"),
+    # each error names the option whose value is wrong (the CLI spells it as its flag)
+    for args, needle, option in [
+        (("10",), "COLSxROWS", "grid_cells"),
+        (("0x3",), "at least 1x1", "grid_cells"),
+        ((None, "1,2,3"), "four numbers", "grid_bounds"),
+        ((None, "5,1,0,1"), "E1 > E0", "grid_bounds"),
+        (("3x3", None, 10.0), "not both", "grid_cell_size"),
+        ((None, None, -1.0), "positive", "grid_cell_size"),
     ]:
-        with pytest.raises(ConfigError, match=needle):
+        with pytest.raises(ConfigError, match=needle) as err:
             GridSpec.parse(*args)  # type: ignore[arg-type]
+        assert err.value.option == option and "--" not in str(err.value)
 
 
 # -- convert ------------------------------------------------------------------------------------------
@@ -416,16 +418,19 @@ def test_auto_detection_dataset_roots_and_empty_folders(tmp_path: Path, make_ses
     # an NCLT root stays NCLT, and still needs its date
     sess = make_session(n_frames=2, extra=False)
     assert isinstance(open_source(sess.root, session=sess.date), SessionSource)
-    with pytest.raises(ConfigError, match="--session"):
+    with pytest.raises(ConfigError, match="session is required") as no_date:
         open_source(sess.root)
-    with pytest.raises(ConfigError, match="--session"):
+    assert no_date.value.option == "session"
+    with pytest.raises(ConfigError, match="session is required"):
         open_source(root / "images" / "test" / "database", "nclt")
     with pytest.raises(DatasetError, match="no images named"):
         open_source(sess.root, "vpr")
-    with pytest.raises(ConfigError, match="--tarball apply to NCLT"):
+    with pytest.raises(ConfigError, match="tarball applies to NCLT") as nclt_only:
         open_source(root / "images" / "test" / "database", "vpr", tarball=tmp_path / "x.tar.gz")
-    with pytest.raises(ConfigError, match="--format"):
+    assert nclt_only.value.option == "tarball"
+    with pytest.raises(ConfigError, match="format must be one of") as bad_format:
         open_source(root, "tiff")
+    assert bad_format.value.option == "format"
     empty = tmp_path / "empty"
     empty.mkdir()
     for fmt in ("auto", "vpr"):

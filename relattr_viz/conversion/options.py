@@ -64,12 +64,18 @@ class ConvertOptions:
             )
         resolve_workers(self.workers)
         if self.grid_from is not None and self.grid is not None:
-            raise ConfigError("give --grid-from or the --grid-* options, not both")
+            raise ConfigError(
+                "cannot be combined with a grid of its own (the grid comes from that session): "
+                "give one or the other, not both",
+                option="grid_from",
+            )
         if self.created_utc is not None:
             try:
                 _dt.datetime.fromisoformat(self.created_utc)
             except ValueError:
-                raise ConfigError(f"created_utc must be an ISO 8601 time, got {self.created_utc!r}") from None
+                raise ConfigError(
+                    f"must be an ISO 8601 time, got {self.created_utc!r}", option="created_utc"
+                ) from None
 
 
 @dataclass

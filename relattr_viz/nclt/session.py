@@ -120,7 +120,9 @@ def locate_session(
             raise DatasetError("ground-truth file not found", gt)
     else:
         if root is None:
-            raise DatasetError("give the ground-truth file (--groundtruth) or a dataset root")
+            raise DatasetError(
+                "is needed when no dataset root is given (the ground-truth file)", option="groundtruth"
+            )
         root = Path(root)
         gts = [
             root / "ground_truth" / f"groundtruth_{session}.csv",

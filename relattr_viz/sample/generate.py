@@ -244,7 +244,7 @@ def generate_sample(
                 out_dir / "images" / day.date,
             ):
                 if p.exists():
-                    raise OutputError("already exists (use --force to replace it)", p)
+                    raise OutputError("is off, and the output already exists", p, option="force")
     world = build_world(seed)
     trajs = plan_sessions(world, seed)
     times = [frame_times(t, frames_per_session) for t in trajs]

@@ -139,7 +139,7 @@ class VprSource:
     def open(self, options: ConvertOptions, reference: SessionReference | None = None) -> OpenedSession:
         """Poses, fixes and times of every image (see the module docstring)."""
         if options.undistort_map is not None:
-            raise ConfigError("--undistort applies to NCLT sessions only, not to a VPR folder")
+            raise ConfigError("applies to NCLT sessions only, not to a VPR folder", option="undistort_map")
         images = list(self.files)
         zone = _folder_zone(self.folder, images)
         east = np.array([n.east for _, n in images], dtype=np.float64)
@@ -242,8 +242,9 @@ class VprSource:
                 example = next((p for p, n in images if n.zone is not None), images[0][0])
                 here = f"{zone.zone}{'N' if zone.northern else 'S'}"
                 raise DatasetError(
-                    f"is in UTM zone {here} but {printable(str(reference.path))} (from --grid-from) is in "
-                    f"zone {geo.zone_label}: a session can share the grid of one in the same zone only",
+                    f"is in UTM zone {here} but {printable(str(reference.path))} (the session whose grid "
+                    f"it shares) is in zone {geo.zone_label}: a session can share the grid of one in the "
+                    "same zone only",
                     example,
                 )
         return geo
@@ -256,7 +257,7 @@ class VprSource:
         reference: SessionReference | None,
     ) -> None:
         """Refuse images farther from the local origin than a session may reach (a wrong
-        coordinate, names from several datasets, or a --grid-from session elsewhere), naming the
+        coordinate, names from several datasets, or a reference session elsewhere), naming the
         image farthest from the others (or from the reference's origin)."""
         if float(np.max(np.maximum(np.abs(x), np.abs(y)))) <= MAX_ABS_POSITION_M:
             return
@@ -265,7 +266,7 @@ class VprSource:
             what = "the median position of this folder's images"
         else:
             dist = np.hypot(x, y)
-            what = f"the local origin of {printable(str(reference.path))} (from --grid-from)"
+            what = f"the local origin of {printable(str(reference.path))} (the session whose grid it shares)"
         k = int(np.argmax(dist))
         raise DatasetError(
             f"lies {dist[k] / 1000:.0f} km from {what}; a session's images must lie within "
