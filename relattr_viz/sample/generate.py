@@ -17,6 +17,7 @@ ground-truth row, and are subsampled by distance to ``frames_per_session`` frame
 from __future__ import annotations
 
 import json
+import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
@@ -25,6 +26,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import ConfigError, OutputError
@@ -227,10 +229,41 @@ def generate_sample(
     (the files are the same). Same arguments, byte-identical files.
     ``progress(stage, done, total)`` is called after every chunk of frames.
     """
-    import time
-
     started = time.perf_counter()
     out_dir = Path(out_dir)
+    width, height = _check_request(out_dir, image_size, frames_per_session, workers, force)
+    world = build_world(seed)
+    trajs = plan_sessions(world, seed)
+    times = [frame_times(t, frames_per_session) for t in trajs]
+    jobs: list[tuple[str, Renderer, Path, list[_FrameJob]]] = []
+    prepared: list[_Prepared] = []
+    for day, traj, t_img in zip(_DAYS, trajs, times, strict=True):
+        session, renderer, frames = _prepare(out_dir, world, (day, traj, t_img), (width, height), force)
+        # Each chunk ships its renderer to a worker: fewer, larger chunks when rendering in parallel.
+        chunk = _CHUNK if workers == 1 else max(_CHUNK, -(-len(frames) // 8))
+        for k in range(0, len(frames), chunk):
+            jobs.append((f"render {day.date}", renderer, session.img_dir, frames[k : k + chunk]))
+        prepared.append(session)
+    _run_jobs(jobs, workers, force, progress, total=sum(len(j[3]) for j in jobs))
+    sessions = [_finish(session, world) for session in prepared]
+    _write_bytes(
+        out_dir / "sample_world.json", (json.dumps(world.to_dict(), indent=1) + "\n").encode(), force=True
+    )
+    common = set(sessions[0].cells).intersection(*(s.cells for s in sessions[1:]))
+    return SampleInfo(
+        root=out_dir,
+        sessions=tuple(sessions),
+        world=world,
+        common_cells=tuple(sorted(common)),
+        image_size=(width, height),
+        seconds=time.perf_counter() - started,
+    )
+
+
+def _check_request(
+    out_dir: Path, image_size: tuple[int, int], frames_per_session: int, workers: int, force: bool
+) -> tuple[int, int]:
+    """The upright (width, height); ConfigError or OutputError, before any work, for what cannot be."""
     width, height = (int(v) for v in image_size)
     if width < 8 or height < 8:
         raise ConfigError(f"image_size {image_size} is too small (at least 8 x 8)")
@@ -245,62 +278,67 @@ def generate_sample(
             ):
                 if p.exists():
                     raise OutputError("is off, and the output already exists", p, option="force")
-    world = build_world(seed)
-    trajs = plan_sessions(world, seed)
-    times = [frame_times(t, frames_per_session) for t in trajs]
-    sessions: list[SessionInfo] = []
-    jobs: list[tuple[str, Renderer, Path, list[_FrameJob]]] = []
-    prepared = []
-    for day, traj, t_img in zip(_DAYS, trajs, times, strict=True):
-        t0 = _epoch_us(day)
-        gt_path = out_dir / "ground_truth" / f"groundtruth_{day.date}.csv"
-        _write_bytes(gt_path, _ground_truth_csv(traj, t0), force)
-        img_dir = out_dir / "images" / day.date / "lb3" / "Cam5"
-        try:
-            img_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OutputError(f"cannot create the image folder: {exc.strerror or exc}", img_dir) from exc
-        renderer = Renderer(world, day.season, width=width, height=height)
-        poses = traj.at(t_img)
-        utimes = t0 + np.round(t_img * 1e6).astype(np.int64)
-        frames = [
-            (int(ut), float(p[0]), float(p[1]), float(p[3]), float(p[4]), float(p[5]))
-            for ut, p in zip(utimes.tolist(), poses, strict=True)
-        ]
-        # Each chunk ships its renderer to a worker: fewer, larger chunks when rendering in parallel.
-        chunk = _CHUNK if workers == 1 else max(_CHUNK, -(-len(frames) // 8))
-        for k in range(0, len(frames), chunk):
-            jobs.append((f"render {day.date}", renderer, img_dir, frames[k : k + chunk]))
-        prepared.append((day, traj, t_img, gt_path, img_dir, poses, utimes))
-    _run_jobs(jobs, workers, force, progress, total=sum(len(j[3]) for j in jobs))
-    for day, traj, t_img, gt_path, img_dir, poses, utimes in prepared:
-        keep = {f"{ut}.tiff" for ut in utimes.tolist()}
-        for stale in sorted(img_dir.glob("*.tiff")):  # frames of an earlier run replaced with ``force``
-            if stale.name not in keep:
-                stale.unlink()
-        sessions.append(
-            SessionInfo(
-                date=day.date,
-                season=day.season.name,
-                frames=len(t_img),
-                image_dir=img_dir,
-                ground_truth=gt_path,
-                first_utime=int(utimes[0]),
-                last_utime=int(utimes[-1]),
-                route_length_m=traj.length,
-                duration_s=traj.duration,
-                cells=tuple(sorted(_cells(world.grid, poses[:, 0], poses[:, 1]))),
-            )
-        )
-    _write_bytes(
-        out_dir / "sample_world.json", (json.dumps(world.to_dict(), indent=1) + "\n").encode(), force=True
-    )
-    common = set(sessions[0].cells).intersection(*(s.cells for s in sessions[1:]))
-    return SampleInfo(
-        root=out_dir,
-        sessions=tuple(sessions),
-        world=world,
-        common_cells=tuple(sorted(common)),
-        image_size=(width, height),
-        seconds=time.perf_counter() - started,
+    return width, height
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    """One session on its way: its drive and frame times, where it is written, and its frames'
+    poses and times."""
+
+    day: _Day
+    traj: Trajectory
+    t_img: npt.NDArray[np.float64]
+    gt_path: Path
+    img_dir: Path
+    poses: npt.NDArray[np.float64]
+    utimes: npt.NDArray[np.int64]
+
+
+def _prepare(
+    out_dir: Path,
+    world: World,
+    plan: tuple[_Day, Trajectory, npt.NDArray[np.float64]],
+    size: tuple[int, int],
+    force: bool,
+) -> tuple[_Prepared, Renderer, list[_FrameJob]]:
+    """Write the session's ground truth and make its image folder; its renderer and frames."""
+    day, traj, t_img = plan
+    t0 = _epoch_us(day)
+    gt_path = out_dir / "ground_truth" / f"groundtruth_{day.date}.csv"
+    _write_bytes(gt_path, _ground_truth_csv(traj, t0), force)
+    img_dir = out_dir / "images" / day.date / "lb3" / "Cam5"
+    try:
+        img_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the image folder: {exc.strerror or exc}", img_dir) from exc
+    renderer = Renderer(world, day.season, width=size[0], height=size[1])
+    poses = traj.at(t_img)
+    utimes = t0 + np.round(t_img * 1e6).astype(np.int64)
+    frames = [
+        (int(ut), float(p[0]), float(p[1]), float(p[3]), float(p[4]), float(p[5]))
+        for ut, p in zip(utimes.tolist(), poses, strict=True)
+    ]
+    return _Prepared(day, traj, t_img, gt_path, img_dir, poses, utimes), renderer, frames
+
+
+def _finish(session: _Prepared, world: World) -> SessionInfo:
+    """Remove the frames of an earlier run (replaced with ``force``) that this one did not write;
+    what was written."""
+    keep = {f"{ut}.tiff" for ut in session.utimes.tolist()}
+    for stale in sorted(session.img_dir.glob("*.tiff")):
+        if stale.name not in keep:
+            stale.unlink()
+    utimes, poses = session.utimes, session.poses
+    return SessionInfo(
+        date=session.day.date,
+        season=session.day.season.name,
+        frames=len(session.t_img),
+        image_dir=session.img_dir,
+        ground_truth=session.gt_path,
+        first_utime=int(utimes[0]),
+        last_utime=int(utimes[-1]),
+        route_length_m=session.traj.length,
+        duration_s=session.traj.duration,
+        cells=tuple(sorted(_cells(world.grid, poses[:, 0], poses[:, 1]))),
     )
