@@ -46,7 +46,7 @@ from relattr_viz.attributes.osr import (
     load_orderings_csv,
     read_osr,
 )
-from relattr_viz.attributes.rankers import ContextRanker, LinearRanker
+from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, LinearRanker
 from relattr_viz.attributes.settings import TrainSettings
 from relattr_viz.attributes.split import check_orderable, split_images
 from relattr_viz.errors import ConfigError, DatasetError
@@ -123,21 +123,23 @@ def _half(sd: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
     return {prefix + k: v.detach().to(torch.float16) for k, v in sd.items()}
 
 
-def _tensors(
-    mean: torch.Tensor,
-    std: torch.Tensor,
-    linear: LinearRanker,
-    absolute: torch.nn.Module,
-    context: ContextRanker | None,
-    backbone: dict[str, torch.Tensor],
-) -> dict[str, torch.Tensor]:
-    tensors: dict[str, torch.Tensor] = {"norm.mean": mean.float(), "norm.std": std.float()}
-    tensors.update(_half(linear.state_dict(), "linear."))
-    tensors.update(_half(absolute.state_dict(), "absolute."))
+def _tensors(heads: _Heads, backbone: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The model file's tensors (see :mod:`relattr_viz.attributes.model_file`)."""
+    tensors: dict[str, torch.Tensor] = {"norm.mean": heads.mean.float(), "norm.std": heads.std.float()}
+    tensors.update(_half(heads.linear.state_dict(), "linear."))
+    tensors.update(_half(heads.absolute.state_dict(), "absolute."))
     tensors.update({"backbone." + k: v for k, v in backbone.items()})
-    if context is not None:
-        tensors.update(_half(context.state_dict(), "context."))
+    if heads.context is not None:
+        tensors.update(_half(heads.context.state_dict(), "context."))
     return tensors
+
+
+def _extractor(extractor: FeatureExtractor | None, features: str, device: str | None) -> FeatureExtractor:
+    """The caller's extractor (which must be ``features``), else a new one."""
+    ext = extractor if extractor is not None else get_extractor(features, device=device)
+    if ext.name != features:
+        raise ConfigError(f"extractor {ext.name!r} does not match features={features!r}")
+    return ext
 
 
 def _metadata(
@@ -195,6 +197,11 @@ def _orderings(orderings_csv: Path | None) -> Orderings:
     return orderings
 
 
+def _train_data(images: _Images) -> TrainData:
+    d = images.dataset
+    return TrainData(d.root, d.layout, len(d.images), images.used, tuple(images.skipped))
+
+
 def _split_summary(images: _Images) -> SplitSummary:
     cats_tr, cats_te = images.cats[images.tr], images.cats[images.te]
     per_category = {
@@ -226,42 +233,21 @@ def train_model(
     t0 = time.time()
     s = settings or TrainSettings()
     out, card = _check_request(osr_dir, ranker, out, train_per_category, orderings_csv, force)
-    ext = extractor if extractor is not None else get_extractor(features, device=device)
-    if ext.name != features:
-        raise ConfigError(f"extractor {ext.name!r} does not match features={features!r}")
+    ext = _extractor(extractor, features, device)
     orderings = _orderings(orderings_csv)
     table = orderings.table
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     images = _read(osr_dir, rng, train_per_category, test_per_category, progress)
     check_orderable(images.cats[images.tr], images.cats[images.te], table, orderings, images.dataset)
-
-    backbone: dict[str, torch.Tensor] = {}
-    if s.finetune_epochs > 0:
-        if features != "efficientnet-lite0":
-            raise ConfigError(f"only efficientnet-lite0 can be fine-tuned, not {features!r}")
-        arrays_tr = [images.arrays[i] for i in images.tr]
-        backbone = finetune_backbone(arrays_tr, images.cats[images.tr], table, s, rng, progress)
-        ext = EfficientNetLite0Extractor(device=device, state_dict=backbone)
+    ext, backbone = _finetuned(ext, features, images, table, s, rng, progress, device)
     feats, feats_aug = _features(ext, images, s, rng, progress)
     images.arrays = []
-
-    x_orig = torch.from_numpy(feats[images.tr])
-    mean = x_orig.mean(0)
-    std = x_orig.std(0).clamp(min=1e-6 * float(x_orig.std()) + 1e-12)
-    # the training pool: the originals, then each round of photometric copies (same categories)
-    z_tr = (torch.cat([x_orig, torch.from_numpy(feats_aug)]) - mean) / std
-    cats_tr = np.tile(images.cats[images.tr], 1 + s.augment_copies)
-    linear = fit_linear(z_tr, cats_tr, table, s)
-    if progress is not None:
-        progress("train-linear", 1, 1)
-    absolute = fit_absolute(z_tr, cats_tr, len(images.dataset.categories), s)
-    context = fit_context(z_tr, cats_tr, table, linear, s, rng, progress) if ranker != "linear" else None
-    rankers = ["linear"] + (["context"] if context is not None else [])
+    heads = _fit_heads(feats, feats_aug, images, table, ranker, s, rng, progress)
+    rankers = ("linear",) + (("context",) if heads.context is not None else ())
     kind = "fine-tuned" if backbone else "pretrained"
-    meta = _metadata(ext, orderings, images.dataset, rankers, s, kind, seed)
-    sha = save_model(out, _tensors(mean, std, linear, absolute, context, backbone), meta, force=force)
-
+    meta = _metadata(ext, orderings, images.dataset, list(rankers), s, kind, seed)
+    sha = save_model(out, _tensors(heads, backbone), meta, force=force)
     names = orderings.attribute_names
     accuracy = evaluate_model(
         load_model(out, device="cpu"), feats[images.te], images.cats[images.te], table, names, s, seed + 1
@@ -272,18 +258,12 @@ def train_model(
         sha256=sha,
         feature_name=ext.name,
         feature_fingerprint=ext.fingerprint,
-        rankers=tuple(rankers),
+        rankers=rankers,
         backbone=kind,
         attribute_names=tuple(names),
         scene_categories=tuple(images.dataset.categories),
         orderings_source=orderings.source,
-        data=TrainData(
-            images.dataset.root,
-            images.dataset.layout,
-            len(images.dataset.images),
-            images.used,
-            tuple(images.skipped),
-        ),
+        data=_train_data(images),
         split=_split_summary(images),
         settings=s,
         ranker=ranker,
@@ -329,3 +309,61 @@ def train_attributes(
         progress=progress,
         force=force,
     ).model
+
+
+def _finetuned(
+    ext: FeatureExtractor,
+    features: str,
+    images: _Images,
+    table: NDArray[np.int64],
+    s: TrainSettings,
+    rng: np.random.Generator,
+    progress: StageProgress | None,
+    device: str | None,
+) -> tuple[FeatureExtractor, dict[str, torch.Tensor]]:
+    """The extractor to train the heads on, and the fine-tuned backbone's weights (none unless
+    ``finetune_epochs`` asks for fine-tuning)."""
+    if s.finetune_epochs <= 0:
+        return ext, {}
+    if features != "efficientnet-lite0":
+        raise ConfigError(f"only efficientnet-lite0 can be fine-tuned, not {features!r}")
+    arrays_tr = [images.arrays[i] for i in images.tr]
+    backbone = finetune_backbone(arrays_tr, images.cats[images.tr], table, s, rng, progress)
+    return EfficientNetLite0Extractor(device=device, state_dict=backbone), backbone
+
+
+@dataclass(frozen=True)
+class _Heads:
+    """The trained heads and the feature statistics they normalise with."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+    linear: LinearRanker
+    absolute: AbsoluteHead
+    context: ContextRanker | None
+
+
+def _fit_heads(
+    feats: NDArray[np.float32],
+    feats_aug: NDArray[np.float32],
+    images: _Images,
+    table: NDArray[np.int64],
+    ranker: str,
+    s: TrainSettings,
+    rng: np.random.Generator,
+    progress: StageProgress | None,
+) -> _Heads:
+    """Fit the linear ranker, the scene classifier and (unless ``ranker`` is linear) the context
+    ranker on the normalised training features and their photometric copies."""
+    x_orig = torch.from_numpy(feats[images.tr])
+    mean = x_orig.mean(0)
+    std = x_orig.std(0).clamp(min=1e-6 * float(x_orig.std()) + 1e-12)
+    # the training pool: the originals, then each round of photometric copies (same categories)
+    z_tr = (torch.cat([x_orig, torch.from_numpy(feats_aug)]) - mean) / std
+    cats_tr = np.tile(images.cats[images.tr], 1 + s.augment_copies)
+    linear = fit_linear(z_tr, cats_tr, table, s)
+    if progress is not None:
+        progress("train-linear", 1, 1)
+    absolute = fit_absolute(z_tr, cats_tr, len(images.dataset.categories), s)
+    context = fit_context(z_tr, cats_tr, table, linear, s, rng, progress) if ranker != "linear" else None
+    return _Heads(mean, std, linear, absolute, context)
