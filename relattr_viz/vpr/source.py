@@ -14,7 +14,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -156,66 +156,24 @@ class VprSource:
         self._check_extent(x, y, images, reference)
         order, utimes, time_source, time_note = _times(images)
         with_heading = sum(n.heading is not None for _, n in images)
-        with_ll = sum(n.has_latlon for _, n in images)
-        orientation = (
-            "heading"
-            if with_heading == len(images)
-            else "identity"
-            if not with_heading
-            else "heading+identity"
-        )
-        fallback = "utm" if geo.georeferenced else "none"
-        gps = "name" if with_ll == len(images) else fallback if not with_ll else f"name+{fallback}"
+        disagreement = self._gps_disagreement(images, geo)
         notes = [
             f"local frame: {geo.describe()} ({origin_note})",
             f"time: {time_note}",
-            "orientation: identity (no heading in the names)"
-            if not with_heading
-            else f"orientation: compass heading of {with_heading} of {len(images)} images"
-            + ("" if with_heading == len(images) else ", identity for the others"),
+            *self._notes(len(images), with_heading, disagreement, geo),
         ]
-        disagreement = self._gps_disagreement(images, geo)
-        if disagreement is not None and disagreement > GPS_DISAGREEMENT_NOTE_M:
-            notes.append(
-                f"GPS: the names' latitude/longitude lie up to {disagreement:.0f} m from their UTM "
-                "coordinates; the fixes keep the names' values, poses and classes use UTM"
-            )
-        if not geo.georeferenced:
-            notes.append("GPS: no UTM zone and no latitude/longitude in the names: the map view stays empty")
-        if self.ignored:
-            notes.append(f"ignored {self.ignored} entries that are not VPR image names")
         metadata: dict[str, Any] = {
             "format": "vpr",
             "source_images": printable(str(self.folder)),
             "time_source": time_source,
-            "orientation": orientation,
-            "gps_source": gps,
+            **_sources(images, with_heading, geo),
             "utm_zone_source": zone.source if reference is None else "reference",
             "local_origin_from": "this session" if reference is None else printable(str(reference.path)),
         }
         if disagreement is not None:
             metadata["gps_name_vs_utm_max_m"] = round(disagreement, 3)
-
-        def frames() -> Iterator[PosedFrame]:
-            for k, i in enumerate(order):
-                path, n = images[i]
-                yaw = np.radians(n.heading) if n.heading is not None else 0.0
-                quat = np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)], dtype=np.float64)
-                ll = None
-                if n.latitude is not None and n.longitude is not None:
-                    ll = (n.latitude, n.longitude)
-                raw = RawFrame(utime=utimes[k], source=printable(str(path)), path=path)
-                if _too_large(path):  # never read: a huge file is no image (as for NCLT frames)
-                    raw = RawFrame(utime=utimes[k], source=raw.source, problem=SKIP_TOO_LARGE)
-                yield PosedFrame(
-                    raw=raw,
-                    xyz=np.array([x[i], y[i], 0.0], dtype=np.float64),
-                    quat_xyzw=quat,
-                    latlon=ll,
-                )
-
         return OpenedSession(
-            frames=frames(),
+            frames=_posed_frames(images, order, utimes, x, y),
             total=len(images),
             geo=geo,
             default_bounds=extent_bounds(x, y),
@@ -226,6 +184,25 @@ class VprSource:
             unused_options=_NCLT_ONLY,
             notes=notes,
         )
+
+    def _notes(self, count: int, with_heading: int, disagreement: float | None, geo: UtmFrame) -> list[str]:
+        """The summary's lines on orientation, GPS and ignored entries."""
+        notes = [
+            "orientation: identity (no heading in the names)"
+            if not with_heading
+            else f"orientation: compass heading of {with_heading} of {count} images"
+            + ("" if with_heading == count else ", identity for the others"),
+        ]
+        if disagreement is not None and disagreement > GPS_DISAGREEMENT_NOTE_M:
+            notes.append(
+                f"GPS: the names' latitude/longitude lie up to {disagreement:.0f} m from their UTM "
+                "coordinates; the fixes keep the names' values, poses and classes use UTM"
+            )
+        if not geo.georeferenced:
+            notes.append("GPS: no UTM zone and no latitude/longitude in the names: the map view stays empty")
+        if self.ignored:
+            notes.append(f"ignored {self.ignored} entries that are not VPR image names")
+        return notes
 
     def _shared_frame(
         self, reference: SessionReference, zone: _Zone, images: list[tuple[Path, VprName]]
@@ -308,3 +285,40 @@ def open_vpr_folder(folder: Path, session: str | None = None) -> VprSource:
     images, ignored = list_images(folder)
     name = session if session else default_session_name(folder)
     return VprSource(folder=folder, session=name, files=tuple(images), ignored=ignored)
+
+
+def _sources(images: list[tuple[Path, VprName]], with_heading: int, geo: UtmFrame) -> dict[str, str]:
+    """Where the poses' orientation and the GPS fixes come from (the metadata's entries)."""
+    with_ll = sum(n.has_latlon for _, n in images)
+    orientation = (
+        "heading" if with_heading == len(images) else "identity" if not with_heading else "heading+identity"
+    )
+    fallback = "utm" if geo.georeferenced else "none"
+    gps = "name" if with_ll == len(images) else fallback if not with_ll else f"name+{fallback}"
+    return {"orientation": orientation, "gps_source": gps}
+
+
+def _posed_frames(
+    images: list[tuple[Path, VprName]],
+    order: Sequence[int],
+    utimes: Sequence[int],
+    x: npt.NDArray[np.float64],
+    y: npt.NDArray[np.float64],
+) -> Iterator[PosedFrame]:
+    """The images in time order (``order``, with their ``utimes``), posed at their local ``x, y``."""
+    for k, i in enumerate(order):
+        path, n = images[i]
+        yaw = np.radians(n.heading) if n.heading is not None else 0.0
+        quat = np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)], dtype=np.float64)
+        ll = None
+        if n.latitude is not None and n.longitude is not None:
+            ll = (n.latitude, n.longitude)
+        raw = RawFrame(utime=utimes[k], source=printable(str(path)), path=path)
+        if _too_large(path):  # never read: a huge file is no image (as for NCLT frames)
+            raw = RawFrame(utime=utimes[k], source=raw.source, problem=SKIP_TOO_LARGE)
+        yield PosedFrame(
+            raw=raw,
+            xyz=np.array([x[i], y[i], 0.0], dtype=np.float64),
+            quat_xyzw=quat,
+            latlon=ll,
+        )
