@@ -8,19 +8,15 @@ pairs failed (each is listed with its error), 2 for an error that stopped the ru
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated
 
 import typer
 
+from relattr_viz.cluster.display import ManyDisplay, pairs_progress, print_many, print_matrix
 from relattr_viz.errors import RelattrError
-
-if TYPE_CHECKING:
-    from relattr_viz.cluster.matrix import MatrixRun
-    from relattr_viz.cluster.runner import ManyResult, SessionProgress
 
 __all__ = ["register"]
 
@@ -53,107 +49,6 @@ def _reported() -> Iterator[None]:
 
 
 # -- convert-many ---------------------------------------------------------------------------------
-
-
-class _ManyDisplay:
-    """One overall bar (frames seen in all sessions) and one line of counts per session; on a
-    terminal that is not interactive, one line per session as it ends."""
-
-    def __init__(self) -> None:
-        from rich.console import Console
-
-        self.console = Console(stderr=True)
-        self.live = self.console.is_terminal
-        self._printed: set[str] = set()
-        self._display: Any = None
-        self._bar: Any = None
-        self._task: Any = None
-
-    def __enter__(self) -> _ManyDisplay:
-        if self.live:
-            from rich.live import Live
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self._bar = Progress(
-                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()
-            )
-            self._task = self._bar.add_task("frames", total=None)
-            self._display = Live(self._bar, console=self.console, refresh_per_second=4)
-            self._display.__enter__()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._display is not None:
-            self._display.__exit__(None, None, None)
-
-    def __call__(self, rows: Sequence[SessionProgress]) -> None:
-        if not self.live:
-            for r in rows:
-                if r.status in ("converted", "skipped", "failed") and r.name not in self._printed:
-                    self._printed.add(r.name)
-                    typer.echo(_row_line(r), err=True)
-            return
-        from rich.console import Group
-        from rich.table import Table
-
-        seen = sum(r.seen for r in rows)
-        totals = [r.total for r in rows]
-        total = sum(t for t in totals if t is not None) if all(t is not None for t in totals) else None
-        states = [r.status for r in rows]
-        desc = ", ".join(
-            f"{states.count(s)} {s}" for s in ("running", "converted", "skipped", "failed") if s in states
-        )
-        self._bar.update(
-            self._task, completed=seen, total=total, description=f"frames ({desc or 'starting'})"
-        )
-        table = Table(box=None, pad_edge=False)
-        for col in ("session", "state", "seen", "described", "written", "skipped", "unreadable", ""):
-            table.add_column(
-                col, justify="left" if col in ("session", "state", "") else "right", no_wrap=True
-            )
-        for r in rows:
-            seen_text = f"{r.seen}/{r.total}" if r.total is not None else str(r.seen)
-            table.add_row(
-                r.name,
-                r.status,
-                seen_text,
-                str(r.described),
-                str(r.written) if r.status == "converted" else "",
-                str(r.skipped) if r.status == "converted" else "",
-                str(r.unreadable) if r.status == "converted" else "",
-                (r.error or "")[:100],
-            )
-        self._display.update(Group(self._bar, table))
-
-
-def _row_line(r: SessionProgress) -> str:
-    if r.status == "failed":
-        return f"{r.name}: FAILED: {r.error}"
-    if r.status == "skipped":
-        return f"{r.name}: skipped (output exists and verifies)"
-    return f"{r.name}: {r.written} frames written, {r.skipped} skipped, {r.unreadable} unreadable"
-
-
-def _print_many(result: ManyResult) -> None:
-    for o in result.outcomes:
-        name = o.job.name
-        if o.status == "failed":
-            typer.echo(f"{name}: FAILED: {o.error}")
-        elif o.status == "skipped":
-            typer.echo(f"{name}: skipped, {o.reason} ({o.job.out})")
-        elif o.summary is not None:
-            s = o.summary
-            skipped = ", ".join(f"{reason}: {n}" for reason, n in sorted(s.skipped.items()))
-            typer.echo(
-                f"{name}: wrote {s.output}: {s.frames_written} of {s.frames_seen} frames in {s.seconds:.1f} s"
-                + (f" (skipped, {skipped})" if skipped else "")
-            )
-    states = [o.status for o in result.outcomes]
-    typer.echo(
-        f"{states.count('converted')} converted, {states.count('skipped')} skipped, "
-        f"{states.count('failed')} failed in {result.seconds:.1f} s on the {result.cluster.describe()}"
-        + (f"; {result.describers}" if result.describers else "")
-    )
 
 
 def convert_many_command(
@@ -255,7 +150,7 @@ def convert_many_command(
         )
         engine.validate()
         typer.echo(f"{len(jobs)} session(s) to {out}", err=True)
-        with ray_cluster(ray_address, num_cpus=num_cpus) as cluster, _ManyDisplay() as display:
+        with ray_cluster(ray_address, num_cpus=num_cpus) as cluster, ManyDisplay() as display:
             result = convert_many(
                 jobs,
                 cluster,
@@ -266,36 +161,12 @@ def convert_many_command(
                 engine=engine,
                 progress=display,
             )
-    _print_many(result)
+    print_many(result)
     if result.failed:
         raise typer.Exit(EXIT_FAILED)
 
 
 # -- localize-many --------------------------------------------------------------------------------
-
-
-def _print_matrix(run: MatrixRun) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    from relattr_viz.cluster.matrix_view import method_trends
-
-    n_ok = len(run.cells) - len(run.failed)
-    table = Table(
-        title=(
-            f"{n_ok} of {len(run.cells)} pairs of {len(run.sessions)} sessions: {run.config.trials} trials, "
-            f"{run.config.classes} classes, N = {run.config.prototypes}, seed {run.config.seed}"
-        )
-    )
-    for col in ("method", "mean mAP", "min", "max", "chance", "per 100 days"):
-        table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
-    for t in method_trends(run):
-        slope = "" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
-        table.add_row(t.method, f"{t.mean:.3f}", f"{t.low:.3f}", f"{t.high:.3f}", f"{t.chance:.3f}", slope)
-    Console().print(table)
-    names = [s.session for s in run.sessions]
-    for c in run.failed:
-        typer.echo(f"{names[c.database]} -> {names[c.queries]}: FAILED: {c.error}")
 
 
 def localize_many_command(
@@ -328,7 +199,6 @@ def localize_many_command(
     Each cell is what `localize DB QUERIES` gives with the same options and seed. The JSON holds,
     per method, mAP ± std and chance for every pair with the time gap between its sessions.
     """
-    from relattr_viz.atomic import check_output_path
     from relattr_viz.cluster.engine import ray_cluster
     from relattr_viz.cluster.matrix import (
         collect_mcaps,
@@ -337,7 +207,7 @@ def localize_many_command(
         resolve_pairs,
         write_matrix,
     )
-    from relattr_viz.errors import ConfigError, OutputError
+    from relattr_viz.errors import ConfigError
     from relattr_viz.protocol import ALL_METHODS, ProtocolConfig
 
     with _reported():
@@ -347,24 +217,14 @@ def localize_many_command(
         )
         if max_retries < 0:
             raise ConfigError(f"--max-retries must be >= 0, got {max_retries}")
-        check_output_path(results, force=force)
-        if rrd is not None:
-            check_output_path(rrd, force=force)
-            if rrd.suffix != ".rrd":
-                raise OutputError("a Rerun recording must end in .rrd", rrd)
+        _check_matrix_outputs(results, rrd, force)
         entries = read_entries(collect_mcaps(inputs))
         pairs = resolve_pairs(entries, pair or [])
-        with ray_cluster(ray_address, num_cpus=num_cpus), _pairs_progress() as progress:
+        with ray_cluster(ray_address, num_cpus=num_cpus), pairs_progress() as progress:
             run = localize_many(
                 entries, pairs, config, model=model, progress=progress, max_retries=max_retries
             )
-        if len(run.cells) - len(run.failed):
-            _print_matrix(run)
-        else:
-            for c in run.failed:
-                typer.echo(
-                    f"{entries[c.database].session} -> {entries[c.queries].session}: FAILED: {c.error}"
-                )
+        print_matrix(run)
         write_matrix(run, results, force=force)
         typer.echo(f"wrote {results}")
         if rrd is not None:
@@ -376,23 +236,16 @@ def localize_many_command(
         raise typer.Exit(EXIT_FAILED)
 
 
-@contextmanager
-def _pairs_progress() -> Iterator[Any]:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+def _check_matrix_outputs(results: Path, rrd: Path | None, force: bool) -> None:
+    """Refuse, before any work, outputs that cannot be written (or a recording not named .rrd)."""
+    from relattr_viz.atomic import check_output_path
+    from relattr_viz.errors import OutputError
 
-    with Progress(
-        TextColumn("pairs"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        disable=not sys.stderr.isatty(),
-    ) as bar:
-        task = bar.add_task("pairs", total=None)
-
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        yield update
+    check_output_path(results, force=force)
+    if rrd is not None:
+        check_output_path(rrd, force=force)
+        if rrd.suffix != ".rrd":
+            raise OutputError("a Rerun recording must end in .rrd", rrd)
 
 
 def register(app: typer.Typer) -> None:
