@@ -1,8 +1,10 @@
 """Convert throughput on a generated session of real-size (1616 x 1232) Ladybug3 TIFFs.
 
-Prints frames per second of ``convert_session`` with 1 and 2 workers (with and without the
-descriptor channel) beside a bare loop that does only what any converter must do (read, decode,
-rotate, resize, JPEG-encode), measured in the same run. Each figure is the median of --repeats runs.
+Prints frames per second of the convert stage (``stages.run_convert``, as ``relattr-viz convert``
+runs it: opening the session and, with descriptors, loading the shipped model are timed too) with
+1 and 2 workers (with and without the descriptor channel) beside a bare loop that does only what
+any converter must do (read, decode, rotate, resize, JPEG-encode), measured in the same run. Each
+figure is the median of --repeats runs.
 
     python benchmarks/bench_convert.py [--frames 200] [--repeats 3] [--descriptors]
 """
@@ -18,8 +20,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from relattr_viz.convert import ConvertOptions, convert_session, load_describer
-from relattr_viz.nclt.session import locate_session
+from relattr_viz.convert import ConvertOptions
+from relattr_viz.stages import ConvertRequest, SourceOptions, run_convert
 
 
 def make_session(root: Path, frames: int) -> None:
@@ -50,16 +52,18 @@ def bare_loop(root: Path, scale: float) -> float:
     return len(files) / (time.perf_counter() - t)
 
 
-def run_convert(root: Path, out: Path, workers: int, scale: float, describer: object | None) -> float:
-    src = locate_session(root, "2012-08-04")
-    t = time.perf_counter()
-    s = convert_session(
-        src,
-        out,
-        ConvertOptions(scale=scale, workers=workers),
-        model=describer,
-        force=True,  # type: ignore[arg-type]
+def time_convert(root: Path, out: Path, workers: int, scale: float, descriptors: bool) -> float:
+    """Frames per second of one convert stage (the session opened and, with ``descriptors``, the
+    shipped model loaded inside the timing, as the command does)."""
+    request = ConvertRequest(
+        source=SourceOptions(root=root, session="2012-08-04"),
+        out=out,
+        options=ConvertOptions(scale=scale, workers=workers),
+        descriptors=descriptors,
+        force=True,
     )
+    t = time.perf_counter()
+    s = run_convert(request)
     return s.frames_written / (time.perf_counter() - t)
 
 
@@ -75,17 +79,16 @@ def main() -> None:
         make_session(root, args.frames)
         out = root / "out.mcap"
         rows: dict[str, list[float]] = {}
-        describer = load_describer() if args.descriptors else None
         for _ in range(args.repeats):
             rows.setdefault("bare loop (read, rotate, resize, JPEG)", []).append(bare_loop(root, args.scale))
-            rows.setdefault("convert, 1 worker", []).append(run_convert(root, out, 1, args.scale, None))
-            rows.setdefault("convert, 2 workers", []).append(run_convert(root, out, 2, args.scale, None))
-            if describer is not None:
+            rows.setdefault("convert, 1 worker", []).append(time_convert(root, out, 1, args.scale, False))
+            rows.setdefault("convert, 2 workers", []).append(time_convert(root, out, 2, args.scale, False))
+            if args.descriptors:
                 rows.setdefault("convert + descriptors, 1 worker", []).append(
-                    run_convert(root, out, 1, args.scale, describer)
+                    time_convert(root, out, 1, args.scale, True)
                 )
                 rows.setdefault("convert + descriptors, 2 workers", []).append(
-                    run_convert(root, out, 2, args.scale, describer)
+                    time_convert(root, out, 2, args.scale, True)
                 )
         med = {k: statistics.median(v) for k, v in rows.items()}
         base = med["bare loop (read, rotate, resize, JPEG)"]
@@ -94,7 +97,7 @@ def main() -> None:
         print(f"{'what':42s} {'frames/s':>9s} {'x bare':>7s} {'x 1 worker':>10s}")
         for k, v in med.items():
             print(f"{k:42s} {v:9.1f} {v / base:7.2f} {v / one:10.2f}")
-        if describer is not None:
+        if args.descriptors:
             for w in ("1 worker", "2 workers"):
                 ratio = med[f"convert, {w}"] / med[f"convert + descriptors, {w}"]
                 print(f"descriptor channel cost, {w}: convert takes {ratio:.2f}x as long")

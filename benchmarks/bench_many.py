@@ -138,8 +138,8 @@ def in_process(
     from relattr_viz.cluster.runner import convert_many, plan_jobs
     from relattr_viz.convert import ConvertOptions, convert_session, load_describer
     from relattr_viz.grid import GridSpec
-    from relattr_viz.localize import localize
     from relattr_viz.nclt.session import locate_session
+    from relattr_viz.stages import LocalizeRequest, run_localize
 
     grid_opts = grid_args(frames)
     grid = GridSpec.parse(grid_opts[1], grid_opts[3], None)
@@ -172,8 +172,8 @@ def in_process(
             for db in mcaps:
                 for q in mcaps:
                     if db != q:
-                        localize(db, q, model=model)
-            out["localize, 6 x localize()"] = time.perf_counter() - t
+                        run_localize(LocalizeRequest(db, q, model=model))
+            out["localize, 6 x run_localize()"] = time.perf_counter() - t
             t = time.perf_counter()
             entries = read_entries(mcaps)
             localize_many(entries, resolve_pairs(entries, []), model=model)

@@ -36,12 +36,12 @@ from typing import Any
 import numpy as np
 
 from relattr_viz.attributes.model import load_model, shipped_models
-from relattr_viz.convert import ConvertOptions, convert_session, load_describer
+from relattr_viz.convert import ConvertOptions
 from relattr_viz.grid import GridSpec
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import ProtocolConfig
-from relattr_viz.localize import localize
-from relattr_viz.source import open_source
+from relattr_viz.source import FrameSource, open_source
+from relattr_viz.stages import ConvertRequest, LocalizeRequest, run_convert, run_localize
 from relattr_viz.vpr.names import format_name
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -106,8 +106,12 @@ def _sample(work: Path) -> tuple[Path, str, str]:
     return root, dates[0], dates[1]
 
 
+def _convert(source: FrameSource, out: Path, options: ConvertOptions, model: Path) -> None:
+    """The convert stage, as ``relattr-viz convert --model MODEL --force`` runs it."""
+    run_convert(ConvertRequest(source=source, out=out, options=options, model=model, force=True))
+
+
 def _convert_pair(ps: PlaceSet, model: Path, work: Path) -> tuple[Path, Path]:
-    describer = load_describer(model)
     out = work / "mcap" / model.stem / ps.name
     out.mkdir(parents=True, exist_ok=True)
     db_out, q_out = out / "database.mcap", out / "queries.mcap"
@@ -116,7 +120,7 @@ def _convert_pair(ps: PlaceSet, model: Path, work: Path) -> tuple[Path, Path]:
         opts = ConvertOptions(scale=1.0)  # as the demo converts the sample
         for date, target in ((ps.database, db_out), (ps.queries, q_out)):
             source = open_source(ps.root, "nclt", session=str(date))
-            convert_session(source, target, opts, model=describer, force=True)
+            _convert(source, target, opts, model)
         return db_out, q_out
     db_src = open_source(ps.database, "vpr")
     grid = None
@@ -124,9 +128,9 @@ def _convert_pair(ps: PlaceSet, model: Path, work: Path) -> tuple[Path, Path]:
         e0, e1, n0, n1 = db_src.open(ConvertOptions()).default_bounds
         half = SPACING / 2
         grid = GridSpec(bounds=(e0 - half, e1 + half, n0 - half, n1 + half), cell_size=SPACING)
-    convert_session(db_src, db_out, ConvertOptions(grid=grid), model=describer, force=True)
+    _convert(db_src, db_out, ConvertOptions(grid=grid), model)
     q_src = open_source(ps.queries, "vpr")
-    convert_session(q_src, q_out, ConvertOptions(grid_from=db_out), model=describer, force=True)
+    _convert(q_src, q_out, ConvertOptions(grid_from=db_out), model)
     return db_out, q_out
 
 
@@ -168,7 +172,7 @@ def main() -> None:
         for ps in sets:
             t0 = time.perf_counter()
             db, q = _convert_pair(ps, mpath, args.work)
-            run = localize(db, q, config, model=mpath)
+            run = run_localize(LocalizeRequest(db, q, config, model=mpath)).run
             s = run.results.summary
             keys = ("map_mean", "map_std", "chance_mean", "recall_at_1")
             figures[mname][ps.name] = {m: {k: round(float(s[m][k]), 4) for k in keys} for m in METHODS}
