@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -25,6 +24,7 @@ from typing import Any, Literal
 
 from relattr_viz.cluster.describer import DescriberPool, RemoteDescriber, start_describers, stop_describers
 from relattr_viz.cluster.engine import ClusterInfo, import_ray
+from relattr_viz.cluster.plan import SessionJob, nclt_sessions, plan_jobs
 from relattr_viz.cluster.verify import check_output
 from relattr_viz.convert import ConvertOptions, ConvertSummary, convert_session, creation_time
 from relattr_viz.errors import ConfigError, OutputError, RelattrError, printable
@@ -41,22 +41,6 @@ __all__ = [
 ]
 
 Status = Literal["waiting", "running", "converted", "skipped", "failed"]
-_DATE = re.compile(r"^(\d{4}-\d{2}-\d{2})(?:_lb3\.tar\.gz)?$")
-
-
-@dataclass(frozen=True)
-class SessionJob:
-    """One session to convert: what :func:`~relattr_viz.source.open_source` is given, and the
-    output MCAP."""
-
-    out: Path
-    root: Path | None
-    session: str = ""
-    fmt: str = "auto"
-
-    @property
-    def name(self) -> str:
-        return self.session or printable(str(self.root))
 
 
 @dataclass(frozen=True)
@@ -122,70 +106,6 @@ class ManyResult:
 
 
 ProgressFn = Callable[[Sequence[SessionProgress]], None]
-
-
-# -- planning -------------------------------------------------------------------------------------
-
-
-def nclt_sessions(root: Path) -> list[str]:
-    """Dates of the sessions whose images are under an NCLT root: ``images/<date>/lb3``,
-    ``images/<date>_lb3.tar.gz``, or the same at the top level."""
-    root = Path(root)
-    found: set[str] = set()
-    for folder in (root / "images", root):
-        if not folder.is_dir():
-            continue
-        for entry in folder.iterdir():
-            m = _DATE.match(entry.name)
-            if not m:
-                continue
-            if (entry.name.endswith(".tar.gz") and entry.is_file()) or (entry / "lb3").is_dir():
-                found.add(m.group(1))
-    return sorted(found)
-
-
-def plan_jobs(
-    roots: Sequence[Path], sessions: Sequence[str], all_sessions: bool, out_dir: Path, fmt: str = "auto"
-) -> list[SessionJob]:
-    """The sessions to convert, one output ``<out_dir>/<name>.mcap`` each.
-
-    Each root is a VPR image folder (one session) or an NCLT dataset root, of which ``sessions``
-    (dates) or, with ``all_sessions``, every session with images are converted.
-    """
-    from relattr_viz.vpr.folder import default_session_name, looks_like_vpr_folder
-
-    if not roots:
-        raise ConfigError("give an NCLT dataset root or one or more VPR image folders")
-    if sessions and all_sessions:
-        raise ConfigError("give --session DATE (repeatable) or --all, not both")
-    jobs: list[SessionJob] = []
-    for root in roots:
-        root = Path(root)
-        vpr = fmt == "vpr" or (fmt == "auto" and root.is_dir() and looks_like_vpr_folder(root))
-        if vpr:
-            name = default_session_name(root)
-            jobs.append(SessionJob(out=out_dir / f"{name.replace('/', '_')}.mcap", root=root, fmt="vpr"))
-            continue
-        if not root.is_dir():
-            raise ConfigError(f"{printable(str(root))} is not a folder (an NCLT root or a VPR image folder)")
-        dates = list(sessions) if sessions else nclt_sessions(root) if all_sessions else []
-        if not dates:
-            raise ConfigError(
-                f"{printable(str(root))}: name the NCLT sessions with --session DATE, or give --all"
-                if not all_sessions
-                else f"{printable(str(root))}: no NCLT session images found (images/<date>_lb3.tar.gz "
-                "or images/<date>/lb3)"
-            )
-        for date in dict.fromkeys(dates):
-            jobs.append(SessionJob(out=out_dir / f"{date}.mcap", root=root, session=date, fmt="nclt"))
-    outs: dict[Path, SessionJob] = {}
-    for job in jobs:
-        if job.out in outs:
-            raise ConfigError(
-                f"{outs[job.out].name} and {job.name} would both be written to {printable(str(job.out))}"
-            )
-        outs[job.out] = job
-    return jobs
 
 
 # -- the session task (runs on a worker) ---------------------------------------------------------
@@ -293,24 +213,11 @@ def convert_many(
     """
     ray = import_ray()
     t0 = time.perf_counter()
-    options = options or ConvertOptions()
     engine = engine or EngineOptions()
-    options.validate()
-    engine.validate()
-    created = options.created_utc or creation_time(os.environ.get("SOURCE_DATE_EPOCH"))
-    options = replace(options, created_utc=created, workers=options.workers or 1)
-    if not jobs:
-        raise ConfigError("no sessions to convert")
-    if len({j.out for j in jobs}) != len(jobs):
-        raise ConfigError("two sessions share an output path")
-
-    rows: dict[int, SessionProgress] = {i: SessionProgress(j.name, "waiting") for i, j in enumerate(jobs)}
-
-    def show() -> None:
-        if progress is not None:
-            progress([rows[i] for i in range(len(jobs))])
-
-    show()
+    options = _run_options(options or ConvertOptions(), engine, jobs)
+    created = options.created_utc
+    assert created is not None
+    board_rows = _Rows(jobs, progress)
     pool = (
         start_describers(
             cluster,
@@ -327,28 +234,8 @@ def convert_many(
         num_cpus=engine.session_cpus, max_retries=engine.max_retries, retry_exceptions=False
     )
     refs = {task.remote(i, job, options, pool, board, force): i for i, job in enumerate(jobs)}
-    outcomes: dict[int, SessionOutcome] = {}
     try:
-        pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=len(pending), timeout=poll_s)
-            for ref in done:
-                i = refs[ref]
-                try:
-                    outcome: SessionOutcome = ray.get(ref)
-                except ray.exceptions.RayError as exc:
-                    outcome = SessionOutcome(job=jobs[i], status="failed", error=_failure_line(exc))
-                outcomes[i] = outcome
-            try:
-                counts = ray.get(board.snapshot.remote(), timeout=max(5.0, 10 * poll_s))
-            except ray.exceptions.RayError:
-                counts = {}
-            for i, (seen, total, described) in counts.items():
-                if i not in outcomes:
-                    rows[i] = replace(rows[i], status="running", seen=seen, total=total, described=described)
-            for i, o in outcomes.items():
-                rows[i] = _final_row(rows[i], o, described=pool is not None)
-            show()
+        outcomes = _collect(ray, refs, jobs, board, board_rows, described=pool is not None, poll_s=poll_s)
     except BaseException:
         for ref in refs:
             with contextlib.suppress(Exception):
@@ -364,6 +251,73 @@ def convert_many(
         describers=pool.describe() if pool is not None else None,
         created_utc=created,
     )
+
+
+def _run_options(
+    options: ConvertOptions, engine: EngineOptions, jobs: Sequence[SessionJob]
+) -> ConvertOptions:
+    """``options`` checked, with one ``created_utc`` for the whole run (``options.created_utc``,
+    else ``SOURCE_DATE_EPOCH``, else now) and 1 decoding worker per session unless given."""
+    options.validate()
+    engine.validate()
+    created = options.created_utc or creation_time(os.environ.get("SOURCE_DATE_EPOCH"))
+    options = replace(options, created_utc=created, workers=options.workers or 1)
+    if not jobs:
+        raise ConfigError("no sessions to convert")
+    if len({j.out for j in jobs}) != len(jobs):
+        raise ConfigError("two sessions share an output path")
+    return options
+
+
+class _Rows:
+    """Every session's progress row, shown to ``progress`` (when given) on each :meth:`show`."""
+
+    def __init__(self, jobs: Sequence[SessionJob], progress: ProgressFn | None) -> None:
+        self.rows = {i: SessionProgress(j.name, "waiting") for i, j in enumerate(jobs)}
+        self.progress = progress
+        self.show()
+
+    def show(self) -> None:
+        if self.progress is not None:
+            self.progress([self.rows[i] for i in range(len(self.rows))])
+
+
+def _collect(
+    ray: Any,
+    refs: dict[Any, int],
+    jobs: Sequence[SessionJob],
+    board: Any,
+    rows: _Rows,
+    *,
+    described: bool,
+    poll_s: float,
+) -> dict[int, SessionOutcome]:
+    """Wait for every session task, polling the progress board every ``poll_s`` seconds; a task
+    that failed (its worker died past its retries, say) is a failed outcome."""
+    outcomes: dict[int, SessionOutcome] = {}
+    pending = list(refs)
+    while pending:
+        done, pending = ray.wait(pending, num_returns=len(pending), timeout=poll_s)
+        for ref in done:
+            i = refs[ref]
+            try:
+                outcome: SessionOutcome = ray.get(ref)
+            except ray.exceptions.RayError as exc:
+                outcome = SessionOutcome(job=jobs[i], status="failed", error=_failure_line(exc))
+            outcomes[i] = outcome
+        try:
+            counts = ray.get(board.snapshot.remote(), timeout=max(5.0, 10 * poll_s))
+        except ray.exceptions.RayError:
+            counts = {}
+        for i, (seen, total, described_now) in counts.items():
+            if i not in outcomes:
+                rows.rows[i] = replace(
+                    rows.rows[i], status="running", seen=seen, total=total, described=described_now
+                )
+        for i, o in outcomes.items():
+            rows.rows[i] = _final_row(rows.rows[i], o, described=described)
+        rows.show()
+    return outcomes
 
 
 def _final_row(row: SessionProgress, outcome: SessionOutcome, described: bool) -> SessionProgress:

@@ -1,0 +1,91 @@
+"""The sessions a ``convert-many`` run converts: one :class:`SessionJob` per VPR image folder or
+NCLT session date, each with its own output ``<out_dir>/<name>.mcap``."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from relattr_viz.errors import ConfigError, printable
+
+__all__ = ["SessionJob", "nclt_sessions", "plan_jobs"]
+
+_DATE = re.compile(r"^(\d{4}-\d{2}-\d{2})(?:_lb3\.tar\.gz)?$")
+
+
+@dataclass(frozen=True)
+class SessionJob:
+    """One session to convert: what :func:`~relattr_viz.source.open_source` is given, and the
+    output MCAP."""
+
+    out: Path
+    root: Path | None
+    session: str = ""
+    fmt: str = "auto"
+
+    @property
+    def name(self) -> str:
+        return self.session or printable(str(self.root))
+
+
+def nclt_sessions(root: Path) -> list[str]:
+    """Dates of the sessions whose images are under an NCLT root: ``images/<date>/lb3``,
+    ``images/<date>_lb3.tar.gz``, or the same at the top level."""
+    root = Path(root)
+    found: set[str] = set()
+    for folder in (root / "images", root):
+        if not folder.is_dir():
+            continue
+        for entry in folder.iterdir():
+            m = _DATE.match(entry.name)
+            if not m:
+                continue
+            if (entry.name.endswith(".tar.gz") and entry.is_file()) or (entry / "lb3").is_dir():
+                found.add(m.group(1))
+    return sorted(found)
+
+
+def plan_jobs(
+    roots: Sequence[Path], sessions: Sequence[str], all_sessions: bool, out_dir: Path, fmt: str = "auto"
+) -> list[SessionJob]:
+    """The sessions to convert, one output ``<out_dir>/<name>.mcap`` each.
+
+    Each root is a VPR image folder (one session) or an NCLT dataset root, of which ``sessions``
+    (dates) or, with ``all_sessions``, every session with images are converted.
+    """
+    from relattr_viz.vpr.folder import default_session_name, looks_like_vpr_folder
+
+    if not roots:
+        raise ConfigError("give an NCLT dataset root or one or more VPR image folders")
+    if sessions and all_sessions:
+        raise ConfigError("give --session DATE (repeatable) or --all, not both")
+    jobs: list[SessionJob] = []
+    for root in roots:
+        root = Path(root)
+        vpr = fmt == "vpr" or (fmt == "auto" and root.is_dir() and looks_like_vpr_folder(root))
+        if vpr:
+            name = default_session_name(root)
+            jobs.append(SessionJob(out=out_dir / f"{name.replace('/', '_')}.mcap", root=root, fmt="vpr"))
+            continue
+        if not root.is_dir():
+            raise ConfigError(f"{printable(str(root))} is not a folder (an NCLT root or a VPR image folder)")
+        dates = list(sessions) if sessions else nclt_sessions(root) if all_sessions else []
+        if not dates:
+            raise ConfigError(
+                f"{printable(str(root))}: name the NCLT sessions with --session DATE, or give --all"
+                if not all_sessions
+                else f"{printable(str(root))}: no NCLT session images found (images/<date>_lb3.tar.gz "
+                "or images/<date>/lb3)"
+            )
+        for date in dict.fromkeys(dates):
+            jobs.append(SessionJob(out=out_dir / f"{date}.mcap", root=root, session=date, fmt="nclt"))
+    outs: dict[Path, SessionJob] = {}
+    for job in jobs:
+        if job.out in outs:
+            raise ConfigError(
+                f"{outs[job.out].name} and {job.name} would both be written to {printable(str(job.out))}"
+            )
+        outs[job.out] = job
+    return jobs
