@@ -73,10 +73,12 @@ def test_plan_jobs_for_an_nclt_root(make_session: Callable[..., FakeSession], tm
     assert [j.session for j in plan_jobs([root], ["2012-02-04", "2012-02-04"], False, tmp_path)] == [
         "2012-02-04"
     ]
-    with pytest.raises(ConfigError, match="--session DATE"):
+    with pytest.raises(ConfigError, match="session is needed") as no_date:
         plan_jobs([root], [], False, tmp_path)
-    with pytest.raises(ConfigError, match="not both"):
+    assert no_date.value.option == "session" and no_date.value.path == root
+    with pytest.raises(ConfigError, match="not both") as both:
         plan_jobs([root], ["2012-01-08"], True, tmp_path)
+    assert both.value.option == "session" and "--" not in str(both.value)
     with pytest.raises(ConfigError, match="both be written"):
         plan_jobs([root, root], ["2012-01-08"], False, tmp_path)
 

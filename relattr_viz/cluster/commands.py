@@ -16,7 +16,8 @@ from typing import Annotated
 import typer
 
 from relattr_viz.cluster.display import ManyDisplay, pairs_progress, print_many, print_matrix
-from relattr_viz.errors import RelattrError
+from relattr_viz.errors import RelattrError, printable
+from relattr_viz.flags import flag
 
 __all__ = ["register"]
 
@@ -41,7 +42,7 @@ def _reported() -> Iterator[None]:
     try:
         yield
     except RelattrError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        typer.echo(f"error: {printable(exc.exact(flag))}", err=True)  # an option named as its flag
         raise typer.Exit(EXIT_ERROR) from None
     except KeyboardInterrupt:
         typer.echo("error: interrupted; finished sessions are kept, a rerun resumes", err=True)

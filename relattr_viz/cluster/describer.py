@@ -212,41 +212,73 @@ def start_describers(
     on its node). ``leave_cpus`` is what must stay free for the sessions' own tasks.
     """
     ray = import_ray()
+    if count is not None and count < 1:
+        raise ConfigError(f"must be >= 1, got {count}", option="describers")
+    if threads is not None and threads < 1:
+        raise ConfigError(f"must be >= 1, got {threads}", option="describer_threads")
+    actor_cls = ray.remote(DescriberActor)
+    path = None if model is None else str(Path(model).resolve())
+    if cluster.gpus >= 1:
+        handles = _gpu_actors(actor_cls, cluster, path, count, threads)
+    else:
+        handles = _cpu_actors(actor_cls, cluster, path, count, threads, leave_cpus)
+    return DescriberPool(actors=tuple(handles), infos=_ready(ray, handles))
+
+
+#: what every describer actor is started with: restarted, and its calls retried, when it dies
+_RESTARTS: dict[str, Any] = {"max_restarts": ACTOR_RESTARTS, "max_task_retries": ACTOR_RESTARTS}
+
+
+def _gpu_actors(
+    actor_cls: Any, cluster: ClusterInfo, path: str | None, count: int | None, threads: int | None
+) -> list[Any]:
+    """``count`` actors (default: one per GPU), each on one GPU."""
+    n = count or int(cluster.gpus)
+    if n > cluster.gpus:
+        raise ConfigError(f"{n} is more than the cluster's {cluster.gpus:g} GPUs", option="describers")
+    return [
+        actor_cls.options(num_gpus=1, num_cpus=1, **_RESTARTS).remote(path, "cuda", threads) for _ in range(n)
+    ]
+
+
+def _cpu_actors(
+    actor_cls: Any,
+    cluster: ClusterInfo,
+    path: str | None,
+    count: int | None,
+    threads: int | None,
+    leave_cpus: float,
+) -> list[Any]:
+    """One actor per node that has CPUs (or ``count`` actors spread over the nodes), each of one
+    logical CPU, leaving ``leave_cpus`` free for the sessions' own tasks."""
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-    if count is not None and count < 1:
-        raise ConfigError(f"--describers must be >= 1, got {count}")
-    if threads is not None and threads < 1:
-        raise ConfigError(f"--describer-threads must be >= 1, got {threads}")
-    actor_cls = ray.remote(DescriberActor)
-    common: dict[str, Any] = {"max_restarts": ACTOR_RESTARTS, "max_task_retries": ACTOR_RESTARTS}
-    path = None if model is None else str(Path(model).resolve())
+    nodes = [node for node in cluster.nodes if node.cpus >= 1]
+    n = count or len(nodes)
+    if not nodes or n > cluster.cpus - leave_cpus:
+        raise ConfigError(
+            f"{n}: describer actors of one CPU each would leave too little of the cluster's "
+            f"{cluster.cpus:g} CPUs for the sessions ({leave_cpus:g} each); ask for fewer, or let "
+            "each session reserve fewer CPUs (session_cpus)",
+            option="describers",
+        )
     handles: list[Any] = []
-    if cluster.gpus >= 1:
-        n = count or int(cluster.gpus)
-        if n > cluster.gpus:
-            raise ConfigError(f"--describers {n} is more than the cluster's {cluster.gpus:g} GPUs")
-        for _ in range(n):
-            handles.append(actor_cls.options(num_gpus=1, num_cpus=1, **common).remote(path, "cuda", threads))
-    else:
-        nodes = [node for node in cluster.nodes if node.cpus >= 1]
-        n = count or len(nodes)
-        if not nodes or n > cluster.cpus - leave_cpus:
-            raise ConfigError(
-                f"{n} describer actor(s) of one CPU each leave too little of the cluster's "
-                f"{cluster.cpus:g} CPUs for the sessions ({leave_cpus:g} each); give --describers "
-                "fewer, or a lower --session-cpus"
+    for i in range(n):
+        if count is None:
+            strategy: Any = NodeAffinitySchedulingStrategy(nodes[i].node_id, soft=False)
+        else:
+            strategy = "SPREAD"
+        handles.append(
+            actor_cls.options(num_cpus=1, scheduling_strategy=strategy, **_RESTARTS).remote(
+                path, "cpu", threads
             )
-        for i in range(n):
-            if count is None:
-                strategy: Any = NodeAffinitySchedulingStrategy(nodes[i].node_id, soft=False)
-            else:
-                strategy = "SPREAD"
-            handles.append(
-                actor_cls.options(num_cpus=1, scheduling_strategy=strategy, **common).remote(
-                    path, "cpu", threads
-                )
-            )
+        )
+    return handles
+
+
+def _ready(ray: Any, handles: list[Any]) -> tuple[DescriberInfo, ...]:
+    """Wait until every actor has loaded the model, which must be the same everywhere; the
+    actors are killed when one cannot."""
     try:
         infos = ray.get([h.info.remote() for h in handles])
     except ray.exceptions.RayError as exc:
@@ -265,7 +297,7 @@ def start_describers(
         raise ModelError(
             "the describer actors loaded different models (is the model file the same on every node?)"
         )
-    return DescriberPool(actors=tuple(handles), infos=tuple(good))
+    return tuple(good)
 
 
 def stop_describers(pool: DescriberPool | None) -> None:

@@ -125,9 +125,9 @@ def ray_cluster(address: str | None = None, *, num_cpus: int | None = None) -> I
     if address is not None and not address.strip():
         address = None
     if address is not None and num_cpus is not None:
-        raise ConfigError("--num-cpus applies to a local Ray instance, not to joining a cluster")
+        raise ConfigError("applies to a local Ray instance, not to joining a cluster", option="num_cpus")
     if num_cpus is not None and num_cpus < 1:
-        raise ConfigError(f"--num-cpus must be >= 1, got {num_cpus}")
+        raise ConfigError(f"must be >= 1, got {num_cpus}", option="num_cpus")
     if "ray" in sys.modules and sys.modules["ray"].is_initialized():
         yield _cluster_info(sys.modules["ray"], address)
         return

@@ -204,14 +204,14 @@ def resolve_pairs(entries: Sequence[SessionEntry], named: Sequence[str]) -> list
         if len(hits) != 1:
             known = ", ".join(e.session for e in entries)
             what = "is not one of the sessions" if not hits else "names more than one session"
-            raise ConfigError(f"--pair side {key!r} {what} ({known})")
+            raise ConfigError(f"side {key!r} {what} ({known})", option="pair")
         return hits[0]
 
     pairs = []
     for spec in named:
         parts = spec.split(":")
         if len(parts) != 2 or not all(parts):
-            raise ConfigError(f"--pair must be DATABASE:QUERIES, got {spec!r}")
+            raise ConfigError(f"must be DATABASE:QUERIES, got {spec!r}", option="pair")
         pairs.append((find(parts[0]), find(parts[1])))
     return list(dict.fromkeys(pairs))
 

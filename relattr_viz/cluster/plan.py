@@ -60,7 +60,10 @@ def plan_jobs(
     if not roots:
         raise ConfigError("give an NCLT dataset root or one or more VPR image folders")
     if sessions and all_sessions:
-        raise ConfigError("give --session DATE (repeatable) or --all, not both")
+        raise ConfigError(
+            "names sessions, and every session is asked for too: give one or the other, not both",
+            option="session",
+        )
     jobs: list[SessionJob] = []
     for root in roots:
         root = Path(root)
@@ -73,10 +76,14 @@ def plan_jobs(
             raise ConfigError(f"{printable(str(root))} is not a folder (an NCLT root or a VPR image folder)")
         dates = list(sessions) if sessions else nclt_sessions(root) if all_sessions else []
         if not dates:
+            if not all_sessions:
+                raise ConfigError(
+                    "is needed: the dates of the NCLT sessions to convert (or ask for every session)",
+                    root,
+                    option="session",
+                )
             raise ConfigError(
-                f"{printable(str(root))}: name the NCLT sessions with --session DATE, or give --all"
-                if not all_sessions
-                else f"{printable(str(root))}: no NCLT session images found (images/<date>_lb3.tar.gz "
+                f"{printable(str(root))}: no NCLT session images found (images/<date>_lb3.tar.gz "
                 "or images/<date>/lb3)"
             )
         for date in dict.fromkeys(dates):

@@ -59,11 +59,11 @@ class EngineOptions:
 
     def validate(self) -> None:
         if not 0 < self.session_cpus <= 1024:
-            raise ConfigError(f"--session-cpus must be > 0, got {self.session_cpus}")
+            raise ConfigError(f"must be > 0, got {self.session_cpus}", option="session_cpus")
         if self.session_cpus > 1 and self.session_cpus != int(self.session_cpus):
-            raise ConfigError(f"--session-cpus above 1 must be whole, got {self.session_cpus}")
+            raise ConfigError(f"above 1 must be whole, got {self.session_cpus}", option="session_cpus")
         if self.max_retries < 0:
-            raise ConfigError(f"--max-retries must be >= 0, got {self.max_retries}")
+            raise ConfigError(f"must be >= 0, got {self.max_retries}", option="max_retries")
 
 
 @dataclass(frozen=True)
