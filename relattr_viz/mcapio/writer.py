@@ -96,11 +96,13 @@ class SessionWriter:
         return self._count
 
     def add(self, frame: FrameRecord) -> None:
+        """Write the frame's image now; hold its pose, transform, GPS fix, place class and
+        descriptor for :meth:`finish`."""
         ns = int(frame.utime) * 1000
-        sec, nsec = divmod(ns, 1_000_000_000)
+        stamp = divmod(ns, 1_000_000_000)
         frame_id = f"lb3_cam{self.camera}" if self.camera is not None else S.CAMERA_FRAME
         img = S.CompressedImage(frame_id=frame_id, format="jpeg", data=frame.jpeg)
-        img.timestamp.seconds, img.timestamp.nanos = sec, nsec
+        img.timestamp.seconds, img.timestamp.nanos = stamp
         self._writer.add_message(
             channel_id=self._channels[S.IMAGE_TOPIC],
             log_time=ns,
@@ -109,52 +111,68 @@ class SessionWriter:
             sequence=self._count,
         )
         x, y, z = (float(v) for v in frame.xyz)
-        qx, qy, qz, qw = (float(v) for v in frame.quat_xyzw)
+        self._hold_pose(ns, stamp, (x, y, z), tuple(float(v) for v in frame.quat_xyzw))
+        if frame.latlon is not None or self.geo.georeferenced:
+            self._hold_fix(ns, stamp, (x, y, z), frame.latlon)
+        cid = int(frame.class_id)
+        row, col = divmod(cid, self.grid.cols) if cid != NO_CLASS else (-1, -1)
+        pc = S.PlaceClass(class_id=cid, row=row, col=col, label=self.grid.label(cid), x_north=x, y_east=y)
+        pc.timestamp.seconds, pc.timestamp.nanos = stamp
+        self._hold(S.PLACE_CLASS_TOPIC, ns, pc)
+        if self.descriptors is not None:
+            self._hold_descriptor(ns, stamp, frame)
+        self._count += 1
 
+    def _hold_pose(
+        self, ns: int, stamp: tuple[int, int], xyz: tuple[float, float, float], quat: tuple[float, ...]
+    ) -> None:
+        """The pose in the world frame and the world -> body transform."""
+        x, y, z = xyz
+        qx, qy, qz, qw = quat
         pose = S.PoseInFrame(frame_id=S.WORLD_FRAME)
-        pose.timestamp.seconds, pose.timestamp.nanos = sec, nsec
+        pose.timestamp.seconds, pose.timestamp.nanos = stamp
         pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
         o = pose.pose.orientation
         o.x, o.y, o.z, o.w = qx, qy, qz, qw
         self._hold(S.POSE_TOPIC, ns, pose)
-
         tf = S.FrameTransform(parent_frame_id=S.WORLD_FRAME, child_frame_id=S.BODY_FRAME)
-        tf.timestamp.seconds, tf.timestamp.nanos = sec, nsec
+        tf.timestamp.seconds, tf.timestamp.nanos = stamp
         tf.translation.x, tf.translation.y, tf.translation.z = x, y, z
         tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = qx, qy, qz, qw
         self._hold(S.TF_TOPIC, ns, tf)
 
-        if frame.latlon is not None or self.geo.georeferenced:
-            lat, lon, alt = self.geo.to_latlon(x, y, z) if self.geo.georeferenced else (0.0, 0.0, 0.0)
-            if frame.latlon is not None:
-                lat, lon = frame.latlon
-                alt = self.geo.altitude - z
-            fix = S.LocationFix(
-                frame_id=S.BODY_FRAME, latitude=float(lat), longitude=float(lon), altitude=float(alt)
-            )
-            fix.timestamp.seconds, fix.timestamp.nanos = sec, nsec
-            fix.position_covariance_type = S.LocationFix.PositionCovarianceType.UNKNOWN
-            self._hold(S.GPS_TOPIC, ns, fix)
+    def _hold_fix(
+        self,
+        ns: int,
+        stamp: tuple[int, int],
+        xyz: tuple[float, float, float],
+        latlon: tuple[float, float] | None,
+    ) -> None:
+        """The GPS fix: the frame's own, else its position through the geo reference."""
+        x, y, z = xyz
+        lat, lon, alt = self.geo.to_latlon(x, y, z) if self.geo.georeferenced else (0.0, 0.0, 0.0)
+        if latlon is not None:
+            lat, lon = latlon
+            alt = self.geo.altitude - z
+        fix = S.LocationFix(
+            frame_id=S.BODY_FRAME, latitude=float(lat), longitude=float(lon), altitude=float(alt)
+        )
+        fix.timestamp.seconds, fix.timestamp.nanos = stamp
+        fix.position_covariance_type = S.LocationFix.PositionCovarianceType.UNKNOWN
+        self._hold(S.GPS_TOPIC, ns, fix)
 
-        cid = int(frame.class_id)
-        row, col = divmod(cid, self.grid.cols) if cid != NO_CLASS else (-1, -1)
-        pc = S.PlaceClass(class_id=cid, row=row, col=col, label=self.grid.label(cid), x_north=x, y_east=y)
-        pc.timestamp.seconds, pc.timestamp.nanos = sec, nsec
-        self._hold(S.PLACE_CLASS_TOPIC, ns, pc)
-
-        if self.descriptors is not None:
-            if frame.scores is None or frame.feature is None or frame.absolute is None:
-                raise ValueError("descriptor channel is on but the frame has no descriptor")
-            feat = np.asarray(frame.feature, dtype="<f2").reshape(-1)
-            d = S.FrameDescriptor(
-                attribute_scores=[float(v) for v in frame.scores],
-                absolute_attributes=[float(v) for v in frame.absolute],
-                feature_f16=feat.tobytes(),
-                feature_dim=int(feat.size),
-            )
-            d.timestamp.seconds, d.timestamp.nanos = sec, nsec
-            self._hold(S.DESCRIPTOR_TOPIC, ns, d)
-        self._count += 1
+    def _hold_descriptor(self, ns: int, stamp: tuple[int, int], frame: FrameRecord) -> None:
+        if frame.scores is None or frame.feature is None or frame.absolute is None:
+            raise ValueError("descriptor channel is on but the frame has no descriptor")
+        feat = np.asarray(frame.feature, dtype="<f2").reshape(-1)
+        d = S.FrameDescriptor(
+            attribute_scores=[float(v) for v in frame.scores],
+            absolute_attributes=[float(v) for v in frame.absolute],
+            feature_f16=feat.tobytes(),
+            feature_dim=int(feat.size),
+        )
+        d.timestamp.seconds, d.timestamp.nanos = stamp
+        self._hold(S.DESCRIPTOR_TOPIC, ns, d)
 
     def _hold(self, topic: str, log_time: int, msg: Any) -> None:
         self._held.append(_Held(log_time, self._channels[topic], msg.SerializeToString()))
