@@ -18,24 +18,15 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError
-from relattr_viz.sample.season import GROUND_SUMMER, GROUND_TEXTURE, GROUND_WINTER, Season
+from relattr_viz.sample.season import Season
 from relattr_viz.sample.shadow import SHADOW_RES, shadow_map
+from relattr_viz.sample.textures import ground_palette, noise_tiles
 from relattr_viz.sample.world import Ground, World
 
 __all__ = ["Renderer"]
 
 F = npt.NDArray[np.float32]
-
-
-def _noise_tile(rng: np.random.Generator, size: int, beta: float) -> F:
-    """A tileable ``size x size`` noise in [0, 1] with a 1/f^beta spectrum."""
-    white = rng.standard_normal((size, size))
-    fy = np.fft.fftfreq(size)[:, None]
-    fx = np.fft.fftfreq(size)[None, :]
-    amp = 1.0 / np.maximum(np.hypot(fx, fy), 1.0 / size) ** beta
-    field = np.real(np.fft.ifft2(np.fft.fft2(white) * amp))
-    field = (field - field.min()) / (field.max() - field.min())
-    return np.asarray(field, dtype=np.float32)
+F64 = npt.NDArray[np.float64]
 
 
 class Renderer:
@@ -68,16 +59,8 @@ class Renderer:
         self.f = 0.5 * width / np.tan(np.deg2rad(hfov_deg) / 2)
         self.theta = np.arctan((np.arange(width) + 0.5 - width / 2) / self.f)
         self.rows = np.arange(height, dtype=np.float64) + 0.5
-        rng = np.random.default_rng([world.seed, 7])
-        self.tex_fine = _noise_tile(rng, 256, 0.6)
-        self.tex_coarse = _noise_tile(rng, 1024, 1.6)
-        self.tex_leaf = _noise_tile(rng, 128, 0.35)
-        table = GROUND_WINTER if season.snow else GROUND_SUMMER
-        self.ground_rgb = np.zeros((len(Ground), 3), np.float32)
-        self.ground_tex = np.zeros(len(Ground), np.float32)
-        for g in Ground:
-            self.ground_rgb[g.value] = table[g]
-            self.ground_tex[g.value] = GROUND_TEXTURE[g] * (0.5 if season.snow else 1.0)
+        self.tex_fine, self.tex_coarse, self.tex_leaf = noise_tiles(world.seed)
+        self.ground_rgb, self.ground_tex = ground_palette(season)
         az, el = np.deg2rad(season.sun_azimuth), np.deg2rad(season.sun_elevation)
         self.sun = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         self.shadow = shadow_map(world, season)
@@ -224,41 +207,11 @@ class Renderer:
     def _objects(
         self, img: F, pos: npt.NDArray[np.float64], dirs: npt.NDArray[np.float64], cy: float
     ) -> None:
-        wsel = (
-            np.flatnonzero(np.hypot(*(self.w_mid - pos).T) < self.max_range + 0.5 * self.w_len)
-            if len(self.w_mid)
-            else np.zeros(0, np.int64)
-        )
-        tsel = (
-            np.flatnonzero(np.hypot(*(self.t_c - pos).T) < self.max_range)
-            if len(self.t_c)
-            else np.zeros(0, np.int64)
-        )
-        ns, nt = len(wsel), len(tsel)
-        if ns + nt == 0:
+        hits = self._hits(pos, dirs)
+        if hits is None:
             return
-        dx, dy = dirs[:, 0:1], dirs[:, 1:2]
-        # Walls: ray p + t d against segment p0 + s e (front faces only).
-        rel = self.w_p0[wsel] - pos
-        ex, ey = self.w_e[wsel, 0][None, :], self.w_e[wsel, 1][None, :]
-        denom = dx * ey - dy * ex
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tw = (rel[:, 0][None, :] * ey - rel[:, 1][None, :] * ex) / denom
-            sw = (rel[:, 0][None, :] * dy - rel[:, 1][None, :] * dx) / denom
-        facing = (dx * self.w_n[wsel, 0][None, :] + dy * self.w_n[wsel, 1][None, :]) < 0
-        okw = facing & (tw > 0.5) & (sw >= 0) & (sw <= 1) & (tw < self.max_range)
-        # Trees: ray against a circle; ``bt`` is the signed miss distance.
-        relt = self.t_c[tsel] - pos
-        tc = dx * relt[:, 0][None, :] + dy * relt[:, 1][None, :]
-        bt = dx * relt[:, 1][None, :] - dy * relt[:, 0][None, :]
-        rt = self.t_r[tsel][None, :]
-        # Poles are at least a pixel wide at any distance, so they do not flicker in and out.
-        rt = np.where(self.t_pole[tsel][None, :], np.maximum(rt, 0.6 * np.abs(tc) / self.f), rt)
-        okt = (np.abs(bt) < rt) & (tc > rt + 0.5)
-        dist = np.concatenate(
-            [np.where(okw, tw, np.inf), np.where(okt, tc - np.sqrt(np.maximum(rt**2 - bt**2, 0)), np.inf)],
-            axis=1,
-        )
+        wsel, tsel, sw, tc, bt, dist = hits
+        ns, nt = len(wsel), len(tsel)
         k = min(self.layers, ns + nt)
         if k < ns + nt:
             idx = np.argpartition(dist, k - 1, axis=1)[:, :k]
@@ -282,6 +235,48 @@ class Renderer:
                 li = oi[ct] - ns
                 depth = np.maximum(tc[ct, li] * cos_t[ct], 0.3)
                 self._paint_tree(img, cy, ct, tsel[li], bt[ct, li], depth, d[ct])
+
+    def _hits(
+        self, pos: npt.NDArray[np.float64], dirs: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], F64, F64, F64, F64] | None:
+        """Each column's ray against the walls and trees in range: (walls, trees, where along each
+        wall, distance to each tree's centre along the ray, signed miss distance, the distance of
+        every hit (inf: a miss; walls first, then trees)). None when nothing is in range."""
+        wsel = (
+            np.flatnonzero(np.hypot(*(self.w_mid - pos).T) < self.max_range + 0.5 * self.w_len)
+            if len(self.w_mid)
+            else np.zeros(0, np.int64)
+        )
+        tsel = (
+            np.flatnonzero(np.hypot(*(self.t_c - pos).T) < self.max_range)
+            if len(self.t_c)
+            else np.zeros(0, np.int64)
+        )
+        if len(wsel) + len(tsel) == 0:
+            return None
+        dx, dy = dirs[:, 0:1], dirs[:, 1:2]
+        # Walls: ray p + t d against segment p0 + s e (front faces only).
+        rel = self.w_p0[wsel] - pos
+        ex, ey = self.w_e[wsel, 0][None, :], self.w_e[wsel, 1][None, :]
+        denom = dx * ey - dy * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tw = (rel[:, 0][None, :] * ey - rel[:, 1][None, :] * ex) / denom
+            sw = (rel[:, 0][None, :] * dy - rel[:, 1][None, :] * dx) / denom
+        facing = (dx * self.w_n[wsel, 0][None, :] + dy * self.w_n[wsel, 1][None, :]) < 0
+        okw = facing & (tw > 0.5) & (sw >= 0) & (sw <= 1) & (tw < self.max_range)
+        # Trees: ray against a circle; ``bt`` is the signed miss distance.
+        relt = self.t_c[tsel] - pos
+        tc = dx * relt[:, 0][None, :] + dy * relt[:, 1][None, :]
+        bt = dx * relt[:, 1][None, :] - dy * relt[:, 0][None, :]
+        rt = self.t_r[tsel][None, :]
+        # Poles are at least a pixel wide at any distance, so they do not flicker in and out.
+        rt = np.where(self.t_pole[tsel][None, :], np.maximum(rt, 0.6 * np.abs(tc) / self.f), rt)
+        okt = (np.abs(bt) < rt) & (tc > rt + 0.5)
+        dist = np.concatenate(
+            [np.where(okw, tw, np.inf), np.where(okt, tc - np.sqrt(np.maximum(rt**2 - bt**2, 0)), np.inf)],
+            axis=1,
+        )
+        return wsel, tsel, sw, tc, bt, dist
 
     def _rows(
         self, cy: float, depth: npt.NDArray[np.float64], top: npt.NDArray[np.float64]
