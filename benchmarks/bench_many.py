@@ -189,7 +189,7 @@ def print_rates(rates: dict[str, tuple[float, float]]) -> None:
             print(f"  {k:45s} {wall:8.2f} {cpu:8.2f}")
 
 
-def main() -> None:  # noqa: C901 - a flat script: parse, run each comparison, print
+def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100, help="frames per session")
     ap.add_argument("--repeats", type=int, default=2)
@@ -210,59 +210,77 @@ def main() -> None:  # noqa: C901 - a flat script: parse, run each comparison, p
             print_rates(rates)
             return
         times: dict[str, list[float]] = {}
-        grid = grid_args(args.frames)
         for _ in range(args.repeats):
-            t = 0.0
-            for date in DATES:
-                t += cli("convert", root, "--session", date, "--out", work / "seq" / f"{date}.mcap",
-                         "--workers", "2", "--force", *model_args, *grid)  # fmt: skip
-            times.setdefault("convert: 3 x `convert --workers 2`", []).append(t)
-            t = cli("convert-many", root, "--all", "--out", work / "many", "--force", *model_args, *grid)
-            times.setdefault("convert: `convert-many` (local Ray)", []).append(t)
-            for date in DATES:
-                same = (work / "seq" / f"{date}.mcap").read_bytes() == (
-                    work / "many" / f"{date}.mcap"
-                ).read_bytes()
-                if not same:
-                    raise SystemExit(f"{date}: convert-many and convert wrote different files")
-            if not descriptors:
-                continue
-            mcaps = sorted((work / "many").glob("*.mcap"))
-            t = 0.0
-            for db in mcaps:
-                for q in mcaps:
-                    if db != q:
-                        t += cli("localize", db, q, "--results", work / f"{db.stem}-{q.stem}.json", "--force")
-            times.setdefault("localize: 6 x `localize`", []).append(t)
-            t = cli("localize-many", work / "many", "--results", work / "matrix.json", "--force")
-            times.setdefault("localize: `localize-many` (local Ray)", []).append(t)
-        frames = 3 * args.frames
-        on = "on" if descriptors else "off"
-        print(
-            f"\n3 sessions x {args.frames} frames of 1616 x 1232, descriptors {on}, {args.repeats} repeat(s),"
-        )
-        print("median seconds (each command a fresh process):")
-        med = {k: statistics.median(v) for k, v in times.items()}
-        for k, v in med.items():
-            rate = f"  {frames / v:6.2f} frames/s" if k.startswith("convert") else ""
-            print(f"  {k:45s} {v:7.1f} s{rate}")
-        seq, many = med["convert: 3 x `convert --workers 2`"], med["convert: `convert-many` (local Ray)"]
-        print(f"  convert-many throughput / sequential convert: {seq / many:.2f}x (goal >= 0.9x)")
-        if descriptors:
-            ls, lm = med["localize: 6 x `localize`"], med["localize: `localize-many` (local Ray)"]
-            print(f"  localize-many / 6 sequential localize (speed-up): {ls / lm:.2f}x")
+            command_round(root, work, model_args, grid_args(args.frames), descriptors, times)
+        print_commands(times, args.frames, args.repeats, descriptors)
         if not args.skip_in_process:
-            ip = in_process(root, work / "ip", args.model, descriptors, args.frames)
-            print("\nin one process, fixed costs left out (seconds):")
-            for k, v in ip.items():
-                if k != "frames":
-                    print(f"  {k:70s} {v:7.1f} s")
-            keys = list(ip)
-            print(f"  convert ratio: {ip[keys[0]] / ip[keys[1]]:.2f}x")
-            if descriptors:
-                print(f"  localize ratio: {ip[keys[2]] / ip[keys[3]]:.2f}x")
+            print_in_process(in_process(root, work / "ip", args.model, descriptors, args.frames), descriptors)
         print_rates(rates)
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
+
+
+def command_round(
+    root: Path,
+    work: Path,
+    model_args: list[str | Path],
+    grid: list[str],
+    descriptors: bool,
+    times: dict[str, list[float]],
+) -> None:
+    """One round of the commands, each a fresh process; adds each one's seconds to ``times``."""
+    t = 0.0
+    for date in DATES:
+        t += cli("convert", root, "--session", date, "--out", work / "seq" / f"{date}.mcap",
+                 "--workers", "2", "--force", *model_args, *grid)  # fmt: skip
+    times.setdefault("convert: 3 x `convert --workers 2`", []).append(t)
+    t = cli("convert-many", root, "--all", "--out", work / "many", "--force", *model_args, *grid)
+    times.setdefault("convert: `convert-many` (local Ray)", []).append(t)
+    for date in DATES:
+        same = (work / "seq" / f"{date}.mcap").read_bytes() == (work / "many" / f"{date}.mcap").read_bytes()
+        if not same:
+            raise SystemExit(f"{date}: convert-many and convert wrote different files")
+    if not descriptors:
+        return
+    mcaps = sorted((work / "many").glob("*.mcap"))
+    t = 0.0
+    for db in mcaps:
+        for q in mcaps:
+            if db != q:
+                t += cli("localize", db, q, "--results", work / f"{db.stem}-{q.stem}.json", "--force")
+    times.setdefault("localize: 6 x `localize`", []).append(t)
+    t = cli("localize-many", work / "many", "--results", work / "matrix.json", "--force")
+    times.setdefault("localize: `localize-many` (local Ray)", []).append(t)
+
+
+def print_commands(
+    times: dict[str, list[float]], frames_per_session: int, repeats: int, descriptors: bool
+) -> None:
+    frames = 3 * frames_per_session
+    on = "on" if descriptors else "off"
+    print(
+        f"\n3 sessions x {frames_per_session} frames of 1616 x 1232, descriptors {on}, {repeats} repeat(s),"
+    )
+    print("median seconds (each command a fresh process):")
+    med = {k: statistics.median(v) for k, v in times.items()}
+    for k, v in med.items():
+        rate = f"  {frames / v:6.2f} frames/s" if k.startswith("convert") else ""
+        print(f"  {k:45s} {v:7.1f} s{rate}")
+    seq, many = med["convert: 3 x `convert --workers 2`"], med["convert: `convert-many` (local Ray)"]
+    print(f"  convert-many throughput / sequential convert: {seq / many:.2f}x (goal >= 0.9x)")
+    if descriptors:
+        ls, lm = med["localize: 6 x `localize`"], med["localize: `localize-many` (local Ray)"]
+        print(f"  localize-many / 6 sequential localize (speed-up): {ls / lm:.2f}x")
+
+
+def print_in_process(ip: dict[str, float], descriptors: bool) -> None:
+    print("\nin one process, fixed costs left out (seconds):")
+    for k, v in ip.items():
+        if k != "frames":
+            print(f"  {k:70s} {v:7.1f} s")
+    keys = list(ip)
+    print(f"  convert ratio: {ip[keys[0]] / ip[keys[1]]:.2f}x")
+    if descriptors:
+        print(f"  localize ratio: {ip[keys[2]] / ip[keys[3]]:.2f}x")
 
 
 if __name__ == "__main__":
