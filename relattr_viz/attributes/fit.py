@@ -12,8 +12,6 @@ Every ranking loss is :func:`~relattr_viz.attributes.rankers.ranknet_loss`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -28,17 +26,16 @@ from relattr_viz.attributes.rankers import (
     stronger_pairs,
 )
 from relattr_viz.attributes.settings import TrainSettings
+from relattr_viz.batching import batch_slices
 from relattr_viz.features.efficientnet import (
     EfficientNetLite0,
     EfficientNetLite0Extractor,
     load_imagenet_state_dict,
 )
 from relattr_viz.features.preprocess import preprocess_batch
+from relattr_viz.progress import StageProgress
 
 __all__ = ["finetune_backbone", "fit_absolute", "fit_context", "fit_linear", "sample_sets", "set_loss"]
-
-#: ``progress(stage, done, total)``
-TrainProgress = Callable[[str, int, int], None]
 
 
 def _strengths(table: NDArray[np.int64], cats: NDArray[np.int64]) -> torch.Tensor:
@@ -123,7 +120,7 @@ def fit_context(
     init: LinearRanker,
     s: TrainSettings,
     rng: np.random.Generator,
-    progress: TrainProgress | None,
+    progress: StageProgress | None,
 ) -> ContextRanker:
     model = _context_model(z.shape[1], table.shape[0], init, s)
     strengths = _strengths(table, cats)
@@ -151,8 +148,8 @@ def _trunk_activations(net: EfficientNetLite0, arrays: list[NDArray[np.uint8]], 
     cached: list[torch.Tensor] = []
     with torch.inference_mode():
         for flip in (False, True):
-            for start in range(0, len(squares), 32):
-                sq = squares[start : start + 32]
+            for part in batch_slices(len(squares), 32):
+                sq = squares[part]
                 if flip:
                     sq = np.ascontiguousarray(sq[:, :, ::-1])
                 cached.append(net.trunk(to_t(sq), upto).clone())
@@ -165,7 +162,7 @@ def finetune_backbone(
     table: NDArray[np.int64],
     s: TrainSettings,
     rng: np.random.Generator,
-    progress: TrainProgress | None,
+    progress: StageProgress | None,
 ) -> dict[str, torch.Tensor]:
     """Fine-tune EfficientNet-Lite0 blocks ``finetune_from_block``.. and the head with RankNet.
 

@@ -136,7 +136,7 @@ class _PairsBar:
         self.bar = bar
         self.task = bar.add_task("pairs", total=None)
 
-    def update(self, done: int, total: int) -> None:
+    def update(self, done: int, total: int | None) -> None:
         self.bar.update(self.task, completed=done, total=total)
 
     def then(self, show: Callable[[MatrixRun], None]) -> Callable[[MatrixRun], None]:

@@ -17,6 +17,7 @@ from typing import TypeVar
 import typer
 
 from relattr_viz.errors import RelattrError
+from relattr_viz.flags import flag  # re-exported: one spelling table for every command
 
 __all__ = [
     "EXIT_ERROR",
@@ -37,20 +38,7 @@ EXIT_INTERRUPTED = 130
 #: exit status is the shell's 128 + signal number: 143 for SIGTERM, 129 for SIGHUP.
 _TERMINATING = (signal.SIGTERM, signal.SIGHUP)
 
-#: option names (fields of the options dataclasses) that the CLI spells otherwise
-_FLAGS = {
-    "max_gap_s": "max-gap",
-    "grayscale": "gray",
-    "undistort_map": "undistort",
-    "frames_per_session": "frames",
-}
-
 T = TypeVar("T")
-
-
-def flag(option: str) -> str:
-    """The command-line flag of an option named in a library error (``max_gap_s`` -> ``--max-gap``)."""
-    return "--" + _FLAGS.get(option, option.replace("_", "-"))
 
 
 def say(text: str, err: bool = False) -> None:

@@ -19,6 +19,7 @@ from relattr_viz.atomic import check_output_path
 from relattr_viz.cluster.runner import EngineOptions, ManyResult, ProgressFn, SessionJob
 from relattr_viz.convert import ConvertOptions
 from relattr_viz.errors import OutputError
+from relattr_viz.progress import Progress
 from relattr_viz.stages import GridOptions
 
 if TYPE_CHECKING:
@@ -124,7 +125,7 @@ def _check_outputs(request: LocalizeManyRequest) -> None:
 def run_localize_many(
     request: LocalizeManyRequest,
     ray: RayOptions | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
     on_run: Callable[[MatrixRun], None] | None = None,
 ) -> LocalizeManyOutcome:
     """Localize every pair on Ray, then write the matrix JSON and the recording where asked.
