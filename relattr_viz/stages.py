@@ -29,6 +29,7 @@ if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the lo
     from relattr_viz.localize import LocalizeRun
 
 __all__ = [
+    "SAVED_RANKS",
     "ConvertRequest",
     "GridOptions",
     "LocalizeOutcome",
@@ -41,6 +42,10 @@ __all__ = [
     "run_localize",
     "run_record",
 ]
+
+
+#: matches per query that ``--save-rankings`` keeps: enough for the metric Recall@20
+SAVED_RANKS = 20
 
 
 @dataclass(frozen=True)
@@ -192,7 +197,7 @@ class LocalizeRequest:
     recording: RecordOptions | None = None
     workers: int | None = None
     force: bool = False
-    rankings: int = 0  # > 0: the results file keeps each query's first ``rankings`` matches
+    rankings: int = 0  # > 0: the results file keeps each query's first ``rankings`` matches (CLI: 20)
     command: tuple[str, ...] | None = None  # the command line, recorded in the results file
 
 

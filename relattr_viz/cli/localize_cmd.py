@@ -16,7 +16,7 @@ from relattr_viz.cli.defaults import default
 from relattr_viz.cli.progress import staged_progress
 from relattr_viz.cli.report import one_of, reported, say, warn
 from relattr_viz.cli.table import print_results
-from relattr_viz.stages import RecordOptions
+from relattr_viz.stages import SAVED_RANKS, RecordOptions
 
 if TYPE_CHECKING:
     from relattr_viz.localize import LocalizeRun
@@ -88,6 +88,13 @@ def localize(
     wide: Annotated[
         bool, typer.Option("--wide", help="Also show the metric-space results (recall in metres, errors).")
     ] = False,
+    save_rankings: Annotated[
+        bool,
+        typer.Option(
+            "--save-rankings",
+            help=f"Keep each query's first {SAVED_RANKS} matches per method in the results file (large).",
+        ),
+    ] = False,
     workers: Annotated[
         int | None,
         typer.Option(
@@ -124,6 +131,7 @@ def localize(
             recording=RecordOptions(rrd, spawn, connect, show_trial, shown, force=force),
             workers=workers,
             force=force,
+            rankings=SAVED_RANKS if save_rankings else 0,
             command=("relattr-viz", *sys.argv[1:]),
         )
         with staged_progress() as progress:

@@ -223,6 +223,30 @@ def test_localize_methods_brs_with_a_recording(converted_sample: ConvertedSample
     _one_line_error(r, "chance method has no ranking")
 
 
+def test_save_rankings_keeps_enough_for_every_metric_recall(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    import json
+
+    from relattr_viz.localization.config import METRIC_KS
+    from relattr_viz.stages import SAVED_RANKS
+
+    assert max(METRIC_KS) == SAVED_RANKS
+    res = tmp_path / "r.json"
+    args = ["localize", str(converted_sample.database), str(converted_sample.queries), "--trials", "1"]
+    args += ["--methods", "brs,nn-feature", "-o", str(res), "--save-rankings"]
+    done = subprocess.run(
+        [sys.executable, "-m", "relattr_viz", *args], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    data = json.loads(res.read_text())
+    ranked = data["trials"][0]["rankings"]
+    assert set(ranked) == {"brs", "nn-feature"}
+    n_db = data["trials"][0]["n_database"]
+    assert {len(row) for row in ranked["brs"]["top_utime"]} == {min(SAVED_RANKS, n_db)}
+    assert data["command"] == ["relattr-viz", *args]  # what ran is in the file
+
+
 # -- localize warns about one session against itself ---------------------------------------------
 
 
