@@ -13,7 +13,7 @@ import json
 import math
 import platform
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -29,6 +29,7 @@ from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel
@@ -44,8 +45,6 @@ __all__ = [
     "run_inputs",
     "write_results",
 ]
-
-Progress = Callable[[int, int | None], None]
 
 
 @dataclass(frozen=True)

@@ -41,11 +41,10 @@ from relattr_viz.localization.results import (
 )
 from relattr_viz.localization.sampling import TrialSample, eligible_cells, sample_trials
 from relattr_viz.localization.trial import FeatureCache, Trial
+from relattr_viz.progress import Progress
 
 __all__ = ["Progress", "explain_trial", "run_protocol"]
 
-#: ``progress(done, total)``: the one progress callback of every stage
-Progress = Callable[[int, int | None], None]
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
