@@ -1,18 +1,83 @@
 """Stage 4 glue: a Rerun recording of one trial of a localization run (``localize --rrd``).
 
-Explains the shown trial with :func:`relattr_viz.localization.explain_trial` and hands it, with the two
-sessions' views, to :func:`relattr_viz.visualize.visualize`. Check a request before the run with
-:func:`relattr_viz.visualize.check_request`.
+Explains the shown trial with :func:`relattr_viz.localization.explain_trial` for every ranked
+method of the run (over the whole ranking, so that each method's first correct match is known),
+and hands the shown method's detail, every method's pick, the model's attribute names and the
+optional PR curves, with the two sessions' views, to :func:`relattr_viz.visualize.visualize`.
+Check a request before the run with :func:`relattr_viz.visualize.check_request`.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from relattr_viz.localization import explain_trial
+from relattr_viz.localization import TrialDetail, explain_trial
+from relattr_viz.localization.methods import Family, method_spec
 from relattr_viz.localize import LocalizeRun
 
-__all__ = ["record_run"]
+if TYPE_CHECKING:
+    from relattr_viz.viz.compare import Explanation, PrCurves
+
+__all__ = ["explain_run", "record_run"]
+
+
+def _top_k(detail: TrialDetail, k: int) -> TrialDetail:
+    """``detail`` with each query's list cut to its first ``k`` matches."""
+    cut = tuple(
+        replace(
+            q, top_indices=q.top_indices[:k], top_distances=q.top_distances[:k], top_correct=q.top_correct[:k]
+        )
+        for q in detail.queries
+    )
+    return replace(detail, queries=cut)
+
+
+def explain_run(
+    run: LocalizeRun, trial: int, method: str, pr_curves: PrCurves | None = None
+) -> tuple[TrialDetail, Explanation]:
+    """The shown method's detail (top-k lists) and what the recording shows beside it.
+
+    Every ranked method of ``run`` is explained over the trial's whole database; only its top
+    match and first correct match are kept. The rank matrix's rows are named by the model: its
+    attribute names, or its scene categories for the absolute-attribute methods.
+    """
+    from relattr_viz.viz.compare import Explanation, MethodPick
+
+    config = run.results.config
+    context = run.model.context_strengths if run.model.has_context else None
+    # trial is checked by explain_trial (ConfigError) before it is used here
+    n_db = run.results.trials[trial].n_database if 0 <= trial < len(run.results.trials) else None
+    shown: TrialDetail | None = None
+    picks = []
+    for m in config.methods:
+        if not method_spec(m).ranked:
+            continue
+        detail = explain_trial(
+            run.database.descriptors,
+            run.queries.descriptors,
+            config,
+            trial,
+            m,
+            k=n_db,
+            context_strengths=context,
+        )
+        picks.append(MethodPick.from_detail(detail))
+        if m == method:
+            shown = _top_k(detail, config.top_k)
+    if shown is None:  # not a method of the run: explain_trial says why
+        shown = explain_trial(
+            run.database.descriptors,
+            run.queries.descriptors,
+            config,
+            trial,
+            method,
+            context_strengths=context,
+        )
+    absolute = method_spec(method).family is Family.ABSOLUTE
+    names = run.model.scene_categories if absolute else run.model.attribute_names
+    return shown, Explanation(tuple(picks), tuple(str(n) for n in names), pr_curves)
 
 
 def record_run(
@@ -24,24 +89,23 @@ def record_run(
     spawn: bool = False,
     connect: str | None = None,
     force: bool = False,
+    pr_curves: PrCurves | None = None,
 ) -> Path | None:
-    """Record trial ``trial`` of ``run`` as seen by ``method``; returns the .rrd written (if any)."""
+    """Record trial ``trial`` of ``run`` as seen by ``method``; returns the .rrd written (if any).
+
+    ``pr_curves`` (``method -> (recall, precision)``) adds the PR-curve view; without it there is none.
+    """
     from relattr_viz.atomic import check_distinct
     from relattr_viz.localize import run_inputs
-    from relattr_viz.visualize import visualize
+    from relattr_viz.visualize import check_request, visualize
     from relattr_viz.viz.session import session_view
 
     if rrd is not None:
         check_distinct([("recording", Path(rrd))], run_inputs(run))
-    context = run.model.context_strengths if run.model.has_context else None
-    detail = explain_trial(
-        run.database.descriptors,
-        run.queries.descriptors,
-        run.results.config,
-        trial,
-        method,
-        context_strengths=context,
+    check_request(
+        rrd, trial=trial, method=method, config=run.results.config, spawn=spawn, connect=connect, force=force
     )
+    detail, explanation = explain_run(run, trial, method, pr_curves)
     return visualize(
         run.database.grid,
         session_view(run.database, "database"),
@@ -52,4 +116,5 @@ def record_run(
         spawn=spawn,
         connect=connect,
         force=force,
+        explanation=explanation,
     )

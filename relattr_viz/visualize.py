@@ -17,6 +17,7 @@ import contextlib
 import os
 import uuid
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,11 +28,15 @@ from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import LocalizationResults, ProtocolConfig, TrialDetail, check_trial_index
 from relattr_viz.localization.methods import check_ranked
+from relattr_viz.viz import paths
 from relattr_viz.viz.blueprint import build_blueprint
+from relattr_viz.viz.compare import Explanation, MethodPick
 from relattr_viz.viz.session import JpegReader, SessionView, session_view
 
 __all__ = [
+    "Explanation",
     "JpegReader",
+    "MethodPick",
     "SessionView",
     "build_blueprint",
     "check_inputs",
@@ -172,6 +177,29 @@ def _open_sinks(
         raise OutputError(f"cannot open the recording's output: {exc}", tmp) from exc
 
 
+def _blueprint(
+    grid: PlaceGrid,
+    database: SessionView,
+    results: LocalizationResults,
+    detail: TrialDetail,
+    explanation: Explanation,
+    k: int,
+) -> Any:
+    lat = database.lat_lon()[:, 0]
+    lat = lat[np.isfinite(lat)]
+    shape = np.asarray(detail.queries[0].rank_matrix).shape if detail.queries else None
+    return build_blueprint(
+        grid,
+        k,
+        tuple(results.config.methods),
+        latitude=float(np.median(lat)) if lat.size else None,
+        compared=[p.method for p in explanation.picks],
+        rank_shape=(int(shape[0]), int(shape[1])) if shape is not None and len(shape) == 2 else None,
+        pr_curve=explanation.pr_curves is not None,
+        trial_classes=len(detail.cells),
+    )
+
+
 def visualize(
     grid: PlaceGrid,
     database: SessionView,
@@ -185,8 +213,13 @@ def visualize(
     thumbnail_width: int = 160,
     application_id: str = "relattr-viz",
     force: bool = False,
+    explanation: Explanation | None = None,
 ) -> Path | None:
     """Write the recording of ``detail`` (one trial, one method) to ``out``, or stream it.
+
+    ``explanation`` adds every method's top match side by side, the rank matrix's row names and
+    the PR curves (see :class:`~relattr_viz.viz.compare.Explanation`); without it the shown
+    method's first correct match is looked up in its top-k list only.
 
     ``out`` (a ``.rrd`` path) is written whole or not at all (a temporary sibling, renamed at
     the end); ``spawn=True`` opens a local viewer, ``connect=URL`` streams to a running one
@@ -207,31 +240,17 @@ def visualize(
         force=force,
     )
     check_inputs(grid, database, queries, results, detail, thumbnail_width)
+    explanation = explanation or Explanation()
+    explanation.check(detail)
 
     k = max([len(q.top_indices) for q in detail.queries], default=results.config.top_k)
-    lat = database.lat_lon()[:, 0]
-    lat = lat[np.isfinite(lat)]
-    blueprint = build_blueprint(
-        grid, k, tuple(results.config.methods), latitude=float(np.median(lat)) if lat.size else None
-    )
+    blueprint = _blueprint(grid, database, results, detail, explanation, k)
     rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
     rec.set_log_time_enabled(False)  # only our own timelines: query, utime, trial
     tmp = partial_path(final) if final is not None else None
+    scene = _Scene(grid, database, queries, results, detail, explanation, k, thumbnail_width)
     with _sink_path(tmp) as target:
-        _record(
-            rr,
-            rec,
-            blueprint,
-            (tmp, target),
-            (spawn, connect),
-            grid,
-            database,
-            queries,
-            results,
-            detail,
-            k,
-            thumbnail_width,
-        )
+        _record(rr, rec, blueprint, (tmp, target), (spawn, connect), scene)
     if final is None or tmp is None:
         return None
     if final.exists() and not force:
@@ -242,19 +261,91 @@ def visualize(
     return final
 
 
+@dataclass(frozen=True)
+class _Scene:
+    """Everything one recording logs."""
+
+    grid: PlaceGrid
+    database: SessionView
+    queries: SessionView
+    results: LocalizationResults
+    detail: TrialDetail
+    explanation: Explanation
+    k: int
+    thumbnail_width: int
+
+    @property
+    def shown_pick(self) -> MethodPick:
+        """The shown method's pick: from the explanation (whole ranking), else from its top-k."""
+        return self.explanation.pick(self.detail.method) or MethodPick.from_detail(self.detail)
+
+
+def _log_static(rec: Any, s: _Scene) -> None:
+    """The data logged once: map, trajectories, documents, charts, the rank matrix's layout."""
+    from relattr_viz.viz import charts, static, text
+    from relattr_viz.viz.rankmatrix import log_rank_matrix_layout
+
+    grid, detail = s.grid, s.detail
+    rec.send_recording_name(f"{detail.method} · trial {detail.trial_index} · {s.queries.name}")
+    static.log_annotations(rec, grid)
+    static.log_grid(rec, grid)
+    static.log_trial_cells(rec, grid, detail.cells)
+    static.log_trial_legend(rec, grid, s.database, detail.cells, detail.prototypes)
+    db_colors = static.trial_colors(grid, s.database.class_id, detail.cells)
+    static.log_trajectories(rec, s.database, s.queries, db_colors)
+    static.log_prototypes(rec, grid, s.database, detail.prototypes)
+    static.log_geo_trajectories(rec, s.database, s.queries, db_colors)
+    text.log_summary(rec, text.summary_markdown(s.results, detail, s.database, s.queries, grid))
+    text.log_text(
+        rec, paths.QUERIES_BY_AP, text.queries_by_ap_markdown(grid, s.queries, detail, s.shown_pick)
+    )
+    charts.log_trial_maps(rec, s.results)
+    if s.explanation.pr_curves is not None:
+        charts.log_pr_curves(rec, s.explanation.pr_curves, s.results.config.methods)
+    static.log_plot_styles(rec)
+    if detail.queries:
+        m, cols = np.asarray(detail.queries[0].rank_matrix).shape
+        log_rank_matrix_layout(rec, int(m), int(cols), s.explanation.row_names)
+
+
+def _log_queries(rec: Any, s: _Scene) -> None:
+    """Every query of the trial, ``QUERY_BATCH`` at a time (one batch of JPEGs in memory)."""
+    from relattr_viz.viz.compare import log_first_correct, log_method_picks
+    from relattr_viz.viz.queries import (
+        QueryBatch,
+        Thumbnail,
+        log_ap_series,
+        log_query_batch,
+        log_query_styles,
+        make_thumbnail,
+    )
+    from relattr_viz.viz.rankmatrix import log_rank_matrices
+
+    picks, shown = s.explanation.picks, s.shown_pick
+    log_query_styles(rec, s.k, [p.method for p in picks])
+    running = s.detail.running_map()
+    thumbs: dict[int, Thumbnail] = {}
+    for start in range(0, len(s.detail.queries), QUERY_BATCH):
+        qb = QueryBatch.of(s.detail.queries[start : start + QUERY_BATCH], start, s.queries, running[start:])
+        q_jpegs = s.queries.read_jpegs(qb.rows.tolist())
+        need = {int(r) for q in qb.details for r in q.top_indices} | s.explanation.thumbnail_rows(qb.span)
+        need |= {int(r) for r in shown.first_rows[qb.span] if r >= 0}
+        for row, data in s.database.read_jpegs(sorted(need - thumbs.keys())).items():
+            thumbs[row] = make_thumbnail(data, s.thumbnail_width, f"database row {row}")
+        log_query_batch(rec, s.grid, (s.database, s.queries), qb, q_jpegs, thumbs, s.k, s.detail.method)
+        log_first_correct(rec, s.grid, s.database, shown, qb.span, qb.times, thumbs)
+        log_method_picks(rec, picks, qb.span, qb.times, thumbs)
+        log_rank_matrices(rec, qb.details, qb.times)
+    log_ap_series(rec, s.queries, s.detail)
+
+
 def _record(
     rr: Any,
     rec: Any,
     blueprint: Any,
     files: tuple[Path | None, str | None],
     viewer: tuple[bool, str | None],
-    grid: PlaceGrid,
-    database: SessionView,
-    queries: SessionView,
-    results: LocalizationResults,
-    detail: TrialDetail,
-    k: int,
-    thumbnail_width: int,
+    scene: _Scene,
 ) -> None:
     """Log everything into ``rec`` and close it; on any error the partial file is removed.
 
@@ -262,50 +353,10 @@ def _record(
     """
     tmp, target = files
     spawn, connect = viewer
-    from relattr_viz.viz import static
-    from relattr_viz.viz.queries import (
-        Thumbnail,
-        log_ap_series,
-        log_query_batch,
-        log_query_styles,
-        make_thumbnail,
-    )
-
     try:
         _open_sinks(rr, rec, blueprint, tmp, spawn, connect, target)
-        rec.send_recording_name(f"{detail.method} · trial {detail.trial_index} · {queries.name}")
-        static.log_annotations(rec, grid)
-        static.log_grid(rec, grid)
-        static.log_trial_cells(rec, grid, detail.cells)
-        static.log_trajectories(rec, grid, database, queries)
-        static.log_prototypes(rec, grid, database, detail.prototypes)
-        static.log_geo_trajectories(rec, grid, database, queries)
-        static.log_summary(rec, static.summary_markdown(results, detail, database, queries, grid))
-        static.log_trial_maps(rec, results)
-        static.log_plot_styles(rec)
-
-        log_query_styles(rec, k)
-        running = detail.running_map()
-        thumbs: dict[int, Thumbnail] = {}
-        for start in range(0, len(detail.queries), QUERY_BATCH):
-            batch = detail.queries[start : start + QUERY_BATCH]
-            q_jpegs = queries.read_jpegs([q.query_index for q in batch])
-            need = sorted({int(r) for q in batch for r in q.top_indices} - thumbs.keys())
-            for row, data in database.read_jpegs(need).items():
-                thumbs[row] = make_thumbnail(data, thumbnail_width, f"database row {row}")
-            log_query_batch(
-                rec,
-                grid,
-                database,
-                queries,
-                batch,
-                start,
-                q_jpegs,
-                thumbs,
-                running[start : start + len(batch)],
-                k,
-            )
-        log_ap_series(rec, queries, detail)
+        _log_static(rec, scene)
+        _log_queries(rec, scene)
         try:
             rec.flush()
         except RuntimeError as exc:  # a viewer that cannot be reached

@@ -176,8 +176,8 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
     entities = set(store.schema().entity_paths())
     expected = {
         "/map/grid",
-        "/map/grid/labels",
         "/map/trial_cells",
+        "/map/trial_cells/labels",
         "/map/database",
         "/map/queries",
         "/map/prototypes",
@@ -191,7 +191,11 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
         "/query/image",
         "/query/frame",
         "/query/info",
-        "/rank_matrix",
+        "/rank_matrix/image",
+        "/rank_matrix/values",
+        "/rank_matrix/rows",
+        "/matches/first_correct/image",
+        "/queries_by_ap",
         "/plots/ap/running",
         "/plots/ap/query",
         "/plots/trial_map/brs",
@@ -201,6 +205,10 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
     }
     assert expected <= entities, sorted(expected - entities)
     assert "/matches/rank_4/image" not in entities
+    assert "/map/grid/labels" not in entities  # only the trial's cells are labelled
+    assert not [
+        e for e in entities if e.startswith("/methods/") or e.startswith("/pr_curve")
+    ]  # not asked for
 
     # the grid: one static Boxes2D with one box per cell
     (grid_chunk,) = _chunks(path, "/map/grid")
@@ -213,7 +221,7 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
 
     # the query timeline: one entry per shown query, also on the utime timeline
     n = len(run.detail.queries)
-    for entity in ("/query/image", "/map/query/position", "/plots/ap/running", "/rank_matrix"):
+    for entity in ("/query/image", "/map/query/position", "/plots/ap/running", "/rank_matrix/image"):
         assert sorted(_times(path, entity, "query")) == list(range(n)), entity  # type: ignore[type-var]
     assert len(_times(path, "/query/image", "utime")) == n
 
@@ -235,7 +243,8 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
     # the summary holds the results table
     (summary,) = _chunks(path, "/summary")
     (text,) = summary.to_record_batch().column("TextDocument:text")[0].as_py()  # type: ignore[attr-defined]
-    assert "mAP (mean ± std)" in text and "0.700 ± 0.000" in text and "bytes/descr." in text
+    assert "mAP (mean ± std over trials)" in text and "0.700 ± 0.000" in text and "bytes/descr." in text
+    assert text.startswith("**Reading it.**") and "descriptor distances" in text  # help first, above the fold
 
 
 def test_rerun_cli_verifies_the_file(run: Run, tmp_path: Path) -> None:

@@ -1,14 +1,17 @@
-"""The default layout of a recording, built from the data (number of matches, grid extent)."""
+"""The default layout of a recording, built from the data (matches, methods, grid extent)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
-import rerun as rr
 import rerun.blueprint as rrb
 
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.viz import paths
+from relattr_viz.viz.charts import CHART_BOUNDS
+from relattr_viz.viz.rankmatrix import chart_bounds
+from relattr_viz.viz.static import legend_rows
 
 __all__ = ["build_blueprint", "map_zoom"]
 
@@ -28,74 +31,114 @@ def map_zoom(grid: PlaceGrid, latitude: float | None) -> float:
     return float(min(MAX_ZOOM, max(1.0, math.floor(fit * 2) / 2)))
 
 
-def build_blueprint(
-    grid: PlaceGrid, k: int, methods: tuple[str, ...] = (), latitude: float | None = None
-) -> rrb.Blueprint:
-    """Map | query | geo map on top, the ``k`` matches in a row, then plots, rank matrix, summary.
-
-    ``methods`` only names the per-trial plot's contents; the map view is framed on the grid
-    (north up: the logged y is ``-north``, so the grid's north edge is at the top), the geo view
-    zoomed to fit it around ``latitude`` (zoom 15 when None).
-    """
+def _map_views(grid: PlaceGrid, latitude: float | None, trial_classes: int) -> rrb.Tabs:
+    """The map in metres (framed on the grid and the legend below it, north up: the logged y is
+    ``-north``) and, in a tab behind it, the geo view zoomed to fit the grid around ``latitude``."""
     de, dn = grid.cell_size
-    margin_e, margin_n = 0.15 * de, 0.15 * dn
+    margin_e, margin_n = 0.05 * de, 0.05 * dn
+    below = (0.1 + 1.0 * legend_rows(trial_classes)) * dn
     map_view = rrb.Spatial2DView(
         origin=paths.MAP,
         name="Map (metres; north up, east right)",
         visual_bounds=rrb.VisualBounds2D(
             x_range=(grid.east_min - margin_e, grid.east_max + margin_e),
-            y_range=(-grid.north_max - margin_n, -grid.north_min + margin_n),
+            y_range=(-grid.north_max - margin_n, -grid.north_min + below),
         ),
         background=(24, 24, 28),
     )
-    query_view = rrb.Spatial2DView(
-        origin=paths.QUERY, contents=["$origin/image", "$origin/frame"], name="Query"
-    )
-    query_info = rrb.TextDocumentView(origin=f"{paths.QUERY}/info", name="Query and its ranked list")
     geo_view = rrb.MapView(origin=paths.GEO, name="Trajectories (lat/lon)", zoom=map_zoom(grid, latitude))
-    matches = rrb.Horizontal(
-        *[rrb.Spatial2DView(origin=paths.match_path(r), name=f"Match #{r}") for r in range(1, k + 1)],
-        name="Top matches",
-    )
-    ap_plot = rrb.TimeSeriesView(
-        origin="plots/ap",
-        name="AP per query and running mAP",
-        axis_y=rrb.ScalarAxis(range=(0.0, 1.0), zoom_lock=True),
-        plot_legend=rrb.PlotLegend(rrb.Corner2D.LeftBottom),
-    )
-    title = "mAP per trial" + (f" ({len(methods)} methods)" if methods else "")
-    trial_chart = rrb.Spatial2DView(
-        origin=paths.TRIAL_CHART,
-        name=title,
-        visual_bounds=rrb.VisualBounds2D(x_range=(-12.0, 185.0), y_range=(-108.0, 8.0)),
-    )
-    trial_plot = rrb.TimeSeriesView(
-        origin=paths.TRIAL_MAP, name="mAP per trial (trial timeline)", axis_y=rrb.ScalarAxis(range=(0.0, 1.0))
-    )
-    rank_view = rrb.TensorView(
-        origin=paths.RANK_MATRIX,
-        name="Rank matrix of the query",
-        scalar_mapping=rrb.TensorScalarMapping(colormap=rr.components.Colormap.Viridis),
-    )
-    summary = rrb.TextDocumentView(origin=paths.SUMMARY, name="Summary")
-    layout = rrb.Vertical(
-        rrb.Horizontal(
-            map_view,
-            rrb.Vertical(query_view, query_info, row_shares=[1, 1]),
-            rrb.Vertical(geo_view, rank_view, row_shares=[1, 1]),
-            column_shares=[5, 3, 3],
+    return rrb.Tabs(map_view, geo_view, active_tab=0)
+
+
+def _rank_view(rank_shape: tuple[int, int] | None) -> rrb.Spatial2DView:
+    bounds = None
+    if rank_shape is not None:
+        x_range, y_range = chart_bounds(*rank_shape)
+        bounds = rrb.VisualBounds2D(x_range=x_range, y_range=y_range)
+    return rrb.Spatial2DView(origin=paths.RANK_MATRIX, name="Rank matrix of the query", visual_bounds=bounds)
+
+
+def _matches_row(k: int) -> rrb.Horizontal:
+    """The shown method's ``k`` matches, then its first correct match."""
+    views = [rrb.Spatial2DView(origin=paths.match_path(r), name=f"Match #{r}") for r in range(1, k + 1)]
+    views.append(rrb.Spatial2DView(origin=paths.FIRST_CORRECT, name="First correct match"))
+    return rrb.Horizontal(*views, name="Top matches")
+
+
+def _methods_row(compared: Sequence[str]) -> rrb.Horizontal:
+    views = [rrb.Spatial2DView(origin=paths.method_path(m), name=m) for m in compared]
+    return rrb.Horizontal(*views, name="Methods on this query: top match, rank of the first correct")
+
+
+def _plots(methods: Sequence[str], pr_curve: bool) -> rrb.Tabs:
+    """The AP plot, the per-trial mAP (a static chart and a series) and, when given, the PR curve."""
+    bounds = rrb.VisualBounds2D(x_range=CHART_BOUNDS[0], y_range=CHART_BOUNDS[1])
+    tabs: list[rrb.View] = [
+        rrb.TimeSeriesView(
+            origin="plots/ap",
+            name="AP per query and running mAP",
+            axis_y=rrb.ScalarAxis(range=(0.0, 1.0), zoom_lock=True),
+            plot_legend=rrb.PlotLegend(rrb.Corner2D.LeftBottom),
         ),
-        matches,
-        rrb.Horizontal(
-            ap_plot,
-            rrb.Tabs(trial_chart, trial_plot, active_tab=0),
-            summary,
-            column_shares=[3, 3, 5],
+        rrb.Spatial2DView(
+            origin=paths.TRIAL_CHART,
+            name="mAP per trial" + (f" ({len(methods)} methods)" if methods else ""),
+            visual_bounds=bounds,
         ),
-        row_shares=[4, 2, 4],
+        rrb.TimeSeriesView(
+            origin=paths.TRIAL_MAP,
+            name="mAP per trial (trial timeline)",
+            axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
+        ),
+    ]
+    if pr_curve:
+        tabs.append(rrb.Spatial2DView(origin=paths.PR_CURVE, name="PR curve", visual_bounds=bounds))
+    return rrb.Tabs(*tabs, active_tab=0)
+
+
+def build_blueprint(
+    grid: PlaceGrid,
+    k: int,
+    methods: tuple[str, ...] = (),
+    latitude: float | None = None,
+    *,
+    compared: Sequence[str] = (),
+    rank_shape: tuple[int, int] | None = None,
+    pr_curve: bool = False,
+    trial_classes: int = 8,
+) -> rrb.Blueprint:
+    """Map | query | ranked list | rank matrix on top; the ``k`` matches and the first correct one;
+    every ``compared`` method's top match; then plots, the queries by AP and the summary.
+
+    ``methods`` names the per-trial plot's contents; ``rank_shape`` (rows, columns) frames the
+    rank matrix; ``pr_curve`` adds the PR-curve tab; ``trial_classes`` sizes the map's legend.
+    Sized for a 1600 x 1000 window.
+    """
+    rows: list[rrb.Container] = [
+        rrb.Horizontal(
+            _map_views(grid, latitude, trial_classes),
+            rrb.Spatial2DView(origin=paths.QUERY, contents=["$origin/image", "$origin/frame"], name="Query"),
+            rrb.TextDocumentView(origin=f"{paths.QUERY}/info", name="Query and its ranked list"),
+            _rank_view(rank_shape),
+            column_shares=[4, 2.6, 3.2, 3.2],
+        ),
+        _matches_row(k),
+    ]
+    shares = [34.0, 17.0]
+    if compared:
+        rows.append(_methods_row(compared))
+        shares.append(17.0)
+    rows.append(
+        rrb.Horizontal(
+            _plots(methods, pr_curve),
+            rrb.TextDocumentView(origin=paths.QUERIES_BY_AP, name="Queries by AP (worst first)"),
+            rrb.TextDocumentView(origin=paths.SUMMARY, name="Summary and how to read it"),
+            column_shares=[3, 3, 4],
+        )
     )
+    shares.append(32.0)
     return rrb.Blueprint(
-        layout,
+        rrb.Vertical(*rows, row_shares=shares),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline=paths.QUERY_TIMELINE, state="collapsed", play_state="paused", fps=2.0),

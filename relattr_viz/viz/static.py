@@ -1,4 +1,7 @@
-"""Data logged once per recording (static): class colours, grid, trajectories, summary, trial mAPs."""
+"""Data logged once per recording (static): class colours, the grid, the trial's cells, trajectories.
+
+Only the trial's classes are coloured and named on the map (in a legend below the grid); every other
+cell, and the database images in it, are grey and unlabelled, so that no labels collide."""
 
 from __future__ import annotations
 
@@ -10,7 +13,6 @@ import numpy.typing as npt
 import rerun as rr
 
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import LocalizationResults, TrialDetail
 from relattr_viz.viz import paths
 from relattr_viz.viz.session import SessionView
 
@@ -22,18 +24,17 @@ __all__ = [
     "log_grid",
     "log_plot_styles",
     "log_prototypes",
-    "log_summary",
     "log_trajectories",
     "log_trial_cells",
-    "log_trial_maps",
+    "log_trial_legend",
     "method_colors",
-    "summary_markdown",
+    "trial_colors",
 ]
 
 OUTSIDE_GREY = (110, 110, 110, 255)
 GRID_GREY = (95, 95, 95, 255)
+OTHER_CELL_GREY = (120, 120, 120, 255)
 QUERY_TRAJ_GREY = (200, 200, 200, 110)
-_HALF_TICK = np.array([2.0, 0.0], dtype=np.float32)
 # tab10, then a few more; methods cycle through it.
 _METHOD_COLORS: tuple[tuple[int, int, int], ...] = (
     (31, 119, 180),
@@ -100,8 +101,19 @@ def _cell_boxes(
     return mins.astype(np.float32), sizes.astype(np.float32)
 
 
+def trial_colors(grid: PlaceGrid, cls: npt.ArrayLike, cells: Sequence[int]) -> npt.NDArray[np.uint8]:
+    """``(n, 4)`` RGBA per image: its class colour in the trial's ``cells``, grey elsewhere."""
+    c = np.asarray(cls, dtype=np.int64)
+    pal = class_palette(grid.num_classes)
+    out = np.empty((c.size, 4), dtype=np.uint8)
+    out[:] = OTHER_CELL_GREY
+    shown = np.isin(c, np.asarray(cells, dtype=np.int64))
+    out[shown] = pal[c[shown]]
+    return out
+
+
 def log_grid(rec: rr.RecordingStream, grid: PlaceGrid) -> None:
-    """Every place class as a thin grey box labelled ``r<row>c<col>``."""
+    """Every place class as a thin grey box, unlabelled (hovering one names it)."""
     cells = list(range(grid.num_classes))
     mins, sizes = _cell_boxes(grid, cells)
     rec.log(
@@ -110,7 +122,6 @@ def log_grid(rec: rr.RecordingStream, grid: PlaceGrid) -> None:
             mins=mins,
             sizes=sizes,
             class_ids=cells,
-            labels=[grid.label(c) for c in cells],
             colors=[GRID_GREY] * len(cells),
             radii=-0.75,
             show_labels=False,
@@ -118,25 +129,11 @@ def log_grid(rec: rr.RecordingStream, grid: PlaceGrid) -> None:
         ),
         static=True,
     )
-    # the viewer draws a box's label below the box, where it reads as the next cell's label, and a
-    # point's label just below the point: the labels are points a fifth of a cell below the top edge
-    anchors = mins + sizes * np.array([0.5, 0.2], dtype=np.float32)
-    rec.log(
-        f"{paths.MAP}/grid/labels",
-        rr.Points2D(
-            anchors,
-            radii=0.0,
-            colors=[(150, 150, 150, 255)] * len(cells),
-            labels=[grid.label(c) for c in cells],
-            show_labels=True,
-            draw_order=0.5,
-        ),
-        static=True,
-    )
 
 
 def log_trial_cells(rec: rr.RecordingStream, grid: PlaceGrid, cells: Sequence[int]) -> None:
-    """The classes sampled in the shown trial: thick outlines in their class colour."""
+    """The classes sampled in the shown trial: thick outlines in their class colour (named in
+    the legend of :func:`log_trial_legend`)."""
     mins, sizes = _cell_boxes(grid, cells)
     rec.log(
         f"{paths.MAP}/trial_cells",
@@ -144,7 +141,6 @@ def log_trial_cells(rec: rr.RecordingStream, grid: PlaceGrid, cells: Sequence[in
             mins=mins,
             sizes=sizes,
             class_ids=[int(c) for c in cells],
-            labels=[grid.label(int(c)) for c in cells],
             radii=-3.0,
             show_labels=False,
             draw_order=1.0,
@@ -153,17 +149,56 @@ def log_trial_cells(rec: rr.RecordingStream, grid: PlaceGrid, cells: Sequence[in
     )
 
 
-def log_trajectories(
-    rec: rr.RecordingStream, grid: PlaceGrid, database: SessionView, queries: SessionView
+#: entries per row of the map's legend of the trial's classes
+LEGEND_PER_ROW = 4
+
+
+def legend_rows(num_cells: int) -> int:
+    """Rows of the legend below the grid (a cell high each)."""
+    return max(1, -(-num_cells // LEGEND_PER_ROW))
+
+
+def log_trial_legend(
+    rec: rr.RecordingStream,
+    grid: PlaceGrid,
+    database: SessionView,
+    cells: Sequence[int],
+    prototypes: Sequence[int],
 ) -> None:
-    """Database positions coloured by class; the query session's positions in translucent grey."""
+    """The trial's classes named below the grid, each beside a dot of its colour with the
+    prototypes in it (``r4c3 · P5``): off the cells, so no label covers a point or another label."""
+    proto_cls = np.asarray(database.class_id)[np.asarray(prototypes, dtype=np.int64)]
+    labels = []
+    for c in cells:
+        inside = [f"P{i}" for i, pc in enumerate(proto_cls) if int(pc) == int(c)]
+        labels.append(" · ".join([grid.label(int(c)), *inside]))
+    dn = grid.cell_size[1]
+    width = grid.east_max - grid.east_min
+    j = np.arange(len(cells))
+    x = grid.east_min + (j % LEGEND_PER_ROW + 0.2) * width / LEGEND_PER_ROW
+    y = -grid.north_min + (0.35 + 1.0 * (j // LEGEND_PER_ROW)) * dn
+    rec.log(
+        f"{paths.MAP}/trial_cells/labels",
+        rr.Points2D(
+            np.stack([x, y], axis=1).astype(np.float32),
+            radii=-6.0,
+            colors=class_palette(grid.num_classes)[np.asarray(cells, dtype=np.int64)],
+            labels=labels,
+            show_labels=True,
+            draw_order=4.0,
+        ),
+        static=True,
+    )
+
+
+def log_trajectories(
+    rec: rr.RecordingStream, database: SessionView, queries: SessionView, colors: npt.NDArray[np.uint8]
+) -> None:
+    """Database positions in ``colors`` (see :func:`trial_colors`); the query session's in grey."""
     rec.log(
         f"{paths.MAP}/database",
         rr.Points2D(
-            paths.map_xy(database.x_north, database.y_east),
-            class_ids=class_ids(grid, database.class_id),
-            radii=-1.5,
-            draw_order=2.0,
+            paths.map_xy(database.x_north, database.y_east), colors=colors, radii=-1.5, draw_order=2.0
         ),
         static=True,
     )
@@ -197,7 +232,7 @@ def log_prototypes(
 
 
 def log_geo_trajectories(
-    rec: rr.RecordingStream, grid: PlaceGrid, database: SessionView, queries: SessionView
+    rec: rr.RecordingStream, database: SessionView, queries: SessionView, colors: npt.NDArray[np.uint8]
 ) -> None:
     """Both trajectories on latitude / longitude for the map view (rows without a position are
     left out; a session without any logs nothing there)."""
@@ -206,9 +241,7 @@ def log_geo_trajectories(
     if np.any(known):
         rec.log(
             f"{paths.GEO}/database",
-            rr.GeoPoints(
-                lat_lon=ll[known], class_ids=class_ids(grid, np.asarray(database.class_id)[known]), radii=-2.0
-            ),
+            rr.GeoPoints(lat_lon=ll[known], colors=colors[known], radii=-2.0),
             static=True,
         )
     ll = queries.lat_lon()
@@ -219,129 +252,6 @@ def log_geo_trajectories(
             rr.GeoPoints(lat_lon=ll[known], colors=QUERY_TRAJ_GREY, radii=-1.5),
             static=True,
         )
-
-
-def summary_markdown(
-    results: LocalizationResults,
-    detail: TrialDetail,
-    database: SessionView,
-    queries: SessionView,
-    grid: PlaceGrid,
-) -> str:
-    """The run's configuration and per-method results, and how to read the recording."""
-    cfg = results.config
-    trial = results.trials[detail.trial_index]
-    lines = [
-        f"**Shown:** `{detail.method}`, trial {detail.trial_index} of {len(results.trials)} "
-        f"({trial.n_database} database images, {trial.n_queries} queries, {len(detail.queries)} shown)",
-        "",
-        "| method | bytes/descr. | mAP (mean ± std) | chance | R@1 | R@5 |",
-        "|---|---:|---:|---:|---:|---:|",
-    ]
-    for m in cfg.methods:
-        s = results.summary.get(m)
-        if s is None:
-            continue
-        name = f"**{m}** ◀" if m == detail.method else m
-        lines.append(
-            f"| {name} | {s['bytes_per_descriptor']:.0f} | {s['map_mean']:.3f} ± {s['map_std']:.3f} | "
-            f"{s['chance_mean']:.3f} | {s['recall_at_1']:.3f} | {s['recall_at_5']:.3f} |"
-        )
-    lines += [
-        "",
-        f"Means over {len(results.trials)} trials · **database** {database.name} ({len(database)} images) · "
-        f"**queries** {queries.name} ({len(queries)} images)",
-        "",
-        "| trials | classes | prototypes | seed | top-k | grid | context-aware |",
-        "|---|---|---|---|---|---|---|",
-        f"| {cfg.trials} | {cfg.classes} | {cfg.prototypes} | {cfg.seed} | {cfg.top_k} | "
-        f"{grid.cols} x {grid.rows} | {'yes' if results.context_aware else 'no'} |",
-        "",
-        f"Trial cells: {', '.join(grid.label(c) for c in detail.cells)} · dropped outside the grid: "
-        f"{results.dropped_database} database, {results.dropped_queries} query images · "
-        f"{len(results.eligible_cells)} eligible cells",
-        "",
-        "**Reading it.** Map in metres of the sessions' local frame, north up, east right: thin grey "
-        "boxes are the place classes, thick coloured boxes this trial's classes, white dots the "
-        "prototypes (P0..). "
-        "Lines from the query (large dot) to its matches: green = same class (correct), red = wrong. "
-        "Play or scrub the `query` timeline to step through the queries; the `trial` timeline holds "
-        "the per-trial mAP series of every method, also drawn as the static *mAP per trial* chart.",
-    ]
-    return "\n".join(lines)
-
-
-def log_summary(rec: rr.RecordingStream, markdown: str) -> None:
-    """The markdown summary as a static text document."""
-    rec.log(paths.SUMMARY, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
-
-
-def log_trial_maps(rec: rr.RecordingStream, results: LocalizationResults) -> None:
-    """Per-trial mAP of every method: a series on the ``trial`` timeline and a static chart.
-
-    Rerun's plots follow the active timeline, so the static chart (x = trial, y = mAP, in a 2-D
-    view) keeps the comparison visible while the user scrubs the ``query`` timeline.
-    """
-    methods = [m for m in results.config.methods if all(m in t.metrics for t in results.trials)]
-    colors = method_colors(methods)
-    idx = np.array([t.index for t in results.trials], dtype=np.int64)
-    n = idx.size
-    # chart coordinates: x in [0, 100] over the trials, y = -100 * mAP (screen y is down)
-    cx = (np.arange(n, dtype=np.float64) * (100.0 / (n - 1))) if n > 1 else np.array([50.0])
-    for m in methods:
-        values = np.array([t.metrics[m].map for t in results.trials], dtype=np.float64)
-        entity = f"{paths.TRIAL_MAP}/{m}"
-        rec.log(entity, rr.SeriesLines(colors=colors[m], names=m, widths=2.0), static=True)
-        rec.send_columns(
-            entity,
-            indexes=[rr.TimeColumn(paths.TRIAL_TIMELINE, sequence=idx)],
-            columns=rr.Scalars.columns(scalars=values),
-        )
-        pts = np.stack([cx, -100.0 * values], axis=1).astype(np.float32)
-        rec.log(
-            f"{paths.TRIAL_CHART}/{m}",
-            rr.LineStrips2D(
-                [pts] if n > 1 else [np.vstack([pts - _HALF_TICK, pts + _HALF_TICK])],
-                colors=colors[m],
-                radii=-1.0,
-            ),
-            rr.Points2D(pts, colors=colors[m], radii=-2.0),
-            static=True,
-        )
-    # a legend to the right of the chart, best method on top, so that no label covers a line
-    order = sorted(methods, key=lambda m: -float(np.mean([t.metrics[m].map for t in results.trials])))
-    step = 100.0 / max(len(order) - 1, 1)
-    for j, m in enumerate(order):
-        mean = float(np.mean([t.metrics[m].map for t in results.trials]))
-        rec.log(
-            f"{paths.TRIAL_CHART}/legend/{m}",
-            rr.Points2D(
-                [[140.0, -100.0 + j * step]],
-                colors=colors[m],
-                radii=-4.0,
-                labels=[f"{m} {mean:.3f}"],
-                show_labels=True,
-            ),
-            static=True,
-        )
-    frame = np.array([[0, 0], [100, 0], [100, -100], [0, -100], [0, 0]], dtype=np.float32)
-    ticks = np.array([[0, 0], [0, -25], [0, -50], [0, -75], [0, -100], [100, 0]], dtype=np.float32)
-    rec.log(
-        f"{paths.TRIAL_CHART}/axes",
-        rr.LineStrips2D(
-            [frame, *[np.array([[0, -y], [100, -y]], dtype=np.float32) for y in (25, 50, 75)]],
-            colors=[(150, 150, 150, 255)] + [(70, 70, 70, 255)] * 3,
-            radii=-0.5,
-        ),
-        rr.Points2D(
-            ticks,
-            radii=0.0,
-            colors=(200, 200, 200, 255),
-            show_labels=True,
-            labels=["mAP 0", "0.25", "0.5", "0.75", "1", f"trial {int(idx[-1]) if n else 0}"],
-        ),
-        static=True,
-    )
 
 
 def log_plot_styles(rec: rr.RecordingStream) -> None:

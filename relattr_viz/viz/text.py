@@ -1,0 +1,142 @@
+"""The recording's markdown documents: the summary (how to read it first), the per-query ranked
+list, and the trial's queries sorted by AP with their timeline positions.
+
+Distances in these documents are descriptor distances (lower = more alike), never metres.
+Rerun 0.41's markdown links (``recording://entity``) select an entity but cannot move the time
+cursor, so the AP table states each query's ``query`` timeline value: type it into the time
+panel's field, or click the *AP per query* plot at that x.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+
+from relattr_viz.grid import PlaceGrid
+from relattr_viz.localization import LocalizationResults, QueryDetail, TrialDetail
+from relattr_viz.viz import paths
+from relattr_viz.viz.compare import MethodPick
+from relattr_viz.viz.session import SessionView
+
+__all__ = ["HELP", "info_markdown", "log_summary", "log_text", "queries_by_ap_markdown", "summary_markdown"]
+
+HELP = (
+    "**Reading it.** Scrub the `query` timeline. Green = same place class (correct), red = wrong. "
+    "The bottom row of images is every method's top match; distances are **descriptor distances** "
+    "(lower = more alike), not metres."
+)
+MAP_HELP = (
+    "**Map** (metres, north up): grey cells are the place classes, the coloured ones this trial's "
+    "(named below the grid, with their prototypes); white dots the prototypes P0..; lines from the "
+    "query to its matches, green = correct, red = wrong. The geo view is in the map's second tab."
+)
+
+
+def summary_markdown(
+    results: LocalizationResults,
+    detail: TrialDetail,
+    database: SessionView,
+    queries: SessionView,
+    grid: PlaceGrid,
+) -> str:
+    """How to read the recording, then the per-method results and the run's configuration."""
+    cfg = results.config
+    trial = results.trials[detail.trial_index]
+    lines = [
+        HELP,
+        "",
+        f"**Shown:** `{detail.method}`, trial {detail.trial_index} of {len(results.trials)} "
+        f"({trial.n_database} database images, {trial.n_queries} queries, {len(detail.queries)} shown)",
+        "",
+        "| method | bytes/descr. | mAP (mean ± std over trials) | chance | R@1 | R@5 |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for m in cfg.methods:
+        s = results.summary.get(m)
+        if s is None:
+            continue
+        name = f"**{m}** ◀" if m == detail.method else m
+        lines.append(
+            f"| {name} | {s['bytes_per_descriptor']:.0f} | {s['map_mean']:.3f} ± {s['map_std']:.3f} | "
+            f"{s['chance_mean']:.3f} | {s['recall_at_1']:.3f} | {s['recall_at_5']:.3f} |"
+        )
+    lines += [
+        "",
+        f"Means over {len(results.trials)} trials · **database** {database.name} ({len(database)} images) · "
+        f"**queries** {queries.name} ({len(queries)} images)",
+        "",
+        "| trials | classes | prototypes | seed | top-k | grid | context-aware |",
+        "|---|---|---|---|---|---|---|",
+        f"| {cfg.trials} | {cfg.classes} | {cfg.prototypes} | {cfg.seed} | {cfg.top_k} | "
+        f"{grid.cols} x {grid.rows} | {'yes' if results.context_aware else 'no'} |",
+        "",
+        f"Trial cells: {', '.join(grid.label(c) for c in detail.cells)} · dropped outside the grid: "
+        f"{results.dropped_database} database, {results.dropped_queries} query images · "
+        f"{len(results.eligible_cells)} eligible cells. The `trial` timeline holds the per-trial mAP "
+        "series of every method, also drawn as the static *mAP per trial* chart.",
+        "",
+        MAP_HELP,
+    ]
+    return "\n".join(lines)
+
+
+def info_markdown(
+    grid: PlaceGrid, database: SessionView, qd: QueryDetail, pos: int, running: float, method: str
+) -> str:
+    """The query and the shown method's ranked list (rank, database row, class, descriptor distance)."""
+    lines = [
+        f"**Query {pos}** (row {qd.query_index}) · class **{grid.label(qd.query_class)}** · "
+        f"`{method}` AP **{qd.average_precision:.3f}** · running mAP {running:.3f}",
+        "",
+        "| rank | db row | class | descriptor distance | |",
+        "|---:|---:|---|---:|---|",
+    ]
+    for r, (row, dist, ok) in enumerate(
+        zip(qd.top_indices, qd.top_distances, qd.top_correct, strict=True), 1
+    ):
+        c = grid.label(int(database.class_id[int(row)]))
+        lines.append(f"| {r} | {int(row)} | {c} | {float(dist):.4g} | {'correct' if ok else 'wrong'} |")
+    return "\n".join(lines)
+
+
+def queries_by_ap_markdown(
+    grid: PlaceGrid, queries: SessionView, detail: TrialDetail, pick: MethodPick | None = None
+) -> str:
+    """The trial's queries, worst AP first, each with its ``query`` timeline value and capture time.
+
+    ``pick`` (the shown method's) adds the rank of each query's first correct match.
+    """
+    ap = np.array([q.average_precision for q in detail.queries], dtype=np.float64)
+    order = np.argsort(ap, kind="stable")
+    lines = [
+        f"**{len(order)} queries of trial {detail.trial_index} by `{detail.method}` AP, worst first.** "
+        "Jump to one: type its `query` value into the time panel's field (bottom right), or click the "
+        "*AP per query* plot there.",
+        "",
+        "| AP | query | row | class | time (UTC) | top match | 1st correct |",
+        "|---:|---:|---:|---|---|---|---:|",
+    ]
+    for pos in order:
+        q = detail.queries[int(pos)]
+        stamp = str(np.datetime64(int(queries.utime[q.query_index]), "us").astype("datetime64[ms]"))[11:]
+        top = "–"
+        first = "–"
+        if len(q.top_correct):
+            top = "correct" if bool(q.top_correct[0]) else "wrong"
+        if pick is not None and int(pick.first_ranks[pos]) > 0:
+            first = f"#{int(pick.first_ranks[pos])}"
+        lines.append(
+            f"| {q.average_precision:.3f} | **{int(pos)}** | {q.query_index} | {grid.label(q.query_class)} | "
+            f"{stamp} | {top} | {first} |"
+        )
+    return "\n".join(lines)
+
+
+def log_text(rec: rr.RecordingStream, entity: str, markdown: str) -> None:
+    """A static markdown document (the summary, the AP table)."""
+    rec.log(entity, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
+
+
+def log_summary(rec: rr.RecordingStream, markdown: str) -> None:
+    """The markdown summary as a static text document."""
+    log_text(rec, paths.SUMMARY, markdown)
