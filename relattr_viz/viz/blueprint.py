@@ -36,7 +36,7 @@ def _map_views(grid: PlaceGrid, latitude: float | None, trial_classes: int) -> r
     ``-north``) and, in a tab behind it, the geo view zoomed to fit the grid around ``latitude``."""
     de, dn = grid.cell_size
     margin_e, margin_n = 0.05 * de, 0.05 * dn
-    below = (0.1 + 1.0 * legend_rows(trial_classes)) * dn
+    below = (0.45 + 1.0 * legend_rows(trial_classes)) * dn
     map_view = rrb.Spatial2DView(
         origin=paths.MAP,
         name="Map (metres; north up, east right)",
@@ -124,10 +124,10 @@ def build_blueprint(
         ),
         _matches_row(k),
     ]
-    shares = [34.0, 17.0]
+    shares = [33.0, 15.5]
     if compared:
         rows.append(_methods_row(compared))
-        shares.append(17.0)
+        shares.append(15.5)
     rows.append(
         rrb.Horizontal(
             _plots(methods, pr_curve),
@@ -136,7 +136,7 @@ def build_blueprint(
             column_shares=[3, 3, 4],
         )
     )
-    shares.append(32.0)
+    shares.append(36.0)
     return rrb.Blueprint(
         rrb.Vertical(*rows, row_shares=shares),
         rrb.BlueprintPanel(state="collapsed"),

@@ -22,14 +22,15 @@ from relattr_viz.viz.static import method_colors
 __all__ = ["CHART_BOUNDS", "log_pr_curves", "log_trial_maps"]
 
 #: ``(x_range, y_range)`` of a chart, its axis labels and its legend
-CHART_BOUNDS = ((-14.0, 190.0), (-108.0, 10.0))
+CHART_BOUNDS = ((-16.0, 190.0), (-114.0, 11.0))
 _HALF_TICK = np.array([2.0, 0.0], dtype=np.float32)
 
 
-def _log_axes(rec: rr.RecordingStream, entity: str, y_name: str, x_labels: tuple[str, str]) -> None:
-    """A frame, three grid lines, ``y_name 0 .. 1`` up the left side and ``x_labels`` along the bottom."""
+def _log_axes(rec: rr.RecordingStream, entity: str, y_name: str, x_labels: tuple[str, str, str]) -> None:
+    """A frame and three grid lines; ``0 .. 1`` up the left side under ``y_name``, and
+    ``x_labels`` (left end, name, right end) along the bottom: no two labels share a place."""
     frame = np.array([[0, 0], [100, 0], [100, -100], [0, -100], [0, 0]], dtype=np.float32)
-    ticks = np.array([[0, 0], [0, -25], [0, -50], [0, -75], [0, -100], [8, 4], [92, 4]], dtype=np.float32)
+    ticks = [[-6, 0], [-6, -25], [-6, -50], [-6, -75], [-6, -100], [12, -106], [0, 4], [50, 4], [100, 4]]
     rec.log(
         f"{entity}/axes",
         rr.LineStrips2D(
@@ -38,11 +39,11 @@ def _log_axes(rec: rr.RecordingStream, entity: str, y_name: str, x_labels: tuple
             radii=-0.5,
         ),
         rr.Points2D(
-            ticks,
+            np.array(ticks, dtype=np.float32),
             radii=0.0,
             colors=(200, 200, 200, 255),
             show_labels=True,
-            labels=[f"{y_name} 0", "0.25", "0.5", "0.75", "1", *x_labels],
+            labels=["0", "0.25", "0.5", "0.75", "1", y_name, *x_labels],
         ),
         static=True,
     )
@@ -108,7 +109,7 @@ def log_trial_maps(rec: rr.RecordingStream, results: LocalizationResults) -> Non
         )
     order = sorted(methods, key=lambda m: -means[m])
     _log_legend(rec, paths.TRIAL_CHART, [(m, f"{m} {means[m]:.3f}") for m in order], colors)
-    _log_axes(rec, paths.TRIAL_CHART, "mAP", ("trial 0", f"trial {int(idx[-1]) if n else 0}"))
+    _log_axes(rec, paths.TRIAL_CHART, "mAP", ("0", "trial", str(int(idx[-1]) if n else 0)))
 
 
 def _check_curve(method: str, recall: npt.ArrayLike, precision: npt.ArrayLike) -> npt.NDArray[np.float32]:
@@ -148,4 +149,4 @@ def log_pr_curves(
     for m in order:
         _line(rec, f"{paths.PR_CURVE}/{m}", points[m], colors[m])
     _log_legend(rec, paths.PR_CURVE, [(m, m) for m in order], colors)
-    _log_axes(rec, paths.PR_CURVE, "precision", ("recall 0", "recall 1"))
+    _log_axes(rec, paths.PR_CURVE, "precision", ("0", "recall", "1"))

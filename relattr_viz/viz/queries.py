@@ -83,13 +83,13 @@ class QueryBatch:
 def log_query_styles(rec: rr.RecordingStream, k: int, methods: Sequence[str] = ()) -> None:
     """Radii, draw orders and label switches of the per-query entities, logged once (static).
 
-    The matches' points on the map carry no labels: their ranks are on the thumbnails, and a
-    label beside a prototype's ``P<i>`` would collide with it.
+    The query's and the matches' points on the map carry no labels: the ranks are on the
+    thumbnails, and a label beside a prototype's ``P<i>`` would collide with it.
     """
     base = f"{paths.MAP}/query"
     rec.log(
         f"{base}/position",
-        rr.Points2D.from_fields(radii=-8.0, labels=["query"], show_labels=True, draw_order=10.0),
+        rr.Points2D.from_fields(radii=-8.0, show_labels=False, draw_order=10.0),
         static=True,
     )
     rec.log(f"{base}/matches", rr.LineStrips2D.from_fields(radii=-1.5, draw_order=8.0), static=True)

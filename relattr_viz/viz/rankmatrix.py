@@ -55,7 +55,7 @@ def row_labels(names: Sequence[str], m: int) -> list[str]:
 
 def chart_bounds(m: int, cols: int) -> tuple[tuple[float, float], tuple[float, float]]:
     """``(x_range, y_range)`` that frame the chart, its names and its legend."""
-    return (_NAME_X - 2.3, cols + 0.3), (-1.2, m + 2.2)
+    return (_NAME_X - 2.6, cols + 0.3), (-1.2, m + 2.2)
 
 
 def _cell_grid(m: int, cols: int) -> npt.NDArray[np.float32]:
@@ -113,7 +113,7 @@ def log_rank_matrix_layout(rec: rr.RecordingStream, m: int, cols: int, names: Se
             np.array([[_NAME_X, j + 0.28] for j in range(m)], dtype=np.float32),
             np.array([[i + 0.5, -0.75] for i in range(cols)], dtype=np.float32),
             legend - np.array([0.0, 0.22], dtype=np.float32),
-            np.array([[_NAME_X, m + 1.28]], dtype=np.float32),
+            np.array([[_NAME_X - 0.6, m + 1.28]], dtype=np.float32),
         ]
     )
     labels = [*row_labels(names, m), *heads, *[str(r) for r in range(1, cols + 1)], "rank (1 = strongest)"]

@@ -28,7 +28,8 @@ HELP = (
 MAP_HELP = (
     "**Map** (metres, north up): grey cells are the place classes, the coloured ones this trial's "
     "(named below the grid, with their prototypes); white dots the prototypes P0..; lines from the "
-    "query to its matches, green = correct, red = wrong. The geo view is in the map's second tab."
+    "query (the large dot in its class colour) to its matches, green = correct, red = wrong. "
+    "The geo view is in the map's second tab."
 )
 
 
