@@ -47,6 +47,8 @@ __all__ = [
 
 #: queries whose images are read and logged together (bounds memory: one batch of JPEGs at a time)
 QUERY_BATCH = 32
+#: seconds the end of a recording may wait for a viewer to take the rest of it
+VIEWER_FLUSH_S = 30.0
 
 
 def check_inputs(
@@ -358,7 +360,10 @@ def _record(
         _log_static(rec, scene)
         _log_queries(rec, scene)
         try:
-            rec.flush()
+            # a viewer that cannot be reached can leave the SDK waiting for ever once enough was
+            # logged for it: the wait is bounded while streaming (the data has mostly gone out
+            # while logging; this waits only for the rest), unbounded for a file alone
+            rec.flush(timeout_sec=VIEWER_FLUSH_S if spawn or connect is not None else 1e38)
         except RuntimeError as exc:  # a viewer that cannot be reached
             raise OutputError(f"could not stream the recording to the Rerun viewer: {exc}") from exc
         rec.disconnect()  # closes the file sink: the .rrd is complete
