@@ -1,14 +1,17 @@
-"""Rerun recordings of a localization run: every query, where it was taken, what was retrieved.
+"""Rerun recordings of a localization run: every query, where it was taken, what was retrieved, and why.
 
 :func:`visualize` writes one ``.rrd`` (or streams to a viewer) for one trial and one method of
 a :class:`~relattr_viz.localization.LocalizationResults`, from the
 :class:`~relattr_viz.localization.TrialDetail` that :func:`~relattr_viz.localization.explain_trial`
-made. Static: the place grid, the trial's cells,
-both trajectories (metres and lat/lon), the prototypes, a markdown summary and the per-trial mAP
-of every method. Per query (``query`` timeline = position in the trial, and ``utime`` = the
-query's capture time): its image, its position and class, the top-k matches as thumbnails with
-lines to them (green correct, red wrong), its rank matrix, its AP and the running mAP.
-The entity tree is documented in :mod:`relattr_viz.viz.paths`.
+made, and optionally an :class:`~relattr_viz.viz.compare.Explanation` (every method's pick, the
+rank matrix's row names, PR curves; :func:`relattr_viz.record.explain_run` makes one). Static:
+the place grid with the trial's cells coloured and named, both trajectories (metres and lat/lon),
+the prototypes, the summary (how to read it first), the trial's queries sorted by AP, the per-trial
+mAP of every method and the PR curves when given. Per query (``query`` timeline = position in the
+trial, and ``utime`` = the query's capture time): its image, its position and class, the top-k
+matches as thumbnails with lines to them (green correct, red wrong), the first correct match,
+every method's top match with the rank of its first correct match, the labelled rank matrix, its
+AP and the running mAP. The entity tree is documented in :mod:`relattr_viz.viz.paths`.
 """
 
 from __future__ import annotations
