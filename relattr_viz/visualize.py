@@ -330,16 +330,21 @@ def _log_queries(rec: Any, s: _Scene) -> None:
     log_query_styles(rec, s.k, [p.method for p in picks])
     running = s.detail.running_map()
     thumbs: dict[int, Thumbnail] = {}
+    small: dict[int, Thumbnail] = {}  # the methods' row: narrow views, smaller images
+    small_width = max(16, s.thumbnail_width * 3 // 5)
     for start in range(0, len(s.detail.queries), QUERY_BATCH):
         qb = QueryBatch.of(s.detail.queries[start : start + QUERY_BATCH], start, s.queries, running[start:])
         q_jpegs = s.queries.read_jpegs(qb.rows.tolist())
-        need = {int(r) for q in qb.details for r in q.top_indices} | s.explanation.thumbnail_rows(qb.span)
+        tops = s.explanation.top_rows(qb.span)
+        need = {int(r) for q in qb.details for r in q.top_indices} | tops
         need |= {int(r) for r in shown.first_rows[qb.span] if r >= 0}
         for row, data in s.database.read_jpegs(sorted(need - thumbs.keys())).items():
             thumbs[row] = make_thumbnail(data, s.thumbnail_width, f"database row {row}")
+        for row in tops - small.keys():
+            small[row] = make_thumbnail(thumbs[row].jpeg, small_width, f"database row {row}")
         log_query_batch(rec, s.grid, (s.database, s.queries), qb, q_jpegs, thumbs, s.k, s.detail.method)
         log_first_correct(rec, s.grid, s.database, shown, qb.span, qb.times, thumbs)
-        log_method_picks(rec, picks, qb.span, qb.times, thumbs)
+        log_method_picks(rec, picks, qb.span, qb.times, small)
         log_rank_matrices(rec, qb.details, qb.times)
     log_ap_series(rec, s.queries, s.detail)
 

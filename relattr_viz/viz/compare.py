@@ -109,13 +109,9 @@ class Explanation:
             if not np.array_equal(p.query_rows, rows):
                 raise ConfigError(f"the pick of method {p.method!r} is not of the shown trial's queries")
 
-    def thumbnail_rows(self, sl: slice) -> set[int]:
-        """Database rows whose thumbnails queries ``sl`` need (top and first correct matches)."""
-        out: set[int] = set()
-        for p in self.picks:
-            out.update(int(r) for r in p.top_rows[sl] if r >= 0)
-            out.update(int(r) for r in p.first_rows[sl] if r >= 0)
-        return out
+    def top_rows(self, sl: slice) -> set[int]:
+        """Database rows of every method's top match of queries ``sl`` (their thumbnails)."""
+        return {int(r) for p in self.picks for r in p.top_rows[sl] if r >= 0}
 
 
 def log_method_picks(
@@ -126,7 +122,7 @@ def log_method_picks(
     thumbs: Mapping[int, Thumbnail],
 ) -> None:
     """Queries ``sl``: each method's top match, framed green (correct) or red, labelled with the
-    method and the rank of its first correct match."""
+    method and the rank of its first correct match (``thumbs``: small ones, the views are narrow)."""
     for p in picks:
         idx = np.arange(p.top_rows.shape[0])[sl]
         have = idx[p.top_rows[idx] >= 0]
