@@ -231,3 +231,19 @@ def ray_cluster() -> Iterator[RayTestCluster]:
                 proc.wait(timeout=10)
         mp.undo()
         shutil.rmtree(temp, ignore_errors=True)
+
+
+# -- the Rerun recording tests (tests/test_visualize.py, tests/test_record.py) -------------------------
+
+
+@pytest.fixture
+def strict() -> Iterator[None]:
+    """Rerun's strict mode while logging: a malformed archetype raises instead of being dropped."""
+    import rerun as rr
+
+    before = rr.strict_mode()
+    rr.set_strict_mode(True)
+    try:
+        yield
+    finally:
+        rr.set_strict_mode(before)

@@ -7,7 +7,6 @@ matrix's rows named by the model, labels on the trial's cells only, and the PR-c
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -34,16 +33,6 @@ TRIAL = 1
 def small_run(converted_sample: ConvertedSample) -> LocalizeRun:
     config = ProtocolConfig(trials=2, classes=4, prototypes=4, methods=METHODS, top_k=3)
     return localize(converted_sample.database, converted_sample.queries, config, workers=1)
-
-
-@pytest.fixture
-def strict() -> Iterator[None]:
-    before = rr.strict_mode()
-    rr.set_strict_mode(True)
-    try:
-        yield
-    finally:
-        rr.set_strict_mode(before)
 
 
 def _chunks(path: Path, entity: str) -> list[Any]:

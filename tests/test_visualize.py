@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -13,7 +13,6 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
-import rerun as rr
 from rerun.chunk import RrdReader
 
 from relattr_viz.errors import ConfigError, DatasetError, OutputError
@@ -136,17 +135,6 @@ def run() -> Run:
         )
     detail = TrialDetail(0, "brs", (12, 57), (0, 10), tuple(queries))
     return Run(grid, db, q, results, detail)
-
-
-@pytest.fixture
-def strict() -> Iterator[None]:
-    """Rerun's strict mode while logging: a malformed archetype raises instead of being dropped."""
-    before = rr.strict_mode()
-    rr.set_strict_mode(True)
-    try:
-        yield
-    finally:
-        rr.set_strict_mode(before)
 
 
 def _write(run: Run, path: Path, **kw: object) -> Path:
