@@ -50,7 +50,14 @@ class MethodPick:
 
     def __post_init__(self) -> None:
         n = self.query_rows.shape[0]
-        for name in ("top_rows", "top_correct", "top_distances", "first_ranks", "first_rows"):
+        for name in (
+            "top_rows",
+            "top_correct",
+            "top_distances",
+            "first_ranks",
+            "first_rows",
+            "first_distances",
+        ):
             if getattr(self, name).shape != (n,):
                 raise ConfigError(f"method pick {self.method!r}: {name} does not have {n} entries")
 
