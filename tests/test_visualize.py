@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -13,7 +13,6 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
-import rerun as rr
 from rerun.chunk import RrdReader
 
 from relattr_viz.errors import ConfigError, DatasetError, OutputError
@@ -138,17 +137,6 @@ def run() -> Run:
     return Run(grid, db, q, results, detail)
 
 
-@pytest.fixture
-def strict() -> Iterator[None]:
-    """Rerun's strict mode while logging: a malformed archetype raises instead of being dropped."""
-    before = rr.strict_mode()
-    rr.set_strict_mode(True)
-    try:
-        yield
-    finally:
-        rr.set_strict_mode(before)
-
-
 def _write(run: Run, path: Path, **kw: object) -> Path:
     out = visualize(run.grid, run.database, run.queries, run.results, run.detail, path, **kw)  # type: ignore[arg-type]
     assert out == path
@@ -176,8 +164,8 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
     entities = set(store.schema().entity_paths())
     expected = {
         "/map/grid",
-        "/map/grid/labels",
         "/map/trial_cells",
+        "/map/trial_cells/labels",
         "/map/database",
         "/map/queries",
         "/map/prototypes",
@@ -191,7 +179,11 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
         "/query/image",
         "/query/frame",
         "/query/info",
-        "/rank_matrix",
+        "/rank_matrix/image",
+        "/rank_matrix/values",
+        "/rank_matrix/rows",
+        "/matches/first_correct/image",
+        "/queries_by_ap",
         "/plots/ap/running",
         "/plots/ap/query",
         "/plots/trial_map/brs",
@@ -201,6 +193,10 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
     }
     assert expected <= entities, sorted(expected - entities)
     assert "/matches/rank_4/image" not in entities
+    assert "/map/grid/labels" not in entities  # only the trial's cells are labelled
+    assert not [
+        e for e in entities if e.startswith("/methods/") or e.startswith("/pr_curve")
+    ]  # not asked for
 
     # the grid: one static Boxes2D with one box per cell
     (grid_chunk,) = _chunks(path, "/map/grid")
@@ -213,7 +209,7 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
 
     # the query timeline: one entry per shown query, also on the utime timeline
     n = len(run.detail.queries)
-    for entity in ("/query/image", "/map/query/position", "/plots/ap/running", "/rank_matrix"):
+    for entity in ("/query/image", "/map/query/position", "/plots/ap/running", "/rank_matrix/image"):
         assert sorted(_times(path, entity, "query")) == list(range(n)), entity  # type: ignore[type-var]
     assert len(_times(path, "/query/image", "utime")) == n
 
@@ -235,7 +231,8 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
     # the summary holds the results table
     (summary,) = _chunks(path, "/summary")
     (text,) = summary.to_record_batch().column("TextDocument:text")[0].as_py()  # type: ignore[attr-defined]
-    assert "mAP (mean ± std)" in text and "0.700 ± 0.000" in text and "bytes/descr." in text
+    assert "mAP (mean ± std over trials)" in text and "0.700 ± 0.000" in text and "bytes/descr." in text
+    assert text.startswith("**Reading it.**") and "descriptor distances" in text  # help first, above the fold
 
 
 def test_rerun_cli_verifies_the_file(run: Run, tmp_path: Path) -> None:
