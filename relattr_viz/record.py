@@ -20,7 +20,7 @@ from relattr_viz.localize import LocalizeRun
 if TYPE_CHECKING:
     from relattr_viz.viz.compare import Explanation, PrCurves
 
-__all__ = ["explain_run", "record_run"]
+__all__ = ["explain_run", "record_run", "run_pr_curves"]
 
 
 def _top_k(detail: TrialDetail, k: int) -> TrialDetail:
@@ -80,6 +80,20 @@ def explain_run(
     return shown, Explanation(tuple(picks), tuple(str(n) for n in names), pr_curves)
 
 
+def run_pr_curves(run: LocalizeRun, trial: int) -> PrCurves:
+    """Each ranked method's top-1 precision-recall curve in trial ``trial``, from (recall 0,
+    precision 1) as its AUC-PR is measured; empty where no query of the trial has a positive."""
+    import numpy as np
+
+    from relattr_viz.localization import check_trial_index, trial_pr_curves
+
+    config = run.results.config
+    check_trial_index(trial, config.trials)
+    context = run.model.context_strengths if run.model.has_context else None
+    curves = trial_pr_curves(run.database.descriptors, run.queries.descriptors, config, trial, context)
+    return {m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision]) for m, c in curves.items() if c.recall.size}
+
+
 def record_run(
     run: LocalizeRun,
     rrd: Path | None,
@@ -93,7 +107,8 @@ def record_run(
 ) -> Path | None:
     """Record trial ``trial`` of ``run`` as seen by ``method``; returns the .rrd written (if any).
 
-    ``pr_curves`` (``method -> (recall, precision)``) adds the PR-curve view; without it there is none.
+    ``pr_curves`` (``method -> (recall, precision)``) is the PR-curve view's data; by default each
+    ranked method's top-1 curve of the trial (:func:`run_pr_curves`).
     """
     from relattr_viz.atomic import check_distinct
     from relattr_viz.localize import run_inputs
@@ -105,6 +120,8 @@ def record_run(
     check_request(
         rrd, trial=trial, method=method, config=run.results.config, spawn=spawn, connect=connect, force=force
     )
+    if pr_curves is None:
+        pr_curves = run_pr_curves(run, trial)
     detail, explanation = explain_run(run, trial, method, pr_curves)
     return visualize(
         run.database.grid,

@@ -200,7 +200,7 @@ def _blueprint(
         latitude=float(np.median(lat)) if lat.size else None,
         compared=[p.method for p in explanation.picks],
         rank_shape=(int(shape[0]), int(shape[1])) if shape is not None and len(shape) == 2 else None,
-        pr_curve=explanation.pr_curves is not None,
+        pr_curve=bool(explanation.pr_curves),
         trial_classes=len(detail.cells),
     )
 
@@ -305,7 +305,7 @@ def _log_static(rec: Any, s: _Scene) -> None:
         rec, paths.QUERIES_BY_AP, text.queries_by_ap_markdown(grid, s.queries, detail, s.shown_pick)
     )
     charts.log_trial_maps(rec, s.results)
-    if s.explanation.pr_curves is not None:
+    if s.explanation.pr_curves:
         charts.log_pr_curves(rec, s.explanation.pr_curves, s.results.config.methods)
     static.log_plot_styles(rec)
     if detail.queries:

@@ -286,7 +286,11 @@ def test_localize_many_cells_equal_single_localize(
     assert not run.failed
     for cell in run.cells:
         single = localize(entries[cell.database].path, entries[cell.queries].path, config, model=GIST)
-        assert cell.result == single.to_dict()
+        assert cell.result is not None
+        fresh = ("created", "wall_s")  # when each run happened, and how long it took
+        assert {k: v for k, v in cell.result.items() if k not in fresh} == {
+            k: v for k, v in single.to_dict().items() if k not in fresh
+        }
     gaps = {(entries[c.database].session, entries[c.queries].session): run.gap_days(c) for c in run.cells}
     assert gaps[("2012-01-08", "2012-03-31")] == pytest.approx(83.0)
     assert gaps[("2012-03-31", "2012-02-04")] == pytest.approx(-56.0)

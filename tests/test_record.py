@@ -18,7 +18,7 @@ from rerun.chunk import RrdReader
 from relattr_viz.errors import ConfigError
 from relattr_viz.localization import ProtocolConfig, QueryDetail, TrialDetail, explain_trial
 from relattr_viz.localize import LocalizeRun, localize
-from relattr_viz.record import explain_run, record_run
+from relattr_viz.record import explain_run, record_run, run_pr_curves
 from relattr_viz.viz.charts import log_pr_curves
 from relattr_viz.viz.compare import Explanation, MethodPick
 from relattr_viz.viz.rankmatrix import matrix_image, rank_colors
@@ -110,9 +110,23 @@ def test_record_run_shows_every_method_and_why(small_run: LocalizeRun, tmp_path:
 
 
 def test_without_curves_there_is_no_pr_view(small_run: LocalizeRun, tmp_path: Path) -> None:
-    out = record_run(small_run, tmp_path / "r.rrd", trial=0, method="brs")
+    out = record_run(small_run, tmp_path / "r.rrd", trial=0, method="brs", pr_curves={})
     assert out is not None
     assert not [e for e in RrdReader(out).store().schema().entity_paths() if e.startswith("/pr_curve")]
+
+
+def test_default_pr_curves_are_the_trials_and_their_area_is_its_auc(small_run: LocalizeRun) -> None:
+    curves = run_pr_curves(small_run, TRIAL)
+    assert set(curves) == {m for m in METHODS if m != "chance"}
+    for m, (recall, precision) in curves.items():
+        assert recall[0] == 0.0 and precision[0] == 1.0 and np.all(np.diff(recall) >= 0)
+        # the area under the expected curve is at most the expected AUC-PR of the results (the
+        # two differ by the variance of tied top matches), and equal to it without ties: nn-feature
+        area = float(np.sum(np.diff(recall) * (precision[1:] + precision[:-1]) / 2))
+        metric = small_run.results.trials[TRIAL].metrics[m].metric
+        assert metric is not None and area <= metric.auc_pr + 1e-9
+        if m == "nn-feature":
+            assert area == pytest.approx(metric.auc_pr)
 
 
 def test_explain_run_keeps_top_k_for_the_shown_method(small_run: LocalizeRun) -> None:

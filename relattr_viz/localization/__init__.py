@@ -66,7 +66,7 @@ if TYPE_CHECKING:
         TrialDetail,
         TrialResult,
     )
-    from relattr_viz.localization.run import Progress, explain_trial, run_protocol
+    from relattr_viz.localization.run import Progress, explain_trial, run_protocol, trial_pr_curves
     from relattr_viz.localization.sampling import TrialSample, sample_trials
 
 #: where each name lives; a name is imported on first use (PEP 562), so that the light modules
@@ -93,6 +93,7 @@ _EXPORTS: dict[str, str] = {
     "method_spec": "methods",
     "run_protocol": "run",
     "sample_trials": "sampling",
+    "trial_pr_curves": "run",
 }
 
 
@@ -127,4 +128,5 @@ __all__ = [
     "method_spec",
     "run_protocol",
     "sample_trials",
+    "trial_pr_curves",
 ]

@@ -23,6 +23,7 @@ from relattr_viz.localization.config import METRIC_KS, RECALL_KS, ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, check_ranked, method_spec
 from relattr_viz.localization.metric import (
+    PrCurve,
     TopMatches,
     pr_curve,
     squared_distances,
@@ -43,7 +44,7 @@ from relattr_viz.localization.sampling import TrialSample, eligible_cells, sampl
 from relattr_viz.localization.trial import FeatureCache, Trial
 from relattr_viz.progress import Progress
 
-__all__ = ["Progress", "explain_trial", "run_protocol"]
+__all__ = ["Progress", "explain_trial", "run_protocol", "trial_pr_curves"]
 
 
 F64 = npt.NDArray[np.float64]
@@ -295,6 +296,27 @@ def run_protocol(
         eligible_cells=tuple(int(c) for c in eligible_cells(database, queries)),
         context_aware=context_strengths is not None,
     )
+
+
+def trial_pr_curves(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    config: ProtocolConfig,
+    trial_index: int,
+    context_strengths: ContextStrengths | None = None,
+) -> dict[str, PrCurve]:
+    """The top-1 precision-recall curve of each ranked method of ``config`` in one trial (the
+    curves whose areas are the trial's ``auc_pr``; see :mod:`relattr_viz.localization.metric`)."""
+    check_trial_index(trial_index, config.trials)
+    check_inputs(database, queries, config.methods)
+    sample = sample_trials(database, queries, config, count=trial_index + 1)[trial_index]
+    trial = Trial(database, queries, sample, config, context_strengths)
+    curves: dict[str, PrCurve] = {}
+    for method in config.methods:
+        spec = method_spec(method)
+        if spec.ranked:
+            curves[method] = pr_curve(TopMatches.concatenate(_scan_method(trial, spec, config, 0).tops))
+    return curves
 
 
 def _query_detail(

@@ -61,6 +61,7 @@ def summary_markdown(
             f"| {name} | {s['bytes_per_descriptor']:.0f} | {s['map_mean']:.3f} ± {s['map_std']:.3f} | "
             f"{s['chance_mean']:.3f} | {s['recall_at_1']:.3f} | {s['recall_at_5']:.3f} |"
         )
+    lines += _metric_table(results, detail.method)
     lines += [
         "",
         f"Means over {len(results.trials)} trials · **database** {database.name} ({len(database)} images) · "
@@ -79,6 +80,32 @@ def summary_markdown(
         MAP_HELP,
     ]
     return "\n".join(lines)
+
+
+def _fmt(value: float, spec: str) -> str:
+    return "-" if value != value else format(value, spec)  # NaN: not defined in any trial
+
+
+def _metric_table(results: LocalizationResults, shown: str) -> list[str]:
+    """The metric-space figures per method (means over trials), when the run has them."""
+    rows = [(m, s) for m, s in results.summary.items() if "metric_recall_at_1" in s]
+    if not rows:
+        return []
+    radius = results.config.positive_radius
+    lines = [
+        "",
+        f"**Metric space** (correct within {radius:g} m of the query; errors in metres):",
+        "",
+        "| method | R@1 | R@5 | R@10 | R@20 | median error | p90 error | AUC-PR | R@100%P |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for m, s in rows:
+        name = f"**{m}** ◀" if m == shown else m
+        cells = [_fmt(s[f"metric_recall_at_{k}"], ".3f") for k in (1, 5, 10, 20)]
+        cells += [_fmt(s["error_median_m"], ".1f"), _fmt(s["error_p90_m"], ".1f")]
+        cells += [_fmt(s["auc_pr"], ".3f"), _fmt(s["recall_at_100_precision"], ".3f")]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def info_markdown(
