@@ -71,15 +71,19 @@ def _methods_row(compared: Sequence[str]) -> rrb.Horizontal:
 
 
 def _plots(methods: Sequence[str], pr_curve: bool) -> rrb.Tabs:
-    """The AP plot, the per-trial mAP (a static chart and a series) and, when given, the PR curve."""
+    """The AP plot, when given the PR curve, and the per-trial mAP (a static chart and a series)."""
     bounds = rrb.VisualBounds2D(x_range=CHART_BOUNDS[0], y_range=CHART_BOUNDS[1])
     tabs: list[rrb.View] = [
         rrb.TimeSeriesView(
             origin="plots/ap",
-            name="AP per query and running mAP",
+            name="AP per query",
             axis_y=rrb.ScalarAxis(range=(0.0, 1.0), zoom_lock=True),
             plot_legend=rrb.PlotLegend(rrb.Corner2D.LeftBottom),
         ),
+    ]
+    if pr_curve:  # second, so that its tab shows beside the first at 1600 x 1000
+        tabs.append(rrb.Spatial2DView(origin=paths.PR_CURVE, name="PR curve", visual_bounds=bounds))
+    tabs += [
         rrb.Spatial2DView(
             origin=paths.TRIAL_CHART,
             name="mAP per trial" + (f" ({len(methods)} methods)" if methods else ""),
@@ -91,8 +95,6 @@ def _plots(methods: Sequence[str], pr_curve: bool) -> rrb.Tabs:
             axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
         ),
     ]
-    if pr_curve:
-        tabs.append(rrb.Spatial2DView(origin=paths.PR_CURVE, name="PR curve", visual_bounds=bounds))
     return rrb.Tabs(*tabs, active_tab=0)
 
 
