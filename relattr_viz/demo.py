@@ -80,8 +80,11 @@ def run_demo(
     model: Path | None = None,
     progress: StageProgress | None = None,
     force: bool = False,
+    command: tuple[str, ...] | None = None,
 ) -> DemoResult:
-    """Generate, convert, localize and record; outputs that exist are replaced only with ``force``."""
+    """Generate, convert, localize and record; outputs that exist are replaced only with ``force``.
+
+    ``command`` is the command line the results file records."""
     t0 = time.perf_counter()
     resolve_workers(workers)
     out_dir = Path(out_dir)
@@ -117,6 +120,7 @@ def run_demo(
         recording=shown,
         workers=workers,
         force=force,
+        command=command,
     )
     outcome = run_localize(request, progress)
     assert outcome.results is not None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -57,6 +58,7 @@ def demo(
                 workers=workers,
                 progress=progress,
                 force=force,
+                command=("relattr-viz", *sys.argv[1:]),
             )
     for s in result.converted:
         say(f"converted {s.output}: {s.frames_written} frames")
