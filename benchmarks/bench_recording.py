@@ -3,8 +3,9 @@
 Generates a synthetic run (a trajectory through the default 10 x 10 grid, class-dependent
 descriptors, 640 x 480 JPEGs), then times, several times over:
 
-* ``run_protocol`` + ``explain_trial`` (the localization without a recording), and
-* the same plus ``visualize`` to a temporary ``.rrd``,
+* ``run_protocol`` (the localization without a recording), and
+* the same plus what ``localize --rrd`` adds: every ranked method explained over the shown
+  trial (``record.explain``), the trial's PR curves, and ``visualize`` to a temporary ``.rrd``,
 
 and prints the medians, the recording's own time and bytes per query, and the time ratio
 (goal: under 1.25). ``--keep PATH`` also writes one recording to PATH (to look at it).
@@ -31,9 +32,10 @@ from relattr_viz.localization import (
     LocalizationResults,
     ProtocolConfig,
     TrialDetail,
-    explain_trial,
     run_protocol,
+    trial_pr_curves,
 )
+from relattr_viz.record import explain
 from relattr_viz.visualize import SessionView, visualize
 
 
@@ -95,12 +97,29 @@ def synthetic_run(
     return grid, db, q, dbv, qv, config
 
 
-def localize(
-    db: DescriptorSet, q: DescriptorSet, config: ProtocolConfig, method: str = "brs"
-) -> tuple[LocalizationResults, TrialDetail]:
-    results = run_protocol(db, q, config)
-    detail = explain_trial(db, q, config, trial_index=0, method=method)
-    return results, detail
+def localize(db: DescriptorSet, q: DescriptorSet, config: ProtocolConfig) -> LocalizationResults:
+    return run_protocol(db, q, config)
+
+
+def record(
+    grid: PlaceGrid,
+    db: DescriptorSet,
+    q: DescriptorSet,
+    views: tuple[SessionView, SessionView],
+    results: LocalizationResults,
+    out: Path,
+    method: str = "brs",
+) -> tuple[Path | None, TrialDetail]:
+    """What ``record_run`` does for a run: explain, the PR curves, the recording."""
+    curves = {
+        m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision])
+        for m, c in trial_pr_curves(db, q, results.config, 0).items()
+        if c.recall.size
+    }
+    names = tuple(f"attribute {j}" for j in range(np.asarray(db.scores).shape[1]))
+    detail, explanation = explain(db, q, results.config, 0, method, row_names=names, pr_curves=curves)
+    path = visualize(grid, views[0], views[1], results, detail, out, force=True, explanation=explanation)
+    return path, detail
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -117,14 +136,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     rec_wall: list[float] = []
     rec_cpu: list[float] = []
     sizes: list[int] = []
-    results, detail = localize(db, q, config)  # warm-up (imports, caches)
+    results = localize(db, q, config)  # warm-up (imports, caches)
     with tempfile.TemporaryDirectory() as tmp:
-        visualize(grid, dbv, qv, results, detail, Path(tmp) / "warmup.rrd")
+        _, detail = record(grid, db, q, (dbv, qv), results, Path(tmp) / "warmup.rrd")
         for i in range(args.repeat):
             w0, c0 = time.perf_counter(), time.process_time()
-            results, detail = localize(db, q, config)
+            results = localize(db, q, config)
             w1, c1 = time.perf_counter(), time.process_time()
-            path = visualize(grid, dbv, qv, results, detail, Path(tmp) / f"run{i}.rrd")
+            path, detail = record(grid, db, q, (dbv, qv), results, Path(tmp) / f"run{i}.rrd")
             w2, c2 = time.perf_counter(), time.process_time()
             loc_wall.append(w1 - w0)
             loc_cpu.append(c1 - c0)
@@ -133,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             assert path is not None
             sizes.append(path.stat().st_size)
     if args.keep is not None:
-        visualize(grid, dbv, qv, results, detail, args.keep, force=True)
+        record(grid, db, q, (dbv, qv), results, args.keep)
     n = max(len(detail.queries), 1)
     med = statistics.median
     size = med(sizes)
@@ -146,8 +165,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{len(config.methods)} methods; the recording shows trial 0 of brs: {n} queries, k = {config.top_k}"
     )
     print(f"medians of {args.repeat} passes          wall (ms)   CPU (ms, all threads)")
-    print(f"localization (protocol+explain)  {med(loc_wall) * 1e3:9.1f}   {med(loc_cpu) * 1e3:9.1f}")
-    print(f"recording (visualize to .rrd)    {med(rec_wall) * 1e3:9.1f}   {med(rec_cpu) * 1e3:9.1f}")
+    print(f"localization (the protocol)      {med(loc_wall) * 1e3:9.1f}   {med(loc_cpu) * 1e3:9.1f}")
+    print(f"recording (explain, PR, .rrd)    {med(rec_wall) * 1e3:9.1f}   {med(rec_cpu) * 1e3:9.1f}")
     print(f"recording per query              {med(rec_wall) / n * 1e3:9.2f}   {med(rec_cpu) / n * 1e3:9.2f}")
     print(f"file: {size / 1e6:.2f} MB = {size / n / 1e3:.1f} kB per query")
     print(

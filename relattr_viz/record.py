@@ -13,14 +13,22 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from relattr_viz.localization import TrialDetail, explain_trial
+import numpy as np
+
+from relattr_viz.localization import (
+    ContextStrengths,
+    DescriptorSet,
+    ProtocolConfig,
+    TrialDetail,
+    explain_trial,
+)
 from relattr_viz.localization.methods import Family, method_spec
 from relattr_viz.localize import LocalizeRun
 
 if TYPE_CHECKING:
     from relattr_viz.viz.compare import Explanation, PrCurves
 
-__all__ = ["explain_run", "record_run", "run_pr_curves"]
+__all__ = ["explain", "explain_run", "record_run", "run_pr_curves"]
 
 
 def _top_k(detail: TrialDetail, k: int) -> TrialDetail:
@@ -43,41 +51,53 @@ def explain_run(
     match and first correct match are kept. The rank matrix's rows are named by the model: its
     attribute names, or its scene categories for the absolute-attribute methods.
     """
+    absolute = method_spec(method).family is Family.ABSOLUTE
+    names = run.model.scene_categories if absolute else run.model.attribute_names
+    return explain(
+        run.database.descriptors,
+        run.queries.descriptors,
+        run.results.config,
+        trial,
+        method,
+        row_names=tuple(str(n) for n in names),
+        context=run.model.context_strengths if run.model.has_context else None,
+        pr_curves=pr_curves,
+    )
+
+
+def explain(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    config: ProtocolConfig,
+    trial: int,
+    method: str,
+    *,
+    row_names: tuple[str, ...] = (),
+    context: ContextStrengths | None = None,
+    pr_curves: PrCurves | None = None,
+) -> tuple[TrialDetail, Explanation]:
+    """:func:`explain_run` on the descriptor sets themselves (the benchmark's entry point)."""
+    from relattr_viz.localization import check_trial_index, sample_trials
     from relattr_viz.viz.compare import Explanation, MethodPick
 
-    config = run.results.config
-    context = run.model.context_strengths if run.model.has_context else None
-    # trial is checked by explain_trial (ConfigError) before it is used here
-    n_db = run.results.trials[trial].n_database if 0 <= trial < len(run.results.trials) else None
+    check_trial_index(trial, config.trials)
+    n_db = int(
+        np.isin(
+            database.classes, sample_trials(database, queries, config, count=trial + 1)[trial].cells
+        ).sum()
+    )
     shown: TrialDetail | None = None
     picks = []
     for m in config.methods:
         if not method_spec(m).ranked:
             continue
-        detail = explain_trial(
-            run.database.descriptors,
-            run.queries.descriptors,
-            config,
-            trial,
-            m,
-            k=n_db,
-            context_strengths=context,
-        )
+        detail = explain_trial(database, queries, config, trial, m, k=n_db, context_strengths=context)
         picks.append(MethodPick.from_detail(detail))
         if m == method:
             shown = _top_k(detail, config.top_k)
     if shown is None:  # not a method of the run: explain_trial says why
-        shown = explain_trial(
-            run.database.descriptors,
-            run.queries.descriptors,
-            config,
-            trial,
-            method,
-            context_strengths=context,
-        )
-    absolute = method_spec(method).family is Family.ABSOLUTE
-    names = run.model.scene_categories if absolute else run.model.attribute_names
-    return shown, Explanation(tuple(picks), tuple(str(n) for n in names), pr_curves)
+        shown = explain_trial(database, queries, config, trial, method, context_strengths=context)
+    return shown, Explanation(tuple(picks), row_names, pr_curves)
 
 
 def run_pr_curves(run: LocalizeRun, trial: int) -> PrCurves:
