@@ -319,24 +319,44 @@ def trial_pr_curves(
     return curves
 
 
-def _query_detail(
-    trial: Trial, spec: MethodSpec, pos: int, k: int, q_ranks: npt.NDArray[np.uint8]
-) -> QueryDetail:
-    if not 0 <= pos < trial.q_idx.size:
-        raise ConfigError(f"query position {pos} is not in 0..{trial.q_idx.size - 1}")
-    dist = np.asarray(trial.distances(spec, slice(pos, pos + 1)))[0]
-    rel = trial.db_cls == trial.q_cls[pos]
-    ap, _ = metrics_for_block(dist[None, :], rel[None, :], ())
-    order = np.argsort(dist, kind="stable")[:k]
-    return QueryDetail(
-        query_index=int(trial.q_idx[pos]),
-        query_class=int(trial.q_cls[pos]),
-        top_indices=trial.db_idx[order].astype(np.int64),
-        top_distances=dist[order].astype(np.float64),
-        top_correct=rel[order],
-        average_precision=float(ap[0]),
-        rank_matrix=q_ranks[pos].copy(),
-    )
+def _rows_distances(trial: Trial, spec: MethodSpec, rows: I64) -> npt.NDArray[Any]:
+    """``(len(rows), n_db)`` distances of the given query positions: one scan when they are
+    consecutive (the usual case), else one per position."""
+    if rows.size and np.all(np.diff(rows) == 1):
+        return np.asarray(trial.distances(spec, slice(int(rows[0]), int(rows[-1]) + 1)))
+    return np.concatenate([np.asarray(trial.distances(spec, slice(int(p), int(p) + 1))) for p in rows])
+
+
+def _query_details(
+    trial: Trial, spec: MethodSpec, positions: list[int], k: int, q_ranks: npt.NDArray[np.uint8]
+) -> list[QueryDetail]:
+    """The detail of each query position, scored a block of queries at a time."""
+    n_q = trial.q_idx.size
+    for pos in positions:
+        if not 0 <= pos < n_q:
+            raise ConfigError(f"query position {pos} is not in 0..{n_q - 1}")
+    out: list[QueryDetail] = []
+    step = trial.config.query_block
+    for start in range(0, len(positions), step):
+        chunk = np.asarray(positions[start : start + step], dtype=np.int64)
+        dist = _rows_distances(trial, spec, chunk)
+        rel = trial.q_cls[chunk][:, None] == trial.db_cls[None, :]
+        ap, _ = metrics_for_block(dist, rel, ())
+        order = np.argsort(dist, axis=1, kind="stable")[:, :k]
+        for i, pos in enumerate(chunk):
+            o = order[i]
+            out.append(
+                QueryDetail(
+                    query_index=int(trial.q_idx[pos]),
+                    query_class=int(trial.q_cls[pos]),
+                    top_indices=trial.db_idx[o].astype(np.int64),
+                    top_distances=dist[i, o].astype(np.float64),
+                    top_correct=rel[i, o],
+                    average_precision=float(ap[i]),
+                    rank_matrix=q_ranks[pos].copy(),
+                )
+            )
+    return out
 
 
 def explain_trial(
@@ -372,5 +392,5 @@ def explain_trial(
         method=method,
         cells=sample.cells,
         prototypes=sample.prototypes,
-        queries=tuple(_query_detail(trial, spec, pos, kk, q_ranks) for pos in positions),
+        queries=tuple(_query_details(trial, spec, list(positions), kk, q_ranks)),
     )
