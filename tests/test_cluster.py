@@ -337,7 +337,10 @@ def test_localize_many_one_pair_is_the_single_pair_json(
     assert code == 0, (output, ERRORS)
     code, output = _cli("localize", db, q, "--results", single, "--model", GIST, *PROTOCOL)
     assert code == 0, (output, ERRORS)
-    assert json.loads(many.read_text()) == json.loads(single.read_text())
+    fresh = ("created", "wall_s", "command")  # when and how long each ran, and its command line
+    a, b = json.loads(many.read_text()), json.loads(single.read_text())
+    assert {k: v for k, v in a.items() if k not in fresh} == {k: v for k, v in b.items() if k not in fresh}
+    assert a["command"] is not None and a["command"][0] == "relattr-viz"  # localize-many records it too
 
 
 def test_localize_many_failed_pair_does_not_stop_the_others(

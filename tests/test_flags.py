@@ -13,9 +13,10 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.flags import flag
 
 PACKAGE = Path(__file__).resolve().parents[1] / "relattr_viz"
-#: options of the library's dataclasses that no command takes: ``created_utc`` is set by
-#: SOURCE_DATE_EPOCH
-NOT_FLAGS = {"created_utc"}
+#: options a library error can name that no command takes as such: ``created_utc`` is set by
+#: SOURCE_DATE_EPOCH; ``rankings`` is what ``--save-rankings`` sets (to 20, always valid);
+#: ``pr_curves`` is the recording's data, given only by library callers
+NOT_FLAGS = {"created_utc", "rankings", "pr_curves"}
 
 
 def _named_options() -> dict[str, str]:

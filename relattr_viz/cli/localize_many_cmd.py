@@ -112,7 +112,15 @@ def localize_many_command(
             positive_radius=positive_radius,
         )
         request = LocalizeManyRequest(
-            inputs, results, pair or (), config, model=model, rrd=rrd, max_retries=max_retries, force=force
+            inputs,
+            results,
+            pair or (),
+            config,
+            model=model,
+            rrd=rrd,
+            max_retries=max_retries,
+            force=force,
+            command=("relattr-viz", *sys.argv[1:]),
         )
         with _pairs_progress() as progress:
             outcome = run_localize_many(

@@ -305,9 +305,14 @@ def localize_many(
     )
 
 
-def write_matrix(run: MatrixRun, path: Path, force: bool = True) -> Path:
-    """The matrix JSON (or, for one pair, the single-pair JSON), written atomically."""
-    data = json.dumps(run.to_dict(), indent=2, sort_keys=False).encode()
+def write_matrix(
+    run: MatrixRun, path: Path, force: bool = True, command: Sequence[str] | None = None
+) -> Path:
+    """The matrix JSON (or, for one pair, the single-pair JSON), written atomically; ``command``
+    is the command line it records."""
+    doc = dict(run.to_dict())
+    doc["command"] = None if command is None else list(command)
+    data = json.dumps(doc, indent=2, sort_keys=False, allow_nan=False).encode()
     with atomic_write(Path(path), force=force) as fh:
         fh.write(data + b"\n")
     return Path(path)

@@ -104,6 +104,7 @@ class LocalizeManyRequest:
     rrd: Path | None = None
     max_retries: int = EngineOptions.max_retries
     force: bool = False
+    command: tuple[str, ...] | None = None  # the command line, recorded in the results file
 
 
 @dataclass(frozen=True)
@@ -154,7 +155,7 @@ def run_localize_many(
         )
     if on_run is not None:
         on_run(run)
-    results = write_matrix(run, request.results, force=request.force)
+    results = write_matrix(run, request.results, force=request.force, command=request.command)
     recording = None
     if request.rrd is not None:
         from relattr_viz.cluster.matrix_view import record_matrix
