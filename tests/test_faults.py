@@ -430,7 +430,8 @@ def test_killed_converter_leaves_nothing_and_the_rerun_succeeds(
         _, err = proc.communicate(timeout=60)
     finally:
         _reap(proc)
-    assert not out.exists()
+    # the exit status and stderr say how the run ended if it wrote its output after all
+    assert not out.exists(), (proc.returncode, err.decode()[-2000:])
     if sig == "SIGINT":
         assert proc.returncode == 130, err.decode()
         lines = [ln for ln in err.decode().splitlines() if ln.strip()]
