@@ -389,8 +389,16 @@ def test_missing_input_files(make_session: MakeSession, tmp_path: Path, what: st
 # -- a converter killed mid-run ---------------------------------------------------------------
 
 
+#: runs the CLI with Python's own Ctrl-C handler even when this test runs as a background job,
+#: whose shell starts it (and so the converter) with SIGINT ignored
+_WITH_CTRL_C = (
+    "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "sys.argv[0] = 'relattr-viz'; runpy.run_module('relattr_viz.cli', run_name='__main__')"
+)
+
+
 def _start_convert(sess: FakeSession, out: Path) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "relattr_viz.cli", "convert", str(sess.root), "-s", sess.date,
+    cmd = [sys.executable, "-c", _WITH_CTRL_C, "convert", str(sess.root), "-s", sess.date,
            "-o", str(out), "--workers", "1", "--scale", "1"]  # fmt: skip
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
 
