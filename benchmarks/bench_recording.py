@@ -33,9 +33,8 @@ from relattr_viz.localization import (
     ProtocolConfig,
     TrialDetail,
     run_protocol,
-    trial_pr_curves,
 )
-from relattr_viz.record import explain
+from relattr_viz.record import explain, pr_curves
 from relattr_viz.visualize import SessionView, visualize
 
 
@@ -111,11 +110,7 @@ def record(
     method: str = "brs",
 ) -> tuple[Path | None, TrialDetail]:
     """What ``record_run`` does for a run: explain, the PR curves, the recording."""
-    curves = {
-        m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision])
-        for m, c in trial_pr_curves(db, q, results.config, 0).items()
-        if c.recall.size
-    }
+    curves = pr_curves(db, q, results.config, 0)
     names = tuple(f"attribute {j}" for j in range(np.asarray(db.scores).shape[1]))
     detail, explanation = explain(db, q, results.config, 0, method, row_names=names, pr_curves=curves)
     path = visualize(grid, views[0], views[1], results, detail, out, force=True, explanation=explanation)

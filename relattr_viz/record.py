@@ -28,7 +28,7 @@ from relattr_viz.localize import LocalizeRun
 if TYPE_CHECKING:
     from relattr_viz.viz.compare import Explanation, PrCurves
 
-__all__ = ["explain", "explain_run", "record_run", "run_pr_curves"]
+__all__ = ["explain", "explain_run", "pr_curves", "record_run", "run_pr_curves"]
 
 
 def _top_k(detail: TrialDetail, k: int) -> TrialDetail:
@@ -101,16 +101,24 @@ def explain(
 
 
 def run_pr_curves(run: LocalizeRun, trial: int) -> PrCurves:
-    """Each ranked method's top-1 precision-recall curve in trial ``trial``, from (recall 0,
-    precision 1) as its AUC-PR is measured; empty where no query of the trial has a positive."""
-    import numpy as np
+    """Each ranked method's top-1 precision-recall curve in trial ``trial`` of ``run``."""
+    context = run.model.context_strengths if run.model.has_context else None
+    return pr_curves(run.database.descriptors, run.queries.descriptors, run.results.config, trial, context)
 
+
+def pr_curves(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    config: ProtocolConfig,
+    trial: int,
+    context: ContextStrengths | None = None,
+) -> PrCurves:
+    """:func:`run_pr_curves` on the descriptor sets themselves: each curve from (recall 0,
+    precision 1) as its AUC-PR is measured; none where no query of the trial has a positive."""
     from relattr_viz.localization import check_trial_index, trial_pr_curves
 
-    config = run.results.config
     check_trial_index(trial, config.trials)
-    context = run.model.context_strengths if run.model.has_context else None
-    curves = trial_pr_curves(run.database.descriptors, run.queries.descriptors, config, trial, context)
+    curves = trial_pr_curves(database, queries, config, trial, context)
     return {m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision]) for m, c in curves.items() if c.recall.size}
 
 
