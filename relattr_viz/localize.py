@@ -70,6 +70,11 @@ class LoadedSession:
             "model": {"name": self.channel.model_name, "sha256": self.channel.model_sha256},
         }
 
+    def name(self, row: int) -> str:
+        """Where frame ``row``'s image came from: a VPR image's file name, an NCLT frame's
+        ``Cam<k>/<utime>.tiff``; its utime as text for a file written before names were kept."""
+        return self.descriptors.name(row)
+
     def jpeg(self, rows: Sequence[int]) -> dict[int, bytes]:
         """JPEG bytes of the given rows, read from the MCAP on demand."""
         ut = self.descriptors.utime
@@ -123,6 +128,7 @@ def load_session(path: Path) -> LoadedSession:
         scores=desc.scores,
         absolute=desc.absolute if desc.absolute.shape[1] else None,
         features=desc.features,
+        names=frames.names,
     )
     return LoadedSession(
         path=Path(path),
@@ -201,7 +207,11 @@ RESULTS_NOTES = {
         "(recall 0, precision 1). NaN is written as null."
     ),
     "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
-    "rankings": "top_utime lists each query's first database frames, ties broken by database row",
+    "rankings": (
+        "top_utime lists each query's first database frames, ties broken by database row; "
+        "query_name and top_name name the same frames by their source (a VPR image's file name, "
+        "an NCLT frame's Cam<k>/<utime>.tiff)"
+    ),
 }
 
 

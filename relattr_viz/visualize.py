@@ -344,7 +344,7 @@ def _log_queries(rec: Any, s: _Scene) -> None:
             small[row] = make_thumbnail(thumbs[row].jpeg, small_width, f"database row {row}")
         log_query_batch(rec, s.grid, (s.database, s.queries), qb, q_jpegs, thumbs, s.k, s.detail.method)
         log_first_correct(rec, s.grid, s.database, shown, qb.span, qb.times, thumbs)
-        log_method_picks(rec, picks, qb.span, qb.times, small)
+        log_method_picks(rec, picks, qb.span, qb.times, small, s.database)
         log_rank_matrices(rec, qb.details, qb.times)
     log_ap_series(rec, s.queries, s.detail)
 

@@ -70,6 +70,7 @@ def _flush(
                 absolute=None if absolute is None else absolute[j],
                 feature=None if feats is None else feats[j],
                 latlon=m.latlon,
+                name=m.name,
             )
         )
     pending.clear()

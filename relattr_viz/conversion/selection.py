@@ -33,6 +33,7 @@ class FrameMeta:
     quat_xyzw: npt.NDArray[np.float64]
     class_id: int
     latlon: tuple[float, float] | None
+    name: str = ""  # the frame's source name (RawFrame.name)
 
 
 class FrameSelection:
@@ -96,5 +97,5 @@ class FrameSelection:
             return False
         self._last_xy = xyz[:2].copy()
         cid = int(self.grid.classify(xyz[0], xyz[1]))
-        self.meta[i] = FrameMeta(raw.utime, xyz, posed.quat_xyzw, cid, posed.latlon)
+        self.meta[i] = FrameMeta(raw.utime, xyz, posed.quat_xyzw, cid, posed.latlon, raw.name)
         return True

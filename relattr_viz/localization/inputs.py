@@ -24,6 +24,8 @@ class DescriptorSet:
 
     ``classes`` is the place class (``-1`` = outside the grid: dropped, with a count).
     ``absolute`` and ``features`` may be ``None``; methods that need them then raise.
+    ``names`` (optional, one per row) says where each image came from (a VPR file name,
+    ``Cam5/<utime>.tiff``); rankings name their frames with it.
     """
 
     utime: npt.NDArray[np.int64]
@@ -33,6 +35,7 @@ class DescriptorSet:
     scores: npt.NDArray[np.float32]
     absolute: npt.NDArray[np.float32] | None = None
     features: npt.NDArray[np.float16] | None = None
+    names: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         n = int(np.asarray(self.classes).shape[0]) if np.asarray(self.classes).ndim == 1 else -1
@@ -49,6 +52,12 @@ class DescriptorSet:
             arr = np.asarray(val)
             if arr.ndim != 2 or arr.shape[0] != n:
                 raise DatasetError(f"{name} has shape {arr.shape}, expected ({n}, k) like classes")
+        if self.names is not None and len(self.names) != n:
+            raise DatasetError(f"names has {len(self.names)} entries, expected {n} like classes")
+
+    def name(self, row: int) -> str:
+        """Where image ``row`` came from (its utime as text when the set has no names)."""
+        return self.names[row] if self.names is not None else str(int(self.utime[row]))
 
     def __len__(self) -> int:
         return int(np.asarray(self.classes).shape[0])

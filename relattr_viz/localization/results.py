@@ -85,11 +85,16 @@ class Rankings:
     query_utime: npt.NDArray[np.int64]
     top_utime: npt.NDArray[np.int64]
     top_distance: npt.NDArray[np.float64]
+    #: the same frames by their source names (a VPR file name, ``Cam5/<utime>.tiff``)
+    query_name: tuple[str, ...] = ()
+    top_name: tuple[tuple[str, ...], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "query_utime": self.query_utime.tolist(),
+            "query_name": list(self.query_name),
             "top_utime": self.top_utime.tolist(),
+            "top_name": [list(r) for r in self.top_name],
             "top_distance": self.top_distance.tolist(),
         }
 

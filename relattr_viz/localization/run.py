@@ -109,6 +109,8 @@ class _Accumulator:
             query_utime=np.asarray(trial.queries.utime)[trial.q_idx].astype(np.int64),
             top_utime=np.asarray(trial.database.utime)[rows].astype(np.int64),
             top_distance=np.concatenate(self.top_dist) if self.top_dist else np.zeros((0, 0)),
+            query_name=tuple(trial.queries.name(int(r)) for r in trial.q_idx),
+            top_name=tuple(tuple(trial.database.name(int(r)) for r in row) for row in rows),
         )
 
 

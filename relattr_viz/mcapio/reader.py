@@ -59,12 +59,14 @@ class GpsFixes:
 
 @dataclass(frozen=True)
 class FrameTable:
-    """One row per kept frame, sorted by time."""
+    """One row per kept frame, sorted by time. ``names``: where each image came from (the place
+    class's ``source``; the utime as text in files written before it was stored)."""
 
     utime: npt.NDArray[np.int64]
     xyz: npt.NDArray[np.float64]
     quat_xyzw: npt.NDArray[np.float64]
     class_id: npt.NDArray[np.int32]
+    names: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return int(self.utime.shape[0])
@@ -262,9 +264,11 @@ class SessionReader:
             xyzq.append((p.x, p.y, p.z, o.x, o.y, o.z, o.w))
         cls_t: list[int] = []
         cls_id: list[int] = []
+        names: list[str] = []
         for t, m in self._iter(S.PLACE_CLASS_TOPIC):
             cls_t.append(t // 1000)
             cls_id.append(m.class_id)
+            names.append(m.source or str(t // 1000))
         ut = np.asarray(pose_t, dtype=np.int64)
         if not np.array_equal(ut, np.asarray(cls_t, dtype=np.int64)):
             raise McapFormatError("pose and place-class channels do not hold the same frames", self.path)
@@ -274,6 +278,7 @@ class SessionReader:
             xyz=np.ascontiguousarray(arr[:, :3]),
             quat_xyzw=np.ascontiguousarray(arr[:, 3:]),
             class_id=np.asarray(cls_id, dtype=np.int32),
+            names=tuple(names),
         )
 
     def gps(self) -> GpsFixes:

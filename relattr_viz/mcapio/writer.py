@@ -37,6 +37,7 @@ class FrameRecord:
     absolute: npt.NDArray[np.float32] | None = None
     feature: npt.NDArray[np.float16] | None = None
     latlon: tuple[float, float] | None = None  # a fix of its own; None: from the writer's geo reference
+    name: str = ""  # where the image came from (PlaceClass.source): file name, or Cam<k>/<utime>.tiff
 
 
 @dataclass
@@ -116,7 +117,15 @@ class SessionWriter:
             self._hold_fix(ns, stamp, (x, y, z), frame.latlon)
         cid = int(frame.class_id)
         row, col = divmod(cid, self.grid.cols) if cid != NO_CLASS else (-1, -1)
-        pc = S.PlaceClass(class_id=cid, row=row, col=col, label=self.grid.label(cid), x_north=x, y_east=y)
+        pc = S.PlaceClass(
+            class_id=cid,
+            row=row,
+            col=col,
+            label=self.grid.label(cid),
+            x_north=x,
+            y_east=y,
+            source=printable(frame.name),
+        )
         pc.timestamp.seconds, pc.timestamp.nanos = stamp
         self._hold(S.PLACE_CLASS_TOPIC, ns, pc)
         if self.descriptors is not None:

@@ -34,7 +34,9 @@ SKIP_TOO_LARGE = f"file larger than a frame can be ({MAX_FRAME_BYTES // (1024 * 
 class RawFrame:
     """One stored image: its time, where it came from, and either a path or the bytes.
 
-    ``problem`` (a skip reason) marks a frame that is not read at all: it has neither.
+    ``problem`` (a skip reason) marks a frame that is not read at all: it has neither. ``name`` is
+    the frame's name as a user finds it again (an NCLT frame's ``Cam<k>/<utime>.tiff``, a VPR
+    image's file name relative to its folder); stored in the MCAP with the frame.
     """
 
     utime: int
@@ -42,6 +44,7 @@ class RawFrame:
     path: Path | None = None
     data: bytes | None = None
     problem: str | None = None
+    name: str = ""
 
 
 def _utime_of(digits: str) -> int | None:
@@ -85,10 +88,11 @@ def iter_folder(folder: Path, camera: int) -> Iterator[RawFrame]:
         frames.append((-1 if utime is None else utime, p, problem))
     frames.sort(key=lambda f: (f[0], f[1].name))
     for utime, p, problem in frames:
+        name = f"{cam_dir.name}/{p.name}"
         if problem is not None:
-            yield RawFrame(utime=utime, source=str(p), problem=problem)
+            yield RawFrame(utime=utime, source=str(p), problem=problem, name=name)
         else:
-            yield RawFrame(utime=utime, source=str(p), path=p)
+            yield RawFrame(utime=utime, source=str(p), path=p, name=name)
 
 
 def _find_camera_dir(folder: Path, camera: int) -> Path:
@@ -144,12 +148,15 @@ def iter_tarball(tarball: Path, camera: int) -> Iterator[RawFrame]:
                 if not m:
                     continue
                 source = f"{tarball}:{member.name}"
+                frame_name = f"{parts[-2]}/{parts[-1]}"
                 utime = _utime_of(m.group(1))
                 if utime is None or member.size > MAX_FRAME_BYTES:
                     # never read: a gzip bomb's member would otherwise be held in memory whole
                     seen += 1
                     problem = SKIP_BAD_NAME if utime is None else SKIP_TOO_LARGE
-                    yield RawFrame(utime=-1 if utime is None else utime, source=source, problem=problem)
+                    yield RawFrame(
+                        utime=-1 if utime is None else utime, source=source, problem=problem, name=frame_name
+                    )
                     continue
                 fh = tar.extractfile(member)
                 if fh is None:
@@ -158,7 +165,7 @@ def iter_tarball(tarball: Path, camera: int) -> Iterator[RawFrame]:
                 if len(data) != member.size:
                     raise EOFError("member shorter than its header says")
                 seen += 1
-                yield RawFrame(utime=utime, source=source, data=data)
+                yield RawFrame(utime=utime, source=source, data=data, name=frame_name)
             if gz is not None:
                 while gz.read(1 << 20):  # to the gzip trailer, whose CRC and length are checked
                     pass

@@ -20,7 +20,7 @@ from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import TrialDetail
 from relattr_viz.viz import paths
 from relattr_viz.viz.columns import GREEN, RED, BatchTimes, Thumbnail, send_thumbnails
-from relattr_viz.viz.session import SessionView
+from relattr_viz.viz.session import SessionView, short_name
 
 __all__ = ["Explanation", "MethodPick", "log_first_correct", "log_method_picks"]
 
@@ -127,9 +127,11 @@ def log_method_picks(
     sl: slice,
     times: BatchTimes,
     thumbs: Mapping[int, Thumbnail],
+    database: SessionView | None = None,
 ) -> None:
     """Queries ``sl``: each method's top match, framed green (correct) or red, labelled with the
-    method and the rank of its first correct match (``thumbs``: small ones, the views are narrow)."""
+    method, the rank of its first correct match and (with ``database``) the match's file name
+    (``thumbs``: small ones, the views are narrow)."""
     for p in picks:
         idx = np.arange(p.top_rows.shape[0])[sl]
         have = idx[p.top_rows[idx] >= 0]
@@ -139,6 +141,11 @@ def log_method_picks(
         ths = [thumbs[int(r)] for r in p.top_rows[have]]
         colors = np.where(p.top_correct[have][:, None], GREEN, RED).astype(np.uint8)
         labels = [p.label(int(i)) for i in have]
+        if database is not None:
+            labels = [
+                f"{lab}\n{short_name(database.frame_name(int(r)), 20)}"
+                for lab, r in zip(labels, p.top_rows[have], strict=True)
+            ]
         send_thumbnails(rec, paths.method_path(p.method), times(sel), ths, labels, colors)
 
 
@@ -165,7 +172,10 @@ def log_first_correct(
             r = int(pick.first_ranks[i])
             head = "#1 is correct" if r == 1 else f"first correct: #{r}"
             cls = grid.label(int(database.class_id[row]))
-            labels.append(f"{head} · {cls}\ndescriptor distance {float(pick.first_distances[i]):.3g}")
+            labels.append(
+                f"{head} · {cls}\n{short_name(database.frame_name(row))}\n"
+                f"descriptor distance {float(pick.first_distances[i]):.3g}"
+            )
         colors = np.repeat(GREEN[None, :], have.size, axis=0)
         send_thumbnails(
             rec, paths.FIRST_CORRECT, times(have - idx[0]), [thumbs[r] for r in rows], labels, colors

@@ -27,7 +27,7 @@ from relattr_viz.viz.columns import (
     make_thumbnail,
     send_thumbnails,
 )
-from relattr_viz.viz.session import SessionView
+from relattr_viz.viz.session import SessionView, short_name
 from relattr_viz.viz.static import class_ids
 from relattr_viz.viz.text import info_markdown
 
@@ -114,19 +114,24 @@ def log_query_styles(rec: rr.RecordingStream, k: int, methods: Sequence[str] = (
 def _log_query_scene(
     rec: rr.RecordingStream,
     grid: PlaceGrid,
-    database: SessionView,
+    sessions: tuple[SessionView, SessionView],
     qb: QueryBatch,
     query_jpegs: Mapping[int, bytes],
     method: str,
 ) -> None:
-    """The query image, a frame labelled with its class and AP, and its ranked list as text."""
+    """The query image, a frame labelled with its name, class and AP, and its ranked list as text."""
+    database, queries = sessions
     b = len(qb.details)
     blobs = [query_jpegs[int(r)] for r in qb.rows]
     rec.send_columns(
         f"{paths.QUERY}/image", qb.times(), rr.EncodedImage.columns(blob=blobs, media_type=["image/jpeg"] * b)
     )
     wh = np.array([frame_size(x) for x in blobs], dtype=np.float64)
-    labels = [f"query · {grid.label(q.query_class)} · AP {q.average_precision:.3f}" for q in qb.details]
+    labels = [
+        f"query · {short_name(queries.frame_name(q.query_index))}\n"
+        f"{grid.label(q.query_class)} · AP {q.average_precision:.3f}"
+        for q in qb.details
+    ]
     qcls = class_ids(grid, [q.query_class for q in qb.details])
     rec.send_columns(f"{paths.QUERY}/frame", qb.times(), frame_columns(wh, labels, 0.08, cls=qcls))
     texts = [
@@ -200,6 +205,7 @@ def _log_match_slots(
             good = np.array([bool(q.top_correct[r - 1]) for q in picked])
             labels = [
                 f"#{r} {grid.label(int(database.class_id[x]))} {'correct' if g else 'wrong'}\n"
+                f"{short_name(database.frame_name(x))}\n"
                 f"descriptor distance {float(q.top_distances[r - 1]):.3g}"
                 for q, x, g in zip(picked, db_rows, good, strict=True)
             ]
@@ -225,7 +231,7 @@ def log_query_batch(
     if not qb.details:
         return
     database, queries = sessions
-    _log_query_scene(rec, grid, database, qb, query_jpegs, method)
+    _log_query_scene(rec, grid, sessions, qb, query_jpegs, method)
     _log_on_maps(rec, grid, database, queries, qb)
     _log_match_slots(rec, grid, database, qb, thumbs, k)
 

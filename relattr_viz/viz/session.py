@@ -15,10 +15,18 @@ from relattr_viz.geo import NCLT_GEO, GeoReference
 if TYPE_CHECKING:
     from relattr_viz.localize import LoadedSession
 
-__all__ = ["JpegReader", "SessionView", "session_view"]
+__all__ = ["JpegReader", "SessionView", "session_view", "short_name"]
 
 #: ``jpeg(rows) -> {row: jpeg bytes}`` for the requested rows of a session.
 JpegReader = Callable[[Sequence[int]], dict[int, bytes]]
+
+
+def short_name(name: str, width: int = 28) -> str:
+    """``name`` cut to ``width`` characters in the middle (``@05432…@.jpg``), for captions."""
+    if len(name) <= width:
+        return name
+    head = (width - 1) // 2
+    return f"{name[:head]}…{name[len(name) - (width - 1 - head) :]}"
 
 
 @dataclass(frozen=True)
@@ -28,7 +36,8 @@ class SessionView:
     ``utime`` in microseconds, ``x_north`` / ``y_east`` in metres of the session's local frame,
     ``class_id`` the place class (``-1`` outside the grid); ``jpeg`` reads images on demand.
     ``latlon`` (``(n, 2)``, NaN where unknown) is where the map view puts each row; when None it
-    is computed from ``geo``, the local frame's place on the Earth.
+    is computed from ``geo``, the local frame's place on the Earth. ``names`` (one per row, or
+    None) says where each image came from (a VPR file name, ``Cam5/<utime>.tiff``).
     """
 
     name: str
@@ -39,6 +48,7 @@ class SessionView:
     jpeg: JpegReader
     geo: GeoReference = NCLT_GEO
     latlon: npt.NDArray[np.float64] | None = None
+    names: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         n = int(np.asarray(self.utime).shape[0]) if np.asarray(self.utime).ndim == 1 else -1
@@ -53,9 +63,15 @@ class SessionView:
         if self.latlon is not None and np.asarray(self.latlon).shape != (n, 2):
             shape = np.asarray(self.latlon).shape
             raise DatasetError(f"session {self.name!r}: latlon has shape {shape}, expected ({n}, 2)")
+        if self.names is not None and len(self.names) != n:
+            raise DatasetError(f"session {self.name!r}: {len(self.names)} names, expected {n}")
 
     def __len__(self) -> int:
         return int(np.asarray(self.utime).shape[0])
+
+    def frame_name(self, row: int) -> str:
+        """Where row ``row``'s image came from (its utime as text when the view has no names)."""
+        return self.names[row] if self.names is not None else str(int(self.utime[row]))
 
     def lat_lon(self, rows: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
         """``(k, 2)`` latitude and longitude of ``rows`` (all when None); NaN where unknown."""
@@ -95,4 +111,5 @@ def session_view(loaded: LoadedSession, role: str) -> SessionView:
         jpeg=loaded.jpeg,
         geo=loaded.geo,
         latlon=loaded.latlon(),
+        names=ds.names,
     )

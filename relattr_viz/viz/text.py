@@ -108,6 +108,11 @@ def _metric_table(results: LocalizationResults, shown: str) -> list[str]:
     return lines
 
 
+def _cell(name: str) -> str:
+    """A file name as a markdown table cell: in a code span, pipes and backticks made harmless."""
+    return "`" + name.replace("`", "'").replace("|", "¦") + "`"
+
+
 def info_markdown(
     grid: PlaceGrid, database: SessionView, qd: QueryDetail, pos: int, running: float, method: str
 ) -> str:
@@ -116,14 +121,17 @@ def info_markdown(
         f"**Query {pos}** (row {qd.query_index}) · class **{grid.label(qd.query_class)}** · "
         f"`{method}` AP **{qd.average_precision:.3f}** · running mAP {running:.3f}",
         "",
-        "| rank | db row | class | descriptor distance | |",
-        "|---:|---:|---|---:|---|",
+        "| rank | db row | image | class | descriptor distance | |",
+        "|---:|---:|---|---|---:|---|",
     ]
     for r, (row, dist, ok) in enumerate(
         zip(qd.top_indices, qd.top_distances, qd.top_correct, strict=True), 1
     ):
         c = grid.label(int(database.class_id[int(row)]))
-        lines.append(f"| {r} | {int(row)} | {c} | {float(dist):.4g} | {'correct' if ok else 'wrong'} |")
+        image = _cell(database.frame_name(int(row)))
+        lines.append(
+            f"| {r} | {int(row)} | {image} | {c} | {float(dist):.4g} | {'correct' if ok else 'wrong'} |"
+        )
     return "\n".join(lines)
 
 
@@ -141,8 +149,8 @@ def queries_by_ap_markdown(
         "Jump to one: type its `query` value into the time panel's field (bottom right), or click the "
         "*AP per query* plot there.",
         "",
-        "| AP | query | row | class | time (UTC) | top match | 1st correct |",
-        "|---:|---:|---:|---|---|---|---:|",
+        "| AP | query | image | row | class | time (UTC) | top match | 1st correct |",
+        "|---:|---:|---|---:|---|---|---|---:|",
     ]
     for pos in order:
         q = detail.queries[int(pos)]
@@ -154,7 +162,8 @@ def queries_by_ap_markdown(
         if pick is not None and int(pick.first_ranks[pos]) > 0:
             first = f"#{int(pick.first_ranks[pos])}"
         lines.append(
-            f"| {q.average_precision:.3f} | **{int(pos)}** | {q.query_index} | {grid.label(q.query_class)} | "
+            f"| {q.average_precision:.3f} | **{int(pos)}** | {_cell(queries.frame_name(q.query_index))} | "
+            f"{q.query_index} | {grid.label(q.query_class)} | "
             f"{stamp} | {top} | {first} |"
         )
     return "\n".join(lines)

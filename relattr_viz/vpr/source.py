@@ -313,9 +313,10 @@ def _posed_frames(
         ll = None
         if n.latitude is not None and n.longitude is not None:
             ll = (n.latitude, n.longitude)
-        raw = RawFrame(utime=utimes[k], source=printable(str(path)), path=path)
+        name = printable(path.name)
+        raw = RawFrame(utime=utimes[k], source=printable(str(path)), path=path, name=name)
         if _too_large(path):  # never read: a huge file is no image (as for NCLT frames)
-            raw = RawFrame(utime=utimes[k], source=raw.source, problem=SKIP_TOO_LARGE)
+            raw = RawFrame(utime=utimes[k], source=raw.source, problem=SKIP_TOO_LARGE, name=name)
         yield PosedFrame(
             raw=raw,
             xyz=np.array([x[i], y[i], 0.0], dtype=np.float64),

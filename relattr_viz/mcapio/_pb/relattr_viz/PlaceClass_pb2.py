@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from google.protobuf import timestamp_pb2 as google_dot_protobuf_dot_timestamp__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1crelattr_viz/PlaceClass.proto\x12\x0brelattr_viz\x1a\x1fgoogle/protobuf/timestamp.proto\"\x97\x01\n\nPlaceClass\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x10\n\x08\x63lass_id\x18\x02 \x01(\x05\x12\x0b\n\x03row\x18\x03 \x01(\x05\x12\x0b\n\x03\x63ol\x18\x04 \x01(\x05\x12\r\n\x05label\x18\x05 \x01(\t\x12\x0f\n\x07x_north\x18\x06 \x01(\x01\x12\x0e\n\x06y_east\x18\x07 \x01(\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1crelattr_viz/PlaceClass.proto\x12\x0brelattr_viz\x1a\x1fgoogle/protobuf/timestamp.proto\"\xa7\x01\n\nPlaceClass\x12-\n\ttimestamp\x18\x01 \x01(\x0b\x32\x1a.google.protobuf.Timestamp\x12\x10\n\x08\x63lass_id\x18\x02 \x01(\x05\x12\x0b\n\x03row\x18\x03 \x01(\x05\x12\x0b\n\x03\x63ol\x18\x04 \x01(\x05\x12\r\n\x05label\x18\x05 \x01(\t\x12\x0f\n\x07x_north\x18\x06 \x01(\x01\x12\x0e\n\x06y_east\x18\x07 \x01(\x01\x12\x0e\n\x06source\x18\x08 \x01(\tb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,5 +33,5 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'relattr_viz.PlaceClass_pb2'
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_PLACECLASS']._serialized_start=79
-  _globals['_PLACECLASS']._serialized_end=230
+  _globals['_PLACECLASS']._serialized_end=246
 # @@protoc_insertion_point(module_scope)

@@ -9,7 +9,7 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class PlaceClass(_message.Message):
-    __slots__ = ("timestamp", "class_id", "row", "col", "label", "x_north", "y_east")
+    __slots__ = ("timestamp", "class_id", "row", "col", "label", "x_north", "y_east", "source")
     TIMESTAMP_FIELD_NUMBER: _ClassVar[int]
     CLASS_ID_FIELD_NUMBER: _ClassVar[int]
     ROW_FIELD_NUMBER: _ClassVar[int]
@@ -17,6 +17,7 @@ class PlaceClass(_message.Message):
     LABEL_FIELD_NUMBER: _ClassVar[int]
     X_NORTH_FIELD_NUMBER: _ClassVar[int]
     Y_EAST_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_FIELD_NUMBER: _ClassVar[int]
     timestamp: _timestamp_pb2.Timestamp
     class_id: int
     row: int
@@ -24,4 +25,5 @@ class PlaceClass(_message.Message):
     label: str
     x_north: float
     y_east: float
-    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., class_id: _Optional[int] = ..., row: _Optional[int] = ..., col: _Optional[int] = ..., label: _Optional[str] = ..., x_north: _Optional[float] = ..., y_east: _Optional[float] = ...) -> None: ...
+    source: str
+    def __init__(self, timestamp: _Optional[_Union[datetime.datetime, _timestamp_pb2.Timestamp, _Mapping]] = ..., class_id: _Optional[int] = ..., row: _Optional[int] = ..., col: _Optional[int] = ..., label: _Optional[str] = ..., x_north: _Optional[float] = ..., y_east: _Optional[float] = ..., source: _Optional[str] = ...) -> None: ...
