@@ -105,6 +105,8 @@ def _grid(options: ConvertOptions, opened: OpenedSession, reference: SessionRefe
         return reference.grid
     if isinstance(options.grid, PlaceGrid):
         return options.grid
+    if options.grid is None and opened.default_grid is not None:
+        return opened.default_grid
     return (options.grid or GridSpec()).resolve(opened.default_bounds)
 
 
@@ -180,8 +182,51 @@ def convert_session(
         summary.frames_written = writer.frames_written
         _refuse_empty(source, opened, summary)
         writer.finish()
+    summary.grid = describe_grid(grid, _grid_origin(options, opened, reference))
+    summary.warnings += grid_warnings(grid, summary)
     summary.seconds = time.perf_counter() - t0
     return summary
+
+
+def _grid_origin(options: ConvertOptions, opened: OpenedSession, reference: SessionReference | None) -> str:
+    if reference is not None:
+        return f"from {printable(str(reference.path))}"
+    if options.grid is not None:
+        return "as given"
+    if opened.default_grid is not None:
+        return "one made-up cell per place"
+    return "default"
+
+
+def describe_grid(grid: PlaceGrid, origin: str) -> str:
+    """``10 x 10 cells of 87.0 x 45.0 m over east -740..130, north -330..120 (default)``."""
+    de, dn = grid.cell_size
+    return (
+        f"{grid.cols} x {grid.rows} cells of {de:.4g} x {dn:.4g} m over east "
+        f"{grid.east_min:.6g}..{grid.east_max:.6g}, "
+        f"north {grid.north_min:.6g}..{grid.north_max:.6g} ({origin})"
+    )
+
+
+def grid_warnings(grid: PlaceGrid, summary: ConvertSummary) -> list[str]:
+    """Warnings on a grid that merges labelled places or whose cells are slivers."""
+    out: list[str] = []
+    shared = {c: len(p) for c, p in summary.places_per_cell.items() if c >= 0 and len(p) > 1}
+    if shared:
+        merged = sum(shared.values())
+        worst = max(shared, key=lambda c: shared[c])
+        out.append(
+            f"{merged} labelled places share {len(shared)} cells (up to {shared[worst]} in "
+            f"{grid.label(worst)}): their images get one place class; give a finer grid "
+            "(--grid-cells) or leave the default, one cell per place"
+        )
+    de, dn = grid.cell_size
+    if max(de, dn) > 20 * min(de, dn) and summary.occupied_cells > 1:
+        out.append(
+            f"the grid's cells are {de:.3g} x {dn:.3g} m (east x north): places along the short side "
+            "share a class; give --grid-cell-size or --grid-bounds"
+        )
+    return out
 
 
 def _frame_worker(options: ConvertOptions, opened: OpenedSession, model: Describer | None) -> FrameWorker:

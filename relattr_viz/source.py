@@ -70,6 +70,11 @@ class OpenedSession:
     #: why no frame was written, in the source's terms, from the frames seen and the skip counts
     #: (called only then, after every frame was read); None: convert's own wording
     why_empty: Callable[[int, Mapping[str, int]], str] | None = None
+    #: the grid to use when none is asked for (None: the default spec over ``default_bounds``)
+    default_grid: PlaceGrid | None = None
+    #: whether each position is a labelled place (made-up positions): convert then warns when
+    #: the grid puts several places in one cell
+    place_labels: bool = False
 
 
 class FrameSource(Protocol):
@@ -103,6 +108,7 @@ class SessionReference:
     grid: PlaceGrid
     geo: GeoReference
     format: str
+    metadata: Mapping[str, Any] = field(default_factory=dict)
 
 
 def read_reference(path: Path) -> SessionReference:
@@ -112,7 +118,12 @@ def read_reference(path: Path) -> SessionReference:
     with SessionReader(Path(path)) as reader:
         info = reader.info
         return SessionReference(
-            path=Path(path), session=info.session, grid=info.grid, geo=info.geo, format=info.format
+            path=Path(path),
+            session=info.session,
+            grid=info.grid,
+            geo=info.geo,
+            format=info.format,
+            metadata=info.metadata,
         )
 
 
@@ -124,15 +135,19 @@ def open_source(
     images: Path | None = None,
     tarball: Path | None = None,
     groundtruth: Path | None = None,
+    condition: str = "",
 ) -> FrameSource:
-    """The session at ``root`` (an NCLT dataset root or a VPR image folder) or given by its parts.
+    """The session at ``root`` (an NCLT dataset root, a VPR image folder, or one of the layouts of
+    :mod:`relattr_viz.vpr.layouts`) or given by its parts.
 
     ``fmt="auto"`` recognises a VPR folder by its ``@...@.ext`` image names; a VPR dataset root
     (holding ``images/<split>/database`` and ``queries``) is an error that lists those folders.
     NCLT needs ``session`` (a date); for VPR it is optional (default: from the folder's path).
+    A folder that is none of these is an error that lists the recognised layouts.
     """
     from relattr_viz.nclt.session import locate_session
     from relattr_viz.vpr.folder import detect_folder, looks_like_vpr_folder
+    from relattr_viz.vpr.layouts import LAYOUTS, detect_layout
     from relattr_viz.vpr.source import open_vpr_folder
 
     if fmt not in FORMATS:
@@ -144,10 +159,21 @@ def open_source(
     ]
     if fmt == "auto":
         fmt = "nclt"
+        if root is None and not nclt_parts and not session:
+            raise DatasetError(f"give the dataset to convert; {LAYOUTS}")
+        if root is not None and not Path(root).exists() and not nclt_parts and not session:
+            raise DatasetError("not found", root)
         if root is not None and Path(root).is_dir():
             # with NCLT parts given, ROOT may be any folder; a VPR folder is still a mistake
             vpr = looks_like_vpr_folder(Path(root)) if nclt_parts else detect_folder(Path(root)) == "vpr"
             fmt = "vpr" if vpr else "nclt"
+            if fmt == "nclt" and not nclt_parts and not session and not _looks_like_nclt(Path(root)):
+                layout = detect_layout(Path(root), condition)
+                if layout is not None:
+                    return layout
+                raise DatasetError(f"is not a dataset that convert reads; {LAYOUTS}", root)
+    if condition:
+        raise ConfigError("applies to a place = subfolder dataset only", option="condition")
     if fmt == "vpr":
         if nclt_parts:
             raise ConfigError("applies to NCLT sessions only, not to a VPR folder", option=nclt_parts[0])
@@ -157,6 +183,16 @@ def open_source(
     if not session:
         raise ConfigError("is required for an NCLT session: its date, e.g. 2012-08-04", option="session")
     return locate_session(root, session, images=images, tarball=tarball, groundtruth=groundtruth)
+
+
+def _looks_like_nclt(root: Path) -> bool:
+    """Whether ``root`` has an NCLT dataset's folders or lb3 tarballs (then it needs a date)."""
+    if (root / "images").is_dir() or (root / "ground_truth").is_dir():
+        return True
+    try:
+        return any(p.name.endswith("_lb3.tar.gz") for p in root.iterdir())
+    except OSError:
+        return False
 
 
 def check_reference_format(reference: SessionReference, fmt: str, what: str) -> None:

@@ -58,6 +58,7 @@ class SourceOptions:
     images: Path | None = None
     tarball: Path | None = None
     groundtruth: Path | None = None
+    condition: str = ""
 
     def open(self) -> FrameSource:
         return open_source(
@@ -67,6 +68,7 @@ class SourceOptions:
             images=self.images,
             tarball=self.tarball,
             groundtruth=self.groundtruth,
+            condition=self.condition,
         )
 
 

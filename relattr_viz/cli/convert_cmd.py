@@ -48,6 +48,9 @@ def convert(
     fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = default(
         SourceOptions, "fmt"
     ),
+    condition: Annotated[
+        str, typer.Option(help="Place = subfolder datasets: the condition folder to read, e.g. day.")
+    ] = default(SourceOptions, "condition"),
     out: Annotated[Path, typer.Option("--out", "-o", help="Output MCAP file.")] = DEFAULT_OUT,
     images: Annotated[
         Path | None, typer.Option(help="Unpacked images folder (…/<date>/lb3), instead of ROOT.")
@@ -109,7 +112,9 @@ def convert(
     from relattr_viz.stages import run_convert
 
     request = ConvertRequest(
-        source=SourceOptions(root, fmt, session, images=images, tarball=tarball, groundtruth=groundtruth),
+        source=SourceOptions(
+            root, fmt, session, images=images, tarball=tarball, groundtruth=groundtruth, condition=condition
+        ),
         out=out,
         options=ConvertOptions(
             camera=camera,
@@ -137,6 +142,8 @@ def print_summary(summary: ConvertSummary) -> None:
     """What one convert wrote and skipped."""
     say(f"wrote {summary.output}: {summary.frames_written} frames in {summary.seconds:.1f} s")
     say(f"  {'camera frames' if summary.groundtruth_rows else 'images'} seen: {summary.frames_seen}")
+    if summary.grid:
+        say(f"  grid: {summary.grid}; {summary.occupied_cells} cells occupied")
     for reason, n in sorted(summary.skipped.items()):
         say(f"  skipped, {reason}: {n}")
     if summary.outside_grid:
@@ -150,3 +157,5 @@ def print_summary(summary: ConvertSummary) -> None:
         say(f"  duplicate: {example}")
     for note in summary.notes:
         say(f"  {note}")
+    for warning in summary.warnings:
+        say(f"  warning: {warning}")

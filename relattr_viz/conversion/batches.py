@@ -57,6 +57,7 @@ def _flush(
         scores, absolute, feats = model.describe_prepared([x for x in inputs if x is not None])
     for j, (i, p) in enumerate(pending):
         m = meta.pop(i)
+        summary.cell_counts[m.class_id] += 1
         if m.class_id == NO_CLASS:
             summary.outside_grid += 1
         writer.add(

@@ -91,3 +91,14 @@ class ConvertSummary:
     groundtruth_fixes: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
     notes: list[str] = field(default_factory=list)  # what the reader chose (e.g. VPR times, origin)
+    grid: str = ""  # the grid used, in words (its cells, their size, its bounds, where it came from)
+    #: frames written per place class (NO_CLASS: outside the grid)
+    cell_counts: Counter[int] = field(default_factory=Counter)
+    #: labelled places (made-up positions) per place class, when the source labels its places
+    places_per_cell: dict[int, set[tuple[float, float]]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def occupied_cells(self) -> int:
+        """How many place classes hold a written frame."""
+        return sum(1 for c, n in self.cell_counts.items() if n and c >= 0)

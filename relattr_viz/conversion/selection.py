@@ -97,5 +97,7 @@ class FrameSelection:
             return False
         self._last_xy = xyz[:2].copy()
         cid = int(self.grid.classify(xyz[0], xyz[1]))
+        if self.opened.place_labels:
+            summary.places_per_cell.setdefault(cid, set()).add((float(xyz[0]), float(xyz[1])))
         self.meta[i] = FrameMeta(raw.utime, xyz, posed.quat_xyzw, cid, posed.latlon, raw.name)
         return True
