@@ -332,9 +332,16 @@ def _refuse_part_of_place_folders(folder: Path) -> None:
     root = place.parent
     if root == place:
         return
-    _, places = _scan(root)
-    others = [p for p in places if p != place.name and (root / p / folder.name).is_dir()]
-    if others:
+    _, conditions = _scan(place)
+    here = {c for c in conditions if _scan(place / c)[0]}
+
+    def alike(p: str) -> bool:  # another place with this condition (and others of this place's)
+        if p == place.name or not (root / p / folder.name).is_dir():
+            return False
+        return len(here) < 2 or len(here & set(_scan(root / p)[1])) >= 2
+
+    others = [p for p in _scan(root)[1] if alike(p)]
+    if len(others) >= 2:
         raise DatasetError(
             f"is the {printable(folder.name)!r} folder of one place ({printable(place.name)}) of a "
             f"place = subfolder dataset ({len(others) + 1} places); convert that condition of every "
