@@ -85,7 +85,8 @@ class _ManyDisplay:
     def __call__(self, rows: Sequence[SessionProgress]) -> None:
         if not self.live:
             for r in rows:
-                if r.status in ("converted", "skipped", "failed") and r.name not in self._printed:
+                # a failure is listed once, with its error, by the closing report
+                if r.status in ("converted", "skipped") and r.name not in self._printed:
                     self._printed.add(r.name)
                     typer.echo(_row_line(r), err=True)
             return
@@ -149,7 +150,12 @@ def _print_many(result: ManyResult) -> None:
     states = [o.status for o in result.outcomes]
     typer.echo(
         f"{states.count('converted')} converted, {states.count('skipped')} skipped, "
-        f"{states.count('failed')} failed in {result.seconds:.1f} s on the {result.cluster.describe()}"
+        f"{states.count('failed')} failed in {result.seconds:.1f} s "
+        + (
+            f"on the {result.cluster.describe()}"
+            if result.cluster is not None
+            else "(checked, Ray not started)"
+        )
         + (f"; {result.describers}" if result.describers else "")
     )
 

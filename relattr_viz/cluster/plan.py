@@ -1,5 +1,11 @@
 """The sessions a ``convert-many`` run converts: one :class:`SessionJob` per VPR image folder or
-NCLT session date, each with its own output ``<out_dir>/<name>.mcap``."""
+NCLT session date, each with its own output ``<out_dir>/<name>.mcap``.
+
+A VPR dataset root (``<dataset>``, ``<dataset>/images`` or a split) stands for its ``database``
+and ``queries`` folders. A ``queries`` folder whose ``database`` folder is converted in the same
+run is converted on the database's grid and local frame (its ``grid_from`` is the database's
+output), as ``convert --grid-from`` does, so that ``localize-many`` finds the pair; so is a
+VPR-Bench ``query/`` folder with its ``ref/``."""
 
 from __future__ import annotations
 
@@ -22,6 +28,8 @@ class SessionJob:
     root: Path | None
     session: str = ""
     fmt: str = "auto"
+    #: the output of the job whose grid and local frame this one shares (converted first)
+    grid_from: Path | None = None
 
     @property
     def name(self) -> str:
@@ -36,7 +44,8 @@ def plan_jobs(
     Each root is a VPR image folder (one session) or an NCLT dataset root, of which ``sessions``
     (dates) or, with ``all_sessions``, every session with images are converted.
     """
-    from relattr_viz.vpr.folder import default_session_name, looks_like_vpr_folder
+    from relattr_viz.vpr.folder import default_session_name, find_session_folders, looks_like_vpr_folder
+    from relattr_viz.vpr.layouts import GROUND_TRUTH_NAME
 
     if not roots:
         raise ConfigError("give an NCLT dataset root or one or more VPR image folders")
@@ -46,12 +55,21 @@ def plan_jobs(
             option="session",
         )
     jobs: list[SessionJob] = []
-    for root in roots:
+    expanded: list[Path] = []
+    for root in roots:  # a VPR dataset root stands for its session folders
         root = Path(root)
+        subs = [] if fmt == "nclt" or looks_like_vpr_folder(root) else find_session_folders(root)
+        expanded += [p for p in subs if looks_like_vpr_folder(p)] or [root]
+    for root in expanded:
+        bench = (root.parent / GROUND_TRUTH_NAME).is_file() and root.name in ("ref", "query")
         vpr = fmt == "vpr" or (fmt == "auto" and root.is_dir() and looks_like_vpr_folder(root))
-        if vpr:
+        if vpr or (bench and fmt == "auto"):
             name = default_session_name(root)
-            jobs.append(SessionJob(out=out_dir / f"{name.replace('/', '_')}.mcap", root=root, fmt="vpr"))
+            jobs.append(
+                SessionJob(
+                    out=out_dir / f"{name.replace('/', '_')}.mcap", root=root, fmt="vpr" if vpr else fmt
+                )
+            )
             continue
         if not root.is_dir():
             raise ConfigError(f"{printable(str(root))} is not a folder (an NCLT root or a VPR image folder)")
@@ -76,4 +94,22 @@ def plan_jobs(
                 f"{outs[job.out].name} and {job.name} would both be written to {printable(str(job.out))}"
             )
         outs[job.out] = job
-    return jobs
+    return _paired(jobs)
+
+
+#: a query folder's name -> the name of its database folder beside it
+_PAIRS = {"queries": "database", "query": "ref"}
+
+
+def _paired(jobs: list[SessionJob]) -> list[SessionJob]:
+    """Each query folder whose database folder is in the run gets its grid (see the module
+    docstring); databases come first, so that they are converted before their queries."""
+    by_folder = {j.root.resolve(): j for j in jobs if j.root is not None and not j.session}
+    out: list[SessionJob] = []
+    for job in jobs:
+        if job.root is not None and not job.session and job.root.name in _PAIRS:
+            db = by_folder.get(job.root.resolve().parent / _PAIRS[job.root.name])
+            if db is not None:
+                job = SessionJob(job.out, job.root, job.session, job.fmt, grid_from=db.out)
+        out.append(job)
+    return sorted(out, key=lambda j: j.grid_from is not None)

@@ -96,7 +96,7 @@ class SessionOutcome:
 class ManyResult:
     outcomes: list[SessionOutcome]
     seconds: float
-    cluster: ClusterInfo
+    cluster: ClusterInfo | None  # None: every output existed and verified, so Ray never started
     describers: str | None = None
     created_utc: str = ""
 
@@ -156,14 +156,22 @@ def convert_task(
     pool: DescriberPool | None,
     board: Any,
     force: bool,
+    after: SessionOutcome | None = None,
 ) -> SessionOutcome:
     """Convert one session (a Ray task): the convert stage with the pool as its describer.
 
     A package error (bad input, an output that exists and does not verify) is returned as the
     session's failure; anything else is raised, and a dead worker makes Ray run it again.
+    ``after``: the outcome of the database session whose grid this one shares (``job.grid_from``).
     """
     from relattr_viz.source import open_source
 
+    if after is not None and after.status == "failed":
+        return SessionOutcome(
+            job=job, status="failed", error=f"not converted: its database {after.job.name} failed"
+        )
+    if job.grid_from is not None:
+        options = replace(options, grid_from=job.grid_from)
     try:
         source = open_source(job.root, job.fmt, session=job.session)
         channel = pool.info.channel if pool is not None else None
@@ -233,7 +241,13 @@ def convert_many(
     task = ray.remote(convert_task).options(
         num_cpus=engine.session_cpus, max_retries=engine.max_retries, retry_exceptions=False
     )
-    refs = {task.remote(i, job, options, pool, board, force): i for i, job in enumerate(jobs)}
+    refs: dict[Any, int] = {}
+    by_out: dict[Path, Any] = {}
+    for i, job in enumerate(jobs):  # a query session waits for its database (plan_jobs orders them)
+        after = by_out.get(job.grid_from) if job.grid_from is not None else None
+        ref = task.remote(i, job, options, pool, board, force, after)
+        refs[ref] = i
+        by_out[job.out] = ref
     try:
         outcomes = _collect(ray, refs, jobs, board, board_rows, described=pool is not None, poll_s=poll_s)
     except BaseException:

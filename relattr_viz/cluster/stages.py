@@ -10,13 +10,14 @@ Every check that can fail runs before Ray starts. Ray is imported only when the 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from relattr_viz.atomic import check_output_path
-from relattr_viz.cluster.runner import EngineOptions, ManyResult, ProgressFn, SessionJob
+from relattr_viz.cluster.runner import EngineOptions, ManyResult, ProgressFn, SessionJob, SessionOutcome
 from relattr_viz.convert import ConvertOptions
 from relattr_viz.errors import OutputError
 from relattr_viz.progress import Progress
@@ -79,9 +80,24 @@ def run_convert_many(
     request.engine.validate()
     if on_plan is not None:
         on_plan(jobs)
+    t0 = time.perf_counter()
+    done: dict[int, SessionOutcome] = {}
+    if not request.force and any(j.out.exists() for j in jobs):  # a rerun: check before Ray starts
+        from relattr_viz.cluster.resume import check_existing, model_channel
+
+        channel = model_channel(request.model) if request.descriptors else None
+        done = check_existing(jobs, options, channel)
+    todo = [j for i, j in enumerate(jobs) if i not in done]
+    if not todo:
+        return ManyResult(
+            outcomes=[done[i] for i in range(len(jobs))],
+            seconds=time.perf_counter() - t0,
+            cluster=None,
+            created_utc=options.created_utc or "",
+        )
     with ray_cluster(ray.address, num_cpus=ray.num_cpus) as cluster:
-        return convert_many(
-            jobs,
+        result = convert_many(
+            todo,
             cluster,
             options,
             descriptors=request.descriptors,
@@ -90,6 +106,10 @@ def run_convert_many(
             engine=request.engine,
             progress=progress,
         )
+    ran = iter(result.outcomes)
+    result.outcomes = [done[i] if i in done else next(ran) for i in range(len(jobs))]
+    result.seconds = time.perf_counter() - t0
+    return result
 
 
 @dataclass(frozen=True)
