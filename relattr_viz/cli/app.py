@@ -18,6 +18,8 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     context_settings=CONTEXT,
+    # plain help (click's): every flag name whole, help text rewrapped to the terminal's width
+    rich_markup_mode=None,
 )
 
 

@@ -53,7 +53,7 @@ def convert(
     ] = default(SourceOptions, "condition"),
     out: Annotated[Path, typer.Option("--out", "-o", help="Output MCAP file.")] = DEFAULT_OUT,
     images: Annotated[
-        Path | None, typer.Option(help="Unpacked images folder (…/<date>/lb3), instead of ROOT.")
+        Path | None, typer.Option(help="Unpacked images folder (.../<date>/lb3), instead of ROOT.")
     ] = None,
     tarball: Annotated[
         Path | None, typer.Option(help="The session's <date>_lb3.tar.gz, read as a stream.")
