@@ -178,7 +178,15 @@ def convert_session(
             stream=fh, grid=grid, camera=opened.camera, metadata=metadata, descriptors=channel, geo=opened.geo
         )
         with processed_frames(worker, selection.frames(), workers) as results:
-            write_frames(results, selection.meta, writer, summary, model=model, batch_size=options.batch_size)
+            write_frames(
+                results,
+                selection.meta,
+                writer,
+                summary,
+                model=model,
+                batch_size=options.batch_size,
+                on_written=selection.report,
+            )
         summary.frames_written = writer.frames_written
         _refuse_empty(source, opened, summary)
         writer.finish()

@@ -137,15 +137,21 @@ def localize_many_command(
         raise typer.Exit(EXIT_FAILED)
 
 
+#: the bar's phase while Ray starts and the sessions are read
+STARTING = "starting Ray, reading the sessions"
+
+
 class _PairsBar:
     """The pairs' progress bar; it is closed before anything else is printed."""
 
     def __init__(self, bar: Any) -> None:
         self.bar = bar
-        self.task = bar.add_task("pairs", total=None)
+        # a named phase until the first pair is counted (not ``0/?``): Ray starts first
+        self.task = bar.add_task(STARTING, total=None, count="")
 
     def update(self, done: int, total: int | None) -> None:
-        self.bar.update(self.task, completed=done, total=total)
+        count = f"{done}/{total}" if total is not None else str(done)
+        self.bar.update(self.task, completed=done, total=total, description="pairs", count=count)
 
     def then(self, show: Callable[[MatrixRun], None]) -> Callable[[MatrixRun], None]:
         def stop_and_show(run: MatrixRun) -> None:
@@ -157,12 +163,12 @@ class _PairsBar:
 
 @contextmanager
 def _pairs_progress() -> Iterator[_PairsBar]:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(
-        TextColumn("pairs"),
+        TextColumn("{task.description}"),
         BarColumn(),
-        MofNCompleteColumn(),
+        TextColumn("{task.fields[count]}"),
         TimeElapsedColumn(),
         disable=not sys.stderr.isatty(),
     ) as bar:

@@ -3,7 +3,7 @@ attribute model (when there is one) and handed, with their meta, to the MCAP wri
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 from relattr_viz.conversion.describer import Describer
 from relattr_viz.conversion.options import SKIP_UNREADABLE, ConvertSummary
@@ -24,9 +24,10 @@ def write_frames(
     *,
     model: Describer | None,
     batch_size: int,
+    on_written: Callable[[], None] | None = None,
 ) -> None:
     """Write every processed frame of ``results`` (in order) with its meta, taken out of ``meta``;
-    an unprocessable one is counted as unreadable."""
+    an unprocessable one is counted as unreadable. ``on_written`` is called after each batch."""
     pending: list[tuple[int, Processed]] = []
     for i, processed, err in results:
         if processed is None:
@@ -38,7 +39,11 @@ def write_frames(
         pending.append((i, processed))
         if len(pending) >= batch_size:
             _flush(pending, meta, writer, summary, model)
+            if on_written is not None:
+                on_written()
     _flush(pending, meta, writer, summary, model)
+    if on_written is not None:
+        on_written()
 
 
 def _flush(

@@ -62,10 +62,16 @@ class FrameSelection:
         summary = self.summary
         for i, posed in enumerate(self.opened.frames):
             summary.frames_seen += 1
-            if self.progress is not None:
-                self.progress(summary.frames_seen, self.opened.total)
-            if self._keep(i, posed):
+            kept = self._keep(i, posed)
+            self.report()
+            if kept:
                 yield i, posed.raw
+
+    def report(self) -> None:
+        """Progress: the frames whose work is done, skipped or written (a kept frame counts once
+        the writer has taken it, after its descriptor), so the bar follows the real work."""
+        if self.progress is not None:
+            self.progress(self.summary.frames_seen - len(self.meta), self.opened.total)
 
     def _keep(self, i: int, posed: PosedFrame) -> bool:
         """Whether frame ``i`` is kept (its meta noted); else its reason counted."""
