@@ -291,9 +291,21 @@ def test_training_on_synthetic_flat_folder_counts_skipped(tmp_path: Path) -> Non
     )
     card = json.loads(card_path(out).read_text())
     assert card["data"]["skipped_unreadable"] == 1
+    # the card names its folder and files, not where they lay on the training machine
+    assert card["data"]["folder"] == "osr" and card["data"]["skipped_files"] == ["coast_broken.jpg"]
+    assert str(tmp_path) not in card_path(out).read_text()
     assert card["split"]["train_images"] == 16
     assert card["rankers"] == ["linear"]
     assert not load_model(out).has_context
+
+
+def test_shipped_cards_record_no_absolute_path() -> None:
+    models = Path(__file__).resolve().parents[1] / "relattr_viz" / "models"
+    cards = sorted(models.glob("*.card.json"))
+    assert cards
+    for c in cards:
+        folder = json.loads(c.read_text())["data"]["folder"]
+        assert not Path(folder).is_absolute() and "/" not in folder, (c.name, folder)
 
 
 def test_training_on_osr_subset_beats_chance(tmp_path: Path) -> None:

@@ -86,6 +86,14 @@ def _evaluation_text(s: TrainSettings, seed: int) -> str:
     )
 
 
+def _relative(path: Path, folder: Path) -> str:
+    """``path`` relative to the training folder (its name alone when it lies elsewhere)."""
+    try:
+        return str(Path(path).relative_to(folder))
+    except ValueError:
+        return Path(path).name
+
+
 def build_card(result: TrainResult) -> dict[str, Any]:
     """The card's JSON document."""
     r = result
@@ -100,12 +108,13 @@ def build_card(result: TrainResult) -> dict[str, Any]:
         "scene_categories": list(r.scene_categories),
         "orderings_source": r.orderings_source,
         "data": {
-            "folder": str(r.data.folder),
+            # the folder's name, not where it lay on the training machine (a card ships)
+            "folder": r.data.folder.name,
             "layout": r.data.layout,
             "images_found": r.data.images_found,
             "images_used": r.data.images_used,
             "skipped_unreadable": len(r.data.skipped),
-            "skipped_files": [str(p) for p in r.data.skipped[:20]],
+            "skipped_files": [_relative(p, r.data.folder) for p in r.data.skipped[:20]],
         },
         "split": {
             "description": r.split.description,

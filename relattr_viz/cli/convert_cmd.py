@@ -12,6 +12,7 @@ from relattr_viz.cli.defaults import default
 from relattr_viz.cli.progress import staged_progress
 from relattr_viz.cli.report import reported, say
 from relattr_viz.convert import ConvertOptions
+from relattr_viz.errors import ConfigError
 from relattr_viz.stages import ConvertRequest, GridOptions, SourceOptions
 
 if TYPE_CHECKING:
@@ -38,13 +39,14 @@ def convert(
         ),
     ] = None,
     session: Annotated[
-        str,
+        list[str] | None,
         typer.Option(
             "--session",
             "-s",
+            metavar="<str>",
             help="NCLT: the session date, e.g. 2012-08-04. VPR: a name (default: from the path).",
         ),
-    ] = default(SourceOptions, "session"),
+    ] = None,
     fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = default(
         SourceOptions, "fmt"
     ),
@@ -111,9 +113,22 @@ def convert(
     classes, descriptors)."""
     from relattr_viz.stages import run_convert
 
+    with reported(out):
+        if session is not None and len(session) > 1:  # click would keep the last one only
+            raise ConfigError(
+                f"is given {len(session)} times; convert writes one session: for several, use "
+                f"relattr-viz convert-many ROOT {' '.join(f'-s {d}' for d in session)} -o FOLDER",
+                option="session",
+            )
     request = ConvertRequest(
         source=SourceOptions(
-            root, fmt, session, images=images, tarball=tarball, groundtruth=groundtruth, condition=condition
+            root,
+            fmt,
+            session[0] if session else default(SourceOptions, "session"),
+            images=images,
+            tarball=tarball,
+            groundtruth=groundtruth,
+            condition=condition,
         ),
         out=out,
         options=ConvertOptions(
