@@ -75,7 +75,8 @@ class _ManyDisplay:
                 TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()
             )
             self._task = self._bar.add_task("frames", total=None)
-            self._display = Live(self._bar, console=self.console, refresh_per_second=4)
+            # transient: the closing report lists every session once (a failure with its error)
+            self._display = Live(self._bar, console=self.console, refresh_per_second=4, transient=True)
             self._display.__enter__()
 
     def __exit__(self, *exc: object) -> None:
