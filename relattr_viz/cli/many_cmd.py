@@ -164,7 +164,10 @@ def _print_many(result: ManyResult) -> None:
 def convert_many_command(
     roots: Annotated[
         list[Path],
-        typer.Argument(help="An NCLT dataset root (with --session or --all), or VPR image folders."),
+        typer.Argument(
+            help="An NCLT dataset root (with --session or --all), or VPR image folders or dataset "
+            "roots (a queries folder shares the grid of its database in the run)."
+        ),
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the MCAPs (<session>.mcap).")],
     session: Annotated[
