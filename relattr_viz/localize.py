@@ -318,6 +318,7 @@ def localize(
         progress=progress,
         workers=workers,
         rankings=rankings,
+        code_fits=attr_model.code_fits,
     )
     return LocalizeRun(
         database=db,

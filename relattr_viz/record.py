@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -62,6 +62,7 @@ def explain_run(
         row_names=tuple(str(n) for n in names),
         context=run.model.context_strengths if run.model.has_context else None,
         pr_curves=pr_curves,
+        codes=run.results.codebook if run.results.codebook is not None else run.model.code_fits,
     )
 
 
@@ -75,6 +76,7 @@ def explain(
     row_names: tuple[str, ...] = (),
     context: ContextStrengths | None = None,
     pr_curves: PrCurves | None = None,
+    codes: Any = None,
 ) -> tuple[TrialDetail, Explanation]:
     """:func:`explain_run` on the descriptor sets themselves (the benchmark's entry point)."""
     from relattr_viz.localization import check_trial_index, sample_trials
@@ -91,19 +93,26 @@ def explain(
     for m in config.methods:
         if not method_spec(m).ranked:
             continue
-        detail = explain_trial(database, queries, config, trial, m, k=n_db, context_strengths=context)
+        detail = explain_trial(
+            database, queries, config, trial, m, k=n_db, context_strengths=context, code_fits=codes
+        )
         picks.append(MethodPick.from_detail(detail))
         if m == method:
             shown = _top_k(detail, config.top_k)
     if shown is None:  # not a method of the run: explain_trial says why
-        shown = explain_trial(database, queries, config, trial, method, context_strengths=context)
+        shown = explain_trial(
+            database, queries, config, trial, method, context_strengths=context, code_fits=codes
+        )
     return shown, Explanation(tuple(picks), row_names, pr_curves)
 
 
 def run_pr_curves(run: LocalizeRun, trial: int) -> PrCurves:
     """Each ranked method's top-1 precision-recall curve in trial ``trial`` of ``run``."""
     context = run.model.context_strengths if run.model.has_context else None
-    return pr_curves(run.database.descriptors, run.queries.descriptors, run.results.config, trial, context)
+    codes = run.results.codebook if run.results.codebook is not None else run.model.code_fits
+    return pr_curves(
+        run.database.descriptors, run.queries.descriptors, run.results.config, trial, context, codes
+    )
 
 
 def pr_curves(
@@ -112,13 +121,14 @@ def pr_curves(
     config: ProtocolConfig,
     trial: int,
     context: ContextStrengths | None = None,
+    codes: Any = None,
 ) -> PrCurves:
     """:func:`run_pr_curves` on the descriptor sets themselves: each curve from (recall 0,
     precision 1) as its AUC-PR is measured; none where no query of the trial has a positive."""
     from relattr_viz.localization import check_trial_index, trial_pr_curves
 
     check_trial_index(trial, config.trials)
-    curves = trial_pr_curves(database, queries, config, trial, context)
+    curves = trial_pr_curves(database, queries, config, trial, context, codes)
     return {m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision]) for m, c in curves.items() if c.recall.size}
 
 

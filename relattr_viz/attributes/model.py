@@ -88,6 +88,8 @@ class AttributeModel:
             if module is not None:
                 module.eval().to(self.device)
         self._backbone_sd = parts.backbone_state
+        #: the equal-bytes codes fit on the OSR training images (``fits`` empty: none in the file)
+        self.code_fits = parts.code_fits
         self._extractor: FeatureExtractor | None = None
 
     @property

@@ -10,7 +10,9 @@ Tensors
     (H,), and then ``linear.fc.weight`` is (M, H);
     ``absolute.fc.weight`` (K, D), ``absolute.fc.bias`` (K,): the scene-category classifier;
     ``context.*``: the :class:`~relattr_viz.attributes.rankers.ContextRanker` (only if present);
-    ``backbone.*``: fine-tuned backbone weights (only if the backbone was fine-tuned).
+    ``backbone.*``: fine-tuned backbone weights (only if the backbone was fine-tuned);
+    ``codes.*``: equal-bytes codes of the feature fit on the OSR training images (optional; the
+    layout is :mod:`relattr_viz.codes._store`'s), described by the metadata ``codes``.
     Heads are stored as float16 (accuracy in the model card is measured on the stored weights).
 Metadata
     ``format`` = ``relattr-viz-attribute-model``, ``format_version`` = ``1``, ``feature_name``,
@@ -19,7 +21,8 @@ Metadata
     (optional, default 0), ``context_config`` (JSON object; ``base_hidden`` optional, default 0:
     the context ranker's per-image part), ``backbone`` (``pretrained`` or ``fine-tuned``),
     ``tensors_sha256`` (sha256 over every tensor's name, dtype, shape and bytes, in name order:
-    catches edited tensor bytes, which safetensors itself does not).
+    catches edited tensor bytes, which safetensors itself does not; it covers ``codes.*`` too),
+    ``codes`` (optional JSON: what the code fits were fit on, and which codes they hold).
 
 A model's identity is the sha256 of its file bytes (``AttributeModel.sha256``).
 """
@@ -38,6 +41,7 @@ import torch
 
 from relattr_viz.atomic import atomic_write
 from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, FeatureNorm, LinearRanker
+from relattr_viz.codes import CodeFits, codes_from_tensors
 from relattr_viz.errors import ModelError
 from relattr_viz.features import FEATURE_DIMS
 from relattr_viz.limits import printable
@@ -270,6 +274,8 @@ class ModelParts:
     context: ContextRanker | None
     backbone: str  # "pretrained" or "fine-tuned"
     backbone_state: dict[str, torch.Tensor]  # the fine-tuned backbone's weights (empty: pretrained)
+    #: codes fit on the OSR training images (``fits`` empty: the file holds none)
+    code_fits: CodeFits | None = None
 
 
 def parse_model(metadata: Mapping[str, str], tensors: Mapping[str, torch.Tensor], path: Path) -> ModelParts:
@@ -288,6 +294,7 @@ def parse_model(metadata: Mapping[str, str], tensors: Mapping[str, torch.Tensor]
     norm, linear, absolute = _heads(metadata, tensors, (d, m, k), path)
     context = _context(metadata, tensors, "context" in rankers, (d, m), path)
     backbone, backbone_state = _backbone(metadata, tensors, feature_name, path)
+    code_fits = _code_fits(metadata, tensors, d, path)
     return ModelParts(
         feature_name=feature_name,
         feature_dim=d,
@@ -300,7 +307,22 @@ def parse_model(metadata: Mapping[str, str], tensors: Mapping[str, torch.Tensor]
         context=context,
         backbone=backbone,
         backbone_state=backbone_state,
+        code_fits=code_fits,
     )
+
+
+def _code_fits(meta: Mapping[str, str], tensors: Mapping[str, torch.Tensor], d: int, path: Path) -> CodeFits:
+    """The ``codes.*`` fits (an empty set when the file has none); their tensors and their
+    ``codes`` metadata must come together, and fit features of this model's dimension."""
+    arrays = {n: t.float().numpy() for n, t in tensors.items() if n.startswith("codes.")}
+    if "codes" not in meta:
+        if arrays:
+            raise ModelError("file holds codes.* tensors but no 'codes' metadata", path)
+        return CodeFits(fits={}, fit="", train_images=0, seed=0, path=path)
+    fits = codes_from_tensors(meta["codes"], arrays, path)
+    if any(code.feature_dim != d for code in fits.fits.values()):
+        raise ModelError(f"the code fits are not of {d}-D features", path)
+    return fits
 
 
 def _feature(meta: Mapping[str, str], path: Path) -> tuple[str, int]:

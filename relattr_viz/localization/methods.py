@@ -1,6 +1,11 @@
 """The localization methods as typed records: what strengths each ranks and how it measures distance.
 
-See :mod:`relattr_viz.localization` for the table of methods and their descriptor sizes.
+See :mod:`relattr_viz.localization` for the table of methods and their descriptor sizes. The
+equal-bytes baselines (:data:`CODE_METHODS`) are codes of the feature vector
+(:mod:`relattr_viz.codes`) named ``<scheme>-<size>-<fit>``: the size tag says whose size the
+code takes, exactly (``brs``: BRS's ``ceil(M/2)`` bytes, ``rrs``: RRS's ``ceil(M(N+1)/2)``, derived
+from the run's M and N), the fit tag what it was fit on (``map``: the database session's
+features, the VPR convention; ``osr``: the OSR training images, stored in the model file).
 """
 
 from __future__ import annotations
@@ -12,7 +17,10 @@ from relattr_viz.errors import ConfigError
 
 __all__ = [
     "ALL_METHODS",
+    "CODE_METHODS",
+    "FIT_ON",
     "METHODS",
+    "CodeMethod",
     "Family",
     "Kind",
     "MethodSpec",
@@ -38,7 +46,22 @@ class Kind(Enum):
     RRS = "rrs"
     STRENGTH = "strength"
     L2 = "l2"
+    CODE = "code"  # a fitted compact code of the feature vector (relattr_viz.codes)
     CHANCE = "chance"
+
+
+#: what the ``fit`` tag of a code method means (written to the results file)
+FIT_ON = {"map": "database session", "osr": "OSR training images"}
+
+
+@dataclass(frozen=True)
+class CodeMethod:
+    """Which code a ``Kind.CODE`` method scores: scheme (a :class:`relattr_viz.codes.Scheme`
+    value), whose size it takes (``brs``, ``rrs``, or ``feature``: the scheme's own) and fit."""
+
+    scheme: str
+    size: str
+    fit: str
 
 
 @dataclass(frozen=True)
@@ -46,6 +69,7 @@ class MethodSpec:
     name: str
     family: Family
     kind: Kind
+    code: CodeMethod | None = None
 
     @property
     def ranked(self) -> bool:
@@ -64,11 +88,20 @@ METHODS: dict[str, MethodSpec] = {
         MethodSpec("rrs-strength-pointwise", Family.POINTWISE, Kind.STRENGTH),
         MethodSpec("abs-brs", Family.ABSOLUTE, Kind.BRS),
         MethodSpec("abs-rrs", Family.ABSOLUTE, Kind.RRS),
+        *(
+            MethodSpec(f"{scheme}-{size}-{fit}", Family.FEATURE, Kind.CODE, CodeMethod(scheme, size, fit))
+            for size in ("brs", "rrs")
+            for fit in ("map", "osr")
+            for scheme in ("pca-sign", "itq", "pq")
+        ),
         MethodSpec("nn-feature", Family.FEATURE, Kind.L2),
+        MethodSpec("nn-feature-int8", Family.FEATURE, Kind.CODE, CodeMethod("int8", "feature", "map")),
         MethodSpec("chance", Family.NONE, Kind.CHANCE),
     )
 }
 ALL_METHODS: tuple[str, ...] = tuple(METHODS)
+#: the methods that score a fitted code of the feature vector
+CODE_METHODS: tuple[str, ...] = tuple(n for n, s in METHODS.items() if s.kind is Kind.CODE)
 
 
 def method_spec(name: str) -> MethodSpec:

@@ -177,6 +177,10 @@ class LocalizationResults:
     dropped_queries: int
     eligible_cells: tuple[int, ...]
     context_aware: bool
+    #: per equal-bytes method: its code's scheme, bytes (from the codes), bits, dims and fit
+    codes: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: the run's fitted and encoded codes (a ``CodeBook``), for explaining its trials; not written
+    codebook: Any = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: the protocol, display and execution options, every trial, ``summary``."""
@@ -188,6 +192,7 @@ class LocalizationResults:
             "eligible_cells": list(self.eligible_cells),
             "trials": [t.to_dict() for t in self.trials],
             "summary": {m: dict(v) for m, v in self.summary.items()},
+            "codes": {m: dict(v) for m, v in self.codes.items()},
         }
 
 

@@ -6,7 +6,7 @@ import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -19,9 +19,10 @@ from relattr_viz.evaluation import (
     sort_order,
 )
 from relattr_viz.limits import MAX_TOP_K, resolve_workers
+from relattr_viz.localization.codebook import CodeBook
 from relattr_viz.localization.config import METRIC_KS, RECALL_KS, ProtocolConfig, check_trial_index
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
-from relattr_viz.localization.methods import Family, Kind, MethodSpec, check_ranked, method_spec
+from relattr_viz.localization.methods import Family, MethodSpec, check_ranked, method_spec
 from relattr_viz.localization.metric import (
     PrCurve,
     TopMatches,
@@ -43,6 +44,9 @@ from relattr_viz.localization.results import (
 from relattr_viz.localization.sampling import TrialSample, eligible_cells, sample_trials
 from relattr_viz.localization.trial import FeatureCache, Trial
 from relattr_viz.progress import Progress
+
+if TYPE_CHECKING:
+    from relattr_viz.codes import CodeFits
 
 __all__ = ["Progress", "explain_trial", "run_protocol", "trial_pr_curves"]
 
@@ -188,13 +192,13 @@ def _score_trial(
     out: dict[str, MethodTrialMetrics] = {}
     rankings: dict[str, Rankings] = {}
     # without a context-aware ranker, brs == brs-pointwise etc.: identical distances, scored once
-    done: dict[tuple[Family, Kind], tuple[MethodTrialMetrics, Rankings | None]] = {}
+    done: dict[tuple[Any, ...], tuple[MethodTrialMetrics, Rankings | None]] = {}
     for method in config.methods:
         spec = method_spec(method)
         if not spec.ranked:
             out[method] = _chance_metrics(trial, config, chance_mean)
             continue
-        key = (trial.resolved(spec.family), spec.kind)
+        key = (trial.resolved(spec.family), spec.kind, spec.code)
         if key not in done:
             acc = _scan_method(trial, spec, config, keep)
             done[key] = (acc.metrics(chance_mean), acc.rankings(trial) if keep else None)
@@ -212,8 +216,9 @@ def _run_trial(
     context_strengths: ContextStrengths | None,
     features: FeatureCache | None,
     keep_rankings: int = 0,
+    codes: CodeBook | None = None,
 ) -> tuple[TrialResult, dict[str, int]]:
-    trial = Trial(database, queries, sample, config, context_strengths, features)
+    trial = Trial(database, queries, sample, config, context_strengths, features, codes)
     metrics, rankings = _score_trial(trial, config, keep_rankings)
     result = TrialResult(
         sample=sample,
@@ -255,6 +260,7 @@ def run_protocol(
     progress: Progress | None = None,
     workers: int | None = None,
     rankings: int = 0,
+    code_fits: CodeFits | None = None,
 ) -> LocalizationResults:
     """Run ``config.trials`` trials of every method in ``config.methods`` on the same samples.
 
@@ -264,6 +270,9 @@ def run_protocol(
     called from several threads at once. ``progress(done, total)`` is called, from the calling
     thread, after each trial. ``rankings > 0`` keeps, for every trial, method and query, the first
     ``rankings`` database frames (ties broken by database row) with their distances.
+    ``code_fits`` are the model file's codes fit on OSR (for the ``*-osr`` methods); the
+    ``*-map`` codes are fit here, once, on the database session (the results keep them as
+    ``codebook``; pass it as ``code_fits`` to :func:`explain_trial` to reuse them).
     """
     wanted = resolve_workers(workers)
     if not 0 <= rankings <= MAX_TOP_K:
@@ -271,9 +280,11 @@ def run_protocol(
     check_inputs(database, queries, config.methods)
     samples = sample_trials(database, queries, config)
     features = FeatureCache.build(database, queries, config.methods)
+    codes = CodeBook(database, queries, config.prototypes, config.seed, code_fits, config.methods)
+    codes.check()
 
     def run_one(sample: TrialSample) -> tuple[TrialResult, dict[str, int]]:
-        return _run_trial(database, queries, sample, config, context_strengths, features, rankings)
+        return _run_trial(database, queries, sample, config, context_strengths, features, rankings, codes)
 
     n_workers = min(wanted, len(samples))
     if n_workers == 1:
@@ -295,7 +306,18 @@ def run_protocol(
         dropped_queries=int((qc < 0).sum()),
         eligible_cells=tuple(int(c) for c in eligible_cells(database, queries)),
         context_aware=context_strengths is not None,
+        codes=codes.describe(),
+        codebook=codes,
     )
+
+
+def _codebook(
+    fits: CodeFits | CodeBook | None, database: DescriptorSet, queries: DescriptorSet, config: ProtocolConfig
+) -> CodeBook:
+    """A run's code book (``LocalizationResults.codebook``, so that its fits are reused) or a new one."""
+    if isinstance(fits, CodeBook):
+        return fits
+    return CodeBook(database, queries, config.prototypes, config.seed, fits, config.methods)
 
 
 def trial_pr_curves(
@@ -304,13 +326,15 @@ def trial_pr_curves(
     config: ProtocolConfig,
     trial_index: int,
     context_strengths: ContextStrengths | None = None,
+    code_fits: CodeFits | CodeBook | None = None,
 ) -> dict[str, PrCurve]:
     """The top-1 precision-recall curve of each ranked method of ``config`` in one trial (the
     curves whose areas are the trial's ``auc_pr``; see :mod:`relattr_viz.localization.metric`)."""
     check_trial_index(trial_index, config.trials)
     check_inputs(database, queries, config.methods)
     sample = sample_trials(database, queries, config, count=trial_index + 1)[trial_index]
-    trial = Trial(database, queries, sample, config, context_strengths)
+    codes = _codebook(code_fits, database, queries, config)
+    trial = Trial(database, queries, sample, config, context_strengths, codes=codes)
     curves: dict[str, PrCurve] = {}
     for method in config.methods:
         spec = method_spec(method)
@@ -368,6 +392,7 @@ def explain_trial(
     k: int | None = None,
     context_strengths: ContextStrengths | None = None,
     query_subset: Sequence[int] | None = None,
+    code_fits: CodeFits | CodeBook | None = None,
 ) -> TrialDetail:
     """Per-query detail of one trial for one method (for the visualisation stage).
 
@@ -383,7 +408,8 @@ def explain_trial(
         raise ConfigError(f"k must be >= 1, got {kk}")
     check_inputs(database, queries, (method,))
     sample = sample_trials(database, queries, config, count=trial_index + 1)[trial_index]
-    trial = Trial(database, queries, sample, config, context_strengths)
+    codes = _codebook(code_fits, database, queries, config)
+    trial = Trial(database, queries, sample, config, context_strengths, codes=codes)
     rank_family = Family.RELATIVE if spec.family is Family.FEATURE else spec.family
     q_ranks = trial.ranks(rank_family, "q")
     positions = range(trial.q_idx.size) if query_subset is None else list(query_subset)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from relattr_viz.codes import DatabaseView
 from relattr_viz.descriptors import (
     PackedDatabase,
     brs_code,
@@ -25,6 +26,7 @@ from relattr_viz.descriptors import (
     strength_l1_distances,
 )
 from relattr_viz.errors import ConfigError, ModelError
+from relattr_viz.localization.codebook import CodeBook
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, method_spec
@@ -71,8 +73,11 @@ class Trial:
         config: ProtocolConfig,
         context: ContextStrengths | None,
         features: FeatureCache | None = None,
+        codes: CodeBook | None = None,
     ) -> None:
         self.features = features
+        #: the run's fitted codes (equal-bytes methods); a trial made alone fits its own on use
+        self.codebook = codes
         self.database = database
         self.queries = queries
         self.sample = sample
@@ -90,6 +95,7 @@ class Trial:
         self._ranks: dict[tuple[Family, str], npt.NDArray[np.uint8]] = {}
         self._cache: dict[tuple[Any, ...], npt.NDArray[Any]] = {}
         self._packed_db: dict[tuple[Family, Kind], PackedDatabase] = {}
+        self._code_views: dict[str, DatabaseView] = {}
 
     def xy(self, side: str) -> F64:
         """``(n, 2)`` positions (metres, the sessions' local frame) of one side's trial rows."""
@@ -212,7 +218,21 @@ class Trial:
             return self._strength_distances(family, block)
         if spec.kind is Kind.L2:
             return self._feature_distances(block)
+        if spec.kind is Kind.CODE:
+            return self._code_distances(spec, block)
         raise ConfigError(f"method {spec.name} has no distances")  # chance
+
+    def _codes(self) -> CodeBook:
+        if self.codebook is None:
+            self.codebook = CodeBook(self.database, self.queries, self.config.prototypes, self.config.seed)
+        return self.codebook
+
+    def _code_distances(self, spec: MethodSpec, block: slice) -> npt.NDArray[Any]:
+        """A fitted code's distances: the run's codes of this trial's rows (Hamming or ADC)."""
+        encoded = self._codes().encoded(spec)
+        if spec.name not in self._code_views:
+            self._code_views[spec.name] = encoded.database_view(self.db_idx)
+        return encoded.distances(self.q_idx[block], self._code_views[spec.name])
 
     def _strength_distances(self, family: Family, block: slice) -> F64:
         if family is Family.POINTWISE:
@@ -249,6 +269,8 @@ class Trial:
         if spec.kind is Kind.L2:
             feats = self.database.features
             return 0 if feats is None else 2 * int(np.asarray(feats).shape[1])
+        if spec.kind is Kind.CODE:
+            return self._codes().encoded(spec).nbytes  # from the encoded codes themselves
         s = self.family_strengths(spec.family, DB)
         m, n_plus = int(s.shape[1]), int(s.shape[2])
         if spec.kind is Kind.BRS:

@@ -1,0 +1,147 @@
+"""The equal-bytes codes of one run: each code method's fit and both sessions encoded, made once.
+
+A :class:`CodeBook` belongs to a run (``run_protocol`` makes one and every trial shares it). On
+a method's first use it fits the code (``map``: on every database image of the session, seeded
+by the protocol's seed, all ``map`` codes sharing one PCA basis; ``osr``: taken from the model
+file's fits), encodes every database image and prepares every query once; a trial only picks its
+rows. Sizes come from the run's M and N through :func:`~relattr_viz.descriptors.bytes_per_code`.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from relattr_viz.descriptors import bytes_per_code
+from relattr_viz.errors import ConfigError
+from relattr_viz.localization.inputs import DescriptorSet
+from relattr_viz.localization.methods import FIT_ON, Kind, MethodSpec, method_spec
+
+if TYPE_CHECKING:
+    from relattr_viz.codes import CodeFits, EncodedSet, FittedCode, PcaBasis
+
+__all__ = ["CodeBook", "code_bytes"]
+
+
+def code_bytes(spec: MethodSpec, attributes: int, prototypes: int) -> int:
+    """The bytes a code method's code takes for M = ``attributes`` and N = ``prototypes``
+    (0: the scheme's own size, e.g. D for ``int8``)."""
+    assert spec.code is not None
+    if spec.code.size == "brs":
+        return bytes_per_code(attributes)
+    if spec.code.size == "rrs":
+        return bytes_per_code(attributes * (prototypes + 1))
+    return 0
+
+
+class CodeBook:
+    """Fitted codes and encoded sessions of one run, made on first use (safe across threads)."""
+
+    def __init__(
+        self,
+        database: DescriptorSet,
+        queries: DescriptorSet,
+        prototypes: int,
+        seed: int,
+        osr: CodeFits | None = None,
+        methods: tuple[str, ...] = (),
+    ) -> None:
+        self.database = database
+        self.queries = queries
+        self.prototypes = prototypes
+        self.seed = seed
+        self.osr = osr
+        self.attributes = int(np.asarray(database.scores).shape[1])
+        self._methods = tuple(m for m in methods if method_spec(m).kind is Kind.CODE)
+        self._lock = threading.Lock()
+        self._basis: PcaBasis | None = None
+        self._encoded: dict[str, EncodedSet] = {}
+
+    def nbytes(self, spec: MethodSpec) -> int:
+        return code_bytes(spec, self.attributes, self.prototypes)
+
+    def check(self) -> None:
+        """Fail before any trial when a method of the run cannot have its code."""
+        for m in self._methods:
+            spec = method_spec(m)
+            if spec.code is not None and spec.code.fit == "osr":
+                self._osr_code(spec)
+            elif self.database.features is None or self.queries.features is None:
+                raise ConfigError(f"{m} needs features in both descriptor sets")
+
+    def _osr_code(self, spec: MethodSpec) -> FittedCode:
+        from relattr_viz.codes import Scheme
+
+        assert spec.code is not None
+        if self.osr is None:
+            raise ConfigError(
+                f"{spec.name} needs code fits of the OSR training images, and none were given "
+                "(the model file's, code_fits=...)"
+            )
+        return self.osr.get(Scheme(spec.code.scheme), self.nbytes(spec))
+
+    def _map_basis(self, train: Any) -> PcaBasis:
+        from relattr_viz.codes import Scheme, fit_pca, pca_dims
+
+        if self._basis is None:
+            dims = 0
+            for m in self._methods:
+                s = method_spec(m)
+                if s.code is not None and s.code.fit == "map":
+                    dims = max(dims, pca_dims(Scheme(s.code.scheme), self.nbytes(s)))
+            self._basis = fit_pca(train, max(dims, 1), self.seed)
+        return self._basis
+
+    def _map_code(self, spec: MethodSpec) -> FittedCode:
+        from relattr_viz.codes import Scheme, fit_code, pca_dims
+
+        assert spec.code is not None
+        feats = self.database.features
+        if feats is None or self.queries.features is None:
+            raise ConfigError(f"{spec.name} needs features in both descriptor sets")
+        train = np.asarray(feats, dtype=np.float32)
+        scheme = Scheme(spec.code.scheme)
+        nbytes = self.nbytes(spec)
+        basis = None
+        if scheme.uses_pca:
+            basis = self._map_basis(train)
+            if basis.dims < pca_dims(scheme, nbytes):  # a method outside the run's list
+                basis = None
+        info = {"fit": FIT_ON["map"]}
+        return fit_code(scheme, nbytes, train, seed=self.seed, basis=basis, info=info)
+
+    def encoded(self, spec: MethodSpec) -> EncodedSet:
+        """The code of ``spec`` with every database image encoded and every query prepared."""
+        from relattr_viz.codes import EncodedSet
+
+        with self._lock:
+            if spec.name not in self._encoded:
+                assert spec.code is not None
+                code = self._osr_code(spec) if spec.code.fit == "osr" else self._map_code(spec)
+                if self.database.features is None or self.queries.features is None:
+                    raise ConfigError(f"{spec.name} needs features in both descriptor sets")
+                self._encoded[spec.name] = EncodedSet.build(
+                    code, np.asarray(self.database.features), np.asarray(self.queries.features)
+                )
+            return self._encoded[spec.name]
+
+    def describe(self) -> dict[str, dict[str, Any]]:
+        """Per code method of the run: its scheme, bytes (from the codes), bits, dims and fit."""
+        out: dict[str, dict[str, Any]] = {}
+        for m in self._methods:
+            spec = method_spec(m)
+            assert spec.code is not None
+            enc = self.encoded(spec)
+            desc = enc.code.describe()
+            desc["bytes"] = enc.nbytes
+            desc["size_of"] = spec.code.size
+            if spec.code.fit == "osr" and self.osr is not None:
+                desc["fit"] = FIT_ON["osr"]
+                desc["train_images"] = self.osr.train_images
+                if self.osr.path is not None:
+                    desc["model_file"] = Path(self.osr.path).name
+            out[m] = desc
+        return out
