@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 from relattr_viz.atomic import check_output_path
 from relattr_viz.convert import ConvertOptions, ConvertSummary
 from relattr_viz.limits import resolve_workers
-from relattr_viz.localization import ProtocolConfig
+from relattr_viz.localization import ALL_METHODS, ProtocolConfig
 from relattr_viz.nclt.session import locate_session
 from relattr_viz.progress import StageProgress
 from relattr_viz.sample.generate import SAMPLE_DATES, SampleInfo, generate_sample
@@ -88,7 +88,7 @@ def run_demo(
     t0 = time.perf_counter()
     resolve_workers(workers)
     out_dir = Path(out_dir)
-    config = config or ProtocolConfig(seed=seed)
+    config = config or ProtocolConfig(seed=seed, methods=ALL_METHODS)
     check_demo_outputs(out_dir, recording, force)
     shown = (
         RecordOptions(recording, trial=0, method=SHOWN_METHOD, force=force) if recording is not None else None

@@ -67,6 +67,8 @@ class TrainResult:
     accuracy: dict[str, Any]
     best_ranker: str
     train_seconds: float
+    #: the equal-bytes code fits stored with the weights (what they were fit on, which codes)
+    codes: dict[str, Any] | None = None
 
     def mean_accuracies(self) -> dict[str, float]:
         """Held-out mean pairwise accuracy of each ranker kind."""
@@ -126,6 +128,7 @@ def build_card(result: TrainResult) -> dict[str, Any]:
         "mean_accuracy": r.accuracy[r.best_ranker]["mean_accuracy"],
         "mean_accuracy_ranker": r.best_ranker,
         "train_seconds": r.train_seconds,
+        **({"codes": r.codes} if r.codes is not None else {}),
     }
 
 

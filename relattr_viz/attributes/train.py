@@ -12,6 +12,8 @@ the model's path. The steps, one module each:
    context-aware set ranker (``ranker`` = ``context`` or ``both``; the two are the same file,
    since the per-image ranker is always kept) and the absolute head; the weights are saved;
 4. evaluate (:mod:`.evaluate`): held-out accuracy of the weights as stored;
+5. codes (:mod:`.code_fit`): the equal-bytes codes of the feature (PCA-sign, ITQ, PQ at BRS's
+   and RRS's sizes), fit without labels on the training images' features, stored with the weights;
 
 and the card (:mod:`.card`) is built from the result and written beside the weights.
 """
@@ -30,6 +32,7 @@ from numpy.typing import NDArray
 from relattr_viz.atomic import check_distinct, check_output_path
 from relattr_viz.attributes.augment import augmented_copies
 from relattr_viz.attributes.card import SplitSummary, TrainData, TrainResult, card_path, write_card
+from relattr_viz.attributes.code_fit import code_fit_tensors, default_code_sizes, osr_code_fits
 from relattr_viz.attributes.evaluate import (
     best_ranker,
     context_pair_accuracy,
@@ -62,6 +65,7 @@ __all__ = [
     "pairwise_accuracy",
     "train_attributes",
     "train_model",
+    "training_images",
 ]
 
 RANKER_CHOICES = ("linear", "context", "both")
@@ -100,6 +104,18 @@ def _read(
         raise DatasetError("too few readable images for a training and a held-out set", dataset.root)
     cats = dataset.category_index()[kept]
     return _Images(dataset, arrays, cats, tr, te, len(kept), list(skipped), split_desc)
+
+
+def training_images(
+    osr_dir: Path,
+    seed: int,
+    per_cat: int = DEFAULT_TRAIN_PER_CATEGORY,
+    progress: StageProgress | None = None,
+) -> tuple[list[NDArray[np.uint8]], str]:
+    """The training images of the split that :func:`train_model` with ``seed`` uses, and the
+    split's description (its first random choice is the split, as in training)."""
+    images = _read(Path(osr_dir), np.random.default_rng(seed), per_cat, None, progress)
+    return [images.arrays[i] for i in images.tr], images.split
 
 
 def _features(
@@ -247,7 +263,10 @@ def train_model(
     rankers = ("linear",) + (("context",) if heads.context is not None else ())
     kind = "fine-tuned" if backbone else "pretrained"
     meta = _metadata(ext, orderings, images.dataset, list(rankers), s, kind, seed)
-    sha = save_model(out, _tensors(heads, backbone), meta, force=force)
+    source = f"{len(images.tr)} training images of {images.dataset.root} ({images.split}; seed {seed})"
+    fits = osr_code_fits(feats[images.tr], default_code_sizes(len(orderings.attribute_names)), seed, source)
+    code_tensors, meta["codes"] = code_fit_tensors(fits)
+    sha = save_model(out, {**_tensors(heads, backbone), **code_tensors}, meta, force=force)
     names = orderings.attribute_names
     accuracy = evaluate_model(
         load_model(out, device="cpu"), feats[images.te], images.cats[images.te], table, names, s, seed + 1
@@ -273,6 +292,7 @@ def train_model(
         accuracy=accuracy,
         best_ranker=best_ranker(accuracy),
         train_seconds=round(time.time() - t0, 1),
+        codes=fits.describe(),
     )
     write_card(result, force=force)
     return result

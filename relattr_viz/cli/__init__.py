@@ -5,7 +5,7 @@ on stderr and a non-zero exit code (:mod:`.report`); the option defaults are rea
 dataclasses (:mod:`.defaults`). One module per command:
 
 - :mod:`.convert_cmd` ``convert``, :mod:`.localize_cmd` ``localize``, :mod:`.demo_cmd` ``demo``,
-  :mod:`.train_cmd` ``train-attributes``;
+  :mod:`.train_cmd` ``train-attributes``, :mod:`.codes_cmd` ``fit-codes``;
 - :mod:`.many_cmd` ``convert-many`` and :mod:`.localize_many_cmd` ``localize-many`` (Ray is imported
   only when they run);
 - :mod:`.table` the results table, :mod:`.progress` the progress bars and lines.
@@ -16,6 +16,7 @@ Heavy imports (torch, Ray, rerun) happen inside the commands, so ``--help`` stay
 from __future__ import annotations
 
 from relattr_viz.cli import (  # noqa: F401  (each registers its command on the app)
+    codes_cmd,
     convert_cmd,
     demo_cmd,
     localize_cmd,

@@ -40,11 +40,14 @@ def demo(
 ) -> None:
     """The whole job on the built-in sample campus: generate, convert, localize, record."""
     from relattr_viz.demo import run_demo
-    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.localization import ALL_METHODS, ProtocolConfig
 
     shown_rrd = one_of(rrd, recording, "--rrd", "--recording") or DEFAULT_RECORDING
     with reported():
-        config = ProtocolConfig(trials=trials, seed=seed, positive_radius=positive_radius)
+        # every method, the equal-bytes codes included (the shipped model holds their OSR fits)
+        config = ProtocolConfig(
+            trials=trials, seed=seed, positive_radius=positive_radius, methods=ALL_METHODS
+        )
         typer.echo(
             f"built-in sample (not NCLT; its numbers are not the paper's): {frames} frames per session"
         )

@@ -105,7 +105,7 @@ def localize(
     force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
 ) -> None:
     """Place recognition between two converted sessions with the paper's protocol."""
-    from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+    from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
     from relattr_viz.stages import LocalizeRequest, default_shown_method, run_localize
 
     t0 = time.perf_counter()
@@ -117,7 +117,7 @@ def localize(
             classes=classes,
             prototypes=prototypes,
             seed=seed,
-            methods=chosen or ALL_METHODS,
+            methods=chosen or DEFAULT_METHODS,
             top_k=top_k,
             positive_radius=positive_radius,
         )

@@ -97,7 +97,7 @@ def localize_many_command(
     per method, mAP ± std and chance for every pair with the time gap between its sessions.
     """
     from relattr_viz.cluster.stages import LocalizeManyRequest, RayOptions, run_localize_many
-    from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+    from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
 
     results = one_of(out, results, "--out", "--results")
     if results is None:
@@ -108,7 +108,7 @@ def localize_many_command(
             classes=classes,
             prototypes=prototypes,
             seed=seed,
-            methods=po.chosen_methods(methods) or ALL_METHODS,
+            methods=po.chosen_methods(methods) or DEFAULT_METHODS,
             positive_radius=positive_radius,
         )
         request = LocalizeManyRequest(

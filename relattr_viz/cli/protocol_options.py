@@ -9,7 +9,7 @@ import typer
 
 from relattr_viz.cli.defaults import default
 from relattr_viz.localization.config import ProtocolConfig
-from relattr_viz.localization.methods import ALL_METHODS
+from relattr_viz.localization.methods import CODE_METHODS, DEFAULT_METHODS, METHOD_GROUPS
 
 __all__ = [
     "Classes",
@@ -27,7 +27,13 @@ __all__ = [
     "trials_default",
 ]
 
-METHODS_HELP = "Comma-separated methods (default: all): " + ", ".join(ALL_METHODS) + "."
+METHODS_HELP = (
+    "Comma-separated methods or groups (default: paper): the paper's and the references, "
+    + ", ".join(DEFAULT_METHODS)
+    + "; the equal-bytes codes of the feature (codes; codes-map, codes-osr), <scheme>-<size>-<fit>: "
+    + ", ".join(CODE_METHODS)
+    + "; all: every method."
+)
 
 Trials = Annotated[int, typer.Option(help="Trials of sampled place classes.")]
 Classes = Annotated[int, typer.Option(help="Place classes sampled per trial.")]
@@ -48,6 +54,10 @@ radius_default: float = default(ProtocolConfig, "positive_radius")
 
 
 def chosen_methods(text: str) -> tuple[str, ...] | None:
-    """The methods named in ``--methods`` (comma-separated); None when none is named (all)."""
-    chosen = tuple(m.strip() for m in text.split(",") if m.strip())
-    return chosen or None
+    """The methods named in ``--methods`` (comma-separated, groups expanded in place, each
+    method once); None when none is named (the default)."""
+    chosen: list[str] = []
+    for name in (m.strip() for m in text.split(",")):
+        if name:
+            chosen.extend(METHOD_GROUPS.get(name, (name,)))
+    return tuple(dict.fromkeys(chosen)) or None

@@ -58,7 +58,16 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from relattr_viz.localization.config import RECALL_KS, ProtocolConfig, check_trial_index
     from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
-    from relattr_viz.localization.methods import ALL_METHODS, METHODS, Family, Kind, MethodSpec, method_spec
+    from relattr_viz.localization.methods import (
+        ALL_METHODS,
+        CODE_METHODS,
+        DEFAULT_METHODS,
+        METHODS,
+        Family,
+        Kind,
+        MethodSpec,
+        method_spec,
+    )
     from relattr_viz.localization.results import (
         LocalizationResults,
         MethodTrialMetrics,
@@ -73,6 +82,8 @@ if TYPE_CHECKING:
 #: (``methods``, ``config``) load without the scoring kernels (numba), e.g. for the CLI's defaults
 _EXPORTS: dict[str, str] = {
     "ALL_METHODS": "methods",
+    "CODE_METHODS": "methods",
+    "DEFAULT_METHODS": "methods",
     "ContextStrengths": "inputs",
     "DescriptorSet": "inputs",
     "Family": "methods",
@@ -108,6 +119,8 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "ALL_METHODS",
+    "CODE_METHODS",
+    "DEFAULT_METHODS",
     "METHODS",
     "RECALL_KS",
     "ContextStrengths",

@@ -7,7 +7,7 @@ from typing import Any
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES, MAX_TOP_K, MAX_TRIALS
-from relattr_viz.localization.methods import ALL_METHODS, METHODS
+from relattr_viz.localization.methods import ALL_METHODS, DEFAULT_METHODS, METHODS
 
 __all__ = ["METRIC_KS", "RECALL_KS", "ProtocolConfig", "check_trial_index"]
 
@@ -35,7 +35,7 @@ class ProtocolConfig:
     classes: int = 8
     prototypes: int = 8
     seed: int = 0
-    methods: tuple[str, ...] = ALL_METHODS
+    methods: tuple[str, ...] = DEFAULT_METHODS
     top_k: int = 5
     query_block: int = 256
     positive_radius: float = DEFAULT_POSITIVE_RADIUS

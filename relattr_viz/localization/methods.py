@@ -18,8 +18,10 @@ from relattr_viz.errors import ConfigError
 __all__ = [
     "ALL_METHODS",
     "CODE_METHODS",
+    "DEFAULT_METHODS",
     "FIT_ON",
     "METHODS",
+    "METHOD_GROUPS",
     "CodeMethod",
     "Family",
     "Kind",
@@ -102,6 +104,17 @@ METHODS: dict[str, MethodSpec] = {
 ALL_METHODS: tuple[str, ...] = tuple(METHODS)
 #: the methods that score a fitted code of the feature vector
 CODE_METHODS: tuple[str, ...] = tuple(n for n, s in METHODS.items() if s.kind is Kind.CODE)
+#: what runs when no method is named: the paper's methods and the references (nn-feature,
+#: chance); the equal-bytes codes are named, or asked for as a group (``codes``, ``all``)
+DEFAULT_METHODS: tuple[str, ...] = tuple(n for n in ALL_METHODS if n not in CODE_METHODS)
+#: names that stand for several methods in a method list (``--methods paper,codes``)
+METHOD_GROUPS: dict[str, tuple[str, ...]] = {
+    "all": ALL_METHODS,
+    "paper": DEFAULT_METHODS,
+    "codes": CODE_METHODS,
+    "codes-map": tuple(n for n in CODE_METHODS if n.endswith("-map")),
+    "codes-osr": tuple(n for n in CODE_METHODS if n.endswith("-osr")),
+}
 
 
 def method_spec(name: str) -> MethodSpec:

@@ -1,0 +1,68 @@
+"""``relattr-viz fit-codes``: equal-bytes codes fit on the OSR training images, added to a model file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from relattr_viz.attributes.settings import DEFAULT_TRAIN_PER_CATEGORY
+from relattr_viz.cli.app import app
+from relattr_viz.cli.progress import progress
+from relattr_viz.cli.report import reported, say
+from relattr_viz.errors import ConfigError
+
+__all__ = ["fit_codes"]
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise ConfigError(f"must be comma-separated byte counts, got {text!r}", option="bytes") from None
+    if any(not 1 <= b <= 64 for b in sizes):
+        raise ConfigError(f"byte counts must be in 1..64, got {text!r}", option="bytes")
+    return sizes
+
+
+@app.command("fit-codes")
+def fit_codes(
+    model: Annotated[Path, typer.Option("--model", help="Model file to add the code fits to.")],
+    osr: Annotated[Path, typer.Option("--osr", help="OSR images, as train-attributes reads them.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Model file to write (.safetensors).")],
+    bytes_: Annotated[
+        str,
+        typer.Option(
+            "--bytes",
+            help="Code sizes in bytes, comma-separated (default: BRS's and RRS's for the model's M "
+            "and N = 8, e.g. 3,27).",
+        ),
+    ] = "",
+    seed: Annotated[
+        int | None, typer.Option(help="Seed of the split and the fits (default: the model's training seed).")
+    ] = None,
+    train_per_category: Annotated[
+        int, typer.Option(help="Training images per OSR category (as the model was trained).")
+    ] = DEFAULT_TRAIN_PER_CATEGORY,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
+) -> None:
+    """Fit PCA-sign, ITQ and PQ codes of the model's feature on the OSR training images (no labels)
+    and write a copy of the model with them (the rankers' tensors unchanged) and its card."""
+    with reported(out):
+        sizes = _sizes(bytes_)
+        from relattr_viz.attributes.code_fit import add_code_fits
+
+        with progress("fit-codes") as bar:
+            fits = add_code_fits(
+                model,
+                osr,
+                out,
+                sizes=sizes or None,
+                seed=seed,
+                train_per_category=train_per_category,
+                progress=lambda _stage, done, total: bar(done, total),
+                force=force,
+            )
+    held = ", ".join(f"{s.value} {b} B" for s, b in fits.fits)
+    say(f"wrote {out}: {held}, fit on {fits.train_images} {fits.fit}")
