@@ -12,7 +12,7 @@ from relattr_viz.errors import ConfigError, DatasetError, ModelError
 from relattr_viz.evaluation import average_precision
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import (
-    ALL_METHODS,
+    DEFAULT_METHODS,
     DescriptorSet,
     ProtocolConfig,
     explain_trial,
@@ -91,7 +91,7 @@ def test_config_errors(kwargs: dict[str, object], word: str) -> None:
 def test_config_to_dict_round_trips_through_json() -> None:
     d = ProtocolConfig(trials=3).to_dict()
     assert json.loads(json.dumps(d))["trials"] == 3
-    assert d["methods"] == list(ALL_METHODS)
+    assert d["methods"] == list(DEFAULT_METHODS)
 
 
 def test_too_few_cells_says_how_many(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
@@ -141,7 +141,7 @@ def test_run_protocol_results(sets: tuple[DescriptorSet, DescriptorSet]) -> None
     d = json.loads(json.dumps(res.to_dict()))
     assert d["protocol"]["seed"] == 1
     assert len(d["trials"]) == 4
-    assert set(d["summary"]) == set(ALL_METHODS)
+    assert set(d["summary"]) == set(DEFAULT_METHODS)
     for v in d["summary"].values():
         assert set(v) == SUMMARY_KEYS
     s = res.summary
@@ -174,7 +174,7 @@ def test_same_trials_for_every_method_and_block_size_invariance(
 
 def test_results_do_not_depend_on_the_number_of_workers(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
     db, q = sets
-    cfg = ProtocolConfig(trials=6, methods=ALL_METHODS)
+    cfg = ProtocolConfig(trials=6, methods=DEFAULT_METHODS)
     seen: list[tuple[int, int]] = []
     one = run_protocol(db, q, cfg, context_strengths=context, workers=1)
     many = min(3, available_cores())  # workers are capped at the cores (2 on the reference machine)
