@@ -177,7 +177,7 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 2
+RESULTS_SCHEMA_VERSION = 3
 #: the distributions whose versions a results file records
 VERSIONED = ("relattr-viz", "numpy", "numba", "torch", "rerun-sdk", "mcap")
 

@@ -10,12 +10,15 @@ from typing import Any
 import jsonschema
 import pytest
 
-from relattr_viz.localization import ProtocolConfig
+from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
 from relattr_viz.localize import RESULTS_SCHEMA_VERSION, file_sha256, localize, write_results
 from tests.conftest import ConvertedSample
 
 SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "localize-results.schema.json"
-CONFIG = ProtocolConfig(trials=3, classes=4, prototypes=4, seed=1, positive_radius=20.0)
+CODES = ("pq-rrs-map", "itq-brs-osr", "nn-feature-int8")  # a code of each kind of fit
+CONFIG = ProtocolConfig(
+    trials=3, classes=4, prototypes=4, seed=1, positive_radius=20.0, methods=(*DEFAULT_METHODS, *CODES)
+)
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +48,9 @@ def test_written_file_validates(validator: jsonschema.protocols.Validator, writt
     assert written["schema_version"] == RESULTS_SCHEMA_VERSION
     assert written["protocol"]["positive_radius_m"] == 20.0
     assert "top_k" not in written["protocol"] and written["display"]["top_k"] == CONFIG.top_k
+    assert set(written["codes"]) == set(CODES)
+    assert written["codes"]["pq-rrs-map"]["bytes"] == written["summary"]["rrs"]["bytes_per_descriptor"] == 15
+    assert written["codes"]["itq-brs-osr"]["fit"] == "OSR training images"
 
 
 def test_file_says_what_ran_on_what(written: dict[str, Any], converted_sample: ConvertedSample) -> None:

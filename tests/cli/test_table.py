@@ -18,7 +18,7 @@ from ..conftest import ConvertedSample
 
 @pytest.fixture(scope="module")
 def run(converted_sample: ConvertedSample) -> LocalizeRun:
-    config = ProtocolConfig(trials=3, classes=4, prototypes=4, methods=ALL_METHODS)
+    config = ProtocolConfig(trials=3, classes=4, prototypes=8, methods=ALL_METHODS)  # the shipped N
     request = LocalizeRequest(converted_sample.database, converted_sample.queries, config, workers=1)
     return run_localize(request).run
 
