@@ -1,7 +1,8 @@
 """The real-image place benchmark: the yardstick that decides which attribute model ships.
 
 Run: ``.venv/bin/python benchmarks/bench_places.py`` (``--model FILE`` adds a model, ``--vpr DIR``
-adds a VPR dataset, ``--trials``, ``--seed``, ``--json OUT``, ``--work DIR``).
+adds a VPR dataset, ``--trials``, ``--seed``, ``--json OUT``, ``--work DIR``, ``--methods``
+with groups such as ``paper,codes``: the equal-bytes codes beside the paper's methods).
 
 For every shipped model and every ``--model`` file, each set below is converted with
 ``relattr-viz convert`` (the convert stage, database first, queries with ``--grid-from`` the
@@ -40,6 +41,7 @@ from relattr_viz.convert import ConvertOptions
 from relattr_viz.grid import GridSpec
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import ProtocolConfig
+from relattr_viz.localization.methods import METHOD_GROUPS
 from relattr_viz.source import FrameSource, open_source
 from relattr_viz.stages import ConvertRequest, LocalizeRequest, run_convert, run_localize
 from relattr_viz.vpr.names import format_name
@@ -151,6 +153,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work", type=Path, default=Path("bench-places-work"))
     ap.add_argument("--json", type=Path, default=None, help="write every figure here")
+    ap.add_argument("--methods", default=",".join(METHODS), help="methods or groups (paper, codes, all)")
+    ap.add_argument("--no-throughput", action="store_true", help="skip the describer throughput")
     ap.add_argument(
         "--write-cards",
         action="store_true",
@@ -160,7 +164,15 @@ def main() -> None:
     models = {n: p for n, p in shipped_models().items() if not args.only or n in args.only}
     models.update({p.stem: p for p in args.model})
     sets = _place_sets(args.work, args.vpr)
-    config = ProtocolConfig(trials=args.trials, seed=args.seed, methods=METHODS)
+    methods = tuple(
+        dict.fromkeys(
+            n
+            for m in args.methods.split(",")
+            if m.strip()
+            for n in METHOD_GROUPS.get(m.strip(), (m.strip(),))
+        )
+    )
+    config = ProtocolConfig(trials=args.trials, seed=args.seed, methods=methods)
     print(
         f"place benchmark: {len(models)} models x {len(sets)} sets, {args.trials} trials of "
         f"{config.classes} classes, N = {config.prototypes}, seed {args.seed}; cores {os.cpu_count()}, "
@@ -175,27 +187,32 @@ def main() -> None:
             run = run_localize(LocalizeRequest(db, q, config, model=mpath)).run
             s = run.results.summary
             keys = ("map_mean", "map_std", "chance_mean", "recall_at_1")
-            figures[mname][ps.name] = {m: {k: round(float(s[m][k]), 4) for k in keys} for m in METHODS}
+            figures[mname][ps.name] = {m: {k: round(float(s[m][k]), 4) for k in keys} for m in methods}
+            for m in methods:
+                figures[mname][ps.name][m]["bytes"] = int(s[m]["bytes_per_descriptor"])
             figures[mname][ps.name]["queries"] = len(run.queries.descriptors)
             print(f"  {mname} / {ps.name}: {time.perf_counter() - t0:.0f} s", flush=True)
     for ps in sets:
-        print(f"\n{ps.name}: mAP +- std over {args.trials} trials (R@1)")
-        print(f"  {'model':28s} " + " ".join(f"{m:>20s}" for m in METHODS))
+        print(f"\n{ps.name}: mAP +- std over {args.trials} trials (R@1), bytes per image")
         for mname in models:
             f = figures[mname][ps.name]
-            cells = [
-                f"{f[m]['map_mean']:.3f}+-{f[m]['map_std']:.3f} ({f[m]['recall_at_1']:.2f})" for m in METHODS
-            ]
-            print(f"  {mname:28s} " + " ".join(f"{c:>20s}" for c in cells))
+            print(f"  {mname}")
+            for m in methods:
+                v = f[m]
+                print(
+                    f"    {m:24s} {v['bytes']:>6d} B  {v['map_mean']:.3f} +- {v['map_std']:.3f}"
+                    f" ({v['recall_at_1']:.2f})"
+                )
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 256, (1616, 1232), dtype=np.uint8) for _ in range(64)]
-    print("\ndescriber throughput, 64 frames of 1232 x 1616:")
-    for mname, mpath in models.items():
+    if not args.no_throughput:
+        print("\ndescriber throughput, 64 frames of 1232 x 1616:")
+    for mname, mpath in models.items() if not args.no_throughput else ():
         fps = _describer_fps(mpath, frames)
         figures[mname]["describer_frames_per_s"] = round(fps, 1)
         print(f"  {mname:28s} {fps:6.1f} frames/s")
     if args.json is not None:
-        doc = {"trials": args.trials, "seed": args.seed, "methods": list(METHODS), "figures": figures}
+        doc = {"trials": args.trials, "seed": args.seed, "methods": list(methods), "figures": figures}
         args.json.write_text(json.dumps(doc, indent=1) + "\n")
         print(f"wrote {args.json}")
     if args.write_cards:
