@@ -32,9 +32,22 @@ name                       what ranks the database                              
 ``rrs-strength-pointwise`` RRS on pointwise real strengths (= N x L1 of the raw scores)         4 M N
 ``abs-brs``                BRS machinery on absolute attributes: ``a_k(p_i) - a_k(q)``          ceil(K/2)
 ``abs-rrs``                RRS machinery on absolute attributes                                 ceil(K(N+1)/2)
+``pca-sign-brs-map``       signs of the first 8b principal components of the feature, Hamming  ceil(M/2)
+``itq-brs-map``            the same components ITQ-rotated, then signs, Hamming                 ceil(M/2)
+``pq-brs-map``             PQ, b sub-quantizers of 8 bits on them, asymmetric L2                ceil(M/2)
+``*-rrs-map``              the same three codes at RRS's size                                   ceil(M(N+1)/2)
+``*-brs-osr``, ``*-rrs-osr`` the same six codes fit on the OSR training images (model file)    as above
 ``nn-feature``             nearest neighbour, L2 on the full feature vector (not compressive)   2 D
+``nn-feature-int8``        nearest neighbour on the feature at 8 bits a dimension (faiss SQ8)   D
 ``chance``                 a uniformly random ranking (exact expected values)                   0
 =========================  ==================================================================  =========
+
+The equal-bytes codes (:mod:`relattr_viz.codes`, ``<scheme>-<size>-<fit>``) take exactly BRS's or
+RRS's bytes (``b``), derived from the run's M and N; ``map`` codes are fit without labels on the
+database session's features once per run (seeded by ``seed``), ``osr`` codes come from the model
+file (``code_fits``; fit for N = 8 unless ``relattr-viz fit-codes --bytes`` added other sizes).
+They are not in the default method list (:data:`DEFAULT_METHODS`, the paper's and the
+references); name them, or ask for the groups ``codes`` or ``all`` on the command line.
 
 Context-aware strengths are made relative to the query by subtracting column 0 (the paper's
 boundary condition ``q = 0``); a provider that already returns 0 there is unchanged.
