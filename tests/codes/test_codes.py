@@ -166,7 +166,7 @@ def test_small_training_sets_keep_the_code_size(train: np.ndarray) -> None:
 def test_clear_errors(train: np.ndarray) -> None:
     with pytest.raises(ConfigError, match="more than the 256 feature dimensions"):
         fit_code("pca-sign", 33, train)
-    with pytest.raises(ConfigError, match="1..64 bytes"):
+    with pytest.raises(ConfigError, match=r"1\.\.64 bytes"):
         fit_code("itq", 0, train)
     with pytest.raises(ValueError, match="'hash'"):
         fit_code("hash", 3, train)

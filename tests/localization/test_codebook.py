@@ -99,9 +99,11 @@ def test_sizes_follow_m_and_n(sets: tuple[DescriptorSet, DescriptorSet]) -> None
     db, q = sets
     cfg = ProtocolConfig(trials=1, classes=3, prototypes=3, methods=("pca-sign-rrs-map", "rrs"))
     res = run_protocol(db, q, cfg)
-    assert res.summary["pca-sign-rrs-map"]["bytes_per_descriptor"] == 12 == res.summary["rrs"][
-        "bytes_per_descriptor"
-    ]
+    assert (
+        res.summary["pca-sign-rrs-map"]["bytes_per_descriptor"]
+        == 12
+        == res.summary["rrs"]["bytes_per_descriptor"]
+    )
 
 
 def test_map_fits_are_made_once_per_run(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
@@ -114,7 +116,9 @@ def test_map_fits_are_made_once_per_run(sets: tuple[DescriptorSet, DescriptorSet
     assert a.codes.shape == (len(db), 3) and b.codes.shape == (len(db), 27)
 
 
-def test_explain_trial_matches_the_run_and_reuses_its_codes(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
+def test_explain_trial_matches_the_run_and_reuses_its_codes(
+    sets: tuple[DescriptorSet, DescriptorSet],
+) -> None:
     db, q = sets
     cfg = ProtocolConfig(trials=2, classes=4, seed=1, methods=("pq-brs-map", "itq-brs-map"))
     res = run_protocol(db, q, cfg)
