@@ -267,27 +267,33 @@ class FittedCode:
         return out
 
 
-_ROWS = 64  # vectors per block of sub-vector distances (64 x m x 256 x 8 floats at a time)
+_ROWS = 1024  # vectors per block of sub-vector distances (1024 x m x 256 floats at a time)
 
 
 def _sub_distances(z: F32, centroids: F32) -> F32:
-    """``(n, m, 256)`` squared L2 of each sub-vector of ``z`` ``(n, 8 m)`` to each centroid."""
+    """``(n, m, 256)`` squared L2 of each sub-vector of ``z`` ``(n, 8 m)`` to each centroid:
+    ``|z_k|^2 - 2 z_k . c + |c|^2``, one matrix product per block of rows and sub-quantizer."""
     m = centroids.shape[0]
     if z.ndim != 2 or z.shape[1] != m * PQ_SUBDIM:
         raise ConfigError(f"PQ coordinates must be (n, {m * PQ_SUBDIM}), got shape {z.shape}")
+    c_sq = np.einsum("mcs,mcs->mc", centroids, centroids)  # (m, 256)
+    c_t = np.ascontiguousarray(centroids.transpose(0, 2, 1))  # (m, 8, 256)
     out = np.empty((z.shape[0], m, PQ_CENTROIDS), dtype=np.float32)
     for s in range(0, z.shape[0], _ROWS):
-        sub = z[s : s + _ROWS].reshape(-1, m, 1, PQ_SUBDIM)
-        diff = sub - centroids[None]
-        out[s : s + _ROWS] = np.einsum("qmcs,qmcs->qmc", diff, diff)
+        sub = np.ascontiguousarray(z[s : s + _ROWS].reshape(-1, m, PQ_SUBDIM).transpose(1, 0, 2))  # (m, b, 8)
+        d = np.matmul(sub, c_t)  # (m, b, 256)
+        d *= -2.0
+        d += np.einsum("mbs,mbs->mb", sub, sub)[:, :, None]
+        d += c_sq[:, None, :]
+        out[s : s + _ROWS] = np.maximum(d, np.float32(0.0)).transpose(1, 0, 2)
     return out
 
 
 def _pq_assign(z: F32, centroids: F32) -> U8:
     # the nearest centroid of each sub-vector (unused slots lie far away: never chosen)
     out = np.empty((z.shape[0], centroids.shape[0]), dtype=np.uint8)
-    for s in range(0, z.shape[0], 4 * _ROWS):
-        out[s : s + 4 * _ROWS] = np.argmin(_sub_distances(z[s : s + 4 * _ROWS], centroids), axis=2)
+    for s in range(0, z.shape[0], _ROWS):
+        out[s : s + _ROWS] = np.argmin(_sub_distances(z[s : s + _ROWS], centroids), axis=2)
     return out
 
 
