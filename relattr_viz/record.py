@@ -1,7 +1,8 @@
 """Stage 4 glue: a Rerun recording of one trial of a localization run (``localize --rrd``).
 
 Explains the shown trial with :func:`relattr_viz.localization.explain_trial` for every ranked
-method of the run (over the whole ranking, so that each method's first correct match is known),
+method of the run (over the whole ranking, so that each method's first correct match is known;
+the equal-bytes codes only when one is the shown method, so that the comparison stays readable),
 and hands the shown method's detail, every method's pick, the model's attribute names and the
 optional PR curves, with the two sessions' views, to :func:`relattr_viz.visualize.visualize`.
 Check a request before the run with :func:`relattr_viz.visualize.check_request`.
@@ -22,7 +23,7 @@ from relattr_viz.localization import (
     TrialDetail,
     explain_trial,
 )
-from relattr_viz.localization.methods import Family, method_spec
+from relattr_viz.localization.methods import Family, Kind, method_spec
 from relattr_viz.localize import LocalizeRun
 
 if TYPE_CHECKING:
@@ -91,7 +92,9 @@ def explain(
     shown: TrialDetail | None = None
     picks = []
     for m in config.methods:
-        if not method_spec(m).ranked:
+        spec = method_spec(m)
+        # the equal-bytes codes join the comparison only when shown: 13 more tiles would crowd it
+        if not spec.ranked or (spec.kind is Kind.CODE and m != method):
             continue
         detail = explain_trial(
             database, queries, config, trial, m, k=n_db, context_strengths=context, code_fits=codes
