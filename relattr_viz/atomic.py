@@ -20,7 +20,7 @@ from typing import BinaryIO
 from relattr_viz.errors import OutputError
 from relattr_viz.limits import printable
 
-__all__ = ["atomic_write", "check_distinct", "check_output_path", "partial_path"]
+__all__ = ["atomic_write", "check_distinct", "check_output_path", "partial_path", "remove_stale_partials"]
 
 #: errno values that mean the output's file system cannot take more data
 _NO_SPACE = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
@@ -35,22 +35,32 @@ def partial_path(final: Path) -> Path:
     return final.with_name(f"{_partial_stem(final)}{os.getpid()}")
 
 
-def _remove_stale_partials(final: Path) -> None:
-    """Delete temporary siblings left by runs that were killed (their process is gone)."""
-    for p in final.parent.glob(f"{glob.escape(_partial_stem(final))}*"):
+def remove_stale_partials(final: Path) -> int:
+    """Delete temporary siblings left by runs that were killed (their process is gone); returns
+    how many are left (those of live processes, which may still be writing)."""
+    try:
+        found = list(final.parent.glob(f"{glob.escape(_partial_stem(final))}*"))
+    except OSError:
+        return 0
+    left = 0
+    for p in found:
         pid_text = p.name.rsplit("-", 1)[-1]
         if not pid_text.isdigit():
             continue
         pid = int(pid_text)
         if pid == os.getpid():
+            left += 1
             continue
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
             with contextlib.suppress(OSError):
                 p.unlink()
+            continue
         except PermissionError:
             pass  # another user's live process
+        left += 1
+    return left
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -151,7 +161,7 @@ def atomic_write(path: Path, force: bool = False, durable: bool = True) -> Itera
     but not necessarily after a power loss (for many small files that are cheap to make again).
     """
     path = check_output_path(Path(path), force=force)
-    _remove_stale_partials(path)
+    remove_stale_partials(path)
     tmp = partial_path(path)
     try:
         fh = tmp.open("wb")

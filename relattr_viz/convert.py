@@ -20,6 +20,7 @@ from typing import Any
 from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.conversion.batches import write_frames
 from relattr_viz.conversion.describer import Describer, ModelDescriber, load_describer
+from relattr_viz.conversion.digest import inputs_digest
 from relattr_viz.conversion.options import SKIP_UNREADABLE, ConvertOptions, ConvertSummary
 from relattr_viz.conversion.selection import FrameSelection
 from relattr_viz.conversion.worker import FrameWorker, processed_frames
@@ -90,7 +91,18 @@ def output_metadata(
     }
     if reference is not None:
         metadata["grid_from"] = printable(str(reference.path))
+    metadata["inputs"] = inputs_digest(_digested_inputs(source, options))
     return metadata
+
+
+def _digested_inputs(source: FrameSource, options: ConvertOptions) -> list[tuple[str, Path]]:
+    """The files an output is made from (the model is recorded by its own sha256)."""
+    inputs = list(source.inputs())
+    if options.undistort_map is not None:
+        inputs.append(("undistortion map", options.undistort_map))
+    if options.grid_from is not None:
+        inputs.append(("--grid-from session", options.grid_from))
+    return inputs
 
 
 def resolve_grid(

@@ -18,7 +18,19 @@ __all__ = [
     "OutputError",
     "RelattrError",
     "printable",
+    "shown",
 ]
+
+#: C0 controls, DEL and C1 controls: a line feed would start a new line of output, ESC a terminal
+#: command (``ESC[2J`` clears the screen)
+_CONTROLS = {c: f"\\x{c:02x}" for c in (*range(0x20), 0x7F, *range(0x80, 0xA0))}
+
+
+def shown(text: str) -> str:
+    """``text`` with control characters spelled ``\\xNN``, for a name put in a message: a name
+    holding a line feed or a terminal escape prints as one plain line. Undecodable bytes (held as
+    surrogates) are kept, for :func:`printable` or the CLI to spell."""
+    return text.translate(_CONTROLS)
 
 
 def printable(text: str) -> str:
@@ -60,7 +72,7 @@ class RelattrError(Exception):
     def _compose(self, spell: Callable[[str], str], label: str | None) -> str:
         where = ""
         if self.path is not None:
-            where = spell(str(self.path))
+            where = spell(shown(str(self.path)))
             if self.line is not None:
                 where += f", line {self.line}"
             where += ": "

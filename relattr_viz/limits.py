@@ -17,11 +17,13 @@ __all__ = [
     "MAX_ABS_MAP_M",
     "MAX_ABS_POSITION_M",
     "MAX_FRAME_BYTES",
+    "MAX_FRAME_PIXELS",
     "MAX_GAP_S",
     "MAX_GRID_CELLS",
     "MAX_GRID_SIDE",
     "MAX_MIN_DISTANCE_M",
     "MAX_PROTOTYPES",
+    "MAX_SAVED_MATCHES",
     "MAX_TOP_K",
     "MAX_TRIALS",
     "MAX_UTIME_US",
@@ -46,11 +48,18 @@ MAX_ABS_ANGLE_RAD = 1e3
 MAX_GAP_S = 86_400.0
 #: Longest --min-distance (1000 km).
 MAX_MIN_DISTANCE_M = 1e6
+#: Pixels an image may decode to, read from its header before decoding (a Ladybug3 frame is 2 Mpx;
+#: 100 Mpx is a large camera's photo, about 300 MB decoded in colour). A small file can claim far
+#: more (a 560 KB PNG of 24,000 x 24,000 pixels decodes to 1.7 GB): such a frame is a counted skip.
+MAX_FRAME_PIXELS = 100_000_000
 #: Place-class grids: cells per side, and cells in all (the paper's grid is 10 x 10).
 MAX_GRID_SIDE = 10_000
 MAX_GRID_CELLS = 1_000_000
 #: Trials of the protocol (the paper runs 100; every trial is kept in memory and in the results).
 MAX_TRIALS = 100_000
+#: Matches ``--save-rankings`` may keep in a results file (trials x methods x queries x 20), each
+#: about 40 bytes of JSON: at most about 80 MB of file and a few hundred MB of memory to write it.
+MAX_SAVED_MATCHES = 2_000_000
 #: Matches shown per query in a recording (one view per match).
 MAX_TOP_K = 100
 #: Bits of a stored rank; ranks run 1..N+1 and are stored as 0..N, so at most 15 prototypes (here,

@@ -11,13 +11,14 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import platform
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 import numpy.typing as npt
@@ -29,6 +30,7 @@ from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.reader import open_mcap
 from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
@@ -59,6 +61,29 @@ class LoadedSession:
     z_down: npt.NDArray[np.float64]
     geo: GeoReference = NCLT_GEO
     sha256: str = ""  # of the MCAP file as read
+    #: (device, inode, size, mtime) of the file as read: a later read by path must find the same file
+    identity: tuple[int, int, int, int] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (sent to or from a Ray worker) without the open file, which stays here."""
+        state = dict(self.__dict__)
+        state.pop("_held", None)
+        return state
+
+    def _reader(self) -> SessionReader:
+        """The session's MCAP as it was read: the file held open since :func:`load_session` (a
+        file replaced at the path since is not read), else the path, which must still be that file."""
+        held: BinaryIO | None = self.__dict__.get("_held")
+        if held is not None and not held.closed:
+            return SessionReader(self.path, stream=held)
+        reader = SessionReader(self.path)
+        if self.identity is not None and _identity(reader._fh) != self.identity:
+            reader.close()
+            raise McapFormatError(
+                "was replaced or changed since this run read it; run again on the file as it is now",
+                self.path,
+            )
+        return reader
 
     def describe(self) -> dict[str, Any]:
         """What the results file says of this input: where it is, its hash, its session and model."""
@@ -74,12 +99,12 @@ class LoadedSession:
         """JPEG bytes of the given rows, read from the MCAP on demand."""
         ut = self.descriptors.utime
         wanted = {int(ut[r]): int(r) for r in rows}
-        with SessionReader(self.path) as reader:
+        with self._reader() as reader:
             return {wanted[u]: data for u, data in reader.images(list(wanted))}
 
     def latlon(self) -> npt.NDArray[np.float64]:
         """``(n, 2)`` latitude and longitude of every row from the GPS channel (NaN: no fix)."""
-        with SessionReader(self.path) as reader:
+        with self._reader() as reader:
             fixes = reader.gps()
         ut = self.descriptors.utime
         out = np.full((ut.shape[0], 2), np.nan, dtype=np.float64)
@@ -100,9 +125,37 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _identity(fh: BinaryIO) -> tuple[int, int, int, int]:
+    st = os.fstat(fh.fileno())
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def _digest(fh: BinaryIO) -> str:
+    digest = hashlib.sha256()
+    fh.seek(0)
+    for chunk in iter(lambda: fh.read(1 << 20), b""):
+        digest.update(chunk)
+    return digest.hexdigest()
+
+
 def load_session(path: Path) -> LoadedSession:
-    """Frames, poses, classes and descriptors of one converted session (and the file's sha256)."""
-    with SessionReader(Path(path)) as reader:
+    """Frames, poses, classes and descriptors of one converted session (and the file's sha256).
+
+    The file is opened once and held: its sha256, its arrays and, later, the images of a recording
+    all come from that one file, even if another file is put at ``path`` meanwhile.
+    """
+    held = open_mcap(Path(path))
+    try:
+        loaded = _load(Path(path), held)
+    except BaseException:
+        held.close()
+        raise
+    object.__setattr__(loaded, "_held", held)
+    return loaded
+
+
+def _load(path: Path, held: BinaryIO) -> LoadedSession:
+    with SessionReader(path, stream=held) as reader:
         info = reader.info
         if reader.descriptor_info() is None:
             raise McapFormatError(
@@ -132,7 +185,8 @@ def load_session(path: Path) -> LoadedSession:
         descriptors=ds,
         z_down=frames.xyz[:, 2].copy(),
         geo=info.geo,
-        sha256=file_sha256(Path(path)),
+        sha256=_digest(held),
+        identity=_identity(held),
     )
 
 

@@ -1635,8 +1635,8 @@ def test_session_name_with_a_lone_surrogate_prints(converted_sample: ConvertedSa
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["--trials", 10**9], "trials must be in 1..100000"),
-        (["--top-k", 10**6], "top_k must be in 1..100"),
+        (["--trials", 10**9], "--trials must be in 1..100000"),
+        (["--top-k", 10**6], "--top-k must be in 1..100"),
         (["--workers", 1000], "--workers must be between 1 and"),
     ],
 )

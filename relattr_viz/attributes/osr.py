@@ -29,7 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from relattr_viz.errors import DatasetError
-from relattr_viz.limits import MAX_FRAME_BYTES
+from relattr_viz.imagesize import header_size
+from relattr_viz.limits import MAX_FRAME_BYTES, MAX_FRAME_PIXELS
 from relattr_viz.progress import StageProgress
 
 __all__ = [
@@ -243,6 +244,9 @@ def _read_gray(path: Path) -> NDArray[np.uint8] | None:
         if path.stat().st_size > MAX_FRAME_BYTES:
             return None
         data = np.fromfile(path, dtype=np.uint8)
+        claimed = header_size(data[:65536].tobytes())
+        if claimed is not None and claimed[0] * claimed[1] > MAX_FRAME_PIXELS:
+            return None  # never decoded: a small file may claim gigabytes of pixels
         img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
     except (OSError, ValueError, MemoryError, cv2.error):  # e.g. a header claiming 2^31 pixels
         return None

@@ -17,8 +17,9 @@ import typer
 from relattr_viz.cli import protocol_options as po
 from relattr_viz.cli.app import app
 from relattr_viz.cli.defaults import default
-from relattr_viz.cli.many_cmd import NumCpus, RayAddress, many_reported
+from relattr_viz.cli.many_cmd import NumCpus, RayAddress, RayTimeout, many_reported
 from relattr_viz.cli.report import EXIT_FAILED, one_of, say
+from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
 from relattr_viz.cluster.runner import EngineOptions
 
 if TYPE_CHECKING:
@@ -85,6 +86,7 @@ def localize_many_command(
         Path | None, typer.Option("--rrd", help="Write a Rerun recording of the matrix here (.rrd).")
     ] = None,
     ray_address: RayAddress = None,
+    ray_timeout: RayTimeout = DEFAULT_CONNECT_TIMEOUT_S,
     num_cpus: NumCpus = None,
     max_retries: Annotated[int, typer.Option(help="Reruns of a pair whose worker process died.")] = default(
         EngineOptions, "max_retries"
@@ -125,7 +127,7 @@ def localize_many_command(
         with _pairs_progress() as progress:
             outcome = run_localize_many(
                 request,
-                RayOptions(ray_address, num_cpus),
+                RayOptions(ray_address, num_cpus, ray_timeout),
                 progress.update,
                 on_run=progress.then(_show_matrix),
             )

@@ -16,16 +16,18 @@ import typer
 
 from relattr_viz.cli.app import app
 from relattr_viz.cli.defaults import default
-from relattr_viz.cli.report import EXIT_FAILED, reported
+from relattr_viz.cli.report import EXIT_FAILED, reported, say
+from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
 from relattr_viz.cluster.runner import EngineOptions  # no Ray: it is imported when a command runs
 from relattr_viz.cluster.stages import ConvertManyRequest, RayOptions
 from relattr_viz.convert import ConvertOptions
+from relattr_viz.errors import shown
 from relattr_viz.stages import GridOptions
 
 if TYPE_CHECKING:
     from relattr_viz.cluster.runner import ManyResult, SessionProgress
 
-__all__ = ["NumCpus", "RayAddress", "convert_many_command", "many_reported"]
+__all__ = ["NumCpus", "RayAddress", "RayTimeout", "convert_many_command", "many_reported"]
 
 RayAddress = Annotated[
     str | None,
@@ -36,6 +38,13 @@ RayAddress = Annotated[
     ),
 ]
 NumCpus = Annotated[int | None, typer.Option(help="CPUs of the local Ray instance (default: all cores).")]
+RayTimeout = Annotated[
+    float,
+    typer.Option(
+        "--ray-timeout",
+        help="Seconds to wait for --ray-address to answer before giving up.",
+    ),
+]
 #: what an interrupted many-session run keeps
 _KEPT = "finished sessions are kept, a rerun resumes"
 
@@ -87,7 +96,7 @@ class _ManyDisplay:
             for r in rows:
                 if r.status in ("converted", "skipped", "failed") and r.name not in self._printed:
                     self._printed.add(r.name)
-                    typer.echo(_row_line(r), err=True)
+                    say(_row_line(r), err=True)
             return
         from rich.console import Group
         from rich.table import Table
@@ -112,7 +121,7 @@ class _ManyDisplay:
         for r in rows:
             seen_text = f"{r.seen}/{r.total}" if r.total is not None else str(r.seen)
             table.add_row(
-                r.name,
+                shown(r.name),
                 r.status,
                 seen_text,
                 str(r.described),
@@ -136,18 +145,18 @@ def _print_many(result: ManyResult) -> None:
     for o in result.outcomes:
         name = o.job.name
         if o.status == "failed":
-            typer.echo(f"{name}: FAILED: {o.error}")
+            say(f"{name}: FAILED: {o.error}")
         elif o.status == "skipped":
-            typer.echo(f"{name}: skipped, {o.reason} ({o.job.out})")
+            say(f"{name}: skipped, {o.reason} ({o.job.out})")
         elif o.summary is not None:
             s = o.summary
             skipped = ", ".join(f"{reason}: {n}" for reason, n in sorted(s.skipped.items()))
-            typer.echo(
+            say(
                 f"{name}: wrote {s.output}: {s.frames_written} of {s.frames_seen} frames in {s.seconds:.1f} s"
                 + (f" (skipped, {skipped})" if skipped else "")
             )
     states = [o.status for o in result.outcomes]
-    typer.echo(
+    say(
         f"{states.count('converted')} converted, {states.count('skipped')} skipped, "
         f"{states.count('failed')} failed in {result.seconds:.1f} s on the {result.cluster.describe()}"
         + (f"; {result.describers}" if result.describers else "")
@@ -216,6 +225,7 @@ def convert_many_command(
         bool, typer.Option("--force", help="Convert again and replace outputs that exist.")
     ] = False,
     ray_address: RayAddress = None,
+    ray_timeout: RayTimeout = DEFAULT_CONNECT_TIMEOUT_S,
     num_cpus: NumCpus = None,
     describers: Annotated[
         int | None,
@@ -274,10 +284,12 @@ def convert_many_command(
     )
 
     def planned(jobs: Sequence[object]) -> None:
-        typer.echo(f"{len(jobs)} session(s) to {out}", err=True)
+        say(f"{len(jobs)} session(s) to {out}", err=True)
 
     with many_reported(), _ManyDisplay() as display:
-        result = run_convert_many(request, RayOptions(ray_address, num_cpus), display, on_plan=planned)
+        result = run_convert_many(
+            request, RayOptions(ray_address, num_cpus, ray_timeout), display, on_plan=planned
+        )
     _print_many(result)
     if result.failed:
         raise typer.Exit(EXIT_FAILED)

@@ -48,6 +48,14 @@ radius_default: float = default(ProtocolConfig, "positive_radius")
 
 
 def chosen_methods(text: str) -> tuple[str, ...] | None:
-    """The methods named in ``--methods`` (comma-separated); None when none is named (all)."""
-    chosen = tuple(m.strip() for m in text.split(",") if m.strip())
-    return chosen or None
+    """The methods named in ``--methods`` (comma-separated); None when the option is not given
+    (all). Commas that name nothing (``,``, ``brs,,rrs``) are a usage error, not "all"."""
+    if not text.strip():
+        return None
+    parts = [m.strip() for m in text.split(",")]
+    if not all(parts):
+        raise typer.BadParameter(
+            f"{text!r} holds an empty name; give comma-separated methods, e.g. brs,rrs",
+            param_hint="'--methods'",
+        )
+    return tuple(parts)

@@ -16,7 +16,7 @@ from typing import TypeVar
 
 import typer
 
-from relattr_viz.errors import RelattrError
+from relattr_viz.errors import RelattrError, shown
 from relattr_viz.flags import flag  # re-exported: one spelling table for every command
 
 __all__ = [
@@ -42,7 +42,9 @@ T = TypeVar("T")
 
 
 def say(text: str, err: bool = False) -> None:
-    """Print one line; a file name that is not UTF-8 is written back as the bytes it was."""
+    """Print one line; a file name that is not UTF-8 is written back as the bytes it was, and
+    control characters (a line feed, a terminal escape in a name) are spelled ``\\xNN``."""
+    text = shown(text)
     try:
         data = text.encode("utf-8", "surrogateescape")
     except UnicodeEncodeError:

@@ -6,7 +6,15 @@ in Ray's local-only mode, the mode it uses on macOS and Windows: every socket it
 process's environment (nothing is written to the home folder). Joining a cluster
 (``--ray-address`` or ``RAY_ADDRESS``) is the user's explicit choice: a loopback address keeps the
 local-only mode, any other address is joined as Ray joins it, with the token the user set up
-(``RAY_AUTH_TOKEN_PATH`` or ``~/.ray/auth_token``).
+(``RAY_AUTH_TOKEN_PATH`` or ``~/.ray/auth_token``). The address ``local`` (any case) is the
+embedded local instance, as no address is.
+
+Joining is bounded in time: before ``ray.init`` the address must answer a gRPC handshake within
+``timeout_s`` (:data:`DEFAULT_CONNECT_TIMEOUT_S`), else a ClusterError names it, so that an address
+where no Ray listens (a closed port, an unresolvable host, a web server) fails in seconds instead of
+retrying forever. Ray's own SIGTERM/SIGHUP handlers (a crash dump and exit 1) are replaced, for the
+block, by the ones in place before it (the CLI's, which unwind and exit 143/129). A local instance
+keeps its session files in a private folder (mode 0700) that is removed when it ends.
 """
 
 from __future__ import annotations
@@ -16,18 +24,38 @@ import ipaddress
 import logging
 import os
 import secrets
+import shutil
+import signal
+import socket
 import sys
+import tempfile
+import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from types import ModuleType
 
 from relattr_viz.errors import ClusterError, ConfigError
 
-__all__ = ["ClusterInfo", "NodeInfo", "import_ray", "is_loopback", "ray_cluster"]
+__all__ = [
+    "DEFAULT_CONNECT_TIMEOUT_S",
+    "ClusterInfo",
+    "NodeInfo",
+    "check_reachable",
+    "import_ray",
+    "is_local",
+    "is_loopback",
+    "ray_cluster",
+]
 
 #: Ray's local-only mode: it then binds and advertises 127.0.0.1 instead of the machine's address
 LOCAL_ONLY = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 _TOKEN_VARS = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
+#: how long joining a cluster may take before the address counts as not answering (seconds)
+DEFAULT_CONNECT_TIMEOUT_S = 30.0
+MAX_CONNECT_TIMEOUT_S = 3600.0
+#: Ray replaces these handlers in ``ray.init``; the block restores the caller's
+_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 
 @dataclass(frozen=True)
@@ -61,22 +89,79 @@ class ClusterInfo:
         return f"{where}: {len(self.nodes)} node(s), {self.cpus:g} CPUs{gpus}"
 
 
-def is_loopback(address: str) -> bool:
-    """Whether a Ray address (``host:port``, ``ray://host:port``, ``[::1]:port``) is this machine's
-    loopback interface."""
+def is_local(address: str | None) -> bool:
+    """Whether ``address`` asks for the embedded local instance: none, blank, or ``local``."""
+    return address is None or address.strip().lower() in ("", "local")
+
+
+def _host_port(address: str) -> tuple[str, str | None]:
+    """The host and port text of ``host:port``, ``ray://host:port`` or ``[v6]:port``."""
     host = address.strip()
     if "://" in host:
         host = host.split("://", 1)[1]
+    host = host.split("/", 1)[0]
+    port: str | None = None
     if host.startswith("["):
-        host = host[1:].split("]", 1)[0]
+        inner, _, rest = host[1:].partition("]")
+        host, port = inner, rest[1:] if rest.startswith(":") else None
     elif host.count(":") == 1:
-        host = host.split(":", 1)[0]
-    if host.lower() == "localhost":
+        host, port = host.split(":", 1)
+    return host, port
+
+
+def is_loopback(address: str) -> bool:
+    """Whether a Ray address (``host:port``, ``ray://host:port``, ``[::1]:port``) is this machine's
+    loopback interface (or ``0.0.0.0``/``::``, which name this machine too)."""
+    host, _ = _host_port(address)
+    if host.lower().rstrip(".") == "localhost":
         return True
     try:
-        return ipaddress.ip_address(host).is_loopback
+        ip = ipaddress.ip_address(host)
     except ValueError:
         return False
+    mapped = getattr(ip, "ipv4_mapped", None)
+    if mapped is not None:
+        ip = mapped
+    return bool(ip.is_loopback or ip.is_unspecified)
+
+
+def check_reachable(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) -> None:
+    """ClusterError naming ``address`` unless a gRPC server (Ray's GCS, or a Ray Client server for
+    ``ray://``) answers there within ``timeout_s`` seconds. ``auto`` (Ray finds a running local
+    cluster itself) is not probed."""
+    if address.strip().lower() == "auto":
+        return
+    what = f"cannot join the Ray cluster at {address}"
+    host, port_text = _host_port(address)
+    if not host:
+        raise ClusterError(f"{what}: the address names no host (give HOST:PORT)")
+    port_text = port_text or ("10001" if address.strip().startswith("ray://") else "6379")
+    if not (port_text.isascii() and port_text.isdigit()) or not 0 < int(port_text) < 65536:
+        raise ClusterError(f"{what}: the port must be a number in 1..65535, got {port_text!r}")
+    port = int(port_text)
+    deadline = time.monotonic() + timeout_s
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except socket.gaierror as exc:
+        raise ClusterError(f"{what}: the host is unknown ({exc.strerror or exc})") from None
+    except TimeoutError:
+        raise ClusterError(f"{what}: no answer within {timeout_s:g} s (--ray-timeout)") from None
+    except OSError as exc:
+        raise ClusterError(f"{what}: {exc.strerror or exc} (is Ray running there?)") from None
+    import grpc  # type: ignore[import-untyped]  # Ray's own dependency
+
+    target = f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+    channel = grpc.insecure_channel(target)
+    try:
+        grpc.channel_ready_future(channel).result(timeout=max(0.1, deadline - time.monotonic()))
+    except grpc.FutureTimeoutError:
+        raise ClusterError(
+            f"{what}: something listens there, but no Ray answered within {timeout_s:g} s "
+            "(--ray-timeout); is it Ray's GCS port?"
+        ) from None
+    finally:
+        channel.close()
 
 
 def import_ray() -> ModuleType:
@@ -112,8 +197,22 @@ def _cluster_info(ray: ModuleType, address: str | None) -> ClusterInfo:
     return ClusterInfo(address=address, nodes=tuple(nodes))
 
 
+def _checked(address: str | None, timeout_s: float) -> str | None:
+    """The address to join (None: a local instance), after checking ``timeout_s``."""
+    if not 0 < timeout_s <= MAX_CONNECT_TIMEOUT_S:
+        raise ConfigError(
+            f"must be in (0, {MAX_CONNECT_TIMEOUT_S:g}] seconds, got {timeout_s}", option="ray_timeout"
+        )
+    return None if is_local(address) else address
+
+
 @contextlib.contextmanager
-def ray_cluster(address: str | None = None, *, num_cpus: int | None = None) -> Iterator[ClusterInfo]:
+def ray_cluster(
+    address: str | None = None,
+    *,
+    num_cpus: int | None = None,
+    timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+) -> Iterator[ClusterInfo]:
     """Connect this process to Ray for the duration of the block, and disconnect after.
 
     ``address`` None starts an embedded local instance with ``num_cpus`` (default: all cores) that
@@ -121,9 +220,9 @@ def ray_cluster(address: str | None = None, *, num_cpus: int | None = None) -> I
     ``RAY_USAGE_STATS_ENABLED=0``, the local-only mode for a local instance or a loopback address,
     and a random ``RAY_AUTH_TOKEN`` for a local instance when no token is set. When Ray is already
     initialised in this process (a caller that manages Ray itself), that connection is used as is.
+    Joining ``address`` fails with a ClusterError when it does not answer within ``timeout_s``.
     """
-    if address is not None and not address.strip():
-        address = None
+    address = _checked(address, timeout_s)
     if address is not None and num_cpus is not None:
         raise ConfigError("applies to a local Ray instance, not to joining a cluster", option="num_cpus")
     if num_cpus is not None and num_cpus < 1:
@@ -131,6 +230,8 @@ def ray_cluster(address: str | None = None, *, num_cpus: int | None = None) -> I
     if "ray" in sys.modules and sys.modules["ray"].is_initialized():
         yield _cluster_info(sys.modules["ray"], address)
         return
+    if address is not None:
+        check_reachable(address, timeout_s)
     local = address is None or is_loopback(address)
     env = {"RAY_USAGE_STATS_ENABLED": "0"}
     if local:
@@ -139,6 +240,7 @@ def ray_cluster(address: str | None = None, *, num_cpus: int | None = None) -> I
         env["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
+    temp_dir: str | None = None
     try:
         ray = import_ray()
         from ray._private import ray_constants
@@ -150,21 +252,42 @@ def ray_cluster(address: str | None = None, *, num_cpus: int | None = None) -> I
             )
         kwargs: dict[str, object] = {"log_to_driver": False, "logging_level": logging.WARNING}
         if address is None:
-            kwargs.update(address="local", num_cpus=num_cpus, include_dashboard=False)
+            temp_dir = tempfile.mkdtemp(prefix="rv-ray-", dir="/tmp")  # short: Ray's sockets live here
+            kwargs.update(address="local", num_cpus=num_cpus, include_dashboard=False, _temp_dir=temp_dir)
         else:
             kwargs.update(address=address)
         try:
-            ray.init(**kwargs)
+            with _own_signal_handlers():
+                ray.init(**kwargs)
         except (ConnectionError, RuntimeError, ValueError, TimeoutError, OSError) as exc:
             what = "start a local Ray instance" if address is None else f"join the Ray cluster at {address}"
             raise ClusterError(f"cannot {what} ({_first_line(exc)})") from exc
         try:
             yield _cluster_info(ray, address)
         finally:
-            ray.shutdown()
+            with _own_signal_handlers():
+                ray.shutdown()
     finally:
+        if temp_dir is not None:
+            shutil.rmtree(temp_dir, ignore_errors=True)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+@contextlib.contextmanager
+def _own_signal_handlers() -> Iterator[None]:
+    """Keep this process's SIGTERM and SIGHUP handlers over a block that lets Ray install its own
+    (``ray.init`` makes SIGTERM print a crash dump and exit 1, skipping every cleanup)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = {sig: signal.getsignal(sig) for sig in _SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in before.items():
+            if handler is not None:
+                signal.signal(sig, handler)

@@ -240,6 +240,8 @@ def convert_many(
         for ref in refs:
             with contextlib.suppress(Exception):
                 ray.cancel(ref, force=True)
+        with contextlib.suppress(Exception):  # the killed tasks end before their files are swept
+            ray.wait(list(refs), num_returns=len(refs), timeout=5.0)
         raise
     finally:
         stop_describers(pool)

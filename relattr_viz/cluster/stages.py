@@ -10,15 +10,18 @@ Every check that can fail runs before Ray starts. Ray is imported only when the 
 
 from __future__ import annotations
 
+import os
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from relattr_viz.atomic import check_output_path
+from relattr_viz.atomic import check_distinct, check_output_path, remove_stale_partials
+from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
 from relattr_viz.cluster.runner import EngineOptions, ManyResult, ProgressFn, SessionJob
 from relattr_viz.convert import ConvertOptions
-from relattr_viz.errors import OutputError
+from relattr_viz.errors import OutputError, RelattrError
 from relattr_viz.progress import Progress
 from relattr_viz.stages import GridOptions
 
@@ -40,8 +43,9 @@ __all__ = [
 class RayOptions:
     """Where the work runs: an existing cluster's address, else a local instance of ``num_cpus``."""
 
-    address: str | None = None
+    address: str | None = None  # None or "local": a local instance
     num_cpus: int | None = None  # None: all cores
+    timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S  # joining an address that does not answer fails after this
 
 
 @dataclass(frozen=True)
@@ -77,19 +81,68 @@ def run_convert_many(
     options = request.options if grid is None else replace(request.options, grid=grid)
     options.validate()
     request.engine.validate()
+    _check_many_outputs(request, jobs, options)
     if on_plan is not None:
         on_plan(jobs)
-    with ray_cluster(ray.address, num_cpus=ray.num_cpus) as cluster:
-        return convert_many(
-            jobs,
-            cluster,
-            options,
-            descriptors=request.descriptors,
-            model=request.model,
-            force=request.force,
-            engine=request.engine,
-            progress=progress,
-        )
+    try:
+        with ray_cluster(ray.address, num_cpus=ray.num_cpus, timeout_s=ray.timeout_s) as cluster:
+            return convert_many(
+                jobs,
+                cluster,
+                options,
+                descriptors=request.descriptors,
+                model=request.model,
+                force=request.force,
+                engine=request.engine,
+                progress=progress,
+            )
+    except BaseException:
+        # an interrupted run (Ctrl-C, SIGTERM) or a lost cluster: the sessions' tasks are ended,
+        # so their temporary files are removed (finished outputs are whole and kept)
+        _remove_partials(jobs)
+        raise
+
+
+def _remove_partials(jobs: Sequence[SessionJob], wait_s: float = 5.0) -> None:
+    """Remove the temporary files of the sessions' ended tasks, waiting up to ``wait_s`` for the
+    killed workers to be gone (a partial of a live process, another run's, is left alone)."""
+    deadline = time.monotonic() + wait_s
+    while sum(remove_stale_partials(job.out) for job in jobs) and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
+def _check_many_outputs(
+    request: ConvertManyRequest, jobs: Sequence[SessionJob], options: ConvertOptions
+) -> None:
+    """Before Ray starts: the output folder can be written, and no session's output is, or lies
+    inside, an input of any session of the run (nor of the shared options and model)."""
+    from relattr_viz.source import open_source
+
+    out = Path(request.out)
+    if out.exists() and not out.is_dir():
+        raise OutputError("is not a folder (convert-many writes one <session>.mcap per session into it)", out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder: {exc.strerror or exc}", out) from exc
+    if not os.access(out, os.W_OK):
+        raise OutputError("the output folder is not writable (a read-only file system or no permission)", out)
+    inputs: list[tuple[str, Path]] = []
+    for job in jobs:
+        if job.fmt == "vpr" and job.root is not None:
+            inputs.append(("VPR image folder", job.root))
+            continue
+        try:  # NCLT: the session's own files; a session that cannot be found fails alone, later
+            inputs += open_source(job.root, job.fmt, session=job.session).inputs()
+        except RelattrError:
+            continue
+    if options.undistort_map is not None:
+        inputs.append(("undistortion map", options.undistort_map))
+    if options.grid_from is not None:
+        inputs.append(("--grid-from session", options.grid_from))
+    if request.model is not None:
+        inputs.append(("model file", request.model))
+    check_distinct([(f"output of {job.name}", job.out) for job in jobs], inputs)
 
 
 @dataclass(frozen=True)
@@ -149,7 +202,7 @@ def run_localize_many(
     _check_outputs(request)
     entries = read_entries(collect_mcaps(request.inputs))
     pairs = resolve_pairs(entries, request.pairs)
-    with ray_cluster(ray.address, num_cpus=ray.num_cpus):
+    with ray_cluster(ray.address, num_cpus=ray.num_cpus, timeout_s=ray.timeout_s):
         run = localize_many(
             entries, pairs, config, model=request.model, progress=progress, max_retries=request.max_retries
         )

@@ -48,6 +48,12 @@ def _counts(path: Path) -> Counter[str]:
     return counts
 
 
+def _inputs_text(entry: Any) -> str:
+    if not isinstance(entry, dict):
+        return "no record of them"
+    return f"{entry.get('files')} files of {entry.get('bytes')} bytes, digest {str(entry.get('sha256'))[:12]}"
+
+
 def _differs(stored: dict[str, Any], expected: dict[str, Any]) -> str | None:
     for key in sorted(set(stored) | set(expected)):
         if key == "created_utc":
@@ -55,6 +61,8 @@ def _differs(stored: dict[str, Any], expected: dict[str, Any]) -> str | None:
         a, b = stored.get(key), _plain(expected.get(key))
         if a == b:
             continue
+        if key == "inputs":
+            return f"was made from other inputs ({_inputs_text(a)} then, {_inputs_text(b)} now)"
         if key == "options" and isinstance(a, dict) and isinstance(b, dict):
             names = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
             shown = ", ".join(f"{k} {a.get(k)!r}, now {b.get(k)!r}" for k in names[:3])

@@ -42,21 +42,21 @@ class ProtocolConfig:
 
     def __post_init__(self) -> None:
         if not 1 <= self.trials <= MAX_TRIALS:
-            raise ConfigError(f"trials must be in 1..{MAX_TRIALS}, got {self.trials}")
+            raise ConfigError(f"must be in 1..{MAX_TRIALS}, got {self.trials}", option="trials")
         if self.classes < 1:
-            raise ConfigError(f"classes must be >= 1, got {self.classes}")
+            raise ConfigError(f"must be >= 1, got {self.classes}", option="classes")
         if self.prototypes < 1:
-            raise ConfigError(f"prototypes must be >= 1, got {self.prototypes}")
+            raise ConfigError(f"must be >= 1, got {self.prototypes}", option="prototypes")
         if self.prototypes > MAX_PROTOTYPES:
             raise ConfigError(
-                f"prototypes = {self.prototypes} do not fit 4-bit ranks (at most {MAX_PROTOTYPES})"
+                f"= {self.prototypes} do not fit 4-bit ranks (at most {MAX_PROTOTYPES})", option="prototypes"
             )
         if self.seed < 0:
-            raise ConfigError(f"seed must be >= 0, got {self.seed}")
+            raise ConfigError(f"must be >= 0, got {self.seed}", option="seed")
         if not 1 <= self.top_k <= MAX_TOP_K:
-            raise ConfigError(f"top_k must be in 1..{MAX_TOP_K}, got {self.top_k}")
+            raise ConfigError(f"must be in 1..{MAX_TOP_K}, got {self.top_k}", option="top_k")
         if self.query_block < 1:
-            raise ConfigError(f"query_block must be >= 1, got {self.query_block}")
+            raise ConfigError(f"must be >= 1, got {self.query_block}", option="query_block")
         if not 0.0 < self.positive_radius <= MAX_POSITIVE_RADIUS:  # also refuses NaN
             raise ConfigError(
                 f"must be a distance in metres in (0, {MAX_POSITIVE_RADIUS:g}], got {self.positive_radius}",

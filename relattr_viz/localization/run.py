@@ -18,7 +18,7 @@ from relattr_viz.evaluation import (
     metrics_for_block,
     sort_order,
 )
-from relattr_viz.limits import MAX_TOP_K, resolve_workers
+from relattr_viz.limits import MAX_SAVED_MATCHES, MAX_TOP_K, resolve_workers
 from relattr_viz.localization.config import METRIC_KS, RECALL_KS, ProtocolConfig, check_trial_index
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, check_ranked, method_spec
@@ -247,6 +247,24 @@ def _run_threaded(
         return [future.result() for future in futures]
 
 
+def _check_saved_matches(
+    samples: Sequence[TrialSample], queries: DescriptorSet, config: ProtocolConfig, rankings: int
+) -> None:
+    """ConfigError, before any trial runs, when the rankings to keep exceed :data:`MAX_SAVED_MATCHES`."""
+    if not rankings:
+        return
+    qc = np.asarray(queries.classes)
+    per_trial = [int(np.isin(qc, s.cells).sum()) for s in samples]
+    matches = sum(per_trial) * len(config.methods) * rankings
+    if matches > MAX_SAVED_MATCHES:
+        raise ConfigError(
+            f"would keep {matches:,} matches ({len(samples)} trials x {len(config.methods)} methods x "
+            f"their queries x {rankings}), about {matches * 40 / 1e6:,.0f} MB of JSON; at most "
+            f"{MAX_SAVED_MATCHES:,} are kept: lower --trials or name fewer --methods",
+            option="save_rankings",
+        )
+
+
 def run_protocol(
     database: DescriptorSet,
     queries: DescriptorSet,
@@ -270,6 +288,7 @@ def run_protocol(
         raise ConfigError(f"must be in 0..{MAX_TOP_K}, got {rankings}", option="rankings")
     check_inputs(database, queries, config.methods)
     samples = sample_trials(database, queries, config)
+    _check_saved_matches(samples, queries, config, rankings)
     features = FeatureCache.build(database, queries, config.methods)
 
     def run_one(sample: TrialSample) -> tuple[TrialResult, dict[str, int]]:

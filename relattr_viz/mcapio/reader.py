@@ -9,6 +9,8 @@ the file and says what is missing and how to make it.
 from __future__ import annotations
 
 import json
+import os
+import stat
 import struct
 import zlib
 from collections.abc import Iterator, Sequence
@@ -28,7 +30,7 @@ from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 
-__all__ = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader"]
+__all__ = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader", "open_mcap"]
 
 _REQUIRED = (S.IMAGE_TOPIC, S.POSE_TOPIC, S.PLACE_CLASS_TOPIC)
 
@@ -107,17 +109,42 @@ def _check_summary_crc(fh: BinaryIO, path: Path) -> None:
         raise McapFormatError("summary section fails its CRC check: the file is corrupt", path)
 
 
+def open_mcap(path: Path) -> BinaryIO:
+    """``path`` opened for reading; McapFormatError when it is missing, unreadable or not a
+    regular file (a FIFO would block the open until something writes to it, a device never ends)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError as exc:
+        raise McapFormatError("MCAP file not found", path) from exc
+    except OSError as exc:
+        raise McapFormatError(f"cannot open: {exc.strerror or exc}", path) from exc
+    if stat.S_ISDIR(st.st_mode):
+        raise McapFormatError("cannot open: it is a folder, not an MCAP file", path)
+    if not stat.S_ISREG(st.st_mode):
+        raise McapFormatError(
+            "cannot open: not a regular file (a FIFO, socket or device), so not an MCAP file", path
+        )
+    try:
+        return path.open("rb")
+    except OSError as exc:
+        raise McapFormatError(f"cannot open: {exc.strerror or exc}", path) from exc
+
+
 class SessionReader:
     """A read-only view of one converted session. Use as a context manager or call close()."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, stream: BinaryIO | None = None) -> None:
+        """Open ``path``; or read ``stream``, a file already open on it (its descriptor is
+        duplicated, so closing the reader leaves ``stream`` open), named ``path`` in messages."""
         self.path = Path(path)
-        try:
-            self._fh: BinaryIO = self.path.open("rb")
-        except FileNotFoundError as exc:
-            raise McapFormatError("MCAP file not found", self.path) from exc
-        except OSError as exc:
-            raise McapFormatError(f"cannot open: {exc.strerror or exc}", self.path) from exc
+        if stream is not None:
+            try:
+                self._fh: BinaryIO = os.fdopen(os.dup(stream.fileno()), "rb")
+            except OSError as exc:
+                raise McapFormatError(f"cannot read: {exc.strerror or exc}", self.path) from exc
+        else:
+            self._fh = open_mcap(self.path)
         try:
             # Chunks are stored uncompressed: only their CRC catches flipped bytes inside one.
             self._reader = make_reader(self._fh, validate_crcs=True)

@@ -21,6 +21,8 @@ import numpy.typing as npt
 
 from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import DatasetError, RelattrError
+from relattr_viz.imagesize import header_size
+from relattr_viz.limits import MAX_FRAME_PIXELS
 
 __all__ = [
     "FrameOptions",
@@ -71,7 +73,14 @@ class ProcessedFrame:
 def process_image(
     data: bytes, options: FrameOptions, undistort: UndistortMap | None = None
 ) -> ProcessedFrame:
-    """Decode, undistort, rotate upright (if asked), resize, encode. ValueError if undecodable."""
+    """Decode, undistort, rotate upright (if asked), resize, encode. ValueError if undecodable, or
+    if its header claims more than ``MAX_FRAME_PIXELS`` pixels (checked before decoding)."""
+    claimed = header_size(data)
+    if claimed is not None and claimed[0] * claimed[1] > MAX_FRAME_PIXELS:
+        raise ValueError(
+            f"header claims {claimed[0]} x {claimed[1]} pixels, more than the "
+            f"{MAX_FRAME_PIXELS:,} a frame may decode to (not decoded)"
+        )
     buf = np.frombuffer(data, dtype=np.uint8)
     flag = cv2.IMREAD_GRAYSCALE if options.grayscale else cv2.IMREAD_COLOR
     try:

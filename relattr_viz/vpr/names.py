@@ -57,7 +57,13 @@ FIELDS = (
 IMAGE_EXTENSIONS = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"})
 #: latitude bands C..X without I and O; N and above are the northern hemisphere
 _BANDS = "CDEFGHJKLMNPQRSTUVWX"
-_TIMESTAMP = re.compile(r"^(\d{4})(\d{2})?(\d{2})?(?:_(\d{2})(\d{2})?(\d{2})?)?$")
+_TIMESTAMP = re.compile(r"^(\d{4})(\d{2})?(\d{2})?(?:_(\d{2})(\d{2})?(\d{2})?)?$", re.ASCII)
+#: a number as the downloader writes one: ASCII digits, a sign, a point, an exponent; no spaces,
+#: underscores or other scripts' digits (which Python's float() would take); inf and nan pass here
+#: to be refused as not finite
+_NUMBER = re.compile(
+    r"^[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$|^[+-]?(?:inf|infinity|nan)$", re.ASCII | re.IGNORECASE
+)
 _EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc)
 
 
@@ -136,10 +142,9 @@ def _float(fields: list[str], i: int, *, lo: float | None = None, hi: float | No
     text = fields[i]
     if text == "":
         return None
-    try:
-        v = float(text)
-    except ValueError:
-        raise ValueError(f"{FIELDS[i]} {text!r} is not a number") from None
+    if _NUMBER.match(text) is None:
+        raise ValueError(f"{FIELDS[i]} {text!r} is not a number (ASCII digits, e.g. 543256.96)")
+    v = float(text)
     if not math.isfinite(v):
         raise ValueError(f"{FIELDS[i]} {text!r} is not a finite number")
     if (lo is not None and v < lo) or (hi is not None and v > hi):
@@ -170,7 +175,7 @@ def _parse(name: str) -> VprName:
     assert east is not None and north is not None
     zone: int | None = None
     if parts[2] != "":
-        if not parts[2].isdigit() or not 1 <= int(parts[2]) <= 60:
+        if not (parts[2].isascii() and parts[2].isdigit()) or not 1 <= int(parts[2]) <= 60:
             raise ValueError(f"UTM_zone_number {parts[2]!r} is not a zone 1..60")
         zone = int(parts[2])
     letter: str | None = None
