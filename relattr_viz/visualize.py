@@ -102,6 +102,36 @@ def _sink_choice(out: Path | None, spawn: bool, connect: str | None) -> None:
         raise ConfigError("give an output path, spawn=True or connect=URL (or a path and one of them)")
     if spawn and connect is not None:
         raise ConfigError("give spawn=True or connect=URL, not both")
+    if connect is not None:
+        check_viewer(connect)
+
+
+#: how long a viewer given by URL may take to accept a connection
+VIEWER_TIMEOUT_S = 5.0
+
+
+def check_viewer(url: str, timeout_s: float = VIEWER_TIMEOUT_S) -> None:
+    """OutputError naming ``url`` unless something accepts a connection at its host and port
+    within ``timeout_s`` (Rerun's own client retries for most of a minute, printing errors)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(url)
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise ConfigError(f"{url!r} is not a URL ({exc})", option="connect") from None
+    if not host:
+        raise ConfigError(f"{url!r} names no host (e.g. rerun+http://127.0.0.1:9876/proxy)", option="connect")
+    port = port or (443 if parts.scheme.endswith("https") else 80)
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise OutputError(
+            f"{url}: no Rerun viewer answers there ({reason}); start one with: rerun", option="connect"
+        ) from None
 
 
 def check_request(

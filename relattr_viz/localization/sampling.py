@@ -39,6 +39,22 @@ def eligible_cells(database: DescriptorSet, queries: DescriptorSet) -> npt.NDArr
     return np.intersect1d(np.unique(dc[dc >= 0]), np.unique(qc[qc >= 0])).astype(np.int64)
 
 
+def _too_few_cells(database: DescriptorSet, queries: DescriptorSet, eligible: int, classes: int) -> str:
+    """Why too few cells hold both sessions' images, with the case that says what to do."""
+    dc = np.asarray(database.classes)
+    qc = np.asarray(queries.classes)
+    base = f"only {eligible} cells hold both database and query images; --classes {classes} needs that many"
+    if qc.size and not (qc >= 0).any():
+        return (
+            f"every one of the {qc.size} query images lies outside the place grid, so no cell holds "
+            "both sessions' images: convert the queries with the database's grid "
+            "(convert --grid-from DATABASE.mcap)"
+        )
+    if dc.size and not (dc >= 0).any():
+        return f"every one of the {dc.size} database images lies outside the place grid; {base}"
+    return base
+
+
 def sample_trials(
     database: DescriptorSet, queries: DescriptorSet, config: ProtocolConfig, count: int | None = None
 ) -> list[TrialSample]:
@@ -49,10 +65,7 @@ def sample_trials(
     """
     eligible = eligible_cells(database, queries)
     if eligible.size < config.classes:
-        raise ConfigError(
-            f"only {eligible.size} cells hold both database and query images; "
-            f"classes = {config.classes} needs at least that many"
-        )
+        raise ConfigError(_too_few_cells(database, queries, eligible.size, config.classes))
     dc = np.asarray(database.classes, dtype=np.int64)
     order = np.argsort(dc, kind="stable")
     sorted_c = dc[order]

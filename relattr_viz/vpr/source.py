@@ -22,14 +22,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.errors import ConfigError, DatasetError, McapFormatError, printable
+from relattr_viz.errors import ConfigError, DatasetError, McapFormatError, printable, shown
 from relattr_viz.geo import UtmFrame, latlon_to_utm, utm_zone_of
 from relattr_viz.grid import extent_bounds
 from relattr_viz.limits import MAX_ABS_POSITION_M, MAX_FRAME_BYTES
 from relattr_viz.nclt.images import SKIP_TOO_LARGE, RawFrame
 from relattr_viz.source import OpenedSession, PosedFrame, SessionReference, check_reference_format
 from relattr_viz.vpr.folder import default_session_name, list_images
-from relattr_viz.vpr.names import VprName
+from relattr_viz.vpr.names import VprName, is_vpr_name
 
 if TYPE_CHECKING:
     from relattr_viz.convert import ConvertOptions
@@ -127,6 +127,8 @@ class VprSource:
     session: str
     files: tuple[tuple[Path, VprName], ...]
     ignored: int = 0
+    #: entries with a VPR name that are no readable file (a folder, a dangling link), of ``ignored``
+    not_files: tuple[str, ...] = ()
 
     @property
     def images(self) -> Path:
@@ -200,8 +202,14 @@ class VprSource:
             )
         if not geo.georeferenced:
             notes.append("GPS: no UTM zone and no latitude/longitude in the names: the map view stays empty")
-        if self.ignored:
-            notes.append(f"ignored {self.ignored} entries that are not VPR image names")
+        others = self.ignored - len(self.not_files)
+        if self.not_files:
+            notes.append(
+                f"ignored {len(self.not_files)} entries with a VPR image name that are no readable file "
+                f"(a folder or a dangling link), e.g. {shown(self.not_files[0])}"
+            )
+        if others > 0:
+            notes.append(f"ignored {others} entries that are not VPR image names")
         return notes
 
     def _shared_frame(
@@ -284,7 +292,11 @@ def open_vpr_folder(folder: Path, session: str | None = None) -> VprSource:
     folder = Path(folder)
     images, ignored = list_images(folder)
     name = session if session else default_session_name(folder)
-    return VprSource(folder=folder, session=name, files=tuple(images), ignored=ignored)
+    listed = {p.name for p, _ in images}
+    not_files = tuple(
+        printable(e.name) for e in sorted(folder.iterdir()) if is_vpr_name(e.name) and e.name not in listed
+    )
+    return VprSource(folder=folder, session=name, files=tuple(images), ignored=ignored, not_files=not_files)
 
 
 def _sources(images: list[tuple[Path, VprName]], with_heading: int, geo: UtmFrame) -> dict[str, str]:
