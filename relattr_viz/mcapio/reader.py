@@ -141,6 +141,7 @@ class SessionReader:
         if stream is not None:
             try:
                 self._fh: BinaryIO = os.fdopen(os.dup(stream.fileno()), "rb")
+                self._fh.seek(0)  # the duplicate shares the offset, wherever the last reader left it
             except OSError as exc:
                 raise McapFormatError(f"cannot read: {exc.strerror or exc}", self.path) from exc
         else:

@@ -94,7 +94,9 @@ def no_partials(folder: Path) -> list[Path]:
     return sorted(folder.rglob(".*.partial-*")) if folder.exists() else []
 
 
-def run_cli(args: list[str], *, env: dict[str, str] | None = None, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+def run_cli(
+    args: list[str], *, env: dict[str, str] | None = None, timeout: float = 60
+) -> subprocess.CompletedProcess[str]:
     """``relattr-viz ARGS`` in its own process (a command that may block or needs its own signals)."""
     return subprocess.run(
         [sys.executable, "-m", "relattr_viz.cli", *args],

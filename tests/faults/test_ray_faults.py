@@ -100,7 +100,9 @@ def test_localize_many_address_that_does_not_answer_fails_fast(tmp_path: Path) -
 def test_ray_timeout_out_of_range_is_a_usage_error(tmp_path: Path, value: str) -> None:
     folder = tmp_path / "db"
     vpr_folder(folder, 2)
-    r = cli("convert-many", folder, "-o", tmp_path / "out", "--ray-address", "127.0.0.1:1", "--ray-timeout", value)
+    r = cli(
+        "convert-many", folder, "-o", tmp_path / "out", "--ray-address", "127.0.0.1:1", "--ray-timeout", value
+    )
     one_line_error(r, "--ray-timeout must be in")
 
 

@@ -102,7 +102,12 @@ def big_png(width: int, height: int) -> bytes:
     parts = [comp.compress(row) for _ in range(height)]
     parts.append(comp.flush())
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", ihdr) + _png_chunk(b"IDAT", b"".join(parts)) + _png_chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + _png_chunk(b"IHDR", ihdr)
+        + _png_chunk(b"IDAT", b"".join(parts))
+        + _png_chunk(b"IEND", b"")
+    )
 
 
 def test_a_small_png_that_decodes_huge_is_a_counted_skip(tmp_path: Path) -> None:
@@ -111,7 +116,7 @@ def test_a_small_png_that_decodes_huge_is_a_counted_skip(tmp_path: Path) -> None
     folder = tmp_path / "db"
     vpr_folder(folder, 4)
     data = big_png(12_000, 9_000)
-    assert len(data) < 1_000_000 and 12_000 * 9_000 > MAX_FRAME_PIXELS
+    assert len(data) < 1_000_000 and MAX_FRAME_PIXELS < 12_000 * 9_000
     (folder / vpr_name(9)).write_bytes(data)
     out = tmp_path / "db.mcap"
     summary = convert_session(open_vpr_folder(folder), out, OPTS)
@@ -168,7 +173,18 @@ def test_a_fifo_as_grid_from_is_refused_without_blocking(tmp_path: Path) -> None
     vpr_folder(folder, 2)
     fifo = tmp_path / "db.mcap"
     os.mkfifo(fifo)
-    p = run_cli(["convert", str(folder), "-o", str(tmp_path / "q.mcap"), "--no-descriptors", "--grid-from", str(fifo)], timeout=60)
+    p = run_cli(
+        [
+            "convert",
+            str(folder),
+            "-o",
+            str(tmp_path / "q.mcap"),
+            "--no-descriptors",
+            "--grid-from",
+            str(fifo),
+        ],
+        timeout=60,
+    )
     assert p.returncode == 2, p.stderr
     assert "not a regular file" in p.stderr and str(fifo) in p.stderr
     assert not (tmp_path / "q.mcap").exists()

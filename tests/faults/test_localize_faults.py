@@ -1,0 +1,220 @@
+"""localize on files that change under it, results files of bounded size, and its options
+(issue 21 #6, #7 and smaller items). The sessions are the suite's shared converted sample."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import shutil
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from relattr_viz.errors import ConfigError, McapFormatError
+from relattr_viz.limits import MAX_SAVED_MATCHES
+from relattr_viz.localization import DescriptorSet, ProtocolConfig
+from relattr_viz.localization.sampling import sample_trials
+from relattr_viz.localize import load_session
+from relattr_viz.mcapio import SessionReader
+
+from ..conftest import ConvertedSample
+from .conftest import cli, one_line_error
+
+pytestmark = pytest.mark.faults
+
+
+def _copy(src: Path, dest: Path) -> Path:
+    shutil.copyfile(src, dest)
+    return dest
+
+
+# -- a session is read once and held (#6) ------------------------------------------------------------
+
+
+def test_a_database_replaced_after_loading_is_not_read(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    """issue 21 #6: the scores came from the old file and the recording's images from the new one."""
+    db = _copy(converted_sample.database, tmp_path / "db.mcap")
+    old_sha = hashlib.sha256(db.read_bytes()).hexdigest()
+    loaded = load_session(db)
+    rows = [0, 5, 17]
+    with SessionReader(converted_sample.database) as r:
+        ut = loaded.descriptors.utime
+        expected = {int(u): j for u, j in r.images([int(ut[k]) for k in rows])}
+    os.replace(_copy(converted_sample.queries, tmp_path / "other.mcap"), db)  # another session at the path
+    got = loaded.jpeg(rows)
+    assert {k: got[k] for k in rows} == {k: expected[int(ut[k])] for k in rows}
+    assert loaded.sha256 == old_sha
+    assert np.isfinite(loaded.latlon()).any() or loaded.latlon().shape[0] == len(ut)
+
+
+def test_a_sent_session_finds_a_replaced_file_and_says_so(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    """A LoadedSession sent to another process (pickled, as Ray does) holds no open file: reading
+    by path then refuses a file that is no longer the one it read."""
+    db = _copy(converted_sample.database, tmp_path / "db.mcap")
+    sent = pickle.loads(pickle.dumps(load_session(db)))
+    assert sent.jpeg([0])  # the same file: read by path
+    os.replace(_copy(converted_sample.queries, tmp_path / "other.mcap"), db)
+    with pytest.raises(McapFormatError, match="was replaced or changed since this run read it"):
+        sent.jpeg([0])
+
+
+def test_a_session_rewritten_in_place_is_caught_by_path(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    db = _copy(converted_sample.database, tmp_path / "db.mcap")
+    sent = pickle.loads(pickle.dumps(load_session(db)))
+    st = db.stat()
+    os.utime(db, ns=(st.st_atime_ns, st.st_mtime_ns + 2_000_000_000))
+    with pytest.raises(McapFormatError, match="replaced or changed"):
+        sent.latlon()
+
+
+def test_localize_rrd_with_the_database_replaced_meanwhile_uses_the_file_it_read(
+    converted_sample: ConvertedSample, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The whole command: the database is swapped for the query session right after loading; the
+    results name the sha256 of the file that was read, and the recording is written from it."""
+    import relattr_viz.localize as loc
+
+    db = _copy(converted_sample.database, tmp_path / "db.mcap")
+    old_sha = hashlib.sha256(db.read_bytes()).hexdigest()
+    real = loc.load_session
+    swapped: list[Path] = []
+
+    def load_then_swap(path: Path) -> object:
+        loaded = real(path)
+        if Path(path) == db and not swapped:
+            os.replace(_copy(converted_sample.queries, tmp_path / "other.mcap"), db)
+            swapped.append(db)
+        return loaded
+
+    monkeypatch.setattr(loc, "load_session", load_then_swap)
+    res, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
+    r = cli("localize", db, converted_sample.queries, "--trials", 1, "-o", res, "--rrd", rrd)
+    assert r.exit_code == 0, r.output
+    assert swapped
+    import json
+
+    data = json.loads(res.read_text())
+    assert data["inputs"]["database"]["sha256"] == old_sha
+    assert rrd.stat().st_size > 0
+
+
+# -- results files of bounded size (#7) -------------------------------------------------------------
+
+
+def test_save_rankings_over_the_bound_is_refused_before_any_trial(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    """issue 21 #7: 1,000 trials on SPED wrote 428 MB at 3.2 GB; now refused, naming the bound."""
+    res = tmp_path / "r.json"
+    t0 = time.monotonic()
+    r = cli(
+        "localize",
+        converted_sample.database,
+        converted_sample.queries,
+        "--trials",
+        20_000,
+        "--save-rankings",
+        "-o",
+        res,
+    )
+    line = one_line_error(r, "--save-rankings would keep", f"{MAX_SAVED_MATCHES:,}", "--trials")
+    assert time.monotonic() - t0 < 30, line
+    assert not res.exists()
+
+
+def test_save_rankings_under_the_bound_writes(converted_sample: ConvertedSample, tmp_path: Path) -> None:
+    res = tmp_path / "r.json"
+    r = cli(
+        "localize",
+        converted_sample.database,
+        converted_sample.queries,
+        "--trials",
+        2,
+        "--methods",
+        "brs",
+        "--save-rankings",
+        "-o",
+        res,
+    )
+    assert r.exit_code == 0, r.output
+    import json
+
+    trials = json.loads(res.read_text())["trials"]
+    assert all("rankings" in t for t in trials)
+
+
+# -- options (smaller) -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("methods", [",", "brs,,rrs", " , ", "brs,"])
+def test_methods_naming_nothing_is_a_usage_error(converted_sample: ConvertedSample, methods: str) -> None:
+    """issue 21 (smaller): ``--methods ,`` silently ran every method."""
+    r = cli(
+        "localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--methods", methods
+    )
+    assert r.exit_code == 2, r.output
+    assert "--methods" in r.stderr and "empty name" in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [(["--classes", 0], "--classes must be >= 1"), (["--prototypes", 0], "--prototypes must be >= 1")],
+)
+def test_messages_name_the_flag_not_the_field(
+    converted_sample: ConvertedSample, args: list[object], needle: str
+) -> None:
+    """issue 21 (smaller): messages said ``trials must be ...``, ``top_k must be ...``."""
+    r = cli("localize", converted_sample.database, converted_sample.queries, *args)
+    one_line_error(r, needle)
+
+
+def test_every_query_outside_the_grid_says_so() -> None:
+    """issue 21 (smaller): the message was only "only 0 cells hold both ..."."""
+    n = 20
+    db = DescriptorSet(
+        utime=np.arange(n, dtype=np.int64), x=np.zeros(n), y=np.zeros(n),
+        classes=np.arange(n, dtype=np.int32) % 10, scores=np.zeros((n, 3), np.float32),
+    )  # fmt: skip
+    q = DescriptorSet(
+        utime=np.arange(n, dtype=np.int64), x=np.zeros(n), y=np.zeros(n),
+        classes=np.full(n, -1, np.int32), scores=np.zeros((n, 3), np.float32),
+    )  # fmt: skip
+    with pytest.raises(
+        ConfigError, match="every one of the 20 query images lies outside the place grid.*--grid-from"
+    ):
+        sample_trials(db, q, ProtocolConfig(trials=1, classes=2, prototypes=2))
+
+
+def test_connect_to_a_dead_viewer_fails_in_seconds(converted_sample: ConvertedSample, tmp_path: Path) -> None:
+    """issue 21 (smaller): ``--connect rerun+http://127.0.0.1:1/proxy`` took 47 s and printed two
+    coloured Rust ERROR lines; it is now refused before the run."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # closed once the block ends: nothing listens
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    t0 = time.monotonic()
+    r = cli(
+        "localize",
+        converted_sample.database,
+        converted_sample.queries,
+        "--trials",
+        1,
+        "--connect",
+        url,
+        "-o",
+        tmp_path / "r.json",
+    )
+    one_line_error(r, url, "no Rerun viewer")
+    assert time.monotonic() - t0 < 15
+    assert "ERROR" not in r.stderr.replace("error:", "")
+    assert not (tmp_path / "r.json").exists()
