@@ -46,7 +46,7 @@ def test_a_database_replaced_after_loading_is_not_read(
     with SessionReader(converted_sample.database) as r:
         ut = loaded.descriptors.utime
         expected = {int(u): j for u, j in r.images([int(ut[k]) for k in rows])}
-    os.replace(_copy(converted_sample.queries, tmp_path / "other.mcap"), db)  # another session at the path
+    _copy(converted_sample.queries, tmp_path / "other.mcap").replace(db)  # another session at the path
     got = loaded.jpeg(rows)
     assert {k: got[k] for k in rows} == {k: expected[int(ut[k])] for k in rows}
     assert loaded.sha256 == old_sha
@@ -61,7 +61,7 @@ def test_a_sent_session_finds_a_replaced_file_and_says_so(
     db = _copy(converted_sample.database, tmp_path / "db.mcap")
     sent = pickle.loads(pickle.dumps(load_session(db)))
     assert sent.jpeg([0])  # the same file: read by path
-    os.replace(_copy(converted_sample.queries, tmp_path / "other.mcap"), db)
+    _copy(converted_sample.queries, tmp_path / "other.mcap").replace(db)
     with pytest.raises(McapFormatError, match="was replaced or changed since this run read it"):
         sent.jpeg([0])
 
@@ -92,7 +92,7 @@ def test_localize_rrd_with_the_database_replaced_meanwhile_uses_the_file_it_read
     def load_then_swap(path: Path) -> object:
         loaded = real(path)
         if Path(path) == db and not swapped:
-            os.replace(_copy(converted_sample.queries, tmp_path / "other.mcap"), db)
+            _copy(converted_sample.queries, tmp_path / "other.mcap").replace(db)
             swapped.append(db)
         return loaded
 
@@ -190,7 +190,7 @@ def test_every_query_outside_the_grid_says_so() -> None:
         classes=np.full(n, -1, np.int32), scores=np.zeros((n, 3), np.float32),
     )  # fmt: skip
     with pytest.raises(
-        ConfigError, match="every one of the 20 query images lies outside the place grid.*--grid-from"
+        ConfigError, match=r"every one of the 20 query images lies outside the place grid.*--grid-from"
     ):
         sample_trials(db, q, ProtocolConfig(trials=1, classes=2, prototypes=2))
 

@@ -70,7 +70,7 @@ def test_convert_many_output_inside_the_grid_from_folder_is_refused(tmp_path: Pa
 def test_utm_fields_take_ascii_numbers_only(east: str, field: str) -> None:
     """issue 21 (smaller): Python's float() took these; the downloader writes none of them."""
     name = f"@{east}@{N0:.2f}@31@U@@@@@@@@@@@.png"
-    with pytest.raises(DatasetError, match=f"{field} .* is not a number"):
+    with pytest.raises(DatasetError, match=rf"{field} .* is not a number"):
         parse_name(name, Path(name))
 
 
@@ -78,13 +78,13 @@ def test_utm_fields_take_ascii_numbers_only(east: str, field: str) -> None:
 def test_zone_takes_ascii_digits_and_names_the_field(zone: str) -> None:
     """issue 21 (smaller): zone ``³`` failed with Python's ``invalid literal for int()``."""
     name = f"@{E0:.2f}@{N0:.2f}@{zone}@U@@@@@@@@@@@.png"
-    with pytest.raises(DatasetError, match="UTM_zone_number .* is not a zone 1..60"):
+    with pytest.raises(DatasetError, match=r"UTM_zone_number .* is not a zone 1\.\.60"):
         parse_name(name, Path(name))
 
 
 def test_timestamps_take_ascii_digits_only() -> None:
     name = f"@{E0:.2f}@{N0:.2f}@31@U@@@@@@@@@٢٠١٩@@.png"
-    with pytest.raises(DatasetError, match="timestamp|not YYYYMMDD"):
+    with pytest.raises(DatasetError, match=r"timestamp|not YYYYMMDD"):
         parse_name(name, Path(name))
 
 
@@ -155,7 +155,7 @@ def test_a_subfolder_and_a_dangling_link_with_vpr_names_are_named_as_such(tmp_pa
     folder = tmp_path / "db"
     vpr_folder(folder, 3)
     (folder / vpr_name(7)).mkdir()
-    os.symlink(tmp_path / "gone.png", folder / vpr_name(8))
+    (folder / vpr_name(8)).symlink_to(tmp_path / "gone.png")
     (folder / "notes.txt").write_text("x")
     summary = convert_session(open_vpr_folder(folder), tmp_path / "db.mcap", OPTS)
     assert summary.frames_written == 3
