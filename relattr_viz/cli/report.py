@@ -77,18 +77,23 @@ class _Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
-def _raise_terminated(signum: int, _frame: object) -> None:
-    raise _Terminated(signum)
-
-
 @contextmanager
-def _terminate_like_interrupt() -> Iterator[None]:
+def _terminate_like_interrupt() -> Iterator[list[int]]:
+    """SIGTERM and SIGHUP raise :class:`_Terminated` for the block; the signals received are
+    listed in what it yields (Ray's C++ code turns an exception raised while it waits into a plain
+    KeyboardInterrupt, so the list says which signal it was)."""
+    received: list[int] = []
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield received
         return
-    previous = {sig: signal.signal(sig, _raise_terminated) for sig in _TERMINATING}
+
+    def terminated(signum: int, _frame: object) -> None:
+        received.append(signum)
+        raise _Terminated(signum)
+
+    previous = {sig: signal.signal(sig, terminated) for sig in _TERMINATING}
     try:
-        yield
+        yield received
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -103,18 +108,20 @@ def reported(out: Path | None = None, interrupted: str | None = None) -> Iterato
     where = f"; nothing was written at {out}" if out is not None else ""
     if interrupted is not None:
         where = f"; {interrupted}"
+    received: list[int] = []
     try:
-        with _terminate_like_interrupt():
+        with _terminate_like_interrupt() as received:
             yield
     except RelattrError as exc:
         err(exc.exact(flag))  # a file name that is not UTF-8 goes out as its bytes
         raise typer.Exit(EXIT_ERROR) from None
-    except _Terminated as exc:
-        err(f"terminated by {signal.Signals(exc.signum).name}{where}")
-        raise typer.Exit(128 + exc.signum) from None
-    except KeyboardInterrupt:
-        err(f"interrupted{where}")
-        raise typer.Exit(EXIT_INTERRUPTED) from None
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, _Terminated) else (received[-1] if received else None)
+        if signum is None:
+            err(f"interrupted{where}")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+        err(f"terminated by {signal.Signals(signum).name}{where}")
+        raise typer.Exit(128 + signum) from None
     except OSError as exc:  # a last resort: the stages turn the expected ones into RelattrError
         name = exc.filename if exc.filename is not None else (out or "")
         err(f"{os.fsdecode(name)}: {exc.strerror or exc}")

@@ -293,9 +293,12 @@ def localize_many(
             if progress is not None and done:
                 progress(len(cells), len(pairs))
     except BaseException:
-        for ref in refs:
+        started = [*refs, *loaded.values()]
+        for ref in started:
             with contextlib.suppress(Exception):
                 ray.cancel(ref, force=True)
+        with contextlib.suppress(Exception):  # the killed tasks end before the driver does
+            ray.wait(started, num_returns=len(started), timeout=5.0)
         raise
     return MatrixRun(
         sessions=tuple(entries),

@@ -1,0 +1,212 @@
+"""Signals to many-session runs: every path ends the Ray work the run started, removes the
+partial files, and exits 130/143 with one ``error:`` line and no Ray crash dump (issue 21 #2, #3
+and the smaller SIGINT item). Each case runs the command in its own process and signals it once a
+session's temporary file exists; the joined cases use the suite's shared loopback cluster."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from ..conftest import RayTestCluster
+from .conftest import no_partials, vpr_folder
+
+pytestmark = [pytest.mark.faults, pytest.mark.slow]
+FRAMES = 500  # enough for a session task to run a few seconds on a busy 2-core machine
+
+
+@dataclass(frozen=True)
+class Folders:
+    a: Path
+    b: Path
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory: pytest.TempPathFactory) -> Folders:
+    base = tmp_path_factory.mktemp("signal-folders")
+    for name in ("a", "b"):
+        vpr_folder(base / name, FRAMES, size=(240, 320))
+    return Folders(base / "a", base / "b")
+
+
+def _ppid(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
+
+
+def _descendants(root: int) -> set[int]:
+    found: set[int] = set()
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        pid = int(proc.name)
+        try:
+            p = pid
+            while p > 1:
+                p = _ppid(p)
+                if p == root:
+                    found.add(pid)
+                    break
+        except (OSError, ValueError, IndexError):
+            continue
+    return found
+
+
+def _tasks_of(cluster: RayTestCluster, title: bytes) -> list[int]:
+    out = []
+    for pid in _descendants(cluster.pid):
+        try:
+            if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(title) and _alive(pid):
+                out.append(pid)
+        except OSError:
+            continue
+    return out
+
+
+_MAIN = (
+    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "sys.argv = ['relattr-viz', *sys.argv[1:]]; from relattr_viz.cli import main; main()"
+)
+
+
+def _start(args: list[str], env: dict[str, str]) -> subprocess.Popen[str]:
+    # restore the default SIGINT action: a background shell's jobs start with it ignored
+    return subprocess.Popen(
+        [sys.executable, "-c", _MAIN, *args],
+        env={**os.environ, **env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+
+
+def _signal_when_writing(
+    proc: subprocess.Popen[str], out: Path, sig: int, watch: list[int] | None = None
+) -> tuple[int, str, str]:
+    """Send ``sig`` once a partial file exists under ``out``; the exit status and output."""
+    deadline = time.monotonic() + 180
+    while not no_partials(out):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            so, se = proc.communicate(timeout=30)
+            pytest.fail(f"no partial file appeared (exit {proc.returncode}): {so}\n{se}")
+        if watch is not None:
+            watch[:] = sorted(set(watch) | _descendants(proc.pid))
+        time.sleep(0.05)
+    if watch is not None:
+        watch[:] = sorted(set(watch) | _descendants(proc.pid))
+    proc.send_signal(sig)
+    so, se = proc.communicate(timeout=120)
+    return proc.returncode, so, se
+
+
+def _one_error_line(stderr: str, needle: str) -> None:
+    errors = [ln for ln in stderr.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and needle in errors[0], stderr
+    assert "*** SIGTERM received" not in stderr and "PC: @" not in stderr, stderr
+    assert "Traceback" not in stderr, stderr
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "needle"),
+    [(signal.SIGTERM, 143, "terminated by SIGTERM"), (signal.SIGINT, 130, "interrupted")],
+)
+def test_signal_to_convert_many_on_a_cluster_ends_its_tasks_and_partials(
+    folders: Folders, ray_cluster: RayTestCluster, tmp_path: Path, sig: int, code: int, needle: str
+) -> None:
+    """issue 21 #2: SIGTERM exited 1 with Ray's crash dump and no ``error:`` line, leaving
+    ``.<name>.mcap.partial-<pid>`` files; SIGINT left the running sessions' partials."""
+    out = tmp_path / "out"
+    proc = _start(
+        ["convert-many", str(folders.a), str(folders.b), "-o", str(out), "--no-descriptors",
+         "--ray-address", ray_cluster.address],
+        {},
+    )  # fmt: skip
+    rc, so, se = _signal_when_writing(proc, out, sig)
+    assert rc == code, (rc, so, se)
+    _one_error_line(se, needle)
+    assert "(raylet)" not in so, so
+    assert not no_partials(out), no_partials(out)
+    deadline = time.monotonic() + 20
+    while _tasks_of(ray_cluster, b"ray::convert_task") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _tasks_of(ray_cluster, b"ray::convert_task")
+
+
+def test_sigterm_to_a_local_instance_ends_every_ray_process_and_saves_no_token(
+    folders: Folders, tmp_path: Path
+) -> None:
+    """issue 21 #2 and #3 with ``RAY_ADDRESS=local``: the run's Ray processes end with it, no
+    partial is left, nothing is saved under ~/.ray, and its session folder is removed."""
+    home = tmp_path / "home"
+    home.mkdir()
+    before = {p.name for p in Path("/tmp").glob("rv-ray-*")}
+    out = tmp_path / "out"
+    env = {"HOME": str(home), "RAY_ADDRESS": "local", "RAY_USAGE_STATS_ENABLED": "0"}
+    env_clean = {k: v for k, v in os.environ.items() if k.startswith("RAY_AUTH")}
+    for k in env_clean:
+        env[k] = ""
+    proc = _start(
+        ["convert-many", str(folders.a), "-o", str(out), "--no-descriptors", "--num-cpus", "1"], env
+    )
+    watched: list[int] = []
+    rc, so, se = _signal_when_writing(proc, out, signal.SIGTERM, watched)
+    assert rc == 143, (rc, so, se)
+    _one_error_line(se, "terminated by SIGTERM")
+    assert not no_partials(out)
+    assert watched, "the run started no process"
+    deadline = time.monotonic() + 30
+    while any(_alive(p) for p in watched) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not [p for p in watched if _alive(p)]
+    assert not (home / ".ray").exists(), list((home / ".ray").rglob("*"))
+    assert {p.name for p in Path("/tmp").glob("rv-ray-*")} <= before
+
+
+def test_sigterm_to_localize_many_on_a_cluster_leaves_no_results(
+    ray_cluster: RayTestCluster, tmp_path: Path
+) -> None:
+    """issue 21 #2 for localize-many: 143, one line, no results file and no partial."""
+    from relattr_viz.attributes.model import default_model_path
+    from relattr_viz.convert import ConvertOptions, convert_session, load_describer
+    from relattr_viz.vpr import open_vpr_folder
+
+    gist = default_model_path().with_name("gist.safetensors")
+    describer = load_describer(gist)
+    mcaps = []
+    for name in ("a", "b", "c"):
+        vpr_folder(tmp_path / name, 60)
+        mcaps.append(tmp_path / f"{name}.mcap")
+        convert_session(
+            open_vpr_folder(tmp_path / name), mcaps[-1], ConvertOptions(workers=1), model=describer
+        )
+    res = tmp_path / "res" / "m.json"
+    proc = _start(
+        ["localize-many", *map(str, mcaps), "-o", str(res), "--trials", "100000", "--classes", "2",
+         "--prototypes", "2", "--model", str(gist), "--ray-address", ray_cluster.address],
+        {},
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not _tasks_of(ray_cluster, b"ray::pair_task") and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    so, se = proc.communicate(timeout=120)
+    assert proc.returncode == 143, (proc.returncode, so, se)
+    _one_error_line(se, "terminated by SIGTERM")
+    assert not res.exists() and not no_partials(res.parent)
+    deadline = time.monotonic() + 20
+    while _tasks_of(ray_cluster, b"ray::pair_task") and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _tasks_of(ray_cluster, b"ray::pair_task")
