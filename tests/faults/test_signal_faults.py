@@ -19,7 +19,7 @@ from ..conftest import RayTestCluster
 from .conftest import no_partials, vpr_folder
 
 pytestmark = [pytest.mark.faults, pytest.mark.slow]
-FRAMES = 500  # enough for a session task to run a few seconds on a busy 2-core machine
+FRAMES = 300  # enough for a session task to run a few seconds on a busy 2-core machine
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,7 @@ class Folders:
 def folders(tmp_path_factory: pytest.TempPathFactory) -> Folders:
     base = tmp_path_factory.mktemp("signal-folders")
     for name in ("a", "b"):
-        vpr_folder(base / name, FRAMES, size=(240, 320))
+        vpr_folder(base / name, FRAMES, size=(180, 240))
     return Folders(base / "a", base / "b")
 
 
