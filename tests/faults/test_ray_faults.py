@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from relattr_viz.cluster.engine import check_reachable, is_local, is_loopback
+from relattr_viz.cluster import engine
 from relattr_viz.errors import ClusterError
 
 from .conftest import cli, one_line_error, vpr_folder
@@ -110,7 +110,7 @@ def test_probe_is_bounded_for_an_address_that_never_answers() -> None:
     """A TEST-NET address (RFC 5737, routed nowhere): the probe gives up after its timeout."""
     t0 = time.monotonic()
     with pytest.raises(ClusterError, match=r"192\.0\.2\.1:6379"):
-        check_reachable("192.0.2.1:6379", timeout_s=1.0)
+        engine.check_reachable("192.0.2.1:6379", timeout_s=1.0)
     assert time.monotonic() - t0 < 5
 
 
@@ -118,7 +118,7 @@ def test_probe_is_bounded_for_an_address_that_never_answers() -> None:
 def test_local_names_the_embedded_instance(address: str | None) -> None:
     """issue 21 #3: ``--ray-address local`` left the local-only mode (every interface, a token
     under ~/.ray); it now means the embedded instance, as no address does."""
-    assert is_local(address)
+    assert engine.is_local(address)
 
 
 @pytest.mark.parametrize(
@@ -135,8 +135,8 @@ def test_local_names_the_embedded_instance(address: str | None) -> None:
     ],
 )
 def test_addresses_that_name_this_machine_keep_the_local_only_mode(address: str, loopback: bool) -> None:
-    assert is_loopback(address) is loopback
-    assert not is_local(address)
+    assert engine.is_loopback(address) is loopback
+    assert not engine.is_local(address)
 
 
 def test_output_on_a_regular_file_is_a_usage_error_before_ray(tmp_path: Path) -> None:
