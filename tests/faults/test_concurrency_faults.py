@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from relattr_viz.atomic import partial_path, remove_stale_partials
+from relattr_viz import atomic
+from relattr_viz.atomic import partial_path
+from relattr_viz.cluster import stages
 from relattr_viz.cluster.plan import SessionJob
-from relattr_viz.cluster.stages import _remove_partials
 
 pytestmark = pytest.mark.faults
 
@@ -39,7 +40,7 @@ def test_stale_partials_go_and_a_live_writers_stay(tmp_path: Path, live_pid: int
     mine = partial_path(final)
     for p in (dead, live, mine):
         p.write_bytes(b"x")
-    assert remove_stale_partials(final) == 2
+    assert atomic.remove_stale_partials(final) == 2
     assert not dead.exists() and live.exists() and mine.exists()
 
 
@@ -52,7 +53,7 @@ def test_an_interrupted_run_leaves_a_concurrent_runs_partial(tmp_path: Path, liv
     other.write_bytes(b"other run")
     gone.write_bytes(b"killed worker")
     t0 = time.monotonic()
-    _remove_partials([job], wait_s=0.3)
+    stages._remove_partials([job], wait_s=0.3)
     assert time.monotonic() - t0 < 3
     assert other.read_bytes() == b"other run" and not gone.exists()
 
@@ -63,5 +64,5 @@ def test_partials_of_other_outputs_are_not_touched(tmp_path: Path) -> None:
     near = [tmp_path / f".ab.mcap.partial-{dead}", tmp_path / f".a.mcap.json.partial-{dead}"]
     for p in near:
         p.write_bytes(b"x")
-    remove_stale_partials(tmp_path / "a.mcap")
+    atomic.remove_stale_partials(tmp_path / "a.mcap")
     assert all(p.exists() for p in near)
