@@ -114,7 +114,8 @@ def test_localize_rrd_with_the_database_replaced_meanwhile_uses_the_file_it_read
 def test_save_rankings_over_the_bound_is_refused_before_any_trial(
     converted_sample: ConvertedSample, tmp_path: Path
 ) -> None:
-    """issue 21 #7: 1,000 trials on SPED wrote 428 MB at 3.2 GB; now refused, naming the bound."""
+    """issue 21 #7: 1,000 trials on SPED wrote 428 MB at 3.2 GB; now refused, naming the bound
+    (here 1,000 trials x 10 methods x the queries x 20 is over 2,000,000)."""
     res = tmp_path / "r.json"
     t0 = time.monotonic()
     r = cli(
@@ -122,7 +123,7 @@ def test_save_rankings_over_the_bound_is_refused_before_any_trial(
         converted_sample.database,
         converted_sample.queries,
         "--trials",
-        20_000,
+        1_000,
         "--save-rankings",
         "-o",
         res,

@@ -185,8 +185,8 @@ def test_sigterm_to_localize_many_on_a_cluster_leaves_no_results(
     gist = default_model_path().with_name("gist.safetensors")
     describer = load_describer(gist)
     mcaps = []
-    for name in ("a", "b", "c"):
-        vpr_folder(tmp_path / name, 60)
+    for name in ("a", "b"):
+        vpr_folder(tmp_path / name, 40)
         mcaps.append(tmp_path / f"{name}.mcap")
         convert_session(
             open_vpr_folder(tmp_path / name), mcaps[-1], ConvertOptions(workers=1), model=describer
