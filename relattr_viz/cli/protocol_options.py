@@ -55,9 +55,17 @@ radius_default: float = default(ProtocolConfig, "positive_radius")
 
 def chosen_methods(text: str) -> tuple[str, ...] | None:
     """The methods named in ``--methods`` (comma-separated, groups expanded in place, each
-    method once); None when none is named (the default)."""
+    method once); None when the option is not given (the default). Commas that name nothing
+    (``,``, ``brs,,rrs``) are a usage error, not the default."""
+    if not text.strip():
+        return None
+    parts = [m.strip() for m in text.split(",")]
+    if not all(parts):
+        raise typer.BadParameter(
+            f"{text!r} holds an empty name; give comma-separated methods, e.g. brs,rrs",
+            param_hint="'--methods'",
+        )
     chosen: list[str] = []
-    for name in (m.strip() for m in text.split(",")):
-        if name:
-            chosen.extend(METHOD_GROUPS.get(name, (name,)))
-    return tuple(dict.fromkeys(chosen)) or None
+    for name in parts:
+        chosen.extend(METHOD_GROUPS.get(name, (name,)))
+    return tuple(dict.fromkeys(chosen))
