@@ -1,4 +1,4 @@
-"""Writing one session as an MCAP file.
+"""Writing one session as an MCAP file, in either profile (see :mod:`relattr_viz.mcapio.encoding`).
 
 Images stream into the file as they come; the small per-frame channels (pose, transform, GPS fix,
 place class, descriptor) are held back and written after the images, so that they sit in chunks of
@@ -20,8 +20,10 @@ from relattr_viz.grid import NO_CLASS, PlaceGrid
 from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.encoding import ChannelSpec, DescriptorFacts, FrameFacts, MessageEncoder
+from relattr_viz.mcapio.protobuf import ProtobufEncoder
 
-__all__ = ["FrameRecord", "SessionWriter"]
+__all__ = ["FrameRecord", "SessionWriter", "WrittenStats"]
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,7 @@ class SessionWriter:
     ``camera`` is the Ladybug3 camera of NCLT frames, None for other images. ``geo`` places the
     local frame on the Earth for the GPS fixes; any other reference than NCLT's is stored in the
     metadata record's ``geo`` entry (a frame without a fix of its own and without a georeferenced
-    frame gets no fix).
+    frame gets no fix). ``encoder`` is the profile's (default: Foxglove's protobuf schemas).
     """
 
     stream: BinaryIO
@@ -63,119 +65,113 @@ class SessionWriter:
     descriptors: DescriptorChannelInfo | None = None
     chunk_size: int = 4 * 1024 * 1024
     geo: GeoReference = NCLT_GEO
+    encoder: MessageEncoder = field(default_factory=ProtobufEncoder)
     _writer: Writer = field(init=False)
     _channels: dict[str, int] = field(init=False, default_factory=dict)
+    _specs: dict[str, ChannelSpec] = field(init=False, default_factory=dict)
     _held: list[_Held] = field(init=False, default_factory=list)
     _count: int = field(init=False, default=0)
+    _stats: WrittenStats = field(init=False)
 
     def __post_init__(self) -> None:
         self._writer = Writer(self.stream, chunk_size=self.chunk_size, compression=CompressionType.NONE)
         from relattr_viz import __version__
 
-        self._writer.start(profile=S.PROFILE, library=f"relattr-viz {__version__}")
+        self._writer.start(profile=self.encoder.mcap_profile, library=f"relattr-viz {__version__}")
         topics = [S.IMAGE_TOPIC, S.POSE_TOPIC, S.TF_TOPIC, S.GPS_TOPIC, S.PLACE_CLASS_TOPIC]
         if self.descriptors is not None:
             topics.append(S.DESCRIPTOR_TOPIC)
-        for topic in topics:
-            cls = S.MESSAGE_TYPES[topic]
+        own: dict[str, dict[str, str]] = {}
+        if self.descriptors is not None:
+            own[S.DESCRIPTOR_TOPIC] = self.descriptors.to_metadata()
+        own[S.IMAGE_TOPIC] = {"camera": f"Cam{self.camera}"} if self.camera is not None else {}
+        for spec in self.encoder.channels(topics, own):
             schema_id = self._writer.register_schema(
-                name=cls.DESCRIPTOR.full_name, encoding="protobuf", data=S.schema_data(cls)
+                name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data
             )
-            md: dict[str, str] = {}
-            if topic == S.DESCRIPTOR_TOPIC and self.descriptors is not None:
-                md = self.descriptors.to_metadata()
-            if topic == S.IMAGE_TOPIC:
-                md = {"camera": f"Cam{self.camera}"} if self.camera is not None else {}
-            md = {k: printable(v) for k, v in md.items()}  # a model file name need not be UTF-8
-            self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding="protobuf", schema_id=schema_id, metadata=md
+            md = {k: printable(v) for k, v in spec.metadata.items()}  # a model file name need not be UTF-8
+            self._channels[spec.topic] = self._writer.register_channel(
+                topic=spec.topic, message_encoding=spec.message_encoding, schema_id=schema_id, metadata=md
             )
+            self._specs[spec.topic] = spec
+        self._stats = WrittenStats()
 
     @property
     def frames_written(self) -> int:
         return self._count
 
+    @property
+    def channels(self) -> list[ChannelSpec]:
+        """The channels registered, in order."""
+        return list(self._specs.values())
+
+    @property
+    def stats(self) -> WrittenStats:
+        """Messages written per topic and their time span (complete after :meth:`finish`)."""
+        return self._stats
+
     def add(self, frame: FrameRecord) -> None:
         """Write the frame's image now; hold its pose, transform, GPS fix, place class and
         descriptor for :meth:`finish`."""
-        ns = int(frame.utime) * 1000
-        stamp = divmod(ns, 1_000_000_000)
-        frame_id = f"lb3_cam{self.camera}" if self.camera is not None else S.CAMERA_FRAME
-        img = S.CompressedImage(frame_id=frame_id, format="jpeg", data=frame.jpeg)
-        img.timestamp.seconds, img.timestamp.nanos = stamp
+        facts = self._facts(frame)
         self._writer.add_message(
             channel_id=self._channels[S.IMAGE_TOPIC],
-            log_time=ns,
-            publish_time=ns,
-            data=img.SerializeToString(),
+            log_time=facts.ns,
+            publish_time=facts.ns,
+            data=self.encoder.image(facts),
             sequence=self._count,
         )
-        x, y, z = (float(v) for v in frame.xyz)
-        self._hold_pose(ns, stamp, (x, y, z), tuple(float(v) for v in frame.quat_xyzw))
-        if frame.latlon is not None or self.geo.georeferenced:
-            self._hold_fix(ns, stamp, (x, y, z), frame.latlon)
-        cid = int(frame.class_id)
-        row, col = divmod(cid, self.grid.cols) if cid != NO_CLASS else (-1, -1)
-        pc = S.PlaceClass(class_id=cid, row=row, col=col, label=self.grid.label(cid), x_north=x, y_east=y)
-        pc.timestamp.seconds, pc.timestamp.nanos = stamp
-        self._hold(S.PLACE_CLASS_TOPIC, ns, pc)
-        if self.descriptors is not None:
-            self._hold_descriptor(ns, stamp, frame)
+        self._stats.note(S.IMAGE_TOPIC, facts.ns)
+        for topic, data in self.encoder.held(facts, first=self._count == 0):
+            self._held.append(_Held(facts.ns, self._channels[topic], data))
+            self._stats.note(topic, facts.ns)
         self._count += 1
 
-    def _hold_pose(
-        self, ns: int, stamp: tuple[int, int], xyz: tuple[float, float, float], quat: tuple[float, ...]
-    ) -> None:
-        """The pose in the world frame and the world -> body transform."""
-        x, y, z = xyz
-        qx, qy, qz, qw = quat
-        pose = S.PoseInFrame(frame_id=S.WORLD_FRAME)
-        pose.timestamp.seconds, pose.timestamp.nanos = stamp
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
-        o = pose.pose.orientation
-        o.x, o.y, o.z, o.w = qx, qy, qz, qw
-        self._hold(S.POSE_TOPIC, ns, pose)
-        tf = S.FrameTransform(parent_frame_id=S.WORLD_FRAME, child_frame_id=S.BODY_FRAME)
-        tf.timestamp.seconds, tf.timestamp.nanos = stamp
-        tf.translation.x, tf.translation.y, tf.translation.z = x, y, z
-        tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = qx, qy, qz, qw
-        self._hold(S.TF_TOPIC, ns, tf)
+    def _facts(self, frame: FrameRecord) -> FrameFacts:
+        """What is written of ``frame``, in the local frame."""
+        x, y, z = (float(v) for v in frame.xyz)
+        qx, qy, qz, qw = (float(v) for v in frame.quat_xyzw)
+        cid = int(frame.class_id)
+        row, col = divmod(cid, self.grid.cols) if cid != NO_CLASS else (-1, -1)
+        return FrameFacts(
+            ns=int(frame.utime) * 1000,
+            frame_id=f"lb3_cam{self.camera}" if self.camera is not None else S.CAMERA_FRAME,
+            jpeg=frame.jpeg,
+            xyz=(x, y, z),
+            quat_xyzw=(qx, qy, qz, qw),
+            fix=self._fix((x, y, z), frame.latlon),
+            class_id=cid,
+            row=row,
+            col=col,
+            label=self.grid.label(cid),
+            descriptor=self._descriptor(frame) if self.descriptors is not None else None,
+        )
 
-    def _hold_fix(
-        self,
-        ns: int,
-        stamp: tuple[int, int],
-        xyz: tuple[float, float, float],
-        latlon: tuple[float, float] | None,
-    ) -> None:
-        """The GPS fix: the frame's own, else its position through the geo reference."""
+    def _fix(
+        self, xyz: tuple[float, float, float], latlon: tuple[float, float] | None
+    ) -> tuple[float, float, float] | None:
+        """The GPS fix: the frame's own, else its position through the geo reference; None
+        when there is neither."""
+        if latlon is None and not self.geo.georeferenced:
+            return None
         x, y, z = xyz
         lat, lon, alt = self.geo.to_latlon(x, y, z) if self.geo.georeferenced else (0.0, 0.0, 0.0)
         if latlon is not None:
             lat, lon = latlon
             alt = self.geo.altitude - z
-        fix = S.LocationFix(
-            frame_id=S.BODY_FRAME, latitude=float(lat), longitude=float(lon), altitude=float(alt)
-        )
-        fix.timestamp.seconds, fix.timestamp.nanos = stamp
-        fix.position_covariance_type = S.LocationFix.PositionCovarianceType.UNKNOWN
-        self._hold(S.GPS_TOPIC, ns, fix)
+        return float(lat), float(lon), float(alt)
 
-    def _hold_descriptor(self, ns: int, stamp: tuple[int, int], frame: FrameRecord) -> None:
+    @staticmethod
+    def _descriptor(frame: FrameRecord) -> DescriptorFacts:
         if frame.scores is None or frame.feature is None or frame.absolute is None:
             raise ValueError("descriptor channel is on but the frame has no descriptor")
         feat = np.asarray(frame.feature, dtype="<f2").reshape(-1)
-        d = S.FrameDescriptor(
-            attribute_scores=[float(v) for v in frame.scores],
-            absolute_attributes=[float(v) for v in frame.absolute],
+        return DescriptorFacts(
+            scores=tuple(float(v) for v in frame.scores),
+            absolute=tuple(float(v) for v in frame.absolute),
             feature_f16=feat.tobytes(),
             feature_dim=int(feat.size),
         )
-        d.timestamp.seconds, d.timestamp.nanos = stamp
-        self._hold(S.DESCRIPTOR_TOPIC, ns, d)
-
-    def _hold(self, topic: str, log_time: int, msg: Any) -> None:
-        self._held.append(_Held(log_time, self._channels[topic], msg.SerializeToString()))
 
     def finish(self) -> None:
         """Write the held channels, the metadata record, and the summary."""
@@ -201,3 +197,17 @@ class SessionWriter:
         flat["json"] = json.dumps(md, sort_keys=True)
         self._writer.add_metadata(S.METADATA_NAME, flat)
         self._writer.finish()  # type: ignore[no-untyped-call]
+
+
+@dataclass
+class WrittenStats:
+    """Messages per topic and the time span of all messages (nanoseconds)."""
+
+    counts: dict[str, int] = field(default_factory=dict)
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+    def note(self, topic: str, ns: int) -> None:
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self.start_ns = ns if self.start_ns is None else min(self.start_ns, ns)
+        self.end_ns = ns if self.end_ns is None else max(self.end_ns, ns)

@@ -1,0 +1,88 @@
+"""The writer interface that both profiles satisfy.
+
+:class:`~relattr_viz.mcapio.writer.SessionWriter` runs one writer loop for every profile: it works
+out what is written of a frame (:class:`FrameFacts`: times, pose, GPS fix, place class,
+descriptor), holds the small channels back, numbers the messages and writes the metadata record.
+A :class:`MessageEncoder` only says which channels there are and turns the facts into message
+bytes: :class:`~relattr_viz.mcapio.protobuf.ProtobufEncoder` (the default ``foxglove`` profile:
+Foxglove's protobuf schemas) and :class:`~relattr_viz.mcapio.ros2.encoder.Ros2Encoder` (the
+``ros2`` profile: ROS 2 messages in CDR, inside a rosbag2 folder).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+__all__ = ["FOXGLOVE", "PROFILES", "ROS2", "ChannelSpec", "DescriptorFacts", "FrameFacts", "MessageEncoder"]
+
+FOXGLOVE = "foxglove"
+ROS2 = "ros2"
+#: the output profiles of convert: one MCAP file of Foxglove protobuf messages, or a rosbag2 folder
+PROFILES = (FOXGLOVE, ROS2)
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """One channel and its schema, as registered in the MCAP file."""
+
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
+    metadata: dict[str, str]
+
+
+@dataclass(frozen=True)
+class DescriptorFacts:
+    scores: tuple[float, ...]
+    absolute: tuple[float, ...]
+    feature_f16: bytes  # little-endian float16
+    feature_dim: int
+
+
+@dataclass(frozen=True)
+class FrameFacts:
+    """What is written of one frame, in NCLT's local frame (x north, y east, z down) and its body
+    frame; an encoder converts to its own conventions."""
+
+    ns: int  # the image's time, nanoseconds since the Unix epoch
+    frame_id: str  # the camera's frame
+    jpeg: bytes
+    xyz: tuple[float, float, float]
+    quat_xyzw: tuple[float, float, float, float]
+    fix: tuple[float, float, float] | None  # latitude, longitude (degrees), altitude (m)
+    class_id: int
+    row: int
+    col: int
+    label: str
+    descriptor: DescriptorFacts | None
+
+    @property
+    def stamp(self) -> tuple[int, int]:
+        """(seconds, nanoseconds) of :attr:`ns`."""
+        sec, nsec = divmod(self.ns, 1_000_000_000)
+        return sec, nsec
+
+
+class MessageEncoder(Protocol):
+    """What a profile contributes to :class:`~relattr_viz.mcapio.writer.SessionWriter`."""
+
+    @property
+    def mcap_profile(self) -> str:
+        """The MCAP header's profile ("" for protobuf, "ros2")."""
+        ...
+
+    def channels(self, topics: list[str], metadata: dict[str, dict[str, str]]) -> list[ChannelSpec]:
+        """The channels of ``topics`` (the writer's own ``metadata`` per topic included)."""
+        ...
+
+    def image(self, frame: FrameFacts) -> bytes:
+        """The image message of ``frame``."""
+        ...
+
+    def held(self, frame: FrameFacts, first: bool) -> list[tuple[str, bytes]]:
+        """(topic, message) of everything else of ``frame``, written after the images;
+        ``first``: the session's first frame (a profile's static messages go with it)."""
+        ...
