@@ -20,7 +20,14 @@ from typing import BinaryIO
 from relattr_viz.errors import OutputError
 from relattr_viz.limits import printable
 
-__all__ = ["atomic_write", "check_distinct", "check_output_path", "partial_path"]
+__all__ = [
+    "atomic_folder",
+    "atomic_write",
+    "check_distinct",
+    "check_output_folder",
+    "check_output_path",
+    "partial_path",
+]
 
 #: errno values that mean the output's file system cannot take more data
 _NO_SPACE = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
@@ -179,4 +186,101 @@ def atomic_write(path: Path, force: bool = False, durable: bool = True) -> Itera
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()
+        raise
+
+
+# -- folders (a rosbag2 output) -------------------------------------------------------------------
+
+#: what a folder may hold for ``--force`` to replace it: a rosbag2 (metadata.yaml and its .mcap)
+_BAG_FILES = ("metadata.yaml", "*.mcap")
+
+
+def _is_replaceable_folder(path: Path) -> bool:
+    return all(
+        p.is_file() and any(p.match(pattern) for pattern in _BAG_FILES) for p in path.iterdir()
+    )
+
+
+def check_output_folder(path: Path, force: bool = False) -> Path:
+    """Like :func:`check_output_path`, for an output that is a folder (a rosbag2): an existing
+    folder is replaced only with ``force`` and only when it holds nothing but a rosbag2's files."""
+    path = Path(path)
+    if path.suffix == ".mcap":
+        raise OutputError(
+            "ends in .mcap, but this output is a rosbag2 folder (metadata.yaml and the .mcap "
+            "inside it): give a folder name, e.g. the session's date",
+            path,
+        )
+    if path.is_dir():
+        if not force:
+            raise OutputError("is off, and the output already exists", path, option="force")
+        if not _is_replaceable_folder(path):
+            raise OutputError(
+                "is a folder that holds more than a rosbag2 (metadata.yaml and .mcap files); "
+                "it is never replaced, even when outputs may be",
+                path,
+            )
+    elif path.exists() or path.is_symlink():
+        raise OutputError("exists and is not a folder; this output is a rosbag2 folder", path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder: {exc.strerror or exc}", path) from exc
+    if not os.access(path.parent, os.W_OK):
+        raise OutputError("the output folder is not writable", path)
+    return path
+
+
+def _remove_stale_partial_folders(final: Path) -> None:
+    import shutil
+
+    for p in final.parent.glob(f"{glob.escape(_partial_stem(final))}*"):
+        pid_text = p.name.rsplit("-", 1)[-1]
+        if not p.is_dir() or not pid_text.isdigit() or int(pid_text) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+        except ProcessLookupError:
+            shutil.rmtree(p, ignore_errors=True)
+        except PermissionError:
+            pass
+
+
+@contextlib.contextmanager
+def atomic_folder(path: Path, force: bool = False) -> Iterator[Path]:
+    """A temporary sibling folder of ``path`` to write into; renamed onto ``path`` on success (an
+    older output there, with ``force``, is replaced), removed with everything in it on failure."""
+    import shutil
+
+    path = check_output_folder(Path(path), force=force)
+    _remove_stale_partial_folders(path)
+    tmp = partial_path(path)
+    try:
+        tmp.mkdir()
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", path) from exc
+    try:
+        try:
+            yield tmp
+        except OSError as exc:
+            if exc.errno in _NO_SPACE:
+                raise _no_space(exc, path) from exc
+            raise
+        old = None
+        if path.exists():
+            if not force:
+                raise OutputError("appeared while this run was writing it; not replaced", path)
+            old = path.with_name(f"{_partial_stem(path)}old-{os.getpid()}")
+            path.rename(old)
+        try:
+            tmp.rename(path)
+        except OSError as exc:
+            if old is not None:
+                old.rename(path)
+            raise OutputError(f"cannot write: {exc.strerror or exc}", path) from exc
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        _fsync_dir(path.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -17,7 +17,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
+from relattr_viz.atomic import check_distinct
 from relattr_viz.conversion.batches import write_frames
 from relattr_viz.conversion.describer import Describer, ModelDescriber, load_describer
 from relattr_viz.conversion.options import SKIP_UNREADABLE, ConvertOptions, ConvertSummary
@@ -26,6 +26,7 @@ from relattr_viz.conversion.worker import FrameWorker, processed_frames
 from relattr_viz.errors import ConfigError, DatasetError, printable
 from relattr_viz.grid import GridSpec, PlaceGrid
 from relattr_viz.limits import resolve_workers
+from relattr_viz.mcapio.output import check_session_output, session_output
 from relattr_viz.mcapio.writer import SessionWriter
 from relattr_viz.nclt.frames import FrameOptions
 from relattr_viz.nclt.source import SKIP_GAP, SKIP_OUTSIDE
@@ -50,7 +51,8 @@ __all__ = [
 
 
 #: options that are not stored in the metadata's ``options`` (the grid is stored on its own)
-_NOT_STORED = frozenset({"grid", "workers", "batch_size", "grid_from", "created_utc"})
+#: (the profile is the output's own: an MCAP file, or a rosbag2 folder with the MCAP profile "ros2")
+_NOT_STORED = frozenset({"grid", "workers", "batch_size", "grid_from", "created_utc", "profile"})
 
 
 def creation_time(source_date_epoch: str | None = None) -> str:
@@ -122,7 +124,7 @@ def check_convert_paths(
     ``--grid-from`` session and ``model``, the model file (None: the shipped one, or no
     descriptors). Returns the output path.
     """
-    out = check_output_path(Path(out), force=force)
+    out = check_session_output(Path(out), options.profile, force=force)
     inputs = list(source.inputs())
     if options.undistort_map is not None:
         inputs.append(("undistortion map", options.undistort_map))
@@ -153,7 +155,8 @@ def convert_session(
     force: bool = False,
     progress: Progress | None = None,
 ) -> ConvertSummary:
-    """Convert one session to ``out`` (MCAP); returns what was written and skipped."""
+    """Convert one session to ``out`` (an MCAP file, or a rosbag2 folder with ``options.profile``
+    ``ros2``); returns what was written and skipped."""
     options = options or ConvertOptions()
     options.validate()
     model_path = model.model.path if isinstance(model, ModelDescriber) else None
@@ -171,15 +174,21 @@ def convert_session(
     channel = model.channel_info() if model is not None else None
     workers = resolve_workers(options.workers)
     worker = _frame_worker(options, opened, model)
-    with atomic_write(out, force=force) as fh:
+    with session_output(out, options.profile, camera=opened.camera, force=force) as output:
         writer = SessionWriter(
-            stream=fh, grid=grid, camera=opened.camera, metadata=metadata, descriptors=channel, geo=opened.geo
+            stream=output.stream,
+            grid=grid,
+            camera=opened.camera,
+            metadata=metadata,
+            descriptors=channel,
+            geo=opened.geo,
+            encoder=output.encoder,
         )
         with processed_frames(worker, selection.frames(), workers) as results:
             write_frames(results, selection.meta, writer, summary, model=model, batch_size=options.batch_size)
         summary.frames_written = writer.frames_written
         _refuse_empty(source, opened, summary)
-        writer.finish()
+        output.finish(writer)
     summary.seconds = time.perf_counter() - t0
     return summary
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from relattr_viz.errors import ConfigError
 from relattr_viz.grid import GridSpec, PlaceGrid
 from relattr_viz.limits import MAX_GAP_S, MAX_MIN_DISTANCE_M, resolve_workers
+from relattr_viz.mcapio.encoding import FOXGLOVE, check_profile
 
 __all__ = ["SKIP_DUPLICATE", "SKIP_SUBSAMPLED", "SKIP_UNREADABLE", "ConvertOptions", "ConvertSummary"]
 
@@ -43,6 +44,7 @@ class ConvertOptions:
     batch_size: int = 32
     grid_from: Path | None = None
     created_utc: str | None = None  # the record's creation time; None: see creation_time()
+    profile: str = FOXGLOVE  # "foxglove": one MCAP file; "ros2": a rosbag2 folder (mcapio.output)
 
     def validate(self) -> None:
         if self.camera not in range(6):
@@ -63,6 +65,7 @@ class ConvertOptions:
                 f"must be in (0, {MAX_GAP_S:g}] seconds, got {self.max_gap_s}", option="max_gap_s"
             )
         resolve_workers(self.workers)
+        check_profile(self.profile)
         if self.grid_from is not None and self.grid is not None:
             raise ConfigError(
                 "cannot be combined with a grid of its own (the grid comes from that session): "

@@ -14,12 +14,29 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["FOXGLOVE", "PROFILES", "ROS2", "ChannelSpec", "DescriptorFacts", "FrameFacts", "MessageEncoder"]
+from relattr_viz.errors import ConfigError
+
+__all__ = [
+    "FOXGLOVE",
+    "PROFILES",
+    "ROS2",
+    "ChannelSpec",
+    "DescriptorFacts",
+    "FrameFacts",
+    "MessageEncoder",
+    "check_profile",
+]
 
 FOXGLOVE = "foxglove"
 ROS2 = "ros2"
 #: the output profiles of convert: one MCAP file of Foxglove protobuf messages, or a rosbag2 folder
 PROFILES = (FOXGLOVE, ROS2)
+
+
+def check_profile(profile: str) -> None:
+    """ConfigError unless ``profile`` is one of :data:`PROFILES`."""
+    if profile not in PROFILES:
+        raise ConfigError(f"must be one of {', '.join(PROFILES)}, got {profile!r}", option="profile")
 
 
 @dataclass(frozen=True)

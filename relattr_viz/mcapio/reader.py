@@ -2,8 +2,12 @@
 
 :class:`SessionReader` checks that a file is whole and was made by ``relattr-viz convert``, and
 gives the frames' times, poses and place classes, the descriptors with the model that made them,
-and any frame's JPEG. Every problem is a :class:`~relattr_viz.errors.McapFormatError` that names
-the file and says what is missing and how to make it.
+and any frame's JPEG. It reads both profiles, told apart by the MCAP header's profile: the default
+one (Foxglove protobuf messages in one file) and ``ros2`` (ROS 2 messages in CDR, decoded by
+``mcap_ros2`` from the definitions in the file), given as the rosbag2 folder, whose metadata.yaml
+must agree with the .mcap, or as the .mcap in it. Poses come back in NCLT's axes either way.
+Every problem is a :class:`~relattr_viz.errors.McapFormatError` that names the file and says what
+is missing and how to make it.
 """
 
 from __future__ import annotations
@@ -27,8 +31,9 @@ from relattr_viz.grid import PlaceGrid
 from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.encoding import FOXGLOVE, ROS2
 
-__all__ = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader"]
+__all__ = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader", "session_file"]
 
 _REQUIRED = (S.IMAGE_TOPIC, S.POSE_TOPIC, S.PLACE_CLASS_TOPIC)
 
@@ -107,11 +112,29 @@ def _check_summary_crc(fh: BinaryIO, path: Path) -> None:
         raise McapFormatError("summary section fails its CRC check: the file is corrupt", path)
 
 
+def session_file(path: Path) -> Path:
+    """The MCAP file of a converted session: ``path`` itself, or the .mcap that a rosbag2
+    folder's metadata.yaml names."""
+    path = Path(path)
+    if not path.is_dir():
+        return path
+    from relattr_viz.mcapio.ros2.bag import read_bag_metadata
+
+    return read_bag_metadata(path).mcap
+
+
 class SessionReader:
-    """A read-only view of one converted session. Use as a context manager or call close()."""
+    """A read-only view of one converted session (an MCAP file, or a rosbag2 folder). Use as a
+    context manager or call close()."""
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
+        bag = None
+        if self.path.is_dir():
+            from relattr_viz.mcapio.ros2.bag import read_bag_metadata
+
+            bag = read_bag_metadata(self.path)
+            self.path = bag.mcap
         try:
             self._fh: BinaryIO = self.path.open("rb")
         except FileNotFoundError as exc:
@@ -144,7 +167,12 @@ class SessionReader:
             raise
         self._summary = summary
         self._topic_channel = {ch.topic: ch for ch in summary.channels.values()}
+        self._decoders: dict[str, Any] = {}
         try:
+            self.profile = self._read_profile()
+            if bag is not None:
+                types, counts, start, end = self._contents()
+                bag.check(types, counts, start, end)
             self._info = self._read_info()
         except McapFormatError:
             self.close()
@@ -161,6 +189,36 @@ class SessionReader:
         self.close()
 
     # -- metadata ----------------------------------------------------------------------------
+    def _read_profile(self) -> str:
+        """``foxglove`` (MCAP profile "") or ``ros2``; another profile is a foreign file."""
+        try:
+            profile = self._reader.get_header().profile
+        except (McapError, ValueError, EOFError, OSError, struct.error) as exc:
+            raise _wrap(self.path, exc) from exc
+        if profile == S.PROFILE:
+            return FOXGLOVE
+        if profile == ROS2:
+            return ROS2
+        raise McapFormatError(
+            f"has the MCAP profile {printable(profile)!r}: not a file made by 'relattr-viz convert' "
+            "(which writes protobuf channels, or the ros2 profile)",
+            self.path,
+        )
+
+    def _contents(self) -> tuple[dict[str, str], dict[str, int], int, int]:
+        """Type and message count per topic and the messages' time span, from the summary."""
+        stats = self._summary.statistics
+        counts = dict(stats.channel_message_counts) if stats is not None else {}
+        types: dict[str, str] = {}
+        per_topic: dict[str, int] = {}
+        for ch in self._summary.channels.values():
+            schema = self._summary.schemas.get(ch.schema_id)
+            types[ch.topic] = schema.name if schema is not None else ""
+            per_topic[ch.topic] = int(counts.get(ch.id, 0))
+        if stats is None or not stats.message_count:
+            return types, per_topic, 0, 0
+        return types, per_topic, int(stats.message_start_time), int(stats.message_end_time)
+
     @property
     def topics(self) -> set[str]:
         return set(self._topic_channel)
@@ -227,39 +285,79 @@ class SessionReader:
         return int(stats.channel_message_counts.get(ch.id, 0))
 
     # -- messages ----------------------------------------------------------------------------
-    def _iter(self, topic: str, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[Any]:
-        cls = S.MESSAGE_TYPES[topic]
+    def _expected(self, topic: str) -> tuple[str, str]:
+        """(schema name, message encoding) of ``topic`` in this file's profile."""
+        if self.profile == ROS2:
+            from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES
+
+            return MESSAGE_TYPES[topic], "cdr"
+        return S.MESSAGE_TYPES[topic].DESCRIPTOR.full_name, "protobuf"
+
+    def _decoder(self, topic: str) -> Any:
+        """A function from a message's bytes to the decoded message, checked once per topic."""
+        dec = self._decoders.get(topic)
+        if dec is not None:
+            return dec
+        name, encoding = self._expected(topic)
         ch = self._topic_channel.get(topic)
         if ch is None:
             raise McapFormatError(f"has no {topic} channel", self.path)
         schema = self._summary.schemas.get(ch.schema_id)
-        if schema is None or schema.name != cls.DESCRIPTOR.full_name or ch.message_encoding != "protobuf":
+        if schema is None or schema.name != name or ch.message_encoding != encoding:
             found = schema.name if schema is not None else "none"
             raise McapFormatError(
-                f"channel {topic} has schema {found} ({ch.message_encoding}), "
-                f"expected {cls.DESCRIPTOR.full_name} (protobuf)",
+                f"channel {topic} has schema {found} ({ch.message_encoding}), expected {name} ({encoding})",
                 self.path,
             )
+        if self.profile == ROS2:
+            from mcap_ros2.decoder import DecoderFactory
+
+            try:
+                dec = DecoderFactory().decoder_for(ch.message_encoding, schema)
+            except Exception as exc:  # a definition that does not parse
+                raise McapFormatError(f"channel {topic}: its message definition is unreadable ({exc})", self.path) from exc
+            if dec is None:
+                raise McapFormatError(f"channel {topic}: its schema is not a ros2msg definition", self.path)
+        else:
+            cls = S.MESSAGE_TYPES[topic]
+
+            def dec(data: bytes) -> Any:
+                msg = cls()
+                msg.ParseFromString(data)
+                return msg
+
+        self._decoders[topic] = dec
+        return dec
+
+    def _iter(self, topic: str, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[Any]:
+        decode = self._decoder(topic)
         try:
             for _schema, _channel, message in self._reader.iter_messages(
                 topics=[topic], starting_at=start_ns, ending_before=end_ns
             ):
-                msg = cls()
-                msg.ParseFromString(message.data)
-                yield message.log_time, msg
+                yield message.log_time, decode(message.data)
         except McapFormatError:
             raise
-        except Exception as exc:  # the mcap and protobuf libraries raise many kinds on bad bytes
+        except Exception as exc:  # the mcap, protobuf and CDR decoders raise many kinds on bad bytes
             raise _wrap(self.path, exc) from exc
+
+    def _pose(self, m: Any) -> tuple[float, ...]:
+        """x, y, z and the quaternion of a pose message, in NCLT's axes."""
+        p, o = m.pose.position, m.pose.orientation
+        if self.profile != ROS2:
+            return (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+        from relattr_viz.mcapio.ros2.frames import enu_to_ned
+
+        xyz, q = enu_to_ned((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+        return (*xyz, *q)
 
     def frames(self) -> FrameTable:
         """Times, poses and place classes of every frame, sorted by time."""
         pose_t: list[int] = []
         xyzq: list[tuple[float, ...]] = []
         for t, m in self._iter(S.POSE_TOPIC):
-            p, o = m.pose.position, m.pose.orientation
             pose_t.append(t // 1000)
-            xyzq.append((p.x, p.y, p.z, o.x, o.y, o.z, o.w))
+            xyzq.append(self._pose(m))
         cls_t: list[int] = []
         cls_id: list[int] = []
         for t, m in self._iter(S.PLACE_CLASS_TOPIC):
@@ -317,7 +415,7 @@ class SessionReader:
             ts.append(t // 1000)
             scores.append(list(m.attribute_scores))
             absolute.append(list(m.absolute_attributes))
-            feats.append(m.feature_f16)
+            feats.append(bytes(m.feature_f16))
         n = len(ts)
         k = len(absolute[0]) if absolute else 0
         if any(len(a) != k for a in absolute):
