@@ -196,9 +196,7 @@ _BAG_FILES = ("metadata.yaml", "*.mcap")
 
 
 def _is_replaceable_folder(path: Path) -> bool:
-    return all(
-        p.is_file() and any(p.match(pattern) for pattern in _BAG_FILES) for p in path.iterdir()
-    )
+    return all(p.is_file() and any(p.match(pattern) for pattern in _BAG_FILES) for p in path.iterdir())
 
 
 def check_output_folder(path: Path, force: bool = False) -> Path:

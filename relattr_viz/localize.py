@@ -29,6 +29,7 @@ from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.reader import session_file
 from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
@@ -132,7 +133,7 @@ def load_session(path: Path) -> LoadedSession:
         descriptors=ds,
         z_down=frames.xyz[:, 2].copy(),
         geo=info.geo,
-        sha256=file_sha256(Path(path)),
+        sha256=file_sha256(session_file(Path(path))),
     )
 
 

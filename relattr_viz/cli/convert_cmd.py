@@ -17,10 +17,15 @@ from relattr_viz.stages import ConvertRequest, GridOptions, SourceOptions
 if TYPE_CHECKING:
     from relattr_viz.convert import ConvertSummary
 
-__all__ = ["DEFAULT_OUT", "WORKERS_HELP", "convert"]
+__all__ = ["DEFAULT_OUT", "PROFILE_HELP", "WORKERS_HELP", "convert"]
 
-#: where ``convert`` writes without ``-o``
+#: where ``convert`` writes without ``-o`` (profile ros2: the bag folder ``session``)
 DEFAULT_OUT = Path("session.mcap")
+
+PROFILE_HELP = (
+    "foxglove: one MCAP file of Foxglove's protobuf messages (Foxglove, Rerun). ros2: a rosbag2 "
+    "folder (metadata.yaml + .mcap) of ROS 2 messages, for ros2 bag play and rviz2."
+)
 
 WORKERS_HELP = (
     "Worker processes, 1 to the number of cores (default: all cores). Capped there because a "
@@ -48,7 +53,13 @@ def convert(
     fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = default(
         SourceOptions, "fmt"
     ),
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output MCAP file.")] = DEFAULT_OUT,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", "-o", help="Output MCAP file (profile ros2: the rosbag2 folder). [default: session.mcap]"
+        ),
+    ] = None,
+    profile: Annotated[str, typer.Option(help=PROFILE_HELP)] = default(ConvertOptions, "profile"),
     images: Annotated[
         Path | None, typer.Option(help="Unpacked images folder (…/<date>/lb3), instead of ROOT.")
     ] = None,
@@ -108,6 +119,8 @@ def convert(
     classes, descriptors)."""
     from relattr_viz.stages import run_convert
 
+    if out is None:
+        out = DEFAULT_OUT.with_suffix("") if profile == "ros2" else DEFAULT_OUT
     request = ConvertRequest(
         source=SourceOptions(root, fmt, session, images=images, tarball=tarball, groundtruth=groundtruth),
         out=out,
@@ -122,6 +135,7 @@ def convert(
             max_gap_s=max_gap,
             grid_from=grid_from,
             workers=workers,
+            profile=profile,
         ),
         grid=GridOptions(grid_cells, grid_bounds, grid_cell_size),
         model=model,

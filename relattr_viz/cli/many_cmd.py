@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from relattr_viz.cli.app import app
+from relattr_viz.cli.convert_cmd import PROFILE_HELP
 from relattr_viz.cli.defaults import default
 from relattr_viz.cli.report import EXIT_FAILED, reported
 from relattr_viz.cluster.runner import EngineOptions  # no Ray: it is imported when a command runs
@@ -159,7 +160,10 @@ def convert_many_command(
         list[Path],
         typer.Argument(help="An NCLT dataset root (with --session or --all), or VPR image folders."),
     ],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for the MCAPs (<session>.mcap).")],
+    out: Annotated[
+        Path,
+        typer.Option("--out", "-o", help="Folder for the MCAPs (<session>.mcap; profile ros2: <session>/)."),
+    ],
     session: Annotated[
         list[str] | None, typer.Option("--session", "-s", help="An NCLT session date (repeatable).")
     ] = None,
@@ -203,6 +207,7 @@ def convert_many_command(
     grid_from: Annotated[
         Path | None, typer.Option(help="Share the grid and local frame of this converted session.")
     ] = default(ConvertOptions, "grid_from"),
+    profile: Annotated[str, typer.Option(help=PROFILE_HELP)] = default(ConvertOptions, "profile"),
     workers: Annotated[int, typer.Option(help="Decoding processes per session task.")] = default(
         ConvertManyRequest, "options"
     ).workers,
@@ -260,6 +265,7 @@ def convert_many_command(
             max_gap_s=max_gap,
             grid_from=grid_from,
             workers=workers,
+            profile=profile,
         ),
         grid=GridOptions(grid_cells, grid_bounds, grid_cell_size),
         engine=EngineOptions(

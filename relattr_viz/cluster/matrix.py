@@ -23,6 +23,7 @@ from typing import Any
 from relattr_viz.atomic import atomic_write
 from relattr_viz.cluster.engine import import_ray
 from relattr_viz.errors import ConfigError, McapFormatError, RelattrError, printable
+from relattr_viz.mcapio.ros2.bag import is_bag_folder
 from relattr_viz.progress import Progress
 from relattr_viz.protocol import ProtocolConfig
 
@@ -149,8 +150,17 @@ def collect_mcaps(inputs: Sequence[Path]) -> list[Path]:
     found: list[Path] = []
     for p in inputs:
         p = Path(p)
-        if p.is_dir():
-            found.extend(sorted(f for f in p.glob("*.mcap") if not f.name.startswith(".") and f.is_file()))
+        if is_bag_folder(p):  # one session in the ros2 profile
+            found.append(p)
+        elif p.is_dir():  # MCAP files and rosbag2 folders
+            found.extend(
+                sorted(
+                    f
+                    for f in p.iterdir()
+                    if not f.name.startswith(".")
+                    and ((f.suffix == ".mcap" and f.is_file()) or is_bag_folder(f))
+                )
+            )
         elif p.is_file():
             found.append(p)
         else:
@@ -165,14 +175,14 @@ def read_entries(paths: Sequence[Path]) -> list[SessionEntry]:
     """Session name and start time of each file, from its metadata and statistics (cheap)."""
     from mcap.reader import make_reader
 
-    from relattr_viz.mcapio.reader import SessionReader
+    from relattr_viz.mcapio.reader import SessionReader, session_file
 
     entries = []
     for p in paths:
         try:
             with SessionReader(p) as reader:
                 name = reader.info.session or p.stem
-            with p.open("rb") as fh:
+            with session_file(p).open("rb") as fh:
                 summary = make_reader(fh).get_summary()
             stats = summary.statistics if summary is not None else None
             start = None if stats is None or not stats.message_count else stats.message_start_time // 1000

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from relattr_viz.errors import ConfigError, printable
+from relattr_viz.mcapio.encoding import FOXGLOVE
+from relattr_viz.mcapio.output import output_name
 from relattr_viz.nclt.session import nclt_sessions  # re-exported: convert-many's --all
 
 __all__ = ["SessionJob", "nclt_sessions", "plan_jobs"]
@@ -29,9 +31,15 @@ class SessionJob:
 
 
 def plan_jobs(
-    roots: Sequence[Path], sessions: Sequence[str], all_sessions: bool, out_dir: Path, fmt: str = "auto"
+    roots: Sequence[Path],
+    sessions: Sequence[str],
+    all_sessions: bool,
+    out_dir: Path,
+    fmt: str = "auto",
+    profile: str = FOXGLOVE,
 ) -> list[SessionJob]:
-    """The sessions to convert, one output ``<out_dir>/<name>.mcap`` each.
+    """The sessions to convert, one output ``<out_dir>/<name>.mcap`` each (with ``profile``
+    ``ros2``: one rosbag2 folder ``<out_dir>/<name>``).
 
     Each root is a VPR image folder (one session) or an NCLT dataset root, of which ``sessions``
     (dates) or, with ``all_sessions``, every session with images are converted.
@@ -51,7 +59,9 @@ def plan_jobs(
         vpr = fmt == "vpr" or (fmt == "auto" and root.is_dir() and looks_like_vpr_folder(root))
         if vpr:
             name = default_session_name(root)
-            jobs.append(SessionJob(out=out_dir / f"{name.replace('/', '_')}.mcap", root=root, fmt="vpr"))
+            jobs.append(
+                SessionJob(out=out_dir / output_name(name.replace("/", "_"), profile), root=root, fmt="vpr")
+            )
             continue
         if not root.is_dir():
             raise ConfigError(f"{printable(str(root))} is not a folder (an NCLT root or a VPR image folder)")
@@ -68,7 +78,9 @@ def plan_jobs(
                 "or images/<date>/lb3)"
             )
         for date in dict.fromkeys(dates):
-            jobs.append(SessionJob(out=out_dir / f"{date}.mcap", root=root, session=date, fmt="nclt"))
+            jobs.append(
+                SessionJob(out=out_dir / output_name(date, profile), root=root, session=date, fmt="nclt")
+            )
     outs: dict[Path, SessionJob] = {}
     for job in jobs:
         if job.out in outs:

@@ -72,7 +72,14 @@ def run_convert_many(
     from relattr_viz.cluster.runner import convert_many, plan_jobs
 
     ray = ray or RayOptions()
-    jobs = plan_jobs(request.roots, request.sessions, request.all_sessions, request.out, request.fmt)
+    jobs = plan_jobs(
+        request.roots,
+        request.sessions,
+        request.all_sessions,
+        request.out,
+        request.fmt,
+        request.options.profile,
+    )
     grid = request.grid.spec()
     options = request.options if grid is None else replace(request.options, grid=grid)
     options.validate()

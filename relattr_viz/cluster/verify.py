@@ -18,7 +18,7 @@ from relattr_viz.convert import ConvertOptions, output_metadata, resolve_grid
 from relattr_viz.errors import McapFormatError, RelattrError
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
-from relattr_viz.mcapio.reader import SessionReader
+from relattr_viz.mcapio.reader import SessionReader, session_file
 from relattr_viz.source import FrameSource, read_reference
 
 __all__ = ["check_output"]
@@ -39,7 +39,7 @@ def _counts(path: Path) -> Counter[str]:
 
     counts: Counter[str] = Counter()
     try:
-        with path.open("rb") as fh:
+        with session_file(path).open("rb") as fh:
             reader = make_reader(fh, validate_crcs=True)
             for _schema, channel, _message in reader.iter_messages():
                 counts[channel.topic] += 1
@@ -74,9 +74,12 @@ def check_output(
         with SessionReader(out) as reader:
             info = reader.info
             stored_channel = reader.descriptor_info()
+            profile = reader.profile
         counts = _counts(out)
     except McapFormatError as exc:
         return f"is not a complete converted session ({exc.detail})"
+    if profile != options.profile:
+        return f"was written in the {profile} profile, this run writes {options.profile}"
     if stored_channel != channel:
         have = "no descriptors" if stored_channel is None else f"descriptors of {stored_channel.model_name}"
         want = "none" if channel is None else f"those of {channel.model_name}"

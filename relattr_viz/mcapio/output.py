@@ -49,7 +49,9 @@ class SessionOutput:
         from relattr_viz.mcapio.ros2.bag import METADATA_FILE, metadata_yaml
 
         stats = writer.stats
-        text = metadata_yaml(self.file_name, writer.channels, stats.counts, stats.start_ns or 0, stats.end_ns or 0)
+        text = metadata_yaml(
+            self.file_name, writer.channels, stats.counts, stats.start_ns or 0, stats.end_ns or 0
+        )
         (self.folder / METADATA_FILE).write_text(text, encoding="utf-8")
 
 

@@ -315,7 +315,9 @@ class SessionReader:
             try:
                 dec = DecoderFactory().decoder_for(ch.message_encoding, schema)
             except Exception as exc:  # a definition that does not parse
-                raise McapFormatError(f"channel {topic}: its message definition is unreadable ({exc})", self.path) from exc
+                raise McapFormatError(
+                    f"channel {topic}: its message definition is unreadable ({exc})", self.path
+                ) from exc
             if dec is None:
                 raise McapFormatError(f"channel {topic}: its schema is not a ros2msg definition", self.path)
         else:

@@ -14,7 +14,14 @@ import yaml
 from relattr_viz.errors import McapFormatError
 from relattr_viz.mcapio.encoding import ChannelSpec
 
-__all__ = ["METADATA_FILE", "BagMetadata", "bag_file_name", "is_bag_folder", "metadata_yaml", "read_bag_metadata"]
+__all__ = [
+    "METADATA_FILE",
+    "BagMetadata",
+    "bag_file_name",
+    "is_bag_folder",
+    "metadata_yaml",
+    "read_bag_metadata",
+]
 
 METADATA_FILE = "metadata.yaml"
 VERSION = 8
@@ -58,7 +65,9 @@ def metadata_yaml(
         "compression_format": "",
         "compression_mode": "",
         "relative_file_paths": [file_name],
-        "files": [{"path": file_name, "starting_time": starting, "duration": duration, "message_count": total}],
+        "files": [
+            {"path": file_name, "starting_time": starting, "duration": duration, "message_count": total}
+        ],
         "custom_data": None,
         "ros_distro": "",
     }

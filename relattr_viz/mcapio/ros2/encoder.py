@@ -115,7 +115,12 @@ class Ros2Encoder:
         if first:
             cam_xyz, cam_q = camera_transform(self.camera)
             static = CdrWriter().sequence_length(1)
-            out.append((TF_STATIC_TOPIC, _transform(static, frame, S.BODY_FRAME, frame.frame_id, cam_xyz, cam_q).data()))
+            out.append(
+                (
+                    TF_STATIC_TOPIC,
+                    _transform(static, frame, S.BODY_FRAME, frame.frame_id, cam_xyz, cam_q).data(),
+                )
+            )
         if frame.fix is not None:
             lat, lon, alt = frame.fix
             fix = _header(CdrWriter(), frame, S.BODY_FRAME).int8(_STATUS_FIX).uint16(_SERVICE_GPS)
