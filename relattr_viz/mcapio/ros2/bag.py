@@ -68,10 +68,28 @@ def metadata_yaml(
         "files": [
             {"path": file_name, "starting_time": starting, "duration": duration, "message_count": total}
         ],
-        "custom_data": None,
+        "custom_data": {},
         "ros_distro": "",
     }
-    return str(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False, allow_unicode=True))
+    return str(
+        yaml.dump({"rosbag2_bagfile_information": info}, Dumper=_Dumper, sort_keys=False, allow_unicode=True)
+    )
+
+
+class _Dumper(yaml.SafeDumper):
+    """Writes a multi-line string (the QoS profiles) as a literal block, as rosbag2 does, and
+    repeats equal values instead of using YAML aliases."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
+def _str(dumper: yaml.SafeDumper, value: str) -> yaml.ScalarNode:
+    style = "|" if "\n" in value else None
+    return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
+
+
+_Dumper.add_representer(str, _str)
 
 
 @dataclass(frozen=True)
@@ -142,9 +160,9 @@ def read_bag_metadata(folder: Path) -> BagMetadata:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
         raise McapFormatError(
-            f"is missing: {folder} is a folder but not a rosbag2 (made by 'relattr-viz convert "
-            "--profile ros2')",
-            path,
+            f"cannot open: a folder without {METADATA_FILE}, so not a rosbag2 (a session in the ros2 "
+            "profile is the folder that 'relattr-viz convert --profile ros2' makes)",
+            folder,
         ) from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise McapFormatError(f"cannot be read ({exc})", path) from exc
