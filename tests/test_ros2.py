@@ -100,8 +100,8 @@ def test_rosbags_lists_and_decodes_every_message(
         for conn, t, raw in reader.messages():
             msg = store.deserialize_cdr(raw, conn.msgtype)  # type: ignore[attr-defined]
             seen[conn.topic] = seen.get(conn.topic, 0) + 1
-            if conn.topic != TF_STATIC_TOPIC:
-                assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == t
+            head = msg.transforms[0].header if conn.msgtype == "tf2_msgs/msg/TFMessage" else msg.header
+            assert head.stamp.sec * 10**9 + head.stamp.nanosec == t  # header stamps = frame times
             i = int(np.searchsorted(frames.utime, t // 1000))
             assert frames.utime[i] * 1000 == t
             if conn.topic == "/camera/image/compressed":
