@@ -320,7 +320,7 @@ def test_a_bag_output_is_a_folder_and_is_replaced_only_when_it_is_a_bag(
     s = make_session(n_frames=4, extra=False)  # type: ignore[operator]
     src = locate_session(s.root, s.date)
     opts = ConvertOptions(scale=1.0, workers=1, profile="ros2")
-    with pytest.raises(OutputError, match="ends in .mcap"):
+    with pytest.raises(OutputError, match=r"ends in \.mcap"):
         convert_session(src, tmp_path / "x.mcap", opts)
     out = tmp_path / "bag"
     summary = convert_session(src, out, opts)

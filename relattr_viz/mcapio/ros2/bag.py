@@ -76,7 +76,7 @@ def metadata_yaml(
     )
 
 
-class _Dumper(yaml.SafeDumper):
+class _Dumper(yaml.SafeDumper):  # type: ignore[misc]
     """Writes a multi-line string (the QoS profiles) as a literal block, as rosbag2 does, and
     repeats equal values instead of using YAML aliases."""
 
