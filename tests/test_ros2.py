@@ -151,11 +151,21 @@ def test_message_definitions_ship_with_the_package_and_parse_in_rosbags() -> Non
 
 @pytest.mark.slow
 def test_localize_gives_the_same_results_from_both_profiles(
-    ros2_sample: tuple[Path, Path], converted_sample: ConvertedSample
+    ros2_sample: tuple[Path, Path], converted_sample: ConvertedSample, tmp_path: Path
 ) -> None:
+    from rerun.chunk import RrdReader
+
+    from relattr_viz.record import record_run
+
     a = localize(converted_sample.database, converted_sample.queries, SMALL)
     b = localize(ros2_sample[0], ros2_sample[1], SMALL)
     assert a.results.to_dict() == b.results.to_dict()
+    # the recordings of both runs show the same entities, and the same images (read from the bag)
+    rrds = [record_run(run, tmp_path / f"{i}.rrd", trial=0, method="rrs") for i, run in enumerate((a, b))]
+    paths = [set(RrdReader(r).store().schema().entity_paths()) for r in rrds if r is not None]
+    assert len(paths) == 2 and paths[0] == paths[1]
+    rows = [0, 5, len(a.database.descriptors) - 1]
+    assert a.database.jpeg(rows) == b.database.jpeg(rows)
     with SessionReader(converted_sample.database) as fa, SessionReader(ros2_sample[0]) as rb:
         ta, tb = fa.frames(), rb.frames()
         np.testing.assert_array_equal(ta.xyz, tb.xyz)
@@ -339,3 +349,43 @@ def test_a_bag_output_is_a_folder_and_is_replaced_only_when_it_is_a_bag(
     r = cli("convert", s.root, "-s", s.date, "--profile", "ros1", "-o", tmp_path / "y", "--no-descriptors")
     one_line_error(r, "profile")
     assert not (tmp_path / "y").exists()
+
+
+def test_many_session_helpers_and_grid_from_know_bag_folders(make_session: object, tmp_path: Path) -> None:
+    from relattr_viz.cluster.matrix import collect_mcaps
+    from relattr_viz.cluster.runner import plan_jobs
+    from relattr_viz.cluster.verify import check_output
+    from relattr_viz.source import read_reference
+
+    s = make_session(n_frames=4, extra=False)  # type: ignore[operator]
+    src = locate_session(s.root, s.date)
+    ros2 = ConvertOptions(scale=1.0, workers=1, profile="ros2", created_utc="2026-01-01T00:00:00+00:00")
+    jobs = plan_jobs([s.root], [s.date], False, tmp_path / "many", profile="ros2")
+    assert [j.out for j in jobs] == [tmp_path / "many" / s.date]
+    out = jobs[0].out
+    convert_session(src, out, ros2)
+    assert check_output(out, src, ros2, None) is None  # a rerun of convert-many skips it
+    fox = ConvertOptions(scale=1.0, workers=1, created_utc=ros2.created_utc)
+    assert "ros2 profile" in str(check_output(out, src, fox, None))
+    convert_session(src, tmp_path / "many" / "other.mcap", fox)
+    assert [p.name for p in collect_mcaps([tmp_path / "many"])] == [s.date, "other.mcap"]
+    assert [p.name for p in collect_mcaps([out, tmp_path / "many" / "other.mcap"])] == [s.date, "other.mcap"]
+    # --grid-from a bag folder: the query session shares its grid
+    ref = read_reference(out)
+    q = tmp_path / "q.mcap"
+    convert_session(src, q, ConvertOptions(scale=1.0, workers=1, grid_from=out))
+    with SessionReader(q) as r:
+        assert r.info.grid == ref.grid
+
+
+def test_convert_cli_writes_a_bag(
+    make_session: object, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    s = make_session(n_frames=3, extra=False)  # type: ignore[operator]
+    monkeypatch.chdir(tmp_path)
+    r = cli("convert", s.root, "-s", s.date, "--profile", "ros2", "--no-descriptors", "--workers", 1)
+    assert r.exit_code == 0, r.output
+    bag = tmp_path / "session"  # the default output of the ros2 profile
+    assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "session_0.mcap"]
+    with SessionReader(bag) as reader:
+        assert reader.profile == "ros2" and len(reader.frames()) == 3
