@@ -183,6 +183,7 @@ def convert_session(
             descriptors=channel,
             geo=opened.geo,
             encoder=output.encoder,
+            intrinsics=opened.intrinsics,
         )
         with processed_frames(worker, selection.frames(), workers) as results:
             write_frames(results, selection.meta, writer, summary, model=model, batch_size=options.batch_size)

@@ -24,6 +24,7 @@ from relattr_viz.nclt.images import RawFrame
 
 if TYPE_CHECKING:
     from relattr_viz.convert import ConvertOptions
+    from relattr_viz.mcapio.encoding import CameraIntrinsics
 
 __all__ = [
     "FORMATS",
@@ -66,6 +67,8 @@ class OpenedSession:
     unused_options: frozenset[str] = frozenset()  # convert options that do not apply to it
     notes: list[str] = field(default_factory=list)  # lines for the closing summary
     groundtruth_rows: int = 0
+    #: the pinhole model of the written images (``/camera/camera_info``), where the source knows it
+    intrinsics: CameraIntrinsics | None = None
     groundtruth_fixes: dict[str, int] = field(default_factory=dict)
     #: why no frame was written, in the source's terms, from the frames seen and the skip counts
     #: (called only then, after every frame was read); None: convert's own wording

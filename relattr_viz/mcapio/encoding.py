@@ -18,8 +18,10 @@ from relattr_viz.errors import ConfigError
 
 __all__ = [
     "FOXGLOVE",
+    "IDENTITY_R",
     "PROFILES",
     "ROS2",
+    "CameraIntrinsics",
     "ChannelSpec",
     "DescriptorFacts",
     "FrameFacts",
@@ -52,6 +54,38 @@ class ChannelSpec:
 
 
 @dataclass(frozen=True)
+class CameraIntrinsics:
+    """The pinhole model of the written (upright, scaled) images, where a source knows it:
+    written as ``sensor_msgs/msg/CameraInfo`` (ros2) or ``foxglove.CameraCalibration`` on
+    ``/camera/camera_info`` beside every image. ``distortion`` holds the ``plumb_bob``
+    coefficients (k1, k2, t1, t2, k3); empty for undistorted images."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, ...] = ()
+
+    @property
+    def k(self) -> tuple[float, ...]:
+        return (self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
+
+    @property
+    def p(self) -> tuple[float, ...]:
+        return (self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+    @property
+    def d(self) -> tuple[float, ...]:
+        return tuple(self.distortion) or (0.0,) * 5
+
+
+#: the identity rectification of a monocular camera
+IDENTITY_R = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
 class DescriptorFacts:
     scores: tuple[float, ...]
     absolute: tuple[float, ...]
@@ -75,6 +109,7 @@ class FrameFacts:
     col: int
     label: str
     descriptor: DescriptorFacts | None
+    intrinsics: CameraIntrinsics | None = None
 
     @property
     def stamp(self) -> tuple[int, int]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from relattr_viz.mcapio import schemas as S
-from relattr_viz.mcapio.encoding import ChannelSpec, FrameFacts
+from relattr_viz.mcapio.encoding import IDENTITY_R, ChannelSpec, FrameFacts
 
 __all__ = ["ProtobufEncoder"]
 
@@ -52,6 +52,19 @@ class ProtobufEncoder:
         tf.translation.x, tf.translation.y, tf.translation.z = x, y, z
         tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = qx, qy, qz, qw
         out: list[tuple[str, Any]] = [(S.POSE_TOPIC, pose), (S.TF_TOPIC, tf)]
+        cam = frame.intrinsics
+        if cam is not None:
+            info = S.CameraCalibration(
+                frame_id=frame.frame_id,
+                width=cam.width,
+                height=cam.height,
+                distortion_model="plumb_bob",
+                D=cam.d,
+                K=cam.k,
+                R=IDENTITY_R,
+                P=cam.p,
+            )
+            out.insert(0, (S.CAMERA_INFO_TOPIC, _stamp(info, frame)))
         if frame.fix is not None:
             lat, lon, alt = frame.fix
             fix = _stamp(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
@@ -21,6 +22,7 @@ from relattr_viz.mcapio._pb.relattr_viz.FrameDescriptor_pb2 import FrameDescript
 from relattr_viz.mcapio._pb.relattr_viz.PlaceClass_pb2 import PlaceClass
 
 __all__ = [
+    "CAMERA_INFO_TOPIC",
     "DESCRIPTOR_TOPIC",
     "GPS_TOPIC",
     "IMAGE_TOPIC",
@@ -30,6 +32,7 @@ __all__ = [
     "POSE_TOPIC",
     "PROFILE",
     "TF_TOPIC",
+    "CameraCalibration",
     "CompressedImage",
     "FrameDescriptor",
     "FrameTransform",
@@ -42,6 +45,7 @@ __all__ = [
 PROFILE = ""  # protobuf channels use no MCAP profile
 METADATA_NAME = "relattr_viz"
 IMAGE_TOPIC = "/camera/image/compressed"
+CAMERA_INFO_TOPIC = "/camera/camera_info"  # only where the source knows the camera's intrinsics
 POSE_TOPIC = "/pose"
 TF_TOPIC = "/tf"
 GPS_TOPIC = "/gps/fix"
@@ -55,6 +59,7 @@ CAMERA_FRAME = "camera"  # frame_id of images that are not from a Ladybug3 camer
 # topic -> message class
 MESSAGE_TYPES: dict[str, Any] = {
     IMAGE_TOPIC: CompressedImage,
+    CAMERA_INFO_TOPIC: CameraCalibration,
     POSE_TOPIC: PoseInFrame,
     TF_TOPIC: FrameTransform,
     GPS_TOPIC: LocationFix,

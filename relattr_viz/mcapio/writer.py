@@ -20,7 +20,13 @@ from relattr_viz.grid import NO_CLASS, PlaceGrid
 from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
-from relattr_viz.mcapio.encoding import ChannelSpec, DescriptorFacts, FrameFacts, MessageEncoder
+from relattr_viz.mcapio.encoding import (
+    CameraIntrinsics,
+    ChannelSpec,
+    DescriptorFacts,
+    FrameFacts,
+    MessageEncoder,
+)
 from relattr_viz.mcapio.protobuf import ProtobufEncoder
 
 __all__ = ["FrameRecord", "SessionWriter", "WrittenStats"]
@@ -66,6 +72,7 @@ class SessionWriter:
     chunk_size: int = 4 * 1024 * 1024
     geo: GeoReference = NCLT_GEO
     encoder: MessageEncoder = field(default_factory=ProtobufEncoder)
+    intrinsics: CameraIntrinsics | None = None  # the camera's model, where the source knows it
     _writer: Writer = field(init=False)
     _channels: dict[str, int] = field(init=False, default_factory=dict)
     _specs: dict[str, ChannelSpec] = field(init=False, default_factory=dict)
@@ -79,6 +86,8 @@ class SessionWriter:
 
         self._writer.start(profile=self.encoder.mcap_profile, library=f"relattr-viz {__version__}")
         topics = [S.IMAGE_TOPIC, S.POSE_TOPIC, S.TF_TOPIC, S.GPS_TOPIC, S.PLACE_CLASS_TOPIC]
+        if self.intrinsics is not None:
+            topics.insert(1, S.CAMERA_INFO_TOPIC)
         if self.descriptors is not None:
             topics.append(S.DESCRIPTOR_TOPIC)
         own: dict[str, dict[str, str]] = {}
@@ -145,6 +154,7 @@ class SessionWriter:
             col=col,
             label=self.grid.label(cid),
             descriptor=self._descriptor(frame) if self.descriptors is not None else None,
+            intrinsics=self.intrinsics,
         )
 
     def _fix(

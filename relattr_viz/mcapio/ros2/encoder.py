@@ -5,6 +5,7 @@ plus ``/tf_static``.
 topic                       type                                frame
 =========================== =================================== ==============================
 ``/camera/image/compressed`` ``sensor_msgs/msg/CompressedImage`` the camera (``lb3_cam<k>``)
+``/camera/camera_info``     ``sensor_msgs/msg/CameraInfo``      the camera (where known)
 ``/pose``                   ``geometry_msgs/msg/PoseStamped``   ``map`` (ENU)
 ``/tf``                     ``tf2_msgs/msg/TFMessage``          ``map`` -> ``base_link``
 ``/tf_static``              ``tf2_msgs/msg/TFMessage``          ``base_link`` -> the camera
@@ -21,7 +22,7 @@ volatile; ``/tf_static`` transient local, as a static transform broadcaster offe
 from __future__ import annotations
 
 from relattr_viz.mcapio import schemas as S
-from relattr_viz.mcapio.encoding import ChannelSpec, FrameFacts
+from relattr_viz.mcapio.encoding import IDENTITY_R, ChannelSpec, FrameFacts
 from relattr_viz.mcapio.ros2.cdr import CdrWriter
 from relattr_viz.mcapio.ros2.frames import camera_transform, ned_to_enu
 from relattr_viz.mcapio.ros2.msgdefs import OWN_PACKAGE, schema_text
@@ -35,6 +36,7 @@ TF_STATIC_TOPIC = "/tf_static"
 #: topic -> ROS 2 type
 MESSAGE_TYPES: dict[str, str] = {
     S.IMAGE_TOPIC: "sensor_msgs/msg/CompressedImage",
+    S.CAMERA_INFO_TOPIC: "sensor_msgs/msg/CameraInfo",
     S.POSE_TOPIC: "geometry_msgs/msg/PoseStamped",
     S.TF_TOPIC: "tf2_msgs/msg/TFMessage",
     TF_STATIC_TOPIC: "tf2_msgs/msg/TFMessage",
@@ -112,6 +114,13 @@ class Ros2Encoder:
             pose.float64(v)
         tf = _transform(CdrWriter().sequence_length(1), frame, MAP_FRAME, S.BODY_FRAME, xyz, q)
         out = [(S.POSE_TOPIC, pose.data()), (S.TF_TOPIC, tf.data())]
+        cam = frame.intrinsics
+        if cam is not None:
+            info = _header(CdrWriter(), frame, frame.frame_id).uint32(cam.height).uint32(cam.width)
+            info.string("plumb_bob").float64_sequence(cam.d).float64_array(cam.k).float64_array(IDENTITY_R)
+            info.float64_array(cam.p).uint32(0).uint32(0)  # binning
+            info.uint32(0).uint32(0).uint32(0).uint32(0).uint8(0)  # roi: the full image, not rectified
+            out.insert(0, (S.CAMERA_INFO_TOPIC, info.data()))
         if first:
             cam_xyz, cam_q = camera_transform(self.camera)
             static = CdrWriter().sequence_length(1)
