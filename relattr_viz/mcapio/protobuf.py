@@ -24,7 +24,7 @@ class ProtobufEncoder:
     def channels(self, topics: list[str], metadata: dict[str, dict[str, str]]) -> list[ChannelSpec]:
         out = []
         for topic in topics:
-            cls = S.MESSAGE_TYPES[topic]
+            cls = S.MESSAGE_TYPES.get(topic) or S.OPTIONAL_TYPES[topic]
             out.append(
                 ChannelSpec(
                     topic=topic,

@@ -27,6 +27,7 @@ __all__ = [
     "GPS_TOPIC",
     "IMAGE_TOPIC",
     "MESSAGE_TYPES",
+    "OPTIONAL_TYPES",
     "METADATA_NAME",
     "PLACE_CLASS_TOPIC",
     "POSE_TOPIC",
@@ -59,13 +60,14 @@ CAMERA_FRAME = "camera"  # frame_id of images that are not from a Ladybug3 camer
 # topic -> message class
 MESSAGE_TYPES: dict[str, Any] = {
     IMAGE_TOPIC: CompressedImage,
-    CAMERA_INFO_TOPIC: CameraCalibration,
     POSE_TOPIC: PoseInFrame,
     TF_TOPIC: FrameTransform,
     GPS_TOPIC: LocationFix,
     PLACE_CLASS_TOPIC: PlaceClass,
     DESCRIPTOR_TOPIC: FrameDescriptor,
 }
+#: topic -> message class of the channels written only where the source knows what they need
+OPTIONAL_TYPES: dict[str, Any] = {CAMERA_INFO_TOPIC: CameraCalibration}
 
 
 def schema_data(message_class: Any) -> bytes:
