@@ -132,8 +132,10 @@ def test_message_definitions_ship_with_the_package_and_parse_in_rosbags() -> Non
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     assert sorted(p.name for p in SCHEMAS.glob("*.msg")) == sorted(p.name for p in MSG_DIR.glob("*.msg"))
+    cmake = (SCHEMAS.parent / "CMakeLists.txt").read_text()
     for f in SCHEMAS.glob("*.msg"):
         assert (MSG_DIR / f.name).read_text() == f.read_text(), f"copy schemas/{f.name} into {MSG_DIR}"
+        assert f'"msg/{f.name}"' in cmake, f"the ROS 2 package does not build {f.name}"
     # every standard type's written definition has the fields ROS 2 (Humble) gives it
     store = get_typestore(Stores.ROS2_HUMBLE)
     for msgtype in set(MESSAGE_TYPES.values()) - {
