@@ -435,3 +435,19 @@ def test_camera_info_where_the_intrinsics_are_known(tmp_path: Path, profile: str
             decoded = store.deserialize_cdr(msg.data, "sensor_msgs/msg/CameraInfo")  # type: ignore[attr-defined]
             assert decoded.header.frame_id == "lb3_cam5" and decoded.distortion_model == "plumb_bob"
             assert list(decoded.p)[:3] == [213.5, 0.0, 154.0]
+
+
+def test_a_failed_bag_leaves_nothing(tmp_path: Path) -> None:
+    from relattr_viz.atomic import atomic_folder
+
+    out = tmp_path / "bag"
+    with pytest.raises(RuntimeError), atomic_folder(out) as folder:
+        (folder / "bag_0.mcap").write_bytes(b"half")
+        raise RuntimeError("stopped")
+    assert list(tmp_path.iterdir()) == []
+    out.mkdir()
+    (out / "metadata.yaml").write_text("old")
+    with pytest.raises(RuntimeError), atomic_folder(out, force=True) as folder:
+        raise RuntimeError("stopped")
+    assert (out / "metadata.yaml").read_text() == "old"  # the older output stays when a rerun fails
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]
