@@ -29,6 +29,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=400, help="frames per sample session (the demo's 400)")
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument(
+        "--repeat", type=int, default=2, help="rounds, in alternating order (the fastest of each is shown)"
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp)
@@ -36,16 +39,22 @@ def main() -> None:
         date = info.sessions[0].date
         source = locate_session(info.root, date)
         describer = load_describer()
-        rows = []
-        for profile, out in (("foxglove", base / f"{date}.mcap"), ("ros2", base / date)):
-            t0 = time.perf_counter()
-            s = convert_session(
-                source, out, ConvertOptions(scale=1.0, workers=args.workers, profile=profile), model=describer
-            )
-            rows.append((profile, s.frames_written, time.perf_counter() - t0, _size(out)))
-        (_, n, t_base, b_base) = rows[0]
-        print(f"session {date} of the built-in sample, {n} frames, workers {args.workers}")
-        for profile, frames, secs, size in rows:
+        outs = {"foxglove": base / f"{date}.mcap", "ros2": base / date}
+        best: dict[str, tuple[int, float, int]] = {}
+        for r in range(args.repeat):
+            order = ("foxglove", "ros2") if r % 2 == 0 else ("ros2", "foxglove")
+            for profile in order:
+                opts = ConvertOptions(scale=1.0, workers=args.workers, profile=profile)
+                t0 = time.perf_counter()
+                s = convert_session(source, outs[profile], opts, model=describer, force=True)
+                secs = time.perf_counter() - t0
+                if profile not in best or secs < best[profile][1]:
+                    best[profile] = (s.frames_written, secs, _size(outs[profile]))
+        n, t_base, b_base = best["foxglove"]
+        print(
+            f"session {date} of the built-in sample, {n} frames, workers {args.workers}, best of {args.repeat}"
+        )
+        for profile, (frames, secs, size) in best.items():
             print(
                 f"{profile:9s} {size / 1e6:8.2f} MB ({size / b_base:.3f} x)  "
                 f"{secs:6.2f} s ({secs / t_base:.3f} x)  {frames / secs:6.1f} frames/s"

@@ -87,10 +87,11 @@ def test_rosbags_lists_and_decodes_every_message(
         desc = ref.descriptors()
         jpegs = dict(ref.images())
     n = len(frames)
-    expected_counts = {t: n for t in MESSAGE_TYPES} | {TF_STATIC_TOPIC: 1, "/gps/fix": len(gps.utime)}
+    written = {t: v for t, v in MESSAGE_TYPES.items() if t != "/camera/camera_info"}  # no intrinsics known
+    expected_counts = {t: n for t in written} | {TF_STATIC_TOPIC: 1, "/gps/fix": len(gps.utime)}
     with Reader(bag) as reader:
         listed = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
-        assert listed == {t: (MESSAGE_TYPES[t], expected_counts[t]) for t in MESSAGE_TYPES}
+        assert listed == {t: (written[t], expected_counts[t]) for t in written}
         assert reader.message_count == sum(expected_counts.values())
         assert reader.start_time == int(frames.utime[0]) * 1000
         assert reader.end_time == int(frames.utime[-1]) * 1000 + 1  # rosbags' end is exclusive
