@@ -51,9 +51,8 @@ def main() -> None:
                 if profile not in best or secs < best[profile][1]:
                     best[profile] = (s.frames_written, secs, _size(outs[profile]))
         n, t_base, b_base = best["foxglove"]
-        print(
-            f"session {date} of the built-in sample, {n} frames, workers {args.workers}, best of {args.repeat}"
-        )
+        print(f"session {date} of the built-in sample, {n} frames, workers {args.workers}")
+        print(f"best of {args.repeat} rounds each, in alternating order")
         for profile, (frames, secs, size) in best.items():
             print(
                 f"{profile:9s} {size / 1e6:8.2f} MB ({size / b_base:.3f} x)  "
