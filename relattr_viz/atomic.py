@@ -12,6 +12,7 @@ import contextlib
 import errno
 import glob
 import os
+import shutil
 import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -43,7 +44,8 @@ def partial_path(final: Path) -> Path:
 
 
 def _remove_stale_partials(final: Path) -> None:
-    """Delete temporary siblings left by runs that were killed (their process is gone)."""
+    """Delete temporary siblings (files, or a bag's folders) left by runs that were killed (their
+    process is gone)."""
     for p in final.parent.glob(f"{glob.escape(_partial_stem(final))}*"):
         pid_text = p.name.rsplit("-", 1)[-1]
         if not pid_text.isdigit():
@@ -54,8 +56,11 @@ def _remove_stale_partials(final: Path) -> None:
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
-            with contextlib.suppress(OSError):
-                p.unlink()
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    p.unlink()
         except PermissionError:
             pass  # another user's live process
 
@@ -229,29 +234,12 @@ def check_output_folder(path: Path, force: bool = False) -> Path:
     return path
 
 
-def _remove_stale_partial_folders(final: Path) -> None:
-    import shutil
-
-    for p in final.parent.glob(f"{glob.escape(_partial_stem(final))}*"):
-        pid_text = p.name.rsplit("-", 1)[-1]
-        if not p.is_dir() or not pid_text.isdigit() or int(pid_text) == os.getpid():
-            continue
-        try:
-            os.kill(int(pid_text), 0)
-        except ProcessLookupError:
-            shutil.rmtree(p, ignore_errors=True)
-        except PermissionError:
-            pass
-
-
 @contextlib.contextmanager
 def atomic_folder(path: Path, force: bool = False) -> Iterator[Path]:
     """A temporary sibling folder of ``path`` to write into; renamed onto ``path`` on success (an
     older output there, with ``force``, is replaced), removed with everything in it on failure."""
-    import shutil
-
     path = check_output_folder(Path(path), force=force)
-    _remove_stale_partial_folders(path)
+    _remove_stale_partials(path)
     tmp = partial_path(path)
     try:
         tmp.mkdir()

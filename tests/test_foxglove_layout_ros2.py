@@ -9,20 +9,14 @@ from typing import Any
 
 from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES
 from tests.test_foxglove_layout import _leaves, _topic_refs
+from tests.test_ros2 import _typestore
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "docs" / "foxglove-layout-ros2.json"
 
 
 def _store() -> Any:
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-    store = get_typestore(Stores.ROS2_HUMBLE)
-    types = {}
-    for f in sorted((ROOT / "schemas" / "relattr_viz_msgs" / "msg").glob("*.msg")):
-        types.update(get_types_from_msg(f.read_text(), f"relattr_viz_msgs/msg/{f.stem}"))
-    store.register(types)
-    return store
+    return _typestore()
 
 
 def _field_exists(store: Any, msgtype: str, path: list[str]) -> bool:
