@@ -12,6 +12,7 @@ import contextlib
 import errno
 import glob
 import os
+import shutil
 import stat
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -20,7 +21,15 @@ from typing import BinaryIO
 from relattr_viz.errors import OutputError
 from relattr_viz.limits import printable
 
-__all__ = ["atomic_write", "check_distinct", "check_output_path", "partial_path", "remove_stale_partials"]
+__all__ = [
+    "atomic_folder",
+    "atomic_write",
+    "check_distinct",
+    "check_output_folder",
+    "check_output_path",
+    "partial_path",
+    "remove_stale_partials",
+]
 
 #: errno values that mean the output's file system cannot take more data
 _NO_SPACE = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
@@ -36,8 +45,9 @@ def partial_path(final: Path) -> Path:
 
 
 def remove_stale_partials(final: Path) -> int:
-    """Delete temporary siblings left by runs that were killed (their process is gone); returns
-    how many are left (those of live processes, which may still be writing)."""
+    """Delete temporary siblings (files, or a bag's folders) left by runs that were killed (their
+    process is gone); returns how many are left (those of live processes, which may still be
+    writing)."""
     try:
         found = list(final.parent.glob(f"{glob.escape(_partial_stem(final))}*"))
     except OSError:
@@ -54,8 +64,11 @@ def remove_stale_partials(final: Path) -> int:
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
-            with contextlib.suppress(OSError):
-                p.unlink()
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    p.unlink()
             continue
         except PermissionError:
             pass  # another user's live process
@@ -189,4 +202,82 @@ def atomic_write(path: Path, force: bool = False, durable: bool = True) -> Itera
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()
+        raise
+
+
+# -- folders (a rosbag2 output) -------------------------------------------------------------------
+
+#: what a folder may hold for ``--force`` to replace it: a rosbag2 (metadata.yaml and its .mcap)
+_BAG_FILES = ("metadata.yaml", "*.mcap")
+
+
+def _is_replaceable_folder(path: Path) -> bool:
+    return all(p.is_file() and any(p.match(pattern) for pattern in _BAG_FILES) for p in path.iterdir())
+
+
+def check_output_folder(path: Path, force: bool = False) -> Path:
+    """Like :func:`check_output_path`, for an output that is a folder (a rosbag2): an existing
+    folder is replaced only with ``force`` and only when it holds nothing but a rosbag2's files."""
+    path = Path(path)
+    if path.suffix == ".mcap":
+        raise OutputError(
+            "ends in .mcap, but this output is a rosbag2 folder (metadata.yaml and the .mcap "
+            "inside it): give a folder name, e.g. the session's date",
+            path,
+        )
+    if path.is_dir():
+        if not force:
+            raise OutputError("is off, and the output already exists", path, option="force")
+        if not _is_replaceable_folder(path):
+            raise OutputError(
+                "is a folder that holds more than a rosbag2 (metadata.yaml and .mcap files); "
+                "it is never replaced, even when outputs may be",
+                path,
+            )
+    elif path.exists() or path.is_symlink():
+        raise OutputError("exists and is not a folder; this output is a rosbag2 folder", path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder: {exc.strerror or exc}", path) from exc
+    if not os.access(path.parent, os.W_OK):
+        raise OutputError("the output folder is not writable", path)
+    return path
+
+
+@contextlib.contextmanager
+def atomic_folder(path: Path, force: bool = False) -> Iterator[Path]:
+    """A temporary sibling folder of ``path`` to write into; renamed onto ``path`` on success (an
+    older output there, with ``force``, is replaced), removed with everything in it on failure."""
+    path = check_output_folder(Path(path), force=force)
+    remove_stale_partials(path)
+    tmp = partial_path(path)
+    try:
+        tmp.mkdir()
+    except OSError as exc:
+        raise OutputError(f"cannot write: {exc.strerror or exc}", path) from exc
+    try:
+        try:
+            yield tmp
+        except OSError as exc:
+            if exc.errno in _NO_SPACE:
+                raise _no_space(exc, path) from exc
+            raise
+        old = None
+        if path.exists():
+            if not force:
+                raise OutputError("appeared while this run was writing it; not replaced", path)
+            old = path.with_name(f"{_partial_stem(path)}old-{os.getpid()}")
+            path.rename(old)
+        try:
+            tmp.rename(path)
+        except OSError as exc:
+            if old is not None:
+                old.rename(path)
+            raise OutputError(f"cannot write: {exc.strerror or exc}", path) from exc
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        _fsync_dir(path.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -30,7 +30,7 @@ from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
-from relattr_viz.mcapio.reader import open_mcap
+from relattr_viz.mcapio.reader import open_mcap, session_file
 from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
@@ -149,7 +149,7 @@ def load_session(path: Path) -> LoadedSession:
     The file is opened once and held: its sha256, its arrays and, later, the images of a recording
     all come from that one file, even if another file is put at ``path`` meanwhile.
     """
-    held = open_mcap(Path(path))
+    held = open_mcap(session_file(Path(path)))
     try:
         loaded = _load(Path(path), held)
     except BaseException:
