@@ -68,13 +68,10 @@ class PlaceData:
 
 def _mcaps(work: Path, name: str) -> tuple[Path, Path]:
     folder, _, _ = SETS[name]
-    if name == "sample":
-        mcaps = sorted((work / folder).glob("*.mcap"))
-        dbs = [p for p in mcaps if "2012-03-31" in p.name or p.name.startswith("db")]
-        qs = [p for p in mcaps if p not in dbs]
-        if len(dbs) == 1 and len(qs) == 1:
-            return dbs[0], qs[0]
-        raise SystemExit(f"{work / folder}: expected the demo's two MCAPs, found {[p.name for p in mcaps]}")
+    if name == "sample":  # the demo's sessions: the first date is the database
+        from relattr_viz.sample.generate import SAMPLE_DATES
+
+        return work / folder / f"{SAMPLE_DATES[0]}.mcap", work / folder / f"{SAMPLE_DATES[1]}.mcap"
     return work / folder / "db.mcap", work / folder / "q.mcap"
 
 
