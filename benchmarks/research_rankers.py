@@ -19,9 +19,9 @@ OSR category orderings, N prototypes drawn at random, BRS and RRS as defined. Va
   score variance, so that the light and the camera move an image less across the prototypes;
 - (c) ``bands``: M = 18: the 6 attributes ranked separately on the top, middle and bottom band of
   the features (sky, horizon, ground): 9 bytes at 4 bits a rank;
-- (c) ``seeds``: M = 18: 3 ``refit`` rankers of different seeds (9 bytes);
+- (c) ``seeds``: M = 12: 2 ``refit`` rankers of different seeds (6 bytes);
 - (c) ``refit+bands``: M = 24 (12 bytes);
-- (c) at 3 bytes' bits: M = 12 (``refit`` + ``stable``... see the table) with N = 3 prototypes
+- (c) at 3 bytes' bits: M = 12 (``refit`` + ``stable-1``) with N = 3 prototypes
   (2-bit ranks, 24 bits if packed at 2 bits; the project's 4-bit packing makes it 6 bytes),
   M = 24 with N = 1 (1-bit ranks: 24 bits; 12 bytes packed at 4 bits).
 
@@ -42,6 +42,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from relattr_viz.atomic import atomic_write
 from relattr_viz.attributes.rankers import LinearRanker, pair_differences, ranknet_loss, stronger_pairs
 from research_common import (
     SETS,
@@ -99,8 +100,8 @@ def train_ranker(
     columns: npt.NDArray[np.intp] | slice,
     seed: int,
     stability: float = 0.0,
-    steps: int = 400,
-    batch: int = 512,
+    steps: int = 250,
+    batch: int = 384,
     hidden: int = 256,
     lr: float = 1e-3,
     l2: float = 1e-3,
@@ -163,7 +164,7 @@ def variants(osr: Osr, steps: int) -> dict[str, list[Heads]]:
     for lam in (1.0, 10.0):
         out[f"stable-{lam:g}"] = [train_ranker(osr, full, 0, stability=lam, steps=steps)]
     out["bands"] = [train_ranker(osr, cols, 0, steps=steps) for cols in BANDS]
-    out["seeds"] = out["refit"] + [train_ranker(osr, full, s, steps=steps) for s in (1, 2)]
+    out["seeds"] = out["refit"] + [train_ranker(osr, full, 1, steps=steps)]
     out["refit+bands"] = out["refit"] + out["bands"]
     print(f"  trained {len(out)} variants in {time.perf_counter() - t0:.0f} s", flush=True)
     return out
@@ -190,9 +191,24 @@ def l1_method(dbs: F32, qs: F32):  # type: ignore[no-untyped-def]
     return run
 
 
-def evaluate_set(
-    data: PlaceData, heads: dict[str, list[Heads]], rows: dict[tuple[str, str], dict[str, Any]]
-) -> None:
+def scores_file(work: Path, name: str) -> Path:
+    return work / "ranker-scores" / f"{name}.npz"
+
+
+def save_scores(work: Path, name: str, heads: dict[str, list[Heads]]) -> None:
+    """Every variant's scores of one set's two sessions (so sets can be scored in other runs)."""
+    data = load_set(work, name)
+    arrays = {}
+    for k, hs in heads.items():
+        arrays[f"{k}.db"] = stacked(hs, data.db_feats)
+        arrays[f"{k}.q"] = stacked(hs, data.q_feats)
+    out = scores_file(work, name)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_write(out, force=True) as fh:
+        np.savez(fh, **arrays)
+
+
+def evaluate_set(data: PlaceData, work: Path, rows: dict[tuple[str, str], dict[str, Any]]) -> None:
     views = trial_views(data)
     name = data.name
     dbf, qf = data.db_feats, data.q_feats
@@ -203,8 +219,11 @@ def evaluate_set(
 
     shipped = (np.asarray(data.db.scores, np.float32), np.asarray(data.q.scores, np.float32))
     all_scores: dict[str, tuple[F32, F32]] = {"shipped": shipped}
-    for k, hs in heads.items():
-        all_scores[k] = (stacked(hs, dbf), stacked(hs, qf))
+    with np.load(scores_file(work, name), allow_pickle=False) as z:
+        for key in z.files:
+            if key.endswith(".db"):
+                k = key[: -len(".db")]
+                all_scores[k] = (z[f"{k}.db"], z[f"{k}.q"])
     for k, (dbs, qs) in all_scores.items():
         m = dbs.shape[1]
         put(f"brs, {k} (M = {m}, N = 8)", f"{(m + 1) // 2}", score(views, brs_method(dbs, qs)))
@@ -234,25 +253,29 @@ def evaluate_set(
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--work", type=Path, required=True)
-    ap.add_argument("--osr-features", type=Path, required=True)
+    ap.add_argument("--osr-features", type=Path, help="from research_osr_features.py (to train)")
     ap.add_argument("--sets", default=",".join(SETS))
-    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--steps", type=int, default=250)
+    ap.add_argument("--retrain", action="store_true", help="train again even if scores are cached")
     args = ap.parse_args()
     torch.set_num_threads(2)
     sets = args.sets.split(",")
-    osr = load_osr(args.osr_features)
-    heads = variants(osr, args.steps)
-    print("\nheld-out OSR pairwise accuracy (mean over attributes and heads):")
-    for k, hs in heads.items():
-        print(f"  {k:14s} {100 * osr_accuracy(osr, hs):.2f} %")
+    if args.retrain or not all(scores_file(args.work, n).is_file() for n in sets):
+        osr = load_osr(args.osr_features)
+        heads = variants(osr, args.steps)
+        print("\nheld-out OSR pairwise accuracy (mean over attributes and heads):")
+        for k, hs in heads.items():
+            print(f"  {k:14s} {100 * osr_accuracy(osr, hs):.2f} %", flush=True)
+        for name in SETS:
+            save_scores(args.work, name, heads)
+        print(f"  scores of every set cached under {args.work / 'ranker-scores'}", flush=True)
     rows: dict[tuple[str, str], dict[str, Any]] = {}
     t0 = time.perf_counter()
     for name in sets:
-        evaluate_set(load_set(args.work, name), heads, rows)
+        evaluate_set(load_set(args.work, name), args.work, rows)
         print(f"  {name}: {time.perf_counter() - t0:.0f} s", flush=True)
     table = [(label, size, figs) for (label, size), figs in rows.items()]
     print_table("tries (b) and (c): rankers, random prototypes (mAP +- std over trials)", table, sets)
-
 
 if __name__ == "__main__":
     main()
