@@ -183,9 +183,7 @@ def brs_method(
     """BRS or RRS on per-image scores; prototypes = the paper's random ones unless given."""
 
     def run(v: TrialView) -> I64:
-        protos = (
-            np.asarray(v.sample.prototypes, dtype=np.int64) if prototypes is None else prototypes(v)
-        )
+        protos = np.asarray(v.sample.prototypes, dtype=np.int64) if prototypes is None else prototypes(v)
         ps = db_scores[protos]
         rd = brs_ranks(db_scores[v.db_idx], ps)
         rq = brs_ranks(q_scores[v.q_idx], ps)
@@ -205,7 +203,9 @@ def fmt(mean_std: tuple[float, float]) -> str:
     return f"{mean_std[0]:.3f} +- {mean_std[1]:.3f}"
 
 
-def print_table(title: str, rows: list[tuple[str, str, dict[str, tuple[float, float]]]], sets: list[str]) -> None:
+def print_table(
+    title: str, rows: list[tuple[str, str, dict[str, tuple[float, float]]]], sets: list[str]
+) -> None:
     """Rows of (name, bytes, {set: (mean, std)}) as a markdown table."""
     print(f"\n{title}\n")
     print("| try | bytes | " + " | ".join(sets) + " |")

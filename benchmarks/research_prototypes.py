@@ -24,11 +24,10 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-
 from research_common import (
-    SETS,
     F32,
     I64,
+    SETS,
     TrialView,
     brs_bits,
     brs_method,
@@ -135,9 +134,17 @@ def main() -> None:
                 views, hamming_method(db_b, q_b)
             )
         rows.setdefault("chance", {})[name] = (chance(views), 0.0)
-        print(f"  {name}: {len(views)} trials, M = {m}, N = {n}, {time.perf_counter() - t0:.0f} s", flush=True)
+        print(
+            f"  {name}: {len(views)} trials, M = {m}, N = {n}, {time.perf_counter() - t0:.0f} s", flush=True
+        )
     b3, _ = brs_bits(6, 8)
-    sizes = {"brs": str(b3), "rrs": str((6 * 9 + 1) // 2), "PCA sign 24": "3", "PCA sign 216": "27", "chance": "0"}
+    sizes = {
+        "brs": str(b3),
+        "rrs": str((6 * 9 + 1) // 2),
+        "PCA sign 24": "3",
+        "PCA sign 216": "27",
+        "chance": "0",
+    }
     table = [(k, next(v for p, v in sizes.items() if k.startswith(p)), figs) for k, figs in rows.items()]
     print_table("try (a): prototype choice, default model (mAP +- std over trials)", table, sets)
 

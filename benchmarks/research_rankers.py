@@ -1,7 +1,7 @@
 """Research (issue 19, item 5), tries (b) and (c): other rankers, and more of them, from OSR's orderings.
 
-Run (after ``research_osr_features.py``):
-``nice -n 10 .venv/bin/python benchmarks/research_rankers.py --work WORK --osr-features WORK/osr_features.npz``
+Run (after ``research_osr_features.py``): ``nice -n 10 .venv/bin/python
+benchmarks/research_rankers.py --work WORK --osr-features WORK/osr_features.npz``
 (``--sets``, ``--steps``). It trains every ranker variant on the cached OSR features (the default
 model's backbone features of the 800 training images and their 3 photometric copies), applies it
 to the features stored in the converted MCAPs (the same backbone), and prints mAP +- std over
@@ -41,13 +41,10 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import torch
-
-from relattr_viz.atomic import atomic_write
-from relattr_viz.attributes.rankers import LinearRanker, pair_differences, ranknet_loss, stronger_pairs
 from research_common import (
-    SETS,
     F32,
     I64,
+    SETS,
     PlaceData,
     TrialView,
     brs_method,
@@ -59,6 +56,9 @@ from research_common import (
     score,
     trial_views,
 )
+
+from relattr_viz.atomic import atomic_write
+from relattr_viz.attributes.rankers import LinearRanker, pair_differences, ranknet_loss, stronger_pairs
 
 
 @dataclass
@@ -74,9 +74,7 @@ class Osr:
 
 def load_osr(path: Path) -> Osr:
     with np.load(path, allow_pickle=False) as z:
-        return Osr(
-            z["feats"], z["feats_aug"], z["cats"], z["tr"], z["te"], z["table"], int(z["copies"])
-        )
+        return Osr(z["feats"], z["feats_aug"], z["cats"], z["tr"], z["te"], z["table"], int(z["copies"]))
 
 
 @dataclass
@@ -232,11 +230,23 @@ def evaluate_set(data: PlaceData, work: Path, rows: dict[tuple[str, str], dict[s
     # at 24 bits if ranks are packed at their least whole bits
     dbs12 = np.concatenate([all_scores["refit"][0], all_scores["stable-1"][0]], axis=1)
     qs12 = np.concatenate([all_scores["refit"][1], all_scores["stable-1"][1]], axis=1)
-    put("brs, refit+stable-1 (M = 12, N = 3; 24 bits at 2 bits a rank)", "6", score(views, brs_method(dbs12, qs12, first_protos(3))))
+    put(
+        "brs, refit+stable-1 (M = 12, N = 3; 24 bits at 2 bits a rank)",
+        "6",
+        score(views, brs_method(dbs12, qs12, first_protos(3))),
+    )
     dbs24, qs24 = all_scores["refit+bands"]
-    put("brs, refit+bands (M = 24, N = 1; 24 bits at 1 bit a rank)", "12", score(views, brs_method(dbs24, qs24, first_protos(1))))
+    put(
+        "brs, refit+bands (M = 24, N = 1; 24 bits at 1 bit a rank)",
+        "12",
+        score(views, brs_method(dbs24, qs24, first_protos(1))),
+    )
     dbs18, qs18 = all_scores["bands"]
-    put("brs, bands (M = 18, N = 3; 36 bits at 2 bits a rank)", "9", score(views, brs_method(dbs18, qs18, first_protos(3))))
+    put(
+        "brs, bands (M = 18, N = 3; 36 bits at 2 bits a rank)",
+        "9",
+        score(views, brs_method(dbs18, qs18, first_protos(3))),
+    )
     for b, (db_b, q_b) in pca.items():
         put(f"PCA sign {b} bits (fit on database)", f"{b // 8}", score(views, hamming_method(db_b, q_b)))
     # diagnostics, outside the paper's definitions
@@ -276,6 +286,7 @@ def main() -> None:
         print(f"  {name}: {time.perf_counter() - t0:.0f} s", flush=True)
     table = [(label, size, figs) for (label, size), figs in rows.items()]
     print_table("tries (b) and (c): rankers, random prototypes (mAP +- std over trials)", table, sets)
+
 
 if __name__ == "__main__":
     main()
