@@ -108,17 +108,22 @@ def hamming(q_bits: B, db_bits: B) -> I64:
 
 def brs_ranks(scores: F32 | F64, proto_scores: F32 | F64) -> npt.NDArray[np.uint8]:
     """``(B, M, N+1)`` rank matrices of images with per-image ``scores`` against the prototypes."""
-    return rank_matrix(pointwise_strengths(scores, proto_scores))
+    out: npt.NDArray[np.uint8] = np.asarray(rank_matrix(pointwise_strengths(scores, proto_scores)), np.uint8)
+    return out
 
 
 def brs_distances(rq: npt.NDArray[np.uint8], rd: npt.NDArray[np.uint8]) -> I64:
     """BRS: L1 over the query column of the rank matrices (the packed 4-bit scan)."""
-    return rank_l1_distances(rq[:, :, 0], rd[:, :, 0]).astype(np.int64)
+    out: I64 = np.asarray(rank_l1_distances(rq[:, :, 0], rd[:, :, 0]), dtype=np.int64)
+    return out
 
 
 def rrs_distances(rq: npt.NDArray[np.uint8], rd: npt.NDArray[np.uint8]) -> I64:
     """RRS (the paper's equation): L1 over the whole rank matrices."""
-    return rank_l1_distances(rq.reshape(rq.shape[0], -1), rd.reshape(rd.shape[0], -1)).astype(np.int64)
+    out: I64 = np.asarray(
+        rank_l1_distances(rq.reshape(rq.shape[0], -1), rd.reshape(rd.shape[0], -1)), dtype=np.int64
+    )
+    return out
 
 
 def brs_bits(m: int, n: int) -> tuple[int, int]:

@@ -131,7 +131,7 @@ def train_ranker(
             var = so.detach().var(dim=0).clamp(min=1e-6)
             loss = loss + stability * (((so - sc) ** 2) / var).mean()
         opt.zero_grad()
-        loss.backward()  # type: ignore[no-untyped-call]
+        loss.backward()
         opt.step()
     return Heads(columns, mean, std, net)
 
@@ -184,7 +184,8 @@ def first_protos(n: int):  # type: ignore[no-untyped-def]
 def l1_method(dbs: F32, qs: F32):  # type: ignore[no-untyped-def]
     def run(v: TrialView) -> npt.NDArray[np.float64]:
         a, b = qs[v.q_idx].astype(np.float64), dbs[v.db_idx].astype(np.float64)
-        return np.abs(a[:, None, :] - b[None, :, :]).sum(axis=2)
+        out: npt.NDArray[np.float64] = np.abs(a[:, None, :] - b[None, :, :]).sum(axis=2)
+        return out
 
     return run
 
@@ -203,7 +204,7 @@ def save_scores(work: Path, name: str, heads: dict[str, list[Heads]]) -> None:
     out = scores_file(work, name)
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(out, force=True) as fh:
-        np.savez(fh, **arrays)
+        np.savez(fh, **arrays)  # type: ignore[arg-type]
 
 
 def evaluate_set(data: PlaceData, work: Path, rows: dict[tuple[str, str], dict[str, Any]]) -> None:
