@@ -26,7 +26,7 @@ from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.errors import McapFormatError, ModelError, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
+from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol, twins
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.progress import Progress
@@ -177,7 +177,7 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 2
+RESULTS_SCHEMA_VERSION = 3
 #: the distributions whose versions a results file records
 VERSIONED = ("relattr-viz", "numpy", "numba", "torch", "rerun-sdk", "mcap")
 
@@ -202,6 +202,11 @@ RESULTS_NOTES = {
     ),
     "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
     "rankings": "top_utime lists each query's first database frames, ties broken by database row",
+    "folded": (
+        "without a context-aware ranker each -pointwise method equals its twin (brs, rrs, "
+        "rrs-strength): folded maps it to the twin whose summary row it shares; its per-trial "
+        "figures stay under trials"
+    ),
 }
 
 
@@ -266,6 +271,10 @@ class LocalizeRun:
             "notes": dict(RESULTS_NOTES),
         }
         out.update(self.results.to_dict())
+        res = self.results
+        fold = twins.folded(res.config.methods, res.context_aware)
+        out["folded"] = fold  # one summary row per distinct method
+        out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
         return _finite(out)  # type: ignore[no-any-return]
 
 

@@ -71,6 +71,35 @@ def test_prototypes_are_database_frames_and_rankings_are_per_query(written: dict
         assert all(len(row) == 3 and set(row) <= set(utimes) for row in ranked["top_utime"])
 
 
+def test_pointwise_twins_are_folded_into_one_summary_row(written: dict[str, Any]) -> None:
+    """The sample's model has no context-aware ranker: each -pointwise method is its twin, so the
+    summary holds it once and ``folded`` says where; its per-trial figures stay."""
+    assert written["protocol"]["context_aware"] is False
+    assert written["folded"] == {
+        "brs-pointwise": "brs",
+        "rrs-pointwise": "rrs",
+        "rrs-strength-pointwise": "rrs-strength",
+    }
+    ran = written["protocol"]["methods"]
+    assert list(written["summary"]) == [m for m in ran if m not in written["folded"]]
+    for trial in written["trials"]:
+        for p, t in written["folded"].items():
+            assert trial["methods"][p] == trial["methods"][t]  # the same method, so nothing is lost
+    assert "folded" in written["notes"]
+
+
+def test_a_context_ranker_or_a_lone_twin_folds_nothing(converted_sample: ConvertedSample) -> None:
+    import dataclasses
+
+    one = ProtocolConfig(trials=1, classes=4, prototypes=4, seed=1, methods=("brs-pointwise", "rrs"))
+    run = localize(converted_sample.database, converted_sample.queries, one)
+    doc = run.to_dict()
+    assert doc["folded"] == {} and list(doc["summary"]) == ["brs-pointwise", "rrs"]
+    full = dataclasses.replace(run.results, config=CONFIG, summary={m: {} for m in CONFIG.methods})
+    doc = dataclasses.replace(run, results=dataclasses.replace(full, context_aware=True)).to_dict()
+    assert doc["folded"] == {} and list(doc["summary"]) == list(CONFIG.methods)
+
+
 @pytest.mark.parametrize(
     "damage",
     [
@@ -81,6 +110,9 @@ def test_prototypes_are_database_frames_and_rankings_are_per_query(written: dict
         lambda d: d["inputs"]["database"].update(sha256="abc"),
         lambda d: d["trials"][0]["methods"]["rrs"].pop("error_p90_m"),
         lambda d: d["protocol"].update(top_k=5),
+        lambda d: d.pop("folded"),
+        lambda d: d["folded"].update(brs="rrs"),
+        lambda d: d["folded"].update({"rrs-pointwise": "abs-rrs"}),
     ],
 )
 def test_schema_rejects_a_damaged_file(

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from relattr_viz.cli.report import say
+from relattr_viz.localization import twins
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -34,17 +35,27 @@ METRIC_COLUMNS: tuple[tuple[str, str, str], ...] = (
 _NO_VALUE = "-"
 
 
+def _rows(run: LocalizeRun) -> list[tuple[str, dict[str, float]]]:
+    """The summary's rows, one per distinct method (folded ``-pointwise`` twins left out)."""
+    res = run.results
+    gone = twins.folded(res.config.methods, res.context_aware)
+    return [(m, s) for m, s in res.summary.items() if m not in gone]
+
+
+def _label(run: LocalizeRun, method: str) -> str:
+    return twins.label(method, run.results.config.methods, run.results.context_aware)
+
+
 def _class_table(run: LocalizeRun) -> Table:
     from rich.table import Table
 
-    res = run.results
     table = Table(title=f"{run.database.session} (database) vs {run.queries.session} (queries)")
     for col in ("method", "bytes", "mAP ± std", "chance mAP", "R@1", "R@5"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
-    for name, s in res.summary.items():
+    for name, s in _rows(run):
         is_chance = name == "chance"  # its mAP is the chance level itself
         table.add_row(
-            name,
+            _label(run, name),
             f"{int(s['bytes_per_descriptor'])}",
             f"{s['map_mean']:.3f} ± {s['map_std']:.3f}",
             _NO_VALUE if is_chance else f"{s['chance_mean']:.3f}",
@@ -57,8 +68,8 @@ def _class_table(run: LocalizeRun) -> Table:
 def _metric_table(run: LocalizeRun) -> Table | None:
     from rich.table import Table
 
-    summary = run.results.summary
-    columns = [c for c in METRIC_COLUMNS if any(c[0] in s for s in summary.values())]
+    rows = _rows(run)
+    columns = [c for c in METRIC_COLUMNS if any(c[0] in s for _m, s in rows)]
     if not columns:
         return None
     radius = run.results.config.positive_radius
@@ -71,9 +82,9 @@ def _metric_table(run: LocalizeRun) -> Table | None:
     table.add_column("method", justify="left", no_wrap=True)
     for _key, header, _fmt in columns:
         table.add_column(header, justify="right", no_wrap=True)
-    for name, s in summary.items():
+    for name, s in rows:
         cells = [fmt.format(s[key]) if key in s else _NO_VALUE for key, _header, fmt in columns]
-        table.add_row(name, *cells)
+        table.add_row(_label(run, name), *cells)
     return table
 
 
@@ -99,6 +110,7 @@ def table_notes(run: LocalizeRun) -> list[str]:
     if "chance" in res.summary:
         notes.append("chance row: the expected mAP and R@K of a random ranking")
     notes.append(f"model: {run.model.name} (context-aware ranker: {'yes' if res.context_aware else 'no'})")
+    notes += twins.fold_note(cfg.methods, res.context_aware)
     if res.dropped_database or res.dropped_queries:
         notes.append(
             f"dropped outside the grid: {res.dropped_database} database, {res.dropped_queries} query images"

@@ -9,7 +9,7 @@ import pytest
 from rich.console import Console
 
 from relattr_viz.cli.table import METRIC_COLUMNS, results_tables, table_notes
-from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+from relattr_viz.localization import ALL_METHODS, ProtocolConfig, twins
 from relattr_viz.localize import LocalizeRun
 from relattr_viz.stages import LocalizeRequest, run_localize
 
@@ -36,13 +36,46 @@ def _with_metrics(run: LocalizeRun, keys: list[str]) -> LocalizeRun:
     return dataclasses.replace(run, results=dataclasses.replace(run.results, summary=summary))
 
 
+def _names(lines: list[str]) -> list[str]:
+    return [ln.split("│")[1].strip() for ln in lines if ln.count("│") > 2]
+
+
+def _context_aware(run: LocalizeRun) -> LocalizeRun:
+    return dataclasses.replace(run, results=dataclasses.replace(run.results, context_aware=True))
+
+
 def test_the_table_fits_80_columns_with_every_method(run: LocalizeRun) -> None:
-    lines = _rendered(run, width=200)  # its natural width, not squeezed by the console
-    assert max(len(ln) for ln in lines) <= 80, "\n".join(lines)
-    assert "…" not in "\n".join(_rendered(run, width=80))  # nothing cut at 80 columns
-    for name in ALL_METHODS:
-        assert any(ln.split("│")[1].strip() == name for ln in lines if ln.count("│") > 2), name
-    assert all(len(n) <= 80 for n in table_notes(run))
+    for shown in (run, _context_aware(run)):  # with a context ranker every row is there
+        lines = _rendered(shown, width=200)  # its natural width, not squeezed by the console
+        assert max(len(ln) for ln in lines) <= 80, "\n".join(lines)
+        assert "…" not in "\n".join(_rendered(shown, width=80))  # nothing cut at 80 columns
+        assert all(len(n) <= 80 for n in table_notes(shown))
+    assert _names(_rendered(_context_aware(run), width=200)) == list(ALL_METHODS)
+
+
+def test_pointwise_rows_fold_into_their_twins_without_a_context_ranker(run: LocalizeRun) -> None:
+    s = run.results.summary
+    assert not run.results.context_aware  # the default model: the twins are one method
+    for p, t in twins.POINTWISE_TWINS.items():
+        assert s[p] == s[t], p  # so folding loses nothing
+    names = _names(_rendered(run, width=200))
+    assert names == [m for m in ALL_METHODS if m not in twins.POINTWISE_TWINS]
+    assert len(names) == len(set(names))
+    notes = table_notes(run)
+    assert any("no context-aware ranker, so each pointwise method is its twin" in n for n in notes)
+    assert "brs-pointwise = brs, rrs-pointwise = rrs, rrs-strength-pointwise = rrs-strength" in notes
+    assert not any("pointwise" in n for n in table_notes(_context_aware(run)))
+    wide = _rendered(_with_metrics(run, ["metric_recall_at_1"]), width=200, wide=True)
+    assert "brs-pointwise" not in "\n".join(wide)
+
+
+def test_a_pointwise_method_run_without_its_twin_is_shown_as_its_alias(run: LocalizeRun) -> None:
+    config = dataclasses.replace(run.results.config, methods=("brs-pointwise", "rrs"))
+    summary = {m: run.results.summary[m] for m in config.methods}
+    alone = dataclasses.replace(run, results=dataclasses.replace(run.results, config=config, summary=summary))
+    assert _names(_rendered(alone, width=200)) == ["brs-pointwise (= brs)", "rrs"]
+    assert any("brs-pointwise = brs" in n for n in table_notes(alone))
+    assert _names(_rendered(_context_aware(alone), width=200)) == ["brs-pointwise", "rrs"]
 
 
 def test_the_table_says_what_plus_minus_and_chance_are(run: LocalizeRun) -> None:
