@@ -77,10 +77,16 @@ def explain(
     pr_curves: PrCurves | None = None,
 ) -> tuple[TrialDetail, Explanation]:
     """:func:`explain_run` on the descriptor sets themselves (the benchmark's entry point)."""
-    from relattr_viz.localization import check_trial_index, sample_trials
-    from relattr_viz.viz.compare import Explanation, MethodPick
+    from relattr_viz.localization import check_trial_index, sample_trials, twins
+    from relattr_viz.localization.why import database_rank_matrices, share_kind
+    from relattr_viz.viz.compare import Explanation, MatchRanks, MethodPick
 
     check_trial_index(trial, config.trials)
+    # one pick per distinct method: a folded -pointwise twin is left out, unless it is the one
+    # shown (then its twin is: the same method under the name asked for)
+    fold = twins.folded(config.methods, context is not None)
+    if method in fold:
+        fold = {**{p: t for p, t in fold.items() if p != method}, fold[method]: method}
     n_db = int(
         np.isin(
             database.classes, sample_trials(database, queries, config, count=trial + 1)[trial].cells
@@ -89,7 +95,7 @@ def explain(
     shown: TrialDetail | None = None
     picks = []
     for m in config.methods:
-        if not method_spec(m).ranked:
+        if not method_spec(m).ranked or m in fold:
             continue
         detail = explain_trial(database, queries, config, trial, m, k=n_db, context_strengths=context)
         picks.append(MethodPick.from_detail(detail))
@@ -97,7 +103,10 @@ def explain(
             shown = _top_k(detail, config.top_k)
     if shown is None:  # not a method of the run: explain_trial says why
         shown = explain_trial(database, queries, config, trial, method, context_strengths=context)
-    return shown, Explanation(tuple(picks), row_names, pr_curves)
+    rows, ranks = database_rank_matrices(database, queries, config, trial, method, context)
+    match_ranks = MatchRanks(rows, ranks, share_kind(method))
+    labels = {m: twins.label(m, config.methods, context is not None) for m in config.methods}
+    return shown, Explanation(tuple(picks), row_names, pr_curves, match_ranks, labels)
 
 
 def run_pr_curves(run: LocalizeRun, trial: int) -> PrCurves:

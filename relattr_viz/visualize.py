@@ -19,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,7 +29,13 @@ import numpy as np
 from relattr_viz.atomic import check_output_path, partial_path
 from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import LocalizationResults, ProtocolConfig, TrialDetail, check_trial_index
+from relattr_viz.localization import (
+    LocalizationResults,
+    ProtocolConfig,
+    QueryDetail,
+    TrialDetail,
+    check_trial_index,
+)
 from relattr_viz.localization.methods import check_ranked
 from relattr_viz.viz import paths
 from relattr_viz.viz.blueprint import build_blueprint
@@ -300,7 +306,10 @@ def _log_static(rec: Any, s: _Scene) -> None:
     static.log_trajectories(rec, s.database, s.queries, db_colors)
     static.log_prototypes(rec, grid, s.database, detail.prototypes)
     static.log_geo_trajectories(rec, s.database, s.queries, db_colors)
-    text.log_summary(rec, text.summary_markdown(s.results, detail, s.database, s.queries, grid))
+    from relattr_viz.viz.blueprint import method_titles
+
+    titles = method_titles([p.method for p in s.explanation.picks])
+    text.log_summary(rec, text.summary_markdown(s.results, detail, s.database, s.queries, grid, titles))
     text.log_text(
         rec, paths.QUERIES_BY_AP, text.queries_by_ap_markdown(grid, s.queries, detail, s.shown_pick)
     )
@@ -342,11 +351,50 @@ def _log_queries(rec: Any, s: _Scene) -> None:
             thumbs[row] = make_thumbnail(data, s.thumbnail_width, f"database row {row}")
         for row in tops - small.keys():
             small[row] = make_thumbnail(thumbs[row].jpeg, small_width, f"database row {row}")
-        log_query_batch(rec, s.grid, (s.database, s.queries), qb, q_jpegs, thumbs, s.k, s.detail.method)
-        log_first_correct(rec, s.grid, s.database, shown, qb.span, qb.times, thumbs)
-        log_method_picks(rec, picks, qb.span, qb.times, small)
+        sessions = (s.database, s.queries)
+        whys = _whys(s, qb.details, qb.span)
+        log_query_batch(rec, s.grid, sessions, qb, q_jpegs, thumbs, s.k, s.detail.method, whys)
+        log_first_correct(rec, s.grid, sessions, shown, qb.span, qb.times, thumbs)
+        log_method_picks(rec, picks, qb.span, qb.times, small, sessions, s.explanation.labels)
         log_rank_matrices(rec, qb.details, qb.times)
     log_ap_series(rec, s.queries, s.detail)
+
+
+def _whys(s: _Scene, details: Sequence[QueryDetail], span: slice) -> list[str]:
+    """For each query of a batch: why its top match won, against its first correct match (the
+    query's rank column beside theirs, each attribute's share of the distance); none without
+    the database's rank matrices."""
+    from relattr_viz.localization import Kind, method_spec
+    from relattr_viz.viz.columns import metres_apart
+    from relattr_viz.viz.why import Side, why_markdown
+
+    ranks = s.explanation.match_ranks
+    if ranks is None:
+        return []
+    kind = method_spec(s.detail.method).kind
+    note = "" if kind in (Kind.BRS, Kind.RRS) else f"; `{s.detail.method}` ranks by its own distance"
+    shown = s.shown_pick
+    firsts = shown.first_rows[span]
+    out: list[str] = []
+    for qd, first, first_rank in zip(details, firsts, shown.first_ranks[span], strict=True):
+        rows = [int(qd.top_indices[0])] if len(qd.top_indices) else []
+        tags = [(1, bool(qd.top_correct[0]))] if rows else []
+        if rows and not tags[0][1] and first >= 0:
+            rows.append(int(first))
+            tags.append((int(first_rank), True))
+        away = metres_apart(s.database, s.queries, rows, [qd.query_index] * len(rows))
+        sides = []
+        for row, (rank, ok), m in zip(rows, tags, away, strict=True):
+            mat = ranks.of(row)
+            if mat is None:
+                break
+            cls = s.grid.label(int(s.database.class_id[row]))
+            sides.append(Side(rank, cls, float(m), ok, mat))
+        if not sides or np.asarray(qd.rank_matrix).shape != sides[0].ranks.shape:
+            out.append("")
+            continue
+        out.append(why_markdown(qd.rank_matrix, sides, ranks.kind, s.explanation.row_names, note))
+    return out
 
 
 def _record(

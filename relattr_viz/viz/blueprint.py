@@ -11,9 +11,9 @@ from relattr_viz.grid import PlaceGrid
 from relattr_viz.viz import paths
 from relattr_viz.viz.charts import CHART_BOUNDS
 from relattr_viz.viz.rankmatrix import chart_bounds
-from relattr_viz.viz.static import legend_rows
+from relattr_viz.viz.static import LEGEND_ROW, legend_rows
 
-__all__ = ["build_blueprint", "map_zoom"]
+__all__ = ["FULL_TITLES", "SHORT_NAMES", "build_blueprint", "map_zoom", "method_titles"]
 
 #: the geo view's zoom for a grid that fits in it (NCLT's campus)
 MAX_ZOOM = 15.0
@@ -35,11 +35,12 @@ def _map_views(grid: PlaceGrid, latitude: float | None, trial_classes: int) -> r
     """The map in metres (framed on the grid and the legend below it, north up: the logged y is
     ``-north``) and, in a tab behind it, the geo view zoomed to fit the grid around ``latitude``."""
     de, dn = grid.cell_size
-    margin_e, margin_n = 0.05 * de, 0.05 * dn
-    below = (0.45 + 1.0 * legend_rows(trial_classes)) * dn
+    # room for a prototype's label on the edge (drawn below its point, centred)
+    margin_e, margin_n = 0.45 * de, 0.25 * dn
+    below = (0.45 + LEGEND_ROW * legend_rows(trial_classes)) * dn
     map_view = rrb.Spatial2DView(
         origin=paths.MAP,
-        name="Map (metres; north up, east right)",
+        name="Map (metres, north up)",
         visual_bounds=rrb.VisualBounds2D(
             x_range=(grid.east_min - margin_e, grid.east_max + margin_e),
             y_range=(-grid.north_max - margin_n, -grid.north_min + below),
@@ -65,8 +66,29 @@ def _matches_row(k: int) -> rrb.Horizontal:
     return rrb.Horizontal(*views, name="Top matches")
 
 
+#: short names of the long method names, for view titles in a crowded row (the caption under
+#: each image, and the summary's legend, give the full name)
+SHORT_NAMES: dict[str, str] = {
+    "rrs-strength": "rrs-s",
+    "brs-pointwise": "brs-p",
+    "rrs-pointwise": "rrs-p",
+    "rrs-strength-pointwise": "rrs-s-p",
+    "nn-feature": "nn",
+}
+#: at most this many views in the methods row keep the full names in their titles (1600 pixels)
+FULL_TITLES = 6
+
+
+def method_titles(compared: Sequence[str]) -> dict[str, str]:
+    """Each compared method's view title: its name, or with more than ``FULL_TITLES`` views
+    (their titles would be cut) its short name."""
+    short = len(compared) > FULL_TITLES
+    return {m: SHORT_NAMES.get(m, m) if short else m for m in compared}
+
+
 def _methods_row(compared: Sequence[str]) -> rrb.Horizontal:
-    views = [rrb.Spatial2DView(origin=paths.method_path(m), name=m) for m in compared]
+    titles = method_titles(compared)
+    views = [rrb.Spatial2DView(origin=paths.method_path(m), name=titles[m]) for m in compared]
     return rrb.Horizontal(*views, name="Methods on this query: top match, rank of the first correct")
 
 
@@ -86,12 +108,12 @@ def _plots(methods: Sequence[str], pr_curve: bool) -> rrb.Tabs:
     tabs += [
         rrb.Spatial2DView(
             origin=paths.TRIAL_CHART,
-            name="mAP per trial" + (f" ({len(methods)} methods)" if methods else ""),
+            name="mAP per trial",
             visual_bounds=bounds,
         ),
         rrb.TimeSeriesView(
             origin=paths.TRIAL_MAP,
-            name="mAP per trial (trial timeline)",
+            name="mAP series",
             axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
         ),
     ]
@@ -120,9 +142,9 @@ def build_blueprint(
         rrb.Horizontal(
             _map_views(grid, latitude, trial_classes),
             rrb.Spatial2DView(origin=paths.QUERY, contents=["$origin/image", "$origin/frame"], name="Query"),
-            rrb.TextDocumentView(origin=f"{paths.QUERY}/info", name="Query and its ranked list"),
+            rrb.TextDocumentView(origin=f"{paths.QUERY}/info", name="Why its top match won; ranked list"),
             _rank_view(rank_shape),
-            column_shares=[4, 2.6, 3.2, 3.2],
+            column_shares=[4, 2.2, 3.7, 3.2],
         ),
         _matches_row(k),
     ]

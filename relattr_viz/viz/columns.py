@@ -17,18 +17,24 @@ import rerun as rr
 
 from relattr_viz.errors import DatasetError
 from relattr_viz.viz import paths
+from relattr_viz.viz.session import SessionView
 
 __all__ = [
     "GREEN",
     "LABEL_WHITE",
+    "LINE_QUERY",
+    "LINE_THUMB",
     "RED",
     "BatchTimes",
     "Thumbnail",
+    "caption_boxes",
     "frame_columns",
     "frame_size",
     "jpeg_size",
     "log_frame_style",
     "make_thumbnail",
+    "metres",
+    "metres_apart",
     "send_thumbnails",
 ]
 
@@ -57,6 +63,27 @@ class BatchTimes:
         """Set ``rec``'s time to query ``i`` of the batch (for a single ``rec.log``)."""
         rec.set_time(paths.QUERY_TIMELINE, sequence=int(self.seq[i]))
         rec.set_time(paths.UTIME_TIMELINE, timestamp=self.stamps[i])
+
+
+def metres_apart(
+    database: SessionView, queries: SessionView, db_rows: npt.ArrayLike, q_rows: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """Metres between each database row and its query row (both sessions share a local frame)."""
+    d = np.asarray(db_rows, dtype=np.int64)
+    q = np.asarray(q_rows, dtype=np.int64)
+    dx = np.asarray(database.x_north, dtype=np.float64)[d] - np.asarray(queries.x_north, dtype=np.float64)[q]
+    dy = np.asarray(database.y_east, dtype=np.float64)[d] - np.asarray(queries.y_east, dtype=np.float64)[q]
+    out: npt.NDArray[np.float64] = np.hypot(dx, dy)
+    return out
+
+
+def metres(value: float) -> str:
+    """``12 m`` / ``1.2 km`` / ``0.4 m``: a distance in metres, short."""
+    if value != value:
+        return "? m"
+    if value >= 9999.5:
+        return f"{value / 1000:.0f} km"
+    return f"{value:.0f} m" if value >= 9.95 else f"{value:.1f} m"
 
 
 @dataclass(frozen=True)
@@ -124,18 +151,44 @@ def frame_size(data: bytes) -> tuple[float, float]:
     return float(size[0]), float(size[1])
 
 
+#: height of one caption line under an image, as a fraction of the image's height: a match's
+#: thumbnail (views about 130 pixels high) and the query (about 330)
+LINE_THUMB = 0.17
+LINE_QUERY = 0.07
+
+
+def caption_boxes(
+    wh: npt.NDArray[np.float64], lines: int, line: float = LINE_THUMB, beside: bool = True
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """``(box_wh, anchors)``: each image's frame grown to hold its caption, and where the caption
+    (drawn below a point) starts. With ``beside`` a portrait image gets it beside (the match
+    views are wider than high), any other under; either way off the image."""
+    w, h = wh[:, 0], wh[:, 1]
+    portrait = (h > 1.05 * w) & beside
+    side = 1.15 * h  # the column beside a portrait image
+    under = h * (1.0 + line * lines + 0.04)
+    box = np.stack([np.where(portrait, w + side, w), np.where(portrait, h, under)], axis=1)
+    anchors = np.stack(
+        [np.where(portrait, w + side / 2.0, w / 2.0), np.where(portrait, h * 0.3, h * 1.02)], axis=1
+    )
+    return box, anchors
+
+
 def frame_columns(
     wh: npt.NDArray[np.float64],
     labels: list[str],
-    label_y: float,
+    line: float = LINE_THUMB,
     *,
     colors: npt.NDArray[np.uint8] | None = None,
     cls: npt.NDArray[np.uint16] | None = None,
+    beside: bool = True,
 ) -> list[Any]:
-    """A box around each image and a labelled point inside its top (the viewer does not draw a
-    Boxes2D label over an image, and draws a point's label just below the point)."""
-    boxes = rr.Boxes2D.columns(centers=wh / 2.0, half_sizes=wh / 2.0, colors=colors, class_ids=cls)
-    anchors = np.stack([wh[:, 0] / 2.0, wh[:, 1] * label_y], axis=1)
+    """A box around each image and its caption, and the caption as the label of a point off the
+    image (see :func:`caption_boxes`; the viewer does not draw a Boxes2D label over an image, and
+    draws a point's label just below the point)."""
+    lines = max((lb.count("\n") + 1 for lb in labels), default=1)
+    box, anchors = caption_boxes(wh, lines, line, beside)
+    boxes = rr.Boxes2D.columns(centers=box / 2.0, half_sizes=box / 2.0, colors=colors, class_ids=cls)
     points = rr.Points2D.columns(positions=anchors, labels=labels)  # white text: static style
     return [*boxes, *points]
 
@@ -166,4 +219,4 @@ def send_thumbnails(
         rr.EncodedImage.columns(blob=[t.jpeg for t in ths], media_type=["image/jpeg"] * len(ths)),
     )
     twh = np.array([[t.width, t.height] for t in ths], dtype=np.float64).reshape(-1, 2)
-    rec.send_columns(f"{entity}/frame", times, frame_columns(twh, labels, 0.12, colors=colors))
+    rec.send_columns(f"{entity}/frame", times, frame_columns(twh, labels, colors=colors))

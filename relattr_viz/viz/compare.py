@@ -17,12 +17,12 @@ import rerun as rr
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import TrialDetail
+from relattr_viz.localization import Kind, TrialDetail
 from relattr_viz.viz import paths
-from relattr_viz.viz.columns import GREEN, RED, BatchTimes, Thumbnail, send_thumbnails
+from relattr_viz.viz.columns import GREEN, RED, BatchTimes, Thumbnail, metres, metres_apart, send_thumbnails
 from relattr_viz.viz.session import SessionView
 
-__all__ = ["Explanation", "MethodPick", "log_first_correct", "log_method_picks"]
+__all__ = ["Explanation", "MatchRanks", "MethodPick", "log_first_correct", "log_method_picks"]
 
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
@@ -84,27 +84,56 @@ class MethodPick:
         qrows = np.array([q.query_index for q in detail.queries], dtype=np.int64)
         return cls(detail.method, qrows, top_rows, top_ok, top_d, ranks, rows, dists)
 
-    def label(self, i: int) -> str:
-        """``rrs`` / ``wrong · 1st correct #4`` for query ``i``."""
+    def label(self, i: int, name: str = "", away: float | None = None) -> str:
+        """``rrs`` / ``wrong · 1st ok #4`` / ``231 m away`` for query ``i`` (``name``: the
+        method's row name, default the method; ``away``: the top match's metres from the query)."""
         r = int(self.first_ranks[i])
         if bool(self.top_correct[i]):
             verdict = "top match correct"
         else:
-            verdict = f"wrong · 1st correct #{r}" if r else "wrong · none correct"
-        return f"{self.method}\n{verdict}"
+            verdict = f"wrong · 1st ok #{r}" if r else "wrong · none correct"
+        tail = "" if away is None else f"\n{metres(away)} away"
+        return f"{name or self.method}\n{verdict}{tail}"
+
+
+@dataclass(frozen=True)
+class MatchRanks:
+    """The rank matrices of a trial's database rows (``rows`` ascending, ``ranks[i]`` = row
+    ``rows[i]``'s ``(M, N + 1)`` matrix) and the distance (BRS or RRS) whose shares explain a match."""
+
+    rows: I64
+    ranks: npt.NDArray[np.uint8]
+    kind: Kind
+
+    def __post_init__(self) -> None:
+        if self.ranks.ndim != 3 or self.ranks.shape[0] != self.rows.shape[0]:
+            raise ConfigError(f"match ranks: {self.rows.shape[0]} rows but ranks of shape {self.ranks.shape}")
+
+    def of(self, row: int) -> npt.NDArray[np.uint8] | None:
+        """Database row ``row``'s rank matrix; ``None`` when it is not in the trial."""
+        i = int(np.searchsorted(self.rows, row))
+        return self.ranks[i] if i < self.rows.shape[0] and int(self.rows[i]) == row else None
 
 
 @dataclass(frozen=True)
 class Explanation:
     """What a recording shows beyond the shown method's detail (all optional).
 
-    ``picks``: every ranked method, side by side; ``row_names``: the rank matrix's rows (the
-    model's attribute names); ``pr_curves``: ``method -> (recall, precision)`` for the PR-curve view.
+    ``picks``: every distinct ranked method, side by side; ``row_names``: the rank matrix's rows
+    (the model's attribute names); ``pr_curves``: ``method -> (recall, precision)`` for the
+    PR-curve view; ``match_ranks``: the database's rank matrices, to compare the query's with its
+    matches'; ``labels``: a method's row name where it is not the method itself
+    (``brs-pointwise (= brs)``, see :mod:`relattr_viz.localization.twins`).
     """
 
     picks: tuple[MethodPick, ...] = ()
     row_names: tuple[str, ...] = ()
     pr_curves: PrCurves | None = field(default=None)
+    match_ranks: MatchRanks | None = None
+    labels: Mapping[str, str] = field(default_factory=dict)
+
+    def label(self, method: str) -> str:
+        return self.labels.get(method, method)
 
     def pick(self, method: str) -> MethodPick | None:
         return next((p for p in self.picks if p.method == method), None)
@@ -127,9 +156,14 @@ def log_method_picks(
     sl: slice,
     times: BatchTimes,
     thumbs: Mapping[int, Thumbnail],
+    sessions: tuple[SessionView, SessionView] | None = None,
+    names: Mapping[str, str] | None = None,
 ) -> None:
-    """Queries ``sl``: each method's top match, framed green (correct) or red, labelled with the
-    method and the rank of its first correct match (``thumbs``: small ones, the views are narrow)."""
+    """Queries ``sl``: each method's top match, framed green (correct) or red, captioned with the
+    method (its row name in ``names``), the rank of its first correct match and, given the
+    ``sessions`` (database, queries), its metres from the query (``thumbs``: small ones, the
+    views are narrow)."""
+    names = names or {}
     for p in picks:
         idx = np.arange(p.top_rows.shape[0])[sl]
         have = idx[p.top_rows[idx] >= 0]
@@ -138,21 +172,25 @@ def log_method_picks(
             continue
         ths = [thumbs[int(r)] for r in p.top_rows[have]]
         colors = np.where(p.top_correct[have][:, None], GREEN, RED).astype(np.uint8)
-        labels = [p.label(int(i)) for i in have]
+        away: list[float | None] = [None] * have.size
+        if sessions is not None:
+            away = [float(x) for x in metres_apart(*sessions, p.top_rows[have], p.query_rows[have])]
+        labels = [p.label(int(i), names.get(p.method, p.method), a) for i, a in zip(have, away, strict=True)]
         send_thumbnails(rec, paths.method_path(p.method), times(sel), ths, labels, colors)
 
 
 def log_first_correct(
     rec: rr.RecordingStream,
     grid: PlaceGrid,
-    database: SessionView,
+    sessions: tuple[SessionView, SessionView],
     pick: MethodPick,
     sl: slice,
     times: BatchTimes,
     thumbs: Mapping[int, Thumbnail],
 ) -> None:
     """Queries ``sl``: the shown method's first correct match beside its wrong top match (cleared
-    where none was found)."""
+    where none was found), with its metres from the query (``sessions``: database, queries)."""
+    database = sessions[0]
     idx = np.arange(pick.first_rows.shape[0])[sl]
     if idx.size == 0:
         return
@@ -160,12 +198,15 @@ def log_first_correct(
     have = idx[found]
     if have.size:
         rows = [int(r) for r in pick.first_rows[have]]
+        away = metres_apart(*sessions, rows, pick.query_rows[have])
         labels = []
-        for i, row in zip(have, rows, strict=True):
+        for i, row, m in zip(have, rows, away, strict=True):
             r = int(pick.first_ranks[i])
-            head = "#1 is correct" if r == 1 else f"first correct: #{r}"
+            head = "#1 is correct" if r == 1 else f"1st correct: #{r}"
             cls = grid.label(int(database.class_id[row]))
-            labels.append(f"{head} · {cls}\ndescriptor distance {float(pick.first_distances[i]):.3g}")
+            labels.append(
+                f"{head} · {cls}\ndescr. dist. {float(pick.first_distances[i]):.3g}\n{metres(float(m))} away"
+            )
         colors = np.repeat(GREEN[None, :], have.size, axis=0)
         send_thumbnails(
             rec, paths.FIRST_CORRECT, times(have - idx[0]), [thumbs[r] for r in rows], labels, colors

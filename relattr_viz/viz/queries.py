@@ -17,6 +17,7 @@ from relattr_viz.localization import QueryDetail, TrialDetail
 from relattr_viz.viz import paths
 from relattr_viz.viz.columns import (
     GREEN,
+    LINE_QUERY,
     RED,
     BatchTimes,
     Thumbnail,
@@ -25,6 +26,8 @@ from relattr_viz.viz.columns import (
     jpeg_size,
     log_frame_style,
     make_thumbnail,
+    metres,
+    metres_apart,
     send_thumbnails,
 )
 from relattr_viz.viz.session import SessionView
@@ -114,12 +117,15 @@ def log_query_styles(rec: rr.RecordingStream, k: int, methods: Sequence[str] = (
 def _log_query_scene(
     rec: rr.RecordingStream,
     grid: PlaceGrid,
-    database: SessionView,
+    sessions: tuple[SessionView, SessionView],
     qb: QueryBatch,
     query_jpegs: Mapping[int, bytes],
     method: str,
+    whys: Sequence[str],
 ) -> None:
-    """The query image, a frame labelled with its class and AP, and its ranked list as text."""
+    """The query image captioned under it with its class and AP, and as text: why its top match
+    won (``whys[i]``, when given) and its ranked list, in metres too."""
+    database, queries = sessions
     b = len(qb.details)
     blobs = [query_jpegs[int(r)] for r in qb.rows]
     rec.send_columns(
@@ -128,9 +134,22 @@ def _log_query_scene(
     wh = np.array([frame_size(x) for x in blobs], dtype=np.float64)
     labels = [f"query · {grid.label(q.query_class)} · AP {q.average_precision:.3f}" for q in qb.details]
     qcls = class_ids(grid, [q.query_class for q in qb.details])
-    rec.send_columns(f"{paths.QUERY}/frame", qb.times(), frame_columns(wh, labels, 0.08, cls=qcls))
+    rec.send_columns(
+        f"{paths.QUERY}/frame", qb.times(), frame_columns(wh, labels, LINE_QUERY, cls=qcls, beside=False)
+    )
     texts = [
-        info_markdown(grid, database, q, qb.start + i, float(qb.running_map[i]), method)
+        info_markdown(
+            grid,
+            database,
+            q,
+            qb.start + i,
+            float(qb.running_map[i]),
+            method,
+            why=whys[i] if i < len(whys) else "",
+            away=metres_apart(
+                database, queries, q.top_indices, np.full(len(q.top_indices), q.query_index)
+            ).tolist(),
+        )
         for i, q in enumerate(qb.details)
     ]
     rec.send_columns(
@@ -183,12 +202,14 @@ def _log_on_maps(
 def _log_match_slots(
     rec: rr.RecordingStream,
     grid: PlaceGrid,
-    database: SessionView,
+    sessions: tuple[SessionView, SessionView],
     qb: QueryBatch,
     thumbs: Mapping[int, Thumbnail],
     k: int,
 ) -> None:
-    """The r-th match of every query as a thumbnail in slot r, framed green (correct) or red."""
+    """The r-th match of every query as a thumbnail in slot r, framed green (correct) or red,
+    captioned with its class, descriptor distance and metres from the query."""
+    database, queries = sessions
     batch = qb.details
     lengths = np.array([len(q.top_indices) for q in batch], dtype=np.int64)
     for r in range(1, k + 1):
@@ -198,10 +219,11 @@ def _log_match_slots(
             picked = [batch[int(i)] for i in sel]
             db_rows = [int(q.top_indices[r - 1]) for q in picked]
             good = np.array([bool(q.top_correct[r - 1]) for q in picked])
+            away = metres_apart(database, queries, db_rows, [q.query_index for q in picked])
             labels = [
                 f"#{r} {grid.label(int(database.class_id[x]))} {'correct' if g else 'wrong'}\n"
-                f"descriptor distance {float(q.top_distances[r - 1]):.3g}"
-                for q, x, g in zip(picked, db_rows, good, strict=True)
+                f"descr. dist. {float(q.top_distances[r - 1]):.3g}\n{metres(float(m))} away"
+                for q, x, g, m in zip(picked, db_rows, good, away, strict=True)
             ]
             colors = np.where(good[:, None], GREEN, RED).astype(np.uint8)
             ths = [thumbs[x] for x in db_rows]
@@ -220,14 +242,16 @@ def log_query_batch(
     thumbs: Mapping[int, Thumbnail],
     k: int,
     method: str,
+    whys: Sequence[str] = (),
 ) -> None:
-    """The shown method's scene for a batch of queries (``sessions`` = database, queries)."""
+    """The shown method's scene for a batch of queries (``sessions`` = database, queries;
+    ``whys[i]``: the markdown that explains query ``i``'s top match, see :mod:`relattr_viz.viz.why`)."""
     if not qb.details:
         return
     database, queries = sessions
-    _log_query_scene(rec, grid, database, qb, query_jpegs, method)
+    _log_query_scene(rec, grid, sessions, qb, query_jpegs, method, whys)
     _log_on_maps(rec, grid, database, queries, qb)
-    _log_match_slots(rec, grid, database, qb, thumbs, k)
+    _log_match_slots(rec, grid, sessions, qb, thumbs, k)
 
 
 def log_ap_series(rec: rr.RecordingStream, queries: SessionView, detail: TrialDetail) -> None:

@@ -113,10 +113,10 @@ def log_rank_matrix_layout(rec: rr.RecordingStream, m: int, cols: int, names: Se
             np.array([[_NAME_X, j + 0.28] for j in range(m)], dtype=np.float32),
             np.array([[i + 0.5, -0.75] for i in range(cols)], dtype=np.float32),
             legend - np.array([0.0, 0.22], dtype=np.float32),
-            np.array([[_NAME_X - 0.6, m + 1.28]], dtype=np.float32),
+            np.array([[_NAME_X, m + 1.28]], dtype=np.float32),
         ]
     )
-    labels = [*row_labels(names, m), *heads, *[str(r) for r in range(1, cols + 1)], "rank (1 = strongest)"]
+    labels = [*row_labels(names, m), *heads, *[str(r) for r in range(1, cols + 1)], "1 = strongest"]
     rec.log(
         f"{paths.RANK_MATRIX}/rows",
         rr.Points2D(

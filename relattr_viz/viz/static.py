@@ -151,6 +151,8 @@ def log_trial_cells(rec: rr.RecordingStream, grid: PlaceGrid, cells: Sequence[in
 
 #: entries per row of the map's legend of the trial's classes
 LEGEND_PER_ROW = 4
+#: a legend row's height in cells (a dot, and its label below it, clear of the next row's dot)
+LEGEND_ROW = 1.6
 
 
 def legend_rows(num_cells: int) -> int:
@@ -176,7 +178,7 @@ def log_trial_legend(
     width = grid.east_max - grid.east_min
     j = np.arange(len(cells))
     x = grid.east_min + (j % LEGEND_PER_ROW + 0.2) * width / LEGEND_PER_ROW
-    y = -grid.north_min + (0.35 + 1.0 * (j // LEGEND_PER_ROW)) * dn
+    y = -grid.north_min + (0.35 + LEGEND_ROW * (j // LEGEND_PER_ROW)) * dn
     rec.log(
         f"{paths.MAP}/trial_cells/labels",
         rr.Points2D(

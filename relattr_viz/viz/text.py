@@ -9,11 +9,13 @@ panel's field, or click the *AP per query* plot at that x.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 import numpy as np
 import rerun as rr
 
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import LocalizationResults, QueryDetail, TrialDetail
+from relattr_viz.localization import LocalizationResults, QueryDetail, TrialDetail, twins
 from relattr_viz.viz import paths
 from relattr_viz.viz.compare import MethodPick
 from relattr_viz.viz.session import SessionView
@@ -22,8 +24,10 @@ __all__ = ["HELP", "info_markdown", "log_summary", "log_text", "queries_by_ap_ma
 
 HELP = (
     "**Reading it.** Scrub the `query` timeline. Green = same place class (correct), red = wrong. "
-    "The bottom row of images is every method's top match; distances are **descriptor distances** "
-    "(lower = more alike), not metres."
+    "The row of images under the matches is every method's top match. *descr. dist.* is the "
+    "**descriptor distance** (lower = more alike); *m away* how far from the query a match was "
+    "taken. The query's text says why its top match won: its rank column beside the top match's "
+    "and the first correct match's, and each attribute's share of the distance."
 )
 MAP_HELP = (
     "**Map** (metres, north up): grey cells are the place classes, the coloured ones this trial's "
@@ -39,30 +43,42 @@ def summary_markdown(
     database: SessionView,
     queries: SessionView,
     grid: PlaceGrid,
+    titles: Mapping[str, str] | None = None,
 ) -> str:
-    """How to read the recording, then the per-method results and the run's configuration."""
+    """``titles`` (method -> its view's title) adds a legend of the titles that are short names.
+
+    The per-method results (one row per distinct method: see
+    :mod:`relattr_viz.localization.twins`), how to read the recording, the run's configuration."""
     cfg = results.config
     trial = results.trials[detail.trial_index]
     lines = [
-        HELP,
-        "",
         f"**Shown:** `{detail.method}`, trial {detail.trial_index} of {len(results.trials)} "
         f"({trial.n_database} database images, {trial.n_queries} queries, {len(detail.queries)} shown)",
         "",
         "| method | bytes/descr. | mAP (mean ± std over trials) | chance | R@1 | R@5 |",
         "|---|---:|---:|---:|---:|---:|",
     ]
+    fold = twins.folded(cfg.methods, results.context_aware)
+    if detail.method in fold:  # shown under its pointwise name: that row stays, its twin goes
+        fold = {**{p: t for p, t in fold.items() if p != detail.method}, fold[detail.method]: detail.method}
     for m in cfg.methods:
         s = results.summary.get(m)
-        if s is None:
+        if s is None or m in fold:
             continue
-        name = f"**{m}** ◀" if m == detail.method else m
+        label = twins.label(m, cfg.methods, results.context_aware)
+        name = f"**{label}** ◀" if m == detail.method else label
         lines.append(
             f"| {name} | {s['bytes_per_descriptor']:.0f} | {s['map_mean']:.3f} ± {s['map_std']:.3f} | "
             f"{s['chance_mean']:.3f} | {s['recall_at_1']:.3f} | {s['recall_at_5']:.3f} |"
         )
-    lines += _metric_table(results, detail.method)
+    note = twins.fold_note(cfg.methods, results.context_aware)
+    lines += ["", f"*{note[0]} {note[1]}*"] if note else []
+    short = [f"{t} = {m}" for m, t in (titles or {}).items() if t != m]
+    lines += ["", f"Views' short titles: {', '.join(short)}"] if short else []
+    lines += _metric_table(results, detail.method, set(fold))
     lines += [
+        "",
+        HELP,
         "",
         f"Means over {len(results.trials)} trials · **database** {database.name} ({len(database)} images) · "
         f"**queries** {queries.name} ({len(queries)} images)",
@@ -86,9 +102,9 @@ def _fmt(value: float, spec: str) -> str:
     return "-" if value != value else format(value, spec)  # NaN: not defined in any trial
 
 
-def _metric_table(results: LocalizationResults, shown: str) -> list[str]:
+def _metric_table(results: LocalizationResults, shown: str, folded: set[str]) -> list[str]:
     """The metric-space figures per method (means over trials), when the run has them."""
-    rows = [(m, s) for m, s in results.summary.items() if "metric_recall_at_1" in s]
+    rows = [(m, s) for m, s in results.summary.items() if "metric_recall_at_1" in s and m not in folded]
     if not rows:
         return []
     radius = results.config.positive_radius
@@ -109,21 +125,36 @@ def _metric_table(results: LocalizationResults, shown: str) -> list[str]:
 
 
 def info_markdown(
-    grid: PlaceGrid, database: SessionView, qd: QueryDetail, pos: int, running: float, method: str
+    grid: PlaceGrid,
+    database: SessionView,
+    qd: QueryDetail,
+    pos: int,
+    running: float,
+    method: str,
+    *,
+    why: str = "",
+    away: Sequence[float] | None = None,
 ) -> str:
-    """The query and the shown method's ranked list (rank, database row, class, descriptor distance)."""
+    """The query, ``why`` (see :func:`relattr_viz.viz.why.why_markdown`), and the shown method's
+    ranked list (rank, database row, class, descriptor distance, and ``away``: metres from the query)."""
     lines = [
-        f"**Query {pos}** (row {qd.query_index}) · class **{grid.label(qd.query_class)}** · "
-        f"`{method}` AP **{qd.average_precision:.3f}** · running mAP {running:.3f}",
+        f"**Query {pos}** (row {qd.query_index}) · **{grid.label(qd.query_class)}** · "
+        f"`{method}` AP **{qd.average_precision:.3f}** · mAP so far {running:.3f}",
         "",
-        "| rank | db row | class | descriptor distance | |",
-        "|---:|---:|---|---:|---|",
+    ]
+    if why:
+        lines += [why, ""]
+    metres_col = away is not None and len(away) == len(qd.top_indices)
+    lines += [
+        "| rank | db row | class | descriptor distance | " + ("metres | |" if metres_col else "|"),
+        "|---:|---:|---|---:|" + ("---:|---|" if metres_col else "---|"),
     ]
     for r, (row, dist, ok) in enumerate(
         zip(qd.top_indices, qd.top_distances, qd.top_correct, strict=True), 1
     ):
         c = grid.label(int(database.class_id[int(row)]))
-        lines.append(f"| {r} | {int(row)} | {c} | {float(dist):.4g} | {'correct' if ok else 'wrong'} |")
+        m = f" {float(away[r - 1]):.0f} |" if metres_col and away is not None else ""
+        lines.append(f"| {r} | {int(row)} | {c} | {float(dist):.4g} |{m} {'correct' if ok else 'wrong'} |")
     return "\n".join(lines)
 
 
