@@ -232,7 +232,7 @@ def test_recording_has_the_expected_tree_and_contents(run: Run, tmp_path: Path, 
     (summary,) = _chunks(path, "/summary")
     (text,) = summary.to_record_batch().column("TextDocument:text")[0].as_py()  # type: ignore[attr-defined]
     assert "mAP (mean ± std over trials)" in text and "0.700 ± 0.000" in text and "bytes/descr." in text
-    assert text.startswith("**Reading it.**") and "descriptor distances" in text  # help first, above the fold
+    assert text.startswith("**Reading it.**") and "descriptor distance" in text  # help first, above the fold
 
 
 def test_rerun_cli_verifies_the_file(run: Run, tmp_path: Path) -> None:

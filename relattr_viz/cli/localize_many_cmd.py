@@ -32,16 +32,19 @@ def _show_matrix(run: MatrixRun) -> None:
     if len(run.cells) - len(run.failed):
         _print_matrix(run)
         return
+    from relattr_viz.cluster.matrix import short_reason
+
     names = [s.session for s in run.sessions]
     for c in run.failed:
-        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {c.error}")
+        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {short_reason(c.error or '')}")
 
 
 def _print_matrix(run: MatrixRun) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from relattr_viz.cluster.matrix_view import method_trends
+    from relattr_viz.cluster.matrix import short_reason
+    from relattr_viz.cluster.matrix_view import method_trends, slope_notes
 
     n_ok = len(run.cells) - len(run.failed)
     table = Table(
@@ -52,13 +55,16 @@ def _print_matrix(run: MatrixRun) -> None:
     )
     for col in ("method", "mean mAP", "min", "max", "chance", "per 100 days"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
-    for t in method_trends(run):
-        slope = "" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
+    trends = method_trends(run)
+    for t in trends:
+        slope = "-" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
         table.add_row(t.method, f"{t.mean:.3f}", f"{t.low:.3f}", f"{t.high:.3f}", f"{t.chance:.3f}", slope)
     Console().print(table)
+    for note in slope_notes(trends):
+        say(f"per 100 days: {note}")
     names = [s.session for s in run.sessions]
     for c in run.failed:
-        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {c.error}")
+        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {short_reason(c.error or '')}")
 
 
 def localize_many_command(

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import json
+import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,7 +28,9 @@ from relattr_viz.progress import Progress
 from relattr_viz.protocol import ProtocolConfig
 
 __all__ = [
+    "MADE_UP_BEFORE_US",
     "MATRIX_KIND",
+    "MATRIX_SCHEMA_VERSION",
     "Cell",
     "MatrixRun",
     "SessionEntry",
@@ -35,11 +38,34 @@ __all__ = [
     "localize_many",
     "read_entries",
     "resolve_pairs",
+    "short_reason",
     "write_matrix",
 ]
 
 MATRIX_KIND = "relattr-viz localize matrix"
+#: the layout of matrix.json (schemas/localize-matrix.schema.json); raised on any change
+MATRIX_SCHEMA_VERSION = 1
 _DAY_US = 86_400 * 1_000_000
+#: a session that starts before this (1971-01-01) has made-up times: a VPR folder's frames are
+#: numbered from 1970-01-01T00:00:01, one second apart, when their names carry no timestamp
+MADE_UP_BEFORE_US = 365 * _DAY_US
+#: the longest failure reason shown (the whole one stays in matrix.json's ``detail``)
+REASON_CHARS = 160
+
+
+def short_reason(error: str) -> str:
+    """One line of at most ``REASON_CHARS`` characters: the first line of ``error``, with every
+    ``{...}`` dump (a grid's or a frame's fields) written as ``{…}`` and a ``({…} vs {…})``
+    comparison dropped."""
+    line = next((ln.strip() for ln in error.splitlines() if ln.strip()), "")
+    while True:
+        shorter = re.sub(r"\{[^{}]*\}", "{…}", line)
+        shorter = shorter.replace("{{…}}", "{…}")
+        if shorter == line:
+            break
+        line = shorter
+    line = re.sub(r"\s*\(\{…\} vs \{…\}\)", "", line)
+    return line if len(line) <= REASON_CHARS else line[: REASON_CHARS - 1].rstrip() + "…"
 
 
 @dataclass(frozen=True)
@@ -50,6 +76,12 @@ class SessionEntry:
     session: str
     start_utime: int | None = None  # its first frame
     error: str | None = None
+    grid: dict[str, Any] | None = None  # its place-class grid, as in its metadata
+
+    @property
+    def made_up_time(self) -> bool:
+        """Whether the session's times are made up (see ``MADE_UP_BEFORE_US``)."""
+        return self.start_utime is not None and self.start_utime < MADE_UP_BEFORE_US
 
     @property
     def start_utc(self) -> str | None:
@@ -81,9 +113,13 @@ class MatrixRun:
         return [c for c in self.cells if c.error is not None]
 
     def gap_days(self, cell: Cell) -> float | None:
-        """Start of the query session minus start of the database session, in days."""
-        a, b = self.sessions[cell.database].start_utime, self.sessions[cell.queries].start_utime
-        return None if a is None or b is None else (b - a) / _DAY_US
+        """Start of the query session minus start of the database session, in days; None when
+        either start is unknown or made up (:attr:`SessionEntry.made_up_time`)."""
+        db, q = self.sessions[cell.database], self.sessions[cell.queries]
+        a, b = db.start_utime, q.start_utime
+        if a is None or b is None or db.made_up_time or q.made_up_time:
+            return None
+        return (b - a) / _DAY_US
 
     def to_dict(self) -> dict[str, Any]:
         """The matrix JSON (see the module docstring); a single pair: ``localize``'s own shape."""
@@ -108,7 +144,8 @@ class MatrixRun:
                 "gap_days": None if gap is None else round(gap, 6),
             }
             if c.result is None:
-                entry["error"] = c.error
+                entry["error"] = short_reason(c.error or "")
+                entry["detail"] = c.error
             else:
                 first = first or c.result
                 entry["dropped"] = c.result.get("dropped")
@@ -119,6 +156,7 @@ class MatrixRun:
             cells.append(entry)
         inputs = (first or {}).get("inputs", {})
         return {
+            "schema_version": MATRIX_SCHEMA_VERSION,
             "kind": MATRIX_KIND,
             "config": self.config.to_dict(),
             "sessions": [
@@ -126,7 +164,9 @@ class MatrixRun:
                     "session": s.session,
                     "path": str(s.path),
                     "start_utc": s.start_utc,
-                    **({"error": s.error} if s.error else {}),
+                    "times": "unknown" if s.start_utime is None else "made-up" if s.made_up_time else "real",
+                    "grid": s.grid,
+                    **({"error": short_reason(s.error)} if s.error else {}),
                 }
                 for s in self.sessions
             ],
@@ -136,7 +176,11 @@ class MatrixRun:
             "matrix": {"rows": "database", "columns": "queries", "sessions": names, "methods": grids},
             "cells": cells,
             "failed": [
-                {"database": names[c.database], "queries": names[c.queries], "error": c.error}
+                {
+                    "database": names[c.database],
+                    "queries": names[c.queries],
+                    "error": short_reason(c.error or ""),
+                }
                 for c in self.failed
             ],
             "seconds": round(self.seconds, 3),
@@ -172,11 +216,12 @@ def read_entries(paths: Sequence[Path]) -> list[SessionEntry]:
         try:
             with SessionReader(p) as reader:
                 name = reader.info.session or p.stem
+                grid = reader.info.grid.to_dict()
             with p.open("rb") as fh:
                 summary = make_reader(fh).get_summary()
             stats = summary.statistics if summary is not None else None
             start = None if stats is None or not stats.message_count else stats.message_start_time // 1000
-            entries.append(SessionEntry(path=p, session=name, start_utime=start))
+            entries.append(SessionEntry(path=p, session=name, start_utime=start, grid=grid))
         except McapFormatError as exc:
             entries.append(SessionEntry(path=p, session=p.stem, error=printable(str(exc))))
     order = sorted(range(len(entries)), key=lambda i: (entries[i].start_utime or 0, entries[i].session))

@@ -4,7 +4,10 @@ One 2D view per method shows the matrix as a heatmap image (row = database sessi
 query session, one pixel per cell, viridis from mAP 0 to 1; grey where a pair was not run or
 failed), each cell labelled with its mAP and the sessions named along the edges. A time-series
 view plots every cell's mAP against the time gap between its two sessions (the ``gap_days``
-timeline, in whole days), one series per method, and a markdown table lists mAP ± std and chance.
+timeline, a duration in days; only pairs whose sessions have real times), one series and one
+colour per method, and a markdown table names the sessions by key and lists mAP ± std and
+chance. The slope of mAP against the gap is fitted only where the times are real and the gaps span
+``MIN_SLOPE_SPAN_DAYS`` or more (else a note says why not).
 
 Entities: ``matrix/<method>/heatmap`` (image), ``matrix/<method>/values`` and
 ``matrix/<method>/sessions`` (labels), ``gap/<method>`` (scalars on ``gap_days``), ``summary``.
@@ -26,7 +29,19 @@ from relattr_viz.atomic import check_output_path, partial_path
 from relattr_viz.cluster.matrix import MatrixRun
 from relattr_viz.errors import OutputError
 
-__all__ = ["MethodTrend", "column_key", "heatmap_rgb", "matrix_blueprint", "method_trends", "record_matrix"]
+__all__ = [
+    "MIN_SLOPE_SPAN_DAYS",
+    "MethodTrend",
+    "column_key",
+    "heatmap_rgb",
+    "matrix_blueprint",
+    "method_colors",
+    "method_trends",
+    "record_matrix",
+    "session_labels",
+    "shown_methods",
+    "slope_notes",
+]
 
 GAP_TIMELINE = "gap_days"
 _NO_VALUE = (70, 70, 76)
@@ -36,10 +51,16 @@ _VIRIDIS = np.array(
 )
 
 
+#: the time-gap slope is fitted only to gaps that span at least this many days
+MIN_SLOPE_SPAN_DAYS = 3.0
+
+
 @dataclass(frozen=True)
 class MethodTrend:
     """One method over the matrix: mean, min and max cell mAP, mean chance, and the least-squares
-    slope of mAP against the absolute time gap (per 100 days; None with fewer than two gaps)."""
+    slope of mAP against the absolute time gap (per 100 days), fitted only where the sessions'
+    times are real and the gaps span at least ``MIN_SLOPE_SPAN_DAYS``: else None, and
+    ``slope_note`` says why."""
 
     method: str
     cells: int
@@ -48,6 +69,21 @@ class MethodTrend:
     high: float
     chance: float
     slope_per_100_days: float | None
+    slope_note: str = ""
+
+
+def _slope(
+    gaps: npt.NDArray[np.float64], maps: npt.NDArray[np.float64], made_up: bool
+) -> tuple[float | None, str]:
+    """The slope per 100 days of ``maps`` against ``gaps`` (NaN: unknown), or None and why."""
+    known = np.isfinite(gaps)
+    g, y = gaps[known], maps[known]
+    if g.size == 0:
+        return None, "no slope: the session times are made up" if made_up else "no slope: no session times"
+    span = float(g.max() - g.min())
+    if np.unique(g).size < 2 or span < MIN_SLOPE_SPAN_DAYS:
+        return None, f"no slope: the time gaps span {span:.1f} days (fitted from {MIN_SLOPE_SPAN_DAYS:g})"
+    return float(np.polyfit(g, y, 1)[0] * 100.0), ""
 
 
 def _values(run: MatrixRun, method: str, key: str = "map_mean") -> npt.NDArray[np.float64]:
@@ -57,6 +93,12 @@ def _values(run: MatrixRun, method: str, key: str = "map_mean") -> npt.NDArray[n
         if c.result is not None and method in c.result["summary"]:
             out[c.database, c.queries] = float(c.result["summary"][method][key])
     return out
+
+
+def shown_methods(run: MatrixRun) -> list[str]:
+    """The run's methods that some cell's summary holds (a folded ``-pointwise`` twin is in none)."""
+    held = {m for c in run.cells if c.result is not None for m in c.result["summary"]}
+    return [m for m in run.config.methods if m in held]
 
 
 def method_trends(run: MatrixRun) -> list[MethodTrend]:
@@ -74,14 +116,18 @@ def method_trends(run: MatrixRun) -> list[MethodTrend]:
             gaps.append(np.nan if gap is None else abs(gap))
         if not maps:
             continue
-        g, y = np.asarray(gaps), np.asarray(maps)
-        known = np.isfinite(g)
-        slope = None
-        if np.unique(g[known]).size >= 2:
-            slope = float(np.polyfit(g[known], y[known], 1)[0] * 100.0)
+        g, y = np.asarray(gaps, dtype=np.float64), np.asarray(maps, dtype=np.float64)
+        slope, note = _slope(g, y, any(e.made_up_time for e in run.sessions))
         trends.append(
             MethodTrend(
-                m, len(maps), float(y.mean()), float(y.min()), float(y.max()), float(np.mean(chances)), slope
+                m,
+                len(maps),
+                float(y.mean()),
+                float(y.min()),
+                float(y.max()),
+                float(np.mean(chances)),
+                slope,
+                note,
             )
         )
     return trends
@@ -98,8 +144,18 @@ def heatmap_rgb(values: npt.NDArray[np.float64]) -> npt.NDArray[np.uint8]:
     return out
 
 
-def _short(name: str, width: int = 14) -> str:
-    return name if len(name) <= width else "…" + name[-(width - 1) :]
+def session_labels(names: Sequence[str], width: int = 18) -> list[str]:
+    """Short names that tell the sessions apart: path-like names lose the folders that every one
+    of them has (``essex3in1/images/test/database`` and ``sped/images/test/queries`` read
+    ``essex3in1/database`` and ``sped/queries``); each is cut to ``width``."""
+    parts = [n.split("/") for n in names]
+    if len(parts) > 1:
+        common = set(parts[0]).intersection(*parts[1:])
+        kept = [[c for c in p if c not in common] for p in parts]
+        if all(kept) and len({"/".join(k) for k in kept}) == len(kept):
+            parts = kept
+    out = ["/".join(p) for p in parts]
+    return [n if len(n) <= width else n[: width - 1] + "…" for n in out]
 
 
 def column_key(i: int) -> str:
@@ -112,40 +168,68 @@ def column_key(i: int) -> str:
     return key
 
 
-def matrix_blueprint(methods: Sequence[str], n: int, gaps: tuple[int, int] = (0, 1)) -> Any:
-    """Heatmaps in a grid on the left; the trend plot (x framed on ``gaps``, whole days, with room
-    for the legend on the right) and the table on the right."""
+#: tab10: ten colours that no two methods share (a run has at most ten methods)
+METHOD_COLORS: tuple[tuple[int, int, int], ...] = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+)
+
+
+def method_colors(methods: Sequence[str]) -> dict[str, tuple[int, int, int]]:
+    """One colour per method, each different while there are at most ten."""
+    return {m: METHOD_COLORS[i % len(METHOD_COLORS)] for i, m in enumerate(methods)}
+
+
+#: how far a heatmap's value label's anchor sits above its cell's centre, in cells (the viewer
+#: draws a point's label below the point)
+_LABEL_LIFT = 0.22
+#: where the row names are centred, left of the heatmap (in cells)
+_NAME_X = -1.9
+
+
+def matrix_blueprint(methods: Sequence[str], n: int, gaps: tuple[float, float] | None = (0.0, 1.0)) -> Any:
+    """Heatmaps in a grid on the left; the trend plot (x framed on ``gaps`` in days, with room
+    for the legend on the right; ``None``: no real gaps, no plot) and the table on the right."""
     import rerun as rr
     import rerun.blueprint as rrb
 
-    bounds = rrb.VisualBounds2D(x_range=(-3.4, n + 0.2), y_range=(-1.0, n + 0.2))
-    # empty room right of the largest gap for the legend, so that it covers no point
-    span = gaps[1] - gaps[0]
-    x_range = rr.encodings.TimeRange(
-        start=rr.encodings.TimeRangeBoundary.absolute(seq=gaps[0] - max(1, round(0.05 * span))),
-        end=rr.encodings.TimeRangeBoundary.absolute(seq=gaps[1] + max(2, round(0.45 * span))),
-    )
+    bounds = rrb.VisualBounds2D(x_range=(_NAME_X - 1.9, n + 0.2), y_range=(-1.0, n + 0.2))
     heatmaps = [
         rrb.Spatial2DView(
-            origin=f"matrix/{m}",
-            name=f"{m} mAP",
-            visual_bounds=bounds,
-            background=(24, 24, 28),
+            origin=f"matrix/{m}", name=f"{m} mAP", visual_bounds=bounds, background=(24, 24, 28)
         )
         for m in methods
     ]
-    plot = rrb.TimeSeriesView(
-        origin="gap",
-        name="mAP against the time gap between the sessions (days)",
-        axis_x=rrb.archetypes.TimeAxis(view_range=x_range),
-        axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
-        plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop),
-    )
-    table = rrb.TextDocumentView(origin="summary", name="Matrix")
+    table = rrb.TextDocumentView(origin="summary", name="Matrix: sessions, methods, pairs")
+    right: list[Any] = [table]
+    if gaps is not None:
+        # empty room right of the largest gap for the legend, so that it covers no point
+        span = max(gaps[1] - gaps[0], 1.0)
+        day = 86_400.0
+        x_range = rr.encodings.TimeRange(
+            start=rr.encodings.TimeRangeBoundary.absolute(seconds=(gaps[0] - 0.05 * span) * day),
+            end=rr.encodings.TimeRangeBoundary.absolute(seconds=(gaps[1] + 0.45 * span) * day),
+        )
+        plot = rrb.TimeSeriesView(
+            origin="gap",
+            name="mAP against the time gap between the sessions",
+            axis_x=rrb.archetypes.TimeAxis(view_range=x_range),
+            axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
+            plot_legend=rrb.PlotLegend(rrb.Corner2D.RightTop),
+        )
+        right = [plot, table]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Grid(*heatmaps, grid_columns=min(4, max(1, len(heatmaps)))),
-            rrb.Vertical(plot, table, row_shares=[3, 2]),
+            rrb.Grid(*heatmaps, grid_columns=min(3, max(1, len(heatmaps)))),
+            rrb.Vertical(*right, row_shares=[3, 2] if len(right) == 2 else [1]),
             column_shares=[3, 2],
         ),
         rrb.BlueprintPanel(state="collapsed"),
@@ -155,98 +239,131 @@ def matrix_blueprint(methods: Sequence[str], n: int, gaps: tuple[int, int] = (0,
     )
 
 
+def slope_notes(trends: Sequence[MethodTrend]) -> list[str]:
+    """The distinct reasons why a slope was not fitted."""
+    return list(dict.fromkeys(t.slope_note for t in trends if t.slope_note))
+
+
 def _summary_markdown(run: MatrixRun) -> str:
+    from relattr_viz.cluster.matrix import short_reason
+
     names = [s.session for s in run.sessions]
     cfg = run.config
+    methods = shown_methods(run)
+    trends = method_trends(run)
     lines = [
         f"**{len(run.cells) - len(run.failed)} of {len(run.cells)} pairs**, {len(names)} sessions · "
-        f"{cfg.trials} trials, {cfg.classes} classes, N = {cfg.prototypes}, seed {cfg.seed}",
+        f"{cfg.trials} trials, {cfg.classes} classes, N = {cfg.prototypes}, seed {cfg.seed}. "
+        "Heatmaps: rows = database session, columns = query session.",
+        "",
+        "| key | session | starts (UTC) |",
+        "|---|---|---|",
+    ]
+    for i, e in enumerate(run.sessions):
+        when = e.start_utc or "?"
+        if e.made_up_time:
+            when = f"{when} (made up)"
+        lines.append(f"| **{column_key(i)}** | {e.session} | {when} |")
+    lines += [
         "",
         "| method | mean mAP | min | max | chance | per 100 days |",
         "|---|---:|---:|---:|---:|---:|",
     ]
-    for t in method_trends(run):
-        slope = "" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
+    for t in trends:
+        slope = "–" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
         lines.append(f"| {t.method} | {t.mean:.3f} | {t.low:.3f} | {t.high:.3f} | {t.chance:.3f} | {slope} |")
-    keys = ", ".join(f"{column_key(i)} {n}" for i, n in enumerate(names))
+    lines += [f"\n*{n}*" for n in slope_notes(trends)]
     lines += [
         "",
-        f"Heatmaps: rows are the database sessions, columns the query sessions ({keys}).",
+        "Each pair's mAP (database → queries; ± std over trials in matrix.json):",
         "",
-        "| database → queries | gap (days) | " + " | ".join(cfg.methods) + " |",
+        "| pair | gap (days) | " + " | ".join(methods) + " |",
+        "|---|---:|" + "---:|" * len(methods),
     ]
-    lines.append("|---|---:|" + "---:|" * len(cfg.methods))
+    failures = []
     for c in run.cells:
         gap = run.gap_days(c)
-        gap_text = "" if gap is None else f"{gap:+.1f}"
+        gap_text = "–" if gap is None else f"{gap:+.1f}"
+        pair = f"{column_key(c.database)} → {column_key(c.queries)}"
         if c.result is None:
-            lines.append(f"| {names[c.database]} → {names[c.queries]} | {gap_text} | failed: {c.error} |")
+            lines.append(f"| {pair} | {gap_text} | failed |" + " |" * max(0, len(methods) - 1))
+            failures.append(f"- {pair}: {short_reason(c.error or '')}")
             continue
         s = c.result["summary"]
-        vals = " | ".join(
-            f"{s[m]['map_mean']:.3f} ± {s[m]['map_std']:.3f}" if m in s else "" for m in cfg.methods
-        )
-        lines.append(f"| {names[c.database]} → {names[c.queries]} | {gap_text} | {vals} |")
+        vals = " | ".join(f"{s[m]['map_mean']:.3f}" if m in s else "" for m in methods)
+        lines.append(f"| {pair} | {gap_text} | {vals} |")
+    if failures:
+        lines += ["", f"**{len(failures)} failed:**", "", *failures]
     return "\n".join(lines)
 
 
-def _log(rec: Any, run: MatrixRun) -> None:
+def _log_heatmap(rec: Any, run: MatrixRun, method: str, labels: Sequence[str]) -> None:
     import rerun as rr
 
     n = len(run.sessions)
     keys = [column_key(i) for i in range(n)]
-    names = [f"{_short(s.session)}  {k}" for s, k in zip(run.sessions, keys, strict=True)]
     centres = np.arange(n, dtype=np.float32) + 0.5
-    for m in run.config.methods:
-        values = _values(run, m)
-        base = f"matrix/{m}"
-        rec.log(f"{base}/heatmap", rr.Image(heatmap_rgb(values), draw_order=0.0), static=True)
-        rows, cols = np.nonzero(np.isfinite(values))
-        if rows.size:
-            rec.log(
-                f"{base}/values",
-                rr.Points2D(
-                    np.stack([cols + 0.5, rows + 0.4], axis=1).astype(np.float32),
-                    radii=0.0,
-                    labels=[f"{values[r, c]:.2f}" for r, c in zip(rows, cols, strict=True)],
-                    colors=(255, 255, 255, 255),
-                    show_labels=True,
-                    draw_order=2.0,
-                ),
-                static=True,
-            )
-        # database sessions down the left edge (name and letter), query sessions along the top
-        # (their letters: the names would overlap)
-        anchors = np.concatenate(
-            [
-                np.stack([np.full(n, -1.7), centres - 0.1], axis=1),
-                np.stack([centres, np.full(n, -0.5)], axis=1),
-            ]
-        ).astype(np.float32)
+    values = _values(run, method)
+    base = f"matrix/{method}"
+    rec.log(f"{base}/heatmap", rr.Image(heatmap_rgb(values), draw_order=0.0), static=True)
+    rows, cols = np.nonzero(np.isfinite(values))
+    if rows.size:
         rec.log(
-            f"{base}/sessions",
+            f"{base}/values",
             rr.Points2D(
-                anchors,
+                np.stack([cols + 0.5, rows + 0.5 - _LABEL_LIFT], axis=1).astype(np.float32),
                 radii=0.0,
-                labels=[*names, *keys],
-                colors=(200, 200, 200, 255),
+                labels=[f"{values[r, c]:.2f}" for r, c in zip(rows, cols, strict=True)],
+                colors=(255, 255, 255, 255),
                 show_labels=True,
                 draw_order=2.0,
             ),
             static=True,
         )
+    # database sessions down the left edge (short name and key), query sessions along the top
+    # (their keys: the names would overlap); the summary gives each key's full name
+    anchors = np.concatenate(
+        [
+            np.stack([np.full(n, _NAME_X), centres - _LABEL_LIFT], axis=1),
+            np.stack([centres, np.full(n, -0.5 - _LABEL_LIFT)], axis=1),
+        ]
+    ).astype(np.float32)
+    rec.log(
+        f"{base}/sessions",
+        rr.Points2D(
+            anchors,
+            radii=0.0,
+            labels=[*(f"{k} {lb}" for k, lb in zip(keys, labels, strict=True)), *keys],
+            colors=(200, 200, 200, 255),
+            show_labels=True,
+            draw_order=2.0,
+        ),
+        static=True,
+    )
+
+
+def _log(rec: Any, run: MatrixRun) -> None:
+    import rerun as rr
+
+    methods = shown_methods(run)
+    colors = method_colors(methods)
+    labels = session_labels([s.session for s in run.sessions])
+    for m in methods:
+        _log_heatmap(rec, run, m, labels)
         gaps, maps = [], []
         for c in run.cells:
             gap = run.gap_days(c)
             if c.result is not None and gap is not None and m in c.result["summary"]:
-                gaps.append(round(abs(gap)))
+                gaps.append(abs(gap))
                 maps.append(float(c.result["summary"][m]["map_mean"]))
         if gaps:
             order = np.argsort(gaps, kind="stable")
-            rec.log(f"gap/{m}", rr.SeriesPoints(names=m, marker_sizes=4.0), static=True)
+            rec.log(f"gap/{m}", rr.SeriesPoints(names=m, colors=colors[m], marker_sizes=4.0), static=True)
             rec.send_columns(
                 f"gap/{m}",
-                indexes=[rr.TimeColumn(GAP_TIMELINE, sequence=np.asarray(gaps, dtype=np.int64)[order])],
+                indexes=[
+                    rr.TimeColumn(GAP_TIMELINE, duration=np.asarray(gaps, dtype=np.float64)[order] * 86_400.0)
+                ],
                 columns=rr.Scalars.columns(scalars=np.asarray(maps, dtype=np.float64)[order]),
             )
     rec.log("summary", rr.TextDocument(_summary_markdown(run), media_type=rr.MediaType.MARKDOWN), static=True)
@@ -265,9 +382,9 @@ def record_matrix(
     rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
     rec.set_log_time_enabled(False)
     try:
-        gaps = [abs(g) for g in map(run.gap_days, run.cells) if g is not None] or [0.0]
+        gaps = [abs(g) for c in run.cells if c.result is not None and (g := run.gap_days(c)) is not None]
         blueprint = matrix_blueprint(
-            run.config.methods, len(run.sessions), (round(min(gaps)), round(max(gaps)))
+            shown_methods(run), len(run.sessions), (min(gaps), max(gaps)) if gaps else None
         )
         try:
             rec.save(tmp, default_blueprint=blueprint)

@@ -20,10 +20,19 @@ from relattr_viz.viz import paths
 from relattr_viz.viz.compare import MethodPick
 from relattr_viz.viz.session import SessionView
 
-__all__ = ["HELP", "info_markdown", "log_summary", "log_text", "queries_by_ap_markdown", "summary_markdown"]
+__all__ = [
+    "HELP",
+    "HELP_FIRST",
+    "info_markdown",
+    "log_summary",
+    "log_text",
+    "queries_by_ap_markdown",
+    "summary_markdown",
+]
 
+#: the first line of the summary, above its table; the rest of the help is under the table
+HELP_FIRST = "**Reading it.** Scrub the `query` timeline. Green = same place class (correct), red = wrong."
 HELP = (
-    "**Reading it.** Scrub the `query` timeline. Green = same place class (correct), red = wrong. "
     "The row of images under the matches is every method's top match. *descr. dist.* is the "
     "**descriptor distance** (lower = more alike); *m away* how far from the query a match was "
     "taken. The query's text says why its top match won: its rank column beside the top match's "
@@ -52,6 +61,8 @@ def summary_markdown(
     cfg = results.config
     trial = results.trials[detail.trial_index]
     lines = [
+        HELP_FIRST,
+        "",
         f"**Shown:** `{detail.method}`, trial {detail.trial_index} of {len(results.trials)} "
         f"({trial.n_database} database images, {trial.n_queries} queries, {len(detail.queries)} shown)",
         "",
