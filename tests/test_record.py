@@ -104,9 +104,55 @@ def test_record_run_shows_every_method_and_why(small_run: LocalizeRun, tmp_path:
     cells = run.results.trials[TRIAL].cells
     assert [entry.split(" · ")[0] for entry in legend] == [run.database.grid.label(c) for c in cells]
 
-    # descriptor distances never read as metres
+    # descriptor distances never read as metres; metres are said as such
     match_labels = _column(out, "/matches/rank_1/frame", "Points2D:labels", static=False)
-    assert all("descriptor distance" in lab and "d=" not in lab for (lab,) in match_labels)
+    assert all("descr. dist." in lab and "d=" not in lab for (lab,) in match_labels)
+    shown_k = explain_trial(db, q, run.results.config, TRIAL, "rrs", k=1)
+    for (lab,), qd in zip(match_labels, shown_k.queries, strict=True):
+        row, qrow = int(qd.top_indices[0]), qd.query_index
+        metres = np.hypot(db.x[row] - q.x[qrow], db.y[row] - q.y[qrow])
+        said = float(lab.rsplit("\n", 1)[1].removesuffix(" m away"))
+        assert said == pytest.approx(metres, abs=0.51 if metres >= 9.95 else 0.051), lab
+
+
+def test_the_query_text_says_why_its_top_match_won(small_run: LocalizeRun, tmp_path: Path) -> None:
+    """Each query's text: its rank column beside the top match's (and the first correct one's),
+    and each attribute's share of the RRS distance, which add up to the distance ranked by."""
+    out = record_run(small_run, tmp_path / "w.rrd", trial=TRIAL, method="rrs", pr_curves={})
+    assert out is not None
+    db, q = small_run.database.descriptors, small_run.queries.descriptors
+    shown = explain_trial(db, q, small_run.results.config, TRIAL, "rrs", k=1)
+    texts = _column(out, "/query/info", "TextDocument:text", static=False)
+    names = list(small_run.model.attribute_names)
+    assert len(texts) == len(shown.queries)
+    for (text,), qd in zip(texts, shown.queries, strict=True):
+        assert "**Why #1 won** · RRS share" in text
+        rows = [ln.split("|")[1:-1] for ln in text.splitlines() if ln.startswith("| ")]
+        header = [c.strip() for c in rows[0]]
+        assert header[:3] == ["attribute", "q", f"#1 {'✓' if qd.top_correct[0] else '✗'}"]
+        assert len(header) == (4 if qd.top_correct[0] else 6)  # a wrong top: the first correct beside it
+        body = {r[0].strip(): r for r in rows[1:]}
+        for j, name in enumerate(names):
+            assert int(body[name][1]) == int(qd.rank_matrix[j, 0])  # the query's own rank column
+        shares = [int(body[n][3].split()[0]) for n in names]
+        total = int(body["**RRS distance**"][3].strip(" *"))
+        assert sum(shares) == total == pytest.approx(float(qd.top_distances[0]))
+
+
+def test_pointwise_twins_get_one_methods_view(small_run: LocalizeRun) -> None:
+    from relattr_viz.record import explain
+
+    db, q = small_run.database.descriptors, small_run.queries.descriptors
+    methods = ("brs", "brs-pointwise", "rrs")
+    config = ProtocolConfig(trials=2, classes=4, prototypes=4, methods=methods, top_k=3)
+    _, shown = explain(db, q, config, TRIAL, "rrs")
+    assert [p.method for p in shown.picks] == ["brs", "rrs"]  # brs-pointwise is brs: folded
+    _, as_alias = explain(db, q, config, TRIAL, "brs-pointwise")  # asked for by name: it stays
+    assert [p.method for p in as_alias.picks] == ["brs-pointwise", "rrs"]
+    alone = ProtocolConfig(trials=2, classes=4, prototypes=4, methods=("brs-pointwise", "rrs"), top_k=3)
+    _, lone = explain(db, q, alone, TRIAL, "rrs")
+    assert [p.method for p in lone.picks] == ["brs-pointwise", "rrs"]
+    assert lone.label("brs-pointwise") == "brs-pointwise (= brs)" and lone.label("rrs") == "rrs"
 
 
 def test_without_curves_there_is_no_pr_view(small_run: LocalizeRun, tmp_path: Path) -> None:
@@ -157,7 +203,9 @@ def test_method_pick_from_a_detail() -> None:
     detail = TrialDetail(0, "brs", (0,), (0,), (_query(4, [False, False, True]), _query(7, [False, False])))
     pick = MethodPick.from_detail(detail)
     assert pick.first_ranks.tolist() == [3, 0] and pick.first_rows.tolist() == [12, -1]
-    assert pick.label(0) == "brs\nwrong · 1st correct #3" and "none correct" in pick.label(1)
+    assert pick.label(0) == "brs\nwrong\n1st correct #3" and "none correct" in pick.label(1)
+    named = pick.label(0, "brs-pointwise (= brs)", 1234.0)
+    assert named == "brs-pointwise (= brs)\nwrong\n1st correct #3\n1234 m away"
     other = TrialDetail(0, "brs", (0,), (0,), (_query(5, [True]), _query(7, [True])))
     with pytest.raises(ConfigError, match="not of the shown trial's queries"):
         Explanation((pick,)).check(other)

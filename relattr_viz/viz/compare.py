@@ -85,13 +85,13 @@ class MethodPick:
         return cls(detail.method, qrows, top_rows, top_ok, top_d, ranks, rows, dists)
 
     def label(self, i: int, name: str = "", away: float | None = None) -> str:
-        """``rrs`` / ``wrong · 1st ok #4`` / ``231 m away`` for query ``i`` (``name``: the
+        """``rrs`` / ``wrong`` / ``1st correct #4`` / ``231 m away`` for query ``i`` (``name``: the
         method's row name, default the method; ``away``: the top match's metres from the query)."""
         r = int(self.first_ranks[i])
         if bool(self.top_correct[i]):
             verdict = "top match correct"
         else:
-            verdict = f"wrong · 1st ok #{r}" if r else "wrong · none correct"
+            verdict = f"wrong\n1st correct #{r}" if r else "wrong\nnone correct"
         tail = "" if away is None else f"\n{metres(away)} away"
         return f"{name or self.method}\n{verdict}{tail}"
 
