@@ -150,7 +150,8 @@ def _summary(value: float) -> dict[str, dict[str, float]]:
 
 def test_matrix_dict_and_trend() -> None:
     day = 86_400_000_000
-    sessions = tuple(SessionEntry(Path(f"{i}.mcap"), f"s{i}", i * 100 * day) for i in range(3))
+    t0 = 15_340 * day  # 2012-01-01: real times (a start before 1971 is made up, see test_matrix_view)
+    sessions = tuple(SessionEntry(Path(f"{i}.mcap"), f"s{i}", t0 + i * 100 * day) for i in range(3))
     cells = (
         Cell(0, 1, {"summary": _summary(0.6), "inputs": {"model": {"name": "m"}, "grid": {}}}),
         Cell(0, 2, {"summary": _summary(0.4)}),

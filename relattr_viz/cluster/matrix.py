@@ -59,8 +59,7 @@ def short_reason(error: str) -> str:
     comparison dropped."""
     line = next((ln.strip() for ln in error.splitlines() if ln.strip()), "")
     while True:
-        shorter = re.sub(r"\{[^{}]*\}", "{…}", line)
-        shorter = shorter.replace("{{…}}", "{…}")
+        shorter = re.sub(r"\{(?:[^{}]|\{…\})*\}", "{…}", line)
         if shorter == line:
             break
         line = shorter

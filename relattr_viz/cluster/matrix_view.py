@@ -82,7 +82,10 @@ def _slope(
         return None, "no slope: the session times are made up" if made_up else "no slope: no session times"
     span = float(g.max() - g.min())
     if np.unique(g).size < 2 or span < MIN_SLOPE_SPAN_DAYS:
-        return None, f"no slope: the time gaps span {span:.1f} days (fitted from {MIN_SLOPE_SPAN_DAYS:g})"
+        return (
+            None,
+            f"no slope: the time gaps span {span:.1f} days (a slope needs {MIN_SLOPE_SPAN_DAYS:g} or more)",
+        )
     return float(np.polyfit(g, y, 1)[0] * 100.0), ""
 
 
