@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import jsonschema
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -307,6 +308,11 @@ def test_localize_many_cli_matrix_json_and_recording(
     assert code == 0, (output, ERRORS)
     data = json.loads(results.read_text())
     assert data["kind"] == "relattr-viz localize matrix"
+    schema = json.loads(
+        (Path(__file__).resolve().parents[1] / "schemas" / "localize-matrix.schema.json").read_text()
+    )
+    jsonschema.validate(data, schema)  # a real run's file, as documented
+    assert [s["times"] for s in data["sessions"]] == ["real"] * len(dataset.good)
     assert data["matrix"]["sessions"] == list(dataset.good)
     assert data["methods"] == ["brs", "rrs", "chance"]
     brs = data["matrix"]["methods"]["brs"]
