@@ -9,9 +9,13 @@ the place grid with the trial's cells coloured and named, both trajectories (met
 the prototypes, the summary (how to read it first), the trial's queries sorted by AP, the per-trial
 mAP of every method and the PR curves when given. Per query (``query`` timeline = position in the
 trial, and ``utime`` = the query's capture time): its image, its position and class, the top-k
-matches as thumbnails with lines to them (green correct, red wrong), the first correct match,
-every method's top match with the rank of its first correct match, the labelled rank matrix, its
-AP and the running mAP. The entity tree is documented in :mod:`relattr_viz.viz.paths`.
+matches as thumbnails with lines to them (green correct, red wrong; captions beside or under the
+image, with the descriptor distance and the metres from the query), the first correct match,
+every distinct method's top match with the rank of its first correct match (a ``-pointwise``
+method that equals its twin is folded into it, :mod:`relattr_viz.localization.twins`), why the
+top match won (the query's rank column beside the top match's and the first correct one's, and
+each attribute's share of the distance, :mod:`relattr_viz.viz.why`), the labelled rank matrix,
+its AP and the running mAP. The entity tree is documented in :mod:`relattr_viz.viz.paths`.
 """
 
 from __future__ import annotations

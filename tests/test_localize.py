@@ -71,7 +71,13 @@ def test_localize_end_to_end_results_file(converted_sample: ConvertedSample, tmp
     data = json.loads(out.read_text())
     assert data["protocol"]["trials"] == SMALL.trials and len(data["trials"]) == SMALL.trials
     assert data["inputs"]["model"]["sha256"] == run.model.sha256
-    assert set(data["summary"]) == set(SMALL.methods)
+    # the default model has no context-aware ranker: the -pointwise twins share their twins' rows
+    assert data["folded"] == {
+        "brs-pointwise": "brs",
+        "rrs-pointwise": "rrs",
+        "rrs-strength-pointwise": "rrs-strength",
+    }
+    assert set(data["summary"]) == set(SMALL.methods) - set(data["folded"])
     # same seed, same trials and numbers
     again = localize(converted_sample.database, converted_sample.queries, SMALL)
     assert again.results.to_dict() == res.to_dict()
