@@ -123,12 +123,18 @@ def pr_curves(
     context: ContextStrengths | None = None,
 ) -> PrCurves:
     """:func:`run_pr_curves` on the descriptor sets themselves: each curve from (recall 0,
-    precision 1) as its AUC-PR is measured; none where no query of the trial has a positive."""
-    from relattr_viz.localization import check_trial_index, trial_pr_curves
+    precision 1) as its AUC-PR is measured; none where no query of the trial has a positive, nor
+    for a folded ``-pointwise`` twin (:mod:`relattr_viz.localization.twins`)."""
+    from relattr_viz.localization import check_trial_index, trial_pr_curves, twins
 
     check_trial_index(trial, config.trials)
     curves = trial_pr_curves(database, queries, config, trial, context)
-    return {m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision]) for m, c in curves.items() if c.recall.size}
+    fold = twins.folded(config.methods, context is not None)  # a twin's curve is its twin's
+    return {
+        m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision])
+        for m, c in curves.items()
+        if c.recall.size and m not in fold
+    }
 
 
 def record_run(

@@ -85,7 +85,10 @@ def log_trial_maps(rec: rr.RecordingStream, results: LocalizationResults) -> Non
     Rerun's plots follow the active timeline, so the static chart (x = trial, y = mAP, in a 2-D
     view) keeps the comparison visible while the user scrubs the ``query`` timeline.
     """
-    methods = [m for m in results.config.methods if all(m in t.metrics for t in results.trials)]
+    from relattr_viz.localization import twins
+
+    shown = twins.unfolded(results.config.methods, results.context_aware)  # one line per distinct method
+    methods = [m for m in shown if all(m in t.metrics for t in results.trials)]
     colors = method_colors(methods)
     idx = np.array([t.index for t in results.trials], dtype=np.int64)
     n = idx.size
