@@ -140,13 +140,14 @@ def test_the_query_text_says_why_its_top_match_won(small_run: LocalizeRun, tmp_p
 
 
 def test_pointwise_twins_get_one_methods_view(small_run: LocalizeRun) -> None:
-    from relattr_viz.record import explain
+    from relattr_viz.record import explain, pr_curves
 
     db, q = small_run.database.descriptors, small_run.queries.descriptors
     methods = ("brs", "brs-pointwise", "rrs")
     config = ProtocolConfig(trials=2, classes=4, prototypes=4, methods=methods, top_k=3)
     _, shown = explain(db, q, config, TRIAL, "rrs")
     assert [p.method for p in shown.picks] == ["brs", "rrs"]  # brs-pointwise is brs: folded
+    assert set(pr_curves(db, q, config, TRIAL)) == {"brs", "rrs"}  # and so is its PR curve
     _, as_alias = explain(db, q, config, TRIAL, "brs-pointwise")  # asked for by name: it stays
     assert [p.method for p in as_alias.picks] == ["brs-pointwise", "rrs"]
     alone = ProtocolConfig(trials=2, classes=4, prototypes=4, methods=("brs-pointwise", "rrs"), top_k=3)
