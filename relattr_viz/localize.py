@@ -27,7 +27,7 @@ from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.errors import McapFormatError, ModelError, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
+from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol, twins
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.reader import open_mcap, session_file
@@ -266,6 +266,11 @@ RESULTS_NOTES = {
         "query_name and top_name name the same frames by their source (a VPR image's file name, "
         "an NCLT frame's Cam<k>/<utime>.tiff)"
     ),
+    "folded": (
+        "without a context-aware ranker each -pointwise method equals its twin (brs, rrs, "
+        "rrs-strength): folded maps it to the twin whose summary row it shares; its per-trial "
+        "figures stay under trials"
+    ),
 }
 
 
@@ -330,6 +335,10 @@ class LocalizeRun:
             "notes": dict(RESULTS_NOTES),
         }
         out.update(self.results.to_dict())
+        res = self.results
+        fold = twins.folded(res.config.methods, res.context_aware)
+        out["folded"] = fold  # one summary row per distinct method
+        out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
         return _finite(out)  # type: ignore[no-any-return]
 
 

@@ -80,10 +80,16 @@ def explain(
     codes: Any = None,
 ) -> tuple[TrialDetail, Explanation]:
     """:func:`explain_run` on the descriptor sets themselves (the benchmark's entry point)."""
-    from relattr_viz.localization import check_trial_index, sample_trials
-    from relattr_viz.viz.compare import Explanation, MethodPick
+    from relattr_viz.localization import check_trial_index, sample_trials, twins
+    from relattr_viz.localization.why import database_rank_matrices, share_kind
+    from relattr_viz.viz.compare import Explanation, MatchRanks, MethodPick
 
     check_trial_index(trial, config.trials)
+    # one pick per distinct method: a folded -pointwise twin is left out, unless it is the one
+    # shown (then its twin is: the same method under the name asked for)
+    fold = twins.folded(config.methods, context is not None)
+    if method in fold:
+        fold = {**{p: t for p, t in fold.items() if p != method}, fold[method]: method}
     n_db = int(
         np.isin(
             database.classes, sample_trials(database, queries, config, count=trial + 1)[trial].cells
@@ -94,7 +100,7 @@ def explain(
     for m in config.methods:
         spec = method_spec(m)
         # the equal-bytes codes join the comparison only when shown: 13 more tiles would crowd it
-        if not spec.ranked or (spec.kind is Kind.CODE and m != method):
+        if not spec.ranked or m in fold or (spec.kind is Kind.CODE and m != method):
             continue
         detail = explain_trial(
             database, queries, config, trial, m, k=n_db, context_strengths=context, code_fits=codes
@@ -106,7 +112,10 @@ def explain(
         shown = explain_trial(
             database, queries, config, trial, method, context_strengths=context, code_fits=codes
         )
-    return shown, Explanation(tuple(picks), row_names, pr_curves)
+    rows, ranks = database_rank_matrices(database, queries, config, trial, method, context)
+    match_ranks = MatchRanks(rows, ranks, share_kind(method))
+    labels = {m: twins.label(m, config.methods, context is not None) for m in config.methods}
+    return shown, Explanation(tuple(picks), row_names, pr_curves, match_ranks, labels)
 
 
 def run_pr_curves(run: LocalizeRun, trial: int) -> PrCurves:
@@ -127,12 +136,18 @@ def pr_curves(
     codes: Any = None,
 ) -> PrCurves:
     """:func:`run_pr_curves` on the descriptor sets themselves: each curve from (recall 0,
-    precision 1) as its AUC-PR is measured; none where no query of the trial has a positive."""
-    from relattr_viz.localization import check_trial_index, trial_pr_curves
+    precision 1) as its AUC-PR is measured; none where no query of the trial has a positive, nor
+    for a folded ``-pointwise`` twin (:mod:`relattr_viz.localization.twins`)."""
+    from relattr_viz.localization import check_trial_index, trial_pr_curves, twins
 
     check_trial_index(trial, config.trials)
     curves = trial_pr_curves(database, queries, config, trial, context, codes)
-    return {m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision]) for m, c in curves.items() if c.recall.size}
+    fold = twins.folded(config.methods, context is not None)  # a twin's curve is its twin's
+    return {
+        m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision])
+        for m, c in curves.items()
+        if c.recall.size and m not in fold
+    }
 
 
 def record_run(
