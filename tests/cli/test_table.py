@@ -114,7 +114,8 @@ def test_wide_shows_the_metric_columns_only_when_the_summary_has_them(run: Local
     with_metrics = _with_metrics(plain, keys)
     assert len(results_tables(with_metrics, wide=False)) == 1
     text = "\n".join(_rendered(with_metrics, width=200, wide=True))
-    assert f"within {run.results.config.positive_radius:g} m" in text
+    words = " ".join(w for w in text.split() if w not in "│┃")  # a title wraps to its table's width
+    assert f"within {run.results.config.positive_radius:g} m" in words
     assert "R@1" in text and "med m" in text and "AUC-PR" in text
     assert "R@20" not in text  # absent from the summary, so not shown
     assert "0.500" in text and "1.5" in text and "2.500" in text
