@@ -52,6 +52,12 @@ class MethodSpec:
         """Whether the method ranks the database (chance does not)."""
         return self.kind is not Kind.CHANCE
 
+    @property
+    def uses_prototypes(self) -> bool:
+        """Whether the method's distances depend on the prototype images (the relative and absolute
+        strengths do; the full feature, chance and any code of the feature alone do not)."""
+        return self.family in (Family.RELATIVE, Family.POINTWISE, Family.ABSOLUTE)
+
 
 METHODS: dict[str, MethodSpec] = {
     spec.name: spec

@@ -9,6 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
+from relattr_viz.localization.metric import TopMatches, pr_curve, weighted_quantile
 from relattr_viz.localization.sampling import TrialSample
 
 __all__ = [
@@ -44,6 +45,27 @@ class MetricTrialMetrics:
     error_p90_m: float
     auc_pr: float
     recall_at_100_precision: float
+
+    @classmethod
+    def from_blocks(
+        cls, hits: dict[int, list[npt.NDArray[np.float64]]], tops: list[TopMatches]
+    ) -> MetricTrialMetrics:
+        """The figures of a set of queries scored block by block: ``hits[k]`` each block's
+        per-query expected Recall@k, ``tops`` each block's top matches. Queries without a positive
+        are left out of the recalls (NaN when none has one)."""
+        top = TopMatches.concatenate(tops)
+        keep = top.has_positive
+        curve = pr_curve(top)
+        return cls(
+            recall_at={
+                k: float(np.concatenate(hits[k])[keep].mean()) if keep.any() else float("nan")
+                for k in METRIC_KS
+            },
+            error_median_m=weighted_quantile(top.errors, top.weights, 0.5),
+            error_p90_m=weighted_quantile(top.errors, top.weights, 0.9),
+            auc_pr=curve.auc,
+            recall_at_100_precision=curve.recall_at_full_precision,
+        )
 
     def to_dict(self) -> dict[str, float]:
         out = {f"metric_recall_at_{k}": self.recall_at[k] for k in METRIC_KS}

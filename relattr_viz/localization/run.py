@@ -28,7 +28,6 @@ from relattr_viz.localization.metric import (
     pr_curve,
     squared_distances,
     top_matches,
-    weighted_quantile,
 )
 from relattr_viz.localization.results import (
     LocalizationResults,
@@ -80,19 +79,7 @@ class _Accumulator:
             self.top_dist.append(np.take_along_axis(dist, order, axis=1).astype(np.float64))
 
     def metric(self) -> MetricTrialMetrics:
-        top = TopMatches.concatenate(self.tops)
-        keep = top.has_positive
-        curve = pr_curve(top)
-        return MetricTrialMetrics(
-            recall_at={
-                k: float(np.concatenate(self.metric_hits[k])[keep].mean()) if keep.any() else float("nan")
-                for k in METRIC_KS
-            },
-            error_median_m=weighted_quantile(top.errors, top.weights, 0.5),
-            error_p90_m=weighted_quantile(top.errors, top.weights, 0.9),
-            auc_pr=curve.auc,
-            recall_at_100_precision=curve.recall_at_full_precision,
-        )
+        return MetricTrialMetrics.from_blocks(self.metric_hits, self.tops)
 
     def metrics(self, chance: float) -> MethodTrialMetrics:
         return MethodTrialMetrics(

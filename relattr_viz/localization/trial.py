@@ -71,6 +71,7 @@ class Trial:
         config: ProtocolConfig,
         context: ContextStrengths | None,
         features: FeatureCache | None = None,
+        rows: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
     ) -> None:
         self.features = features
         self.database = database
@@ -81,8 +82,11 @@ class Trial:
         cells = np.asarray(sample.cells, dtype=np.int64)
         dcls = np.asarray(database.classes, dtype=np.int64)
         qcls = np.asarray(queries.classes, dtype=np.int64)
-        self.db_idx = np.nonzero(np.isin(dcls, cells))[0]
-        self.q_idx = np.nonzero(np.isin(qcls, cells))[0]
+        if rows is None:  # the paper's trial: every row in the sampled cells
+            self.db_idx = np.nonzero(np.isin(dcls, cells))[0]
+            self.q_idx = np.nonzero(np.isin(qcls, cells))[0]
+        else:
+            self.db_idx, self.q_idx = (np.asarray(r, dtype=np.int64).reshape(-1) for r in rows)
         self.db_cls = dcls[self.db_idx]
         self.q_cls = qcls[self.q_idx]
         self.protos = np.asarray(sample.prototypes, dtype=np.int64)
@@ -90,6 +94,25 @@ class Trial:
         self._ranks: dict[tuple[Family, str], npt.NDArray[np.uint8]] = {}
         self._cache: dict[tuple[Any, ...], npt.NDArray[Any]] = {}
         self._packed_db: dict[tuple[Family, Kind], PackedDatabase] = {}
+
+    @classmethod
+    def from_rows(
+        cls,
+        database: DescriptorSet,
+        queries: DescriptorSet,
+        database_rows: npt.ArrayLike,
+        query_rows: npt.ArrayLike,
+        prototypes: npt.ArrayLike,
+        config: ProtocolConfig,
+        context: ContextStrengths | None,
+        features: FeatureCache | None = None,
+    ) -> Trial:
+        """A trial on explicit row sets instead of sampled cells (the whole-database protocol):
+        ``database_rows`` and ``query_rows`` are rows of the two sets, ``prototypes`` database rows.
+        Every method of the table computes its distances here exactly as in a paper's trial."""
+        protos = tuple(int(p) for p in np.asarray(prototypes, dtype=np.int64).reshape(-1))
+        sample = TrialSample(index=-1, cells=(), prototypes=protos)
+        return cls(database, queries, sample, config, context, features, rows=(database_rows, query_rows))
 
     def xy(self, side: str) -> F64:
         """``(n, 2)`` positions (metres, the sessions' local frame) of one side's trial rows."""
