@@ -33,6 +33,8 @@ from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel
+    from relattr_viz.localization.config import WholeDatabaseConfig
+    from relattr_viz.localization.wholedb import WholeDatabaseResults
 
 __all__ = [
     "RESULTS_SCHEMA_VERSION",
@@ -177,7 +179,7 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 2
+RESULTS_SCHEMA_VERSION = 3
 #: the distributions whose versions a results file records
 VERSIONED = ("relattr-viz", "numpy", "numba", "torch", "rerun-sdk", "mcap")
 
@@ -199,6 +201,13 @@ RESULTS_NOTES = {
         "quantiles). auc_pr, recall_at_100_precision: the top-1 precision-recall curve over the "
         "queries, ranked by their top match's descriptor distance (VPR-Bench), trapezoid from "
         "(recall 0, precision 1). NaN is written as null."
+    ),
+    "whole_database": (
+        "whole_database: the VPR protocol on the same sessions. Every query ranks every database "
+        "frame with a position (in the grid or not); positives lie within positive_radius_m metres; "
+        "queries without one are left out (queries_left_out). Prototype-dependent methods are scored "
+        "on each of `draws` seeded draws of N database frames (summary: mean and sample std over "
+        "draws); the others once (std 0). null when the run was made without it."
     ),
     "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
     "rankings": "top_utime lists each query's first database frames, ties broken by database row",
@@ -237,6 +246,7 @@ class LocalizeRun:
     started: str = ""  # UTC, ISO 8601
     wall_s: float = 0.0
     command: tuple[str, ...] | None = None
+    whole_database: WholeDatabaseResults | None = None  # the VPR protocol, when it was run
 
     @property
     def same_session(self) -> bool:
@@ -266,6 +276,7 @@ class LocalizeRun:
             "notes": dict(RESULTS_NOTES),
         }
         out.update(self.results.to_dict())
+        out["whole_database"] = None if self.whole_database is None else self.whole_database.to_dict()
         return _finite(out)  # type: ignore[no-any-return]
 
 
@@ -279,8 +290,15 @@ def localize(
     workers: int | None = None,
     rankings: int = 0,
     command: Sequence[str] | None = None,
+    whole_database: WholeDatabaseConfig | None = None,
+    whole_database_progress: Progress | None = None,
 ) -> LocalizeRun:
     """Run the protocol on two converted sessions (paths, or sessions already loaded).
+
+    ``whole_database`` also runs the VPR whole-database protocol
+    (:func:`~relattr_viz.localization.wholedb.run_whole_database`) on the same sessions, with
+    the same prototypes N, seed, methods and radius (off when None), reporting to
+    ``whole_database_progress``.
 
     ``workers`` threads score the trials (default: one per core); results do not depend on it.
     ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
@@ -319,6 +337,19 @@ def localize(
         workers=workers,
         rankings=rankings,
     )
+    whole = None
+    if whole_database is not None:
+        from relattr_viz.localization.wholedb import run_whole_database
+
+        whole = run_whole_database(
+            db.descriptors,
+            q.descriptors,
+            config,
+            whole_database,
+            context_strengths=context,
+            progress=whole_database_progress,
+            workers=workers,
+        )
     return LocalizeRun(
         database=db,
         queries=q,
@@ -327,6 +358,7 @@ def localize(
         started=started,
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
+        whole_database=whole,
     )
 
 

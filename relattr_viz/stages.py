@@ -21,6 +21,7 @@ from relattr_viz.atomic import check_distinct, check_output_path
 from relattr_viz.convert import ConvertOptions, ConvertSummary, check_convert_paths, convert_session
 from relattr_viz.grid import GridSpec
 from relattr_viz.limits import resolve_workers
+from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.progress import StageProgress, for_stage
 from relattr_viz.source import FrameSource, open_source
 
@@ -199,6 +200,8 @@ class LocalizeRequest:
     force: bool = False
     rankings: int = 0  # > 0: the results file keeps each query's first ``rankings`` matches (CLI: 20)
     command: tuple[str, ...] | None = None  # the command line, recorded in the results file
+    #: the VPR whole-database protocol beside the paper's (None: off); default 10 prototype draws
+    whole_database: WholeDatabaseConfig | None = field(default_factory=WholeDatabaseConfig)
 
 
 @dataclass(frozen=True)
@@ -251,6 +254,8 @@ def run_localize(
         workers=request.workers,
         rankings=request.rankings,
         command=request.command,
+        whole_database=request.whole_database,
+        whole_database_progress=for_stage(progress, "whole database"),
     )
     if on_run is not None:
         on_run(run)

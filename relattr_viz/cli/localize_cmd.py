@@ -102,10 +102,13 @@ def localize(
             "more than one per core adds no speed)."
         ),
     ] = None,
+    whole_database: po.WholeDatabase = True,
+    draws: po.Draws = po.draws_default,
     force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
 ) -> None:
     """Place recognition between two converted sessions with the paper's protocol."""
     from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+    from relattr_viz.localization.config import WholeDatabaseConfig
     from relattr_viz.stages import LocalizeRequest, default_shown_method, run_localize
 
     t0 = time.perf_counter()
@@ -133,6 +136,7 @@ def localize(
             force=force,
             rankings=SAVED_RANKS if save_rankings else 0,
             command=("relattr-viz", *sys.argv[1:]),
+            whole_database=WholeDatabaseConfig(draws=draws) if whole_database else None,
         )
         with staged_progress() as progress:
             outcome = run_localize(request, progress, on_run=_show_run(wide))

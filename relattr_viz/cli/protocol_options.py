@@ -8,18 +8,21 @@ from typing import Annotated
 import typer
 
 from relattr_viz.cli.defaults import default
-from relattr_viz.localization.config import ProtocolConfig
+from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
 from relattr_viz.localization.methods import ALL_METHODS
 
 __all__ = [
     "Classes",
+    "Draws",
     "Methods",
     "PositiveRadius",
     "Prototypes",
     "Seed",
     "Trials",
+    "WholeDatabase",
     "chosen_methods",
     "classes_default",
+    "draws_default",
     "prototypes_default",
     "radius_default",
     "seed_default",
@@ -38,6 +41,17 @@ PositiveRadius = Annotated[
     float,
     typer.Option(help="Metric-space protocol: a database frame within this many metres is a correct match."),
 ]
+WholeDatabase = Annotated[
+    bool,
+    typer.Option(
+        "--whole-database/--no-whole-database",
+        help="Also run the VPR protocol: every query ranks the whole database (positives within "
+        "--positive-radius), printed as its own table.",
+    ),
+]
+Draws = Annotated[
+    int, typer.Option(help="Whole-database protocol: seeded draws of N prototypes from the whole database.")
+]
 
 trials_default: int = default(ProtocolConfig, "trials")
 classes_default: int = default(ProtocolConfig, "classes")
@@ -45,6 +59,7 @@ prototypes_default: int = default(ProtocolConfig, "prototypes")
 seed_default: int = default(ProtocolConfig, "seed")
 top_k_default: int = default(ProtocolConfig, "top_k")
 radius_default: float = default(ProtocolConfig, "positive_radius")
+draws_default: int = default(WholeDatabaseConfig, "draws")
 
 
 def chosen_methods(text: str) -> tuple[str, ...] | None:

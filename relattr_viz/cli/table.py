@@ -78,11 +78,16 @@ def _metric_table(run: LocalizeRun) -> Table | None:
 
 
 def results_tables(run: LocalizeRun, wide: bool = False) -> list[Table]:
-    """The class-protocol table, and with ``wide`` the metric-space one where the run has it."""
+    """The class-protocol table, with ``wide`` the metric-space one where the run has it, then
+    the whole-database (VPR) protocol's where it was run."""
     tables = [_class_table(run)]
     metric = _metric_table(run) if wide else None
     if metric is not None:
         tables.append(metric)
+    if run.whole_database is not None:
+        from relattr_viz.cli.wholedb_table import whole_database_table
+
+        tables.append(whole_database_table(run.whole_database))
     return tables
 
 
@@ -103,6 +108,10 @@ def table_notes(run: LocalizeRun) -> list[str]:
         notes.append(
             f"dropped outside the grid: {res.dropped_database} database, {res.dropped_queries} query images"
         )
+    if run.whole_database is not None:
+        from relattr_viz.cli.wholedb_table import whole_database_notes
+
+        notes += whole_database_notes(run.whole_database)
     return notes
 
 

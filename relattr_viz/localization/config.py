@@ -9,7 +9,7 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES, MAX_TOP_K, MAX_TRIALS
 from relattr_viz.localization.methods import ALL_METHODS, METHODS
 
-__all__ = ["METRIC_KS", "RECALL_KS", "ProtocolConfig", "check_trial_index"]
+__all__ = ["METRIC_KS", "RECALL_KS", "ProtocolConfig", "WholeDatabaseConfig", "check_trial_index"]
 
 #: Recall@K of the class protocol (a hit: a database frame of the query's place class)
 RECALL_KS: tuple[int, int] = (1, 5)
@@ -93,3 +93,15 @@ class ProtocolConfig:
     def execution_dict(self) -> dict[str, Any]:
         """Options of how the run is computed; the results do not depend on them."""
         return {"query_block": self.query_block}
+
+
+@dataclass(frozen=True)
+class WholeDatabaseConfig:
+    """The whole-database protocol's own number (:mod:`relattr_viz.localization.wholedb`); the
+    rest (prototypes N, seed, methods, radius, query block) is the run's :class:`ProtocolConfig`."""
+
+    draws: int = 10
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.draws <= MAX_TRIALS:
+            raise ConfigError(f"must be in 1..{MAX_TRIALS}, got {self.draws}", option="draws")

@@ -37,8 +37,8 @@ import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.evaluation import chance_recall_at_k, metrics_for_block, sort_order
-from relattr_viz.limits import MAX_TOP_K, MAX_TRIALS, resolve_workers
-from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
+from relattr_viz.limits import MAX_TOP_K, resolve_workers
+from relattr_viz.localization.config import METRIC_KS, ProtocolConfig, WholeDatabaseConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import MethodSpec, check_ranked, method_spec
 from relattr_viz.localization.metric import TopMatches, pr_curve, squared_distances, top_matches
@@ -61,18 +61,6 @@ F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
 #: bins of the first pass of chance's exact pair-distance quantiles
 _QUANTILE_BINS = 1 << 14
-
-
-@dataclass(frozen=True)
-class WholeDatabaseConfig:
-    """The whole-database protocol's own number; the rest (prototypes N, seed, methods, radius,
-    query block) is the run's :class:`~relattr_viz.localization.ProtocolConfig`."""
-
-    draws: int = 10
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.draws <= MAX_TRIALS:
-            raise ConfigError(f"must be in 1..{MAX_TRIALS}, got {self.draws}", option="draws")
 
 
 @dataclass(frozen=True)

@@ -62,10 +62,11 @@ def test_the_table_says_what_plus_minus_and_chance_are(run: LocalizeRun) -> None
 
 
 def test_wide_shows_the_metric_columns_only_when_the_summary_has_them(run: LocalizeRun) -> None:
-    assert len(results_tables(run, wide=True)) == (
+    whole = 1 if run.whole_database is not None else 0  # the whole-database table comes last
+    assert len(results_tables(run, wide=True)) == whole + (
         2 if any(c[0] in s for c in METRIC_COLUMNS for s in run.results.summary.values()) else 1
     )
-    plain = _with_metrics(run, [])
+    plain = _with_metrics(dataclasses.replace(run, whole_database=None), [])
     plain = dataclasses.replace(
         plain,
         results=dataclasses.replace(
@@ -99,3 +100,32 @@ def test_the_wide_table_fits_80_columns_too(run: LocalizeRun) -> None:
     assert max(len(ln) for ln in lines) <= 80, "\n".join(lines)
     text = "\n".join(_rendered(full, width=80, wide=True))
     assert "…" not in text and "1234.5" in text and "R@100%P" in text
+
+
+def test_the_whole_database_table_follows_with_its_draws_and_left_out_queries(run: LocalizeRun) -> None:
+    from relattr_viz.cli.wholedb_table import whole_database_table
+
+    whole = run.whole_database
+    assert whole is not None  # on by default in the stage, as in the CLI
+    lines = _rendered(run, width=200)
+    at = next(i for i, ln in enumerate(lines) if ln.strip().startswith("whole database (VPR)"))
+    assert at > max(i for i, ln in enumerate(lines) if "│" in ln)  # after the class table
+    s = whole.summary["brs"]
+    row = next(ln for ln in lines[at:] if ln.split() and ln.split()[0] == "brs")
+    assert row.split()[1] == f"{s['mean']['metric_recall_at_1']:.3f}±{s['std']['metric_recall_at_1']:.3f}"
+    assert row.split()[-1] == f"{s['mean']['recall_at_100_precision']:.3f}"
+    notes = table_notes(run)
+    assert any(f"{whole.n_left_out} left out" in n for n in notes)
+    assert any("scored once" in n and "nn-feature" in n for n in notes)
+    assert all(len(n) <= 80 for n in notes)
+    # at its widest (errors of thousands of metres) it still fits 80 columns
+    big = dataclasses.replace(
+        whole,
+        once={
+            m: dataclasses.replace(v, error_median_m=1234.5, error_p90_m=9876.5)
+            for m, v in whole.once.items()
+        },
+    )
+    buf = io.StringIO()
+    Console(file=buf, width=200, color_system=None).print(whole_database_table(big))
+    assert max(len(ln) for ln in buf.getvalue().splitlines()) <= 80, buf.getvalue()

@@ -1,0 +1,83 @@
+"""The whole-database (VPR) protocol's table and its notes, printed after the class-protocol table.
+
+Within 80 columns: R@1 carries its std over prototype draws (``mean±std``); the other columns are
+means over draws. Methods that do not depend on prototypes are scored once (std 0).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from relattr_viz.localization.wholedb import WholeDatabaseResults
+
+__all__ = ["WHOLE_DATABASE_COLUMNS", "whole_database_notes", "whole_database_table"]
+
+#: summary keys after R@1, with their headers and formats
+WHOLE_DATABASE_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("metric_recall_at_5", "R@5", "{:.3f}"),
+    ("metric_recall_at_10", "R@10", "{:.3f}"),
+    ("metric_recall_at_20", "R@20", "{:.3f}"),
+    ("error_median_m", "med m", "{:.1f}"),
+    ("error_p90_m", "p90 m", "{:.1f}"),
+    ("auc_pr", "AUC-PR", "{:.3f}"),
+    ("recall_at_100_precision", "R@100%P", "{:.3f}"),
+)
+
+
+def _fmt(fmt: str, value: float) -> str:
+    if value != value:  # NaN: not defined
+        return "-"
+    if fmt == "{:.1f}" and abs(value) >= 1000:  # metres: at most 5 characters up to 99999 m
+        return f"{value:.0f}"
+    return fmt.format(value)
+
+
+def whole_database_table(whole: WholeDatabaseResults) -> Table:
+    """One row per method: R@1 ± std over draws, then the means of the other figures."""
+    from rich.table import Table
+
+    radius = whole.config.positive_radius
+    table = Table(
+        title=f"whole database (VPR): each query ranks all {whole.n_database} frames; positives "
+        f"within {radius:g} m",
+        box=None,
+        padding=(0, 0, 0, 1),
+        pad_edge=False,
+    )
+    table.add_column("method", justify="left", no_wrap=True)
+    table.add_column("R@1 ± std", justify="right", no_wrap=True)
+    for _key, header, _fmt_s in WHOLE_DATABASE_COLUMNS:
+        table.add_column(header, justify="right", no_wrap=True)
+    for name, s in whole.summary.items():
+        mean, std = s["mean"], s["std"]
+        r1 = mean["metric_recall_at_1"]
+        first = "-" if r1 != r1 else f"{r1:.3f}±{std['metric_recall_at_1']:.3f}"
+        table.add_row(name, first, *(_fmt(fmt, mean[key]) for key, _h, fmt in WHOLE_DATABASE_COLUMNS))
+    return table
+
+
+def whole_database_notes(whole: WholeDatabaseResults) -> list[str]:
+    """The lines under the whole-database table: draws, who is scored once, what was left out."""
+    cfg = whole.config
+    summary = whole.summary
+    once = [m for m, s in summary.items() if not s["per_draw"]]
+    notes = [
+        f"whole database: {whole.draws} draws of N = {cfg.prototypes} prototypes from all its frames "
+        f"(seed {cfg.seed})",
+        "whole database ± : the standard deviation of R@1 over the draws",
+    ]
+    if once:
+        notes.append(f"whole database, scored once (no prototypes): {', '.join(once)}")
+    notes.append(
+        f"whole database: {whole.n_kept} of {whole.n_queries} queries scored, {whole.n_left_out} left "
+        f"out (none within {cfg.positive_radius:g} m)"
+    )
+    db_none, q_none = whole.no_position
+    if db_none or q_none:
+        notes.append(
+            f"whole database: without a position, left out: {db_none} database, {q_none} query frames"
+        )
+    return notes
