@@ -11,6 +11,7 @@ import jsonschema
 import pytest
 
 from relattr_viz.localization import ProtocolConfig
+from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localize import RESULTS_SCHEMA_VERSION, file_sha256, localize, write_results
 from tests.conftest import ConvertedSample
 
@@ -34,6 +35,7 @@ def written(converted_sample: ConvertedSample, tmp_path_factory: pytest.TempPath
         CONFIG,
         rankings=3,
         command=("relattr-viz", "localize", "a.mcap", "b.mcap"),
+        whole_database=WholeDatabaseConfig(draws=2),  # both protocols in one file
     )
     out = write_results(run, tmp_path_factory.mktemp("results") / "results.json")
     data: dict[str, Any] = json.loads(out.read_text())  # strict JSON: no NaN may be written
@@ -81,6 +83,13 @@ def test_prototypes_are_database_frames_and_rankings_are_per_query(written: dict
         lambda d: d["inputs"]["database"].update(sha256="abc"),
         lambda d: d["trials"][0]["methods"]["rrs"].pop("error_p90_m"),
         lambda d: d["protocol"].update(top_k=5),
+        lambda d: d.pop("whole_database"),
+        lambda d: d["whole_database"].pop("queries_left_out"),
+        lambda d: d["whole_database"]["protocol"].update(draws=0),
+        lambda d: d["whole_database"]["summary"]["brs"]["mean"].update(auc_pr=1.5),
+        lambda d: d["whole_database"]["summary"]["brs"]["std"].update(metric_recall_at_1=-0.1),
+        lambda d: d["whole_database"]["draws"][0]["methods"]["brs"].pop("error_p90_m"),
+        lambda d: d["whole_database"]["once"]["chance"].update(map=0.5),
     ],
 )
 def test_schema_rejects_a_damaged_file(
@@ -90,3 +99,19 @@ def test_schema_rejects_a_damaged_file(
     damage(bad)
     with pytest.raises(jsonschema.ValidationError):
         validator.validate(bad)
+
+
+def test_both_protocols_are_in_the_file(
+    validator: jsonschema.protocols.Validator, written: dict[str, Any]
+) -> None:
+    whole = written["whole_database"]
+    assert whole["protocol"]["draws"] == 2 and whole["protocol"]["positive_radius_m"] == 20.0
+    assert whole["queries_kept"] + whole["queries_left_out"] == whole["queries"]
+    assert [d["index"] for d in whole["draws"]] == [0, 1]
+    assert all(len(d["prototype_rows"]) == CONFIG.prototypes for d in whole["draws"])
+    assert set(whole["once"]) == {"nn-feature", "chance"}
+    assert set(whole["summary"]) == set(CONFIG.methods)
+    assert whole["summary"]["brs"]["draws"] == 2 and whole["summary"]["chance"]["draws"] == 1
+    off = copy.deepcopy(written)
+    off["whole_database"] = None  # a run without it
+    validator.validate(off)
