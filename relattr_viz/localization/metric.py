@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from relattr_viz._jit import kernel
 from relattr_viz.errors import ConfigError
 
 __all__ = [
@@ -105,6 +106,47 @@ class TopMatches:
         )
 
 
+@kernel
+def _top_counts(
+    d: npt.NDArray[np.generic],
+    positive: npt.NDArray[np.bool_],
+    dmin: F64,
+    ties: npt.NDArray[np.int64],
+    hits: F64,
+) -> None:
+    # per query: the smallest distance, how many frames share it, how many of those are positives
+    for i in range(d.shape[0]):
+        m = d[i, 0]
+        for j in range(1, d.shape[1]):
+            if d[i, j] < m:
+                m = d[i, j]
+        c = 0
+        h = 0
+        for j in range(d.shape[1]):
+            if d[i, j] == m:
+                c += 1
+                if positive[i, j]:
+                    h += 1
+        dmin[i] = m
+        ties[i] = c
+        hits[i] = h
+
+
+@kernel
+def _tied_cells(
+    d: npt.NDArray[np.generic], dmin: F64, rows: npt.NDArray[np.int64], cols: npt.NDArray[np.int64]
+) -> None:
+    # (row, column) of every frame tied at its query's smallest distance, in row-major order
+    k = 0
+    for i in range(d.shape[0]):
+        m = dmin[i]
+        for j in range(d.shape[1]):
+            if d[i, j] == m:
+                rows[k] = i
+                cols[k] = j
+                k += 1
+
+
 def top_matches(
     distances: npt.ArrayLike, positive: npt.NDArray[np.bool_], query_xy: F64, database_xy: F64
 ) -> TopMatches:
@@ -124,14 +166,21 @@ def top_matches(
         )
     if d.shape[1] == 0:
         raise ConfigError("a trial's database is empty: no top match to measure")
-    dmin = d.min(axis=1)
-    tied = d == dmin[:, None]
-    ties = tied.sum(axis=1)
-    rows, cols = np.nonzero(tied)
+    # two compiled passes over the block (its minima and ties, then the tied cells), not numpy's five
+    d = np.ascontiguousarray(d)
+    pos = np.ascontiguousarray(positive, dtype=bool)
+    nq = d.shape[0]
+    dmin = np.empty(nq, dtype=np.float64)
+    ties = np.empty(nq, dtype=np.int64)
+    hits = np.empty(nq, dtype=np.float64)
+    _top_counts(d, pos, dmin, ties, hits)
+    rows = np.empty(int(ties.sum()), dtype=np.int64)
+    cols = np.empty_like(rows)
+    _tied_cells(d, dmin, rows, cols)
     return TopMatches(
-        distance=dmin.astype(np.float64),
-        p_correct=(tied & positive).sum(axis=1) / ties,
-        has_positive=np.asarray(positive.any(axis=1), dtype=bool),
+        distance=dmin,
+        p_correct=hits / ties,
+        has_positive=np.asarray(pos.any(axis=1), dtype=bool),
         errors=np.hypot(*(qxy[rows] - dxy[cols]).T),
         weights=1.0 / ties[rows].astype(np.float64),
     )

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from relattr_viz._jit import kernel
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.evaluation import chance_recall_at_k, metrics_for_block, sort_order
 from relattr_viz.limits import MAX_TOP_K, resolve_workers
@@ -179,12 +180,54 @@ def _blocks(n: int, step: int) -> list[slice]:
     return [slice(s, min(s + step, n)) for s in range(0, n, step)]
 
 
+@kernel
+def _geometry(
+    qxy: F64, dxy: F64, r2: float, scale: float, nbins: int, positive: npt.NDArray[np.bool_], counts: I64
+) -> None:
+    # one pass over the block's pairs: positives (squared metres <= r2) and, when ``counts`` is
+    # not empty, the histogram of squared distances in bins of 1 / scale (the last bin open)
+    hist = counts.shape[0] > 0
+    for i in range(qxy.shape[0]):
+        qx = qxy[i, 0]
+        qy = qxy[i, 1]
+        for j in range(dxy.shape[0]):
+            ex = qx - dxy[j, 0]
+            ey = qy - dxy[j, 1]
+            sq = ex * ex + ey * ey
+            positive[i, j] = sq <= r2
+            if hist:
+                b = min(int(sq * scale), nbins - 1)
+                counts[b] += 1
+
+
+@kernel
+def _collect_bin(qxy: F64, dxy: F64, scale: float, nbins: int, wanted: int, out: F64, start: int) -> int:
+    # the squared distances of the block's pairs that fall in bin ``wanted``, from out[start]
+    k = start
+    for i in range(qxy.shape[0]):
+        qx = qxy[i, 0]
+        qy = qxy[i, 1]
+        for j in range(dxy.shape[0]):
+            ex = qx - dxy[j, 0]
+            ey = qy - dxy[j, 1]
+            sq = ex * ex + ey * ey
+            if min(int(sq * scale), nbins - 1) == wanted:
+                out[k] = sq
+                k += 1
+    return k
+
+
+def _positives(qxy: F64, dxy: F64, r2: float) -> npt.NDArray[np.bool_]:
+    out = np.empty((qxy.shape[0], dxy.shape[0]), dtype=bool)
+    _geometry(qxy, dxy, r2, 1.0, 1, out, np.zeros(0, np.int64))
+    return out
+
+
 def _kept_queries(qxy: F64, dxy: F64, radius: float, step: int) -> npt.NDArray[np.bool_]:
     """Which queries have a database frame within ``radius``, a block of queries at a time."""
     out = np.zeros(qxy.shape[0], dtype=bool)
     for b in _blocks(qxy.shape[0], step):
-        q = qxy[b]
-        out[b] = (squared_distances(q[:, 0], q[:, 1], dxy[:, 0], dxy[:, 1]) <= radius**2).any(axis=1)
+        out[b] = _positives(np.ascontiguousarray(qxy[b]), dxy, radius**2).any(axis=1)
     return out
 
 
@@ -207,38 +250,35 @@ class _BlockResult:
 
 class _PairQuantiles:
     """Exact inverse-CDF quantiles of the distances of every (query, database frame) pair,
-    without holding them: a histogram of the squared distances first, then only the values of
-    the bins that hold the wanted ranks (chance's top match is any frame, equally weighted)."""
+    without holding them: a histogram of the squared distances first (made with the positives),
+    then only the values of the bins that hold the wanted ranks (chance's top match is any frame,
+    equally weighted)."""
 
     def __init__(self, qxy: F64, dxy: F64) -> None:
         both = np.concatenate([qxy, dxy]) if qxy.size or dxy.size else np.zeros((1, 2))
         span = both.max(axis=0) - both.min(axis=0)
         self.scale = _QUANTILE_BINS / max(float((span**2).sum()) * (1.0 + 1e-9), 1e-300)
+        self.qxy, self.dxy = qxy, dxy
 
-    def bin_of(self, sq: F64) -> I64:
-        out: I64 = np.minimum((sq * self.scale).astype(np.int64), _QUANTILE_BINS - 1)
-        return out
-
-    def quantiles(
-        self, counts: I64, qs: tuple[float, ...], sq_blocks: Callable[[], list[F64]]
-    ) -> tuple[float, ...]:
+    def quantiles(self, counts: I64, qs: tuple[float, ...], blocks: list[slice]) -> tuple[float, ...]:
         total = int(counts.sum())
         if total == 0:
             return tuple(float("nan") for _ in qs)
         ranks = [max(math.ceil(q * total) - 1, 0) for q in qs]
         cum = np.cumsum(counts)
         bins = [int(np.searchsorted(cum, r, side="right")) for r in ranks]
-        wanted = sorted(set(bins))
-        found: dict[int, list[F64]] = {b: [] for b in wanted}
-        for sq in sq_blocks():
-            idx = self.bin_of(sq)
-            for b in wanted:
-                found[b].append(sq[idx == b])
+        found: dict[int, F64] = {}
+        for b in sorted(set(bins)):
+            vals = np.empty(int(counts[b]), dtype=np.float64)
+            k = 0
+            for blk in blocks:
+                q = np.ascontiguousarray(self.qxy[blk])
+                k = _collect_bin(q, self.dxy, self.scale, _QUANTILE_BINS, b, vals, k)
+            found[b] = vals[:k]
         out = []
         for r, b in zip(ranks, bins, strict=True):
-            vals = np.concatenate(found[b])
             at = r - (int(cum[b - 1]) if b else 0)
-            out.append(float(np.sqrt(np.partition(vals, at)[at])))
+            out.append(float(np.sqrt(np.partition(found[b], at)[at])))
         return tuple(out)
 
 
@@ -314,17 +354,11 @@ def run_whole_database(
     blocks = _blocks(q_rows.size, config.query_block)
     r2 = config.positive_radius**2
 
-    def squared(b: slice) -> F64:
-        q = qxy[b]
-        return squared_distances(q[:, 0], q[:, 1], dxy[:, 0], dxy[:, 1])
-
     def score(b: slice) -> _BlockResult:
-        sq = squared(b)
-        positive = sq <= r2
-        res = _BlockResult({}, {}, positive.sum(axis=1), None)
-        if with_chance:
-            res.bins = np.bincount(pairs.bin_of(sq).ravel(), minlength=_QUANTILE_BINS)
-        del sq
+        positive = np.empty((b.stop - b.start, dxy.shape[0]), dtype=bool)
+        bins = np.zeros(_QUANTILE_BINS if with_chance else 0, dtype=np.int64)
+        _geometry(np.ascontiguousarray(qxy[b]), dxy, r2, pairs.scale, _QUANTILE_BINS, positive, bins)
+        res = _BlockResult({}, {}, positive.sum(axis=1), bins if with_chance else None)
         for u in units:
             dist = u.trial.distances(u.spec, b)
             _, rec = metrics_for_block(dist, positive, METRIC_KS, sort_order(dist))
@@ -351,9 +385,7 @@ def run_whole_database(
     if with_chance:
         num_pos = np.concatenate([r.num_pos for r in scored]) if scored else np.zeros(0, np.int64)
         counts = np.sum([r.bins for r in scored if r.bins is not None], axis=0) if scored else np.zeros(1)
-        fixed["chance"] = _chance(
-            num_pos, db_rows.size, pairs, np.asarray(counts), lambda: [squared(b) for b in blocks]
-        )
+        fixed["chance"] = _chance(num_pos, db_rows.size, pairs, np.asarray(counts), blocks)
     utime = np.asarray(database.utime)
     return WholeDatabaseResults(
         config=config,
@@ -400,7 +432,7 @@ def _map_blocks(
 
 
 def _chance(
-    num_pos: I64, n_db: int, pairs: _PairQuantiles, counts: I64, sq_blocks: Callable[[], list[F64]]
+    num_pos: I64, n_db: int, pairs: _PairQuantiles, counts: I64, blocks: list[slice]
 ) -> MetricTrialMetrics:
     """A uniformly random ranking in closed form: recalls from the positive counts, errors over
     every pair, and one PR step accepting every query at once."""
@@ -409,7 +441,7 @@ def _chance(
         k: float(chance_recall_at_k(num_pos, total, k).mean()) if num_pos.size else float("nan")
         for k in METRIC_KS
     }
-    median, p90 = pairs.quantiles(counts, (0.5, 0.9), sq_blocks)
+    median, p90 = pairs.quantiles(counts, (0.5, 0.9), blocks)
     top = TopMatches(
         distance=np.zeros(num_pos.size),
         p_correct=num_pos / max(n_db, 1),
