@@ -19,6 +19,7 @@ from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
 from relattr_viz.localization.wholedb import (
     WholeDatabaseConfig,
     draw_prototypes,
+    metric_recalls,
     positioned_rows,
     run_whole_database,
     whole_database_matches,
@@ -222,3 +223,16 @@ def test_matches_are_the_first_frames_by_distance_then_row(sets: tuple[Descripto
     np.testing.assert_array_equal(got.top_distances, np.take_along_axis(d, order, axis=1))
     metres = planar_distances(q.x[[3, 0, 10]], q.y[[3, 0, 10]], db.x, db.y)
     np.testing.assert_array_equal(got.top_positive, np.take_along_axis(metres, order, axis=1) <= 0.6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_recalls_from_the_first_frames_equal_those_of_whole_rows(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(41, 120))
+    d = np.round(rng.uniform(0, 6, size=(9, n)), 1).astype(np.float32)  # float ties, also at the 20th place
+    d[0] = 1.0  # one row all tied
+    pos = rng.random((9, n)) < 0.05
+    _, want = metrics_for_block(d, pos, METRIC_KS)
+    got = metric_recalls(d, pos)
+    for k in METRIC_KS:
+        np.testing.assert_allclose(got[k], want[k], atol=1e-12)
