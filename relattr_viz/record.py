@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from relattr_viz.errors import ConfigError
 from relattr_viz.localization import (
     ContextStrengths,
     DescriptorSet,
@@ -27,8 +28,9 @@ from relattr_viz.localize import LocalizeRun
 
 if TYPE_CHECKING:
     from relattr_viz.viz.compare import Explanation, PrCurves
+    from relattr_viz.viz.wholedb import WholeDatabaseView
 
-__all__ = ["explain", "explain_run", "pr_curves", "record_run", "run_pr_curves"]
+__all__ = ["explain", "explain_run", "pr_curves", "record_run", "run_pr_curves", "whole_database_view"]
 
 
 def _top_k(detail: TrialDetail, k: int) -> TrialDetail:
@@ -151,6 +153,7 @@ def record_run(
     if pr_curves is None:
         pr_curves = run_pr_curves(run, trial)
     detail, explanation = explain_run(run, trial, method, pr_curves)
+    whole = whole_database_view(run, detail) if run.whole_database is not None else None
     return visualize(
         run.database.grid,
         session_view(run.database, "database"),
@@ -162,4 +165,26 @@ def record_run(
         connect=connect,
         force=force,
         explanation=explanation,
+        whole_database=whole,
     )
+
+
+def whole_database_view(run: LocalizeRun, detail: TrialDetail) -> WholeDatabaseView:
+    """The shown method's first whole-database matches (first draw) of the shown trial's queries."""
+    from relattr_viz.localization.wholedb import whole_database_matches
+    from relattr_viz.viz.wholedb import WholeDatabaseView
+
+    if run.whole_database is None:
+        raise ConfigError("this run was made without the whole-database protocol")
+    rows = [q.query_index for q in detail.queries]
+    matches = whole_database_matches(
+        run.database.descriptors,
+        run.queries.descriptors,
+        run.results.config,
+        detail.method,
+        rows,
+        run.results.config.top_k,
+        draw=0,
+        context_strengths=run.model.context_strengths if run.model.has_context else None,
+    )
+    return WholeDatabaseView(run.whole_database, detail.method, 0, matches)

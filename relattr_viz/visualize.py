@@ -22,7 +22,7 @@ import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,6 +35,9 @@ from relattr_viz.viz import paths
 from relattr_viz.viz.blueprint import build_blueprint
 from relattr_viz.viz.compare import Explanation, MethodPick
 from relattr_viz.viz.session import JpegReader, SessionView, session_view
+
+if TYPE_CHECKING:
+    from relattr_viz.viz.wholedb import WholeDatabaseView
 
 __all__ = [
     "Explanation",
@@ -189,7 +192,10 @@ def _blueprint(
     detail: TrialDetail,
     explanation: Explanation,
     k: int,
+    whole: WholeDatabaseView | None = None,
 ) -> Any:
+    from relattr_viz.viz import wholedb
+
     lat = database.lat_lon()[:, 0]
     lat = lat[np.isfinite(lat)]
     shape = np.asarray(detail.queries[0].rank_matrix).shape if detail.queries else None
@@ -202,6 +208,7 @@ def _blueprint(
         rank_shape=(int(shape[0]), int(shape[1])) if shape is not None and len(shape) == 2 else None,
         pr_curve=bool(explanation.pr_curves),
         trial_classes=len(detail.cells),
+        whole_database=wholedb.views(wholedb.bounds_of(database)) if whole is not None else (),
     )
 
 
@@ -219,8 +226,11 @@ def visualize(
     application_id: str = "relattr-viz",
     force: bool = False,
     explanation: Explanation | None = None,
+    whole_database: WholeDatabaseView | None = None,
 ) -> Path | None:
     """Write the recording of ``detail`` (one trial, one method) to ``out``, or stream it.
+
+    ``whole_database`` adds the whole-database protocol's views (:mod:`relattr_viz.viz.wholedb`).
 
     ``explanation`` adds every method's top match side by side, the rank matrix's row names and
     the PR curves (see :class:`~relattr_viz.viz.compare.Explanation`); without it the shown
@@ -249,11 +259,11 @@ def visualize(
     explanation.check(detail)
 
     k = max([len(q.top_indices) for q in detail.queries], default=results.config.top_k)
-    blueprint = _blueprint(grid, database, results, detail, explanation, k)
+    blueprint = _blueprint(grid, database, results, detail, explanation, k, whole_database)
     rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
     rec.set_log_time_enabled(False)  # only our own timelines: query, utime, trial
     tmp = partial_path(final) if final is not None else None
-    scene = _Scene(grid, database, queries, results, detail, explanation, k, thumbnail_width)
+    scene = _Scene(grid, database, queries, results, detail, explanation, k, thumbnail_width, whole_database)
     with _sink_path(tmp) as target:
         _record(rr, rec, blueprint, (tmp, target), (spawn, connect), scene)
     if final is None or tmp is None:
@@ -278,6 +288,7 @@ class _Scene:
     explanation: Explanation
     k: int
     thumbnail_width: int
+    whole_database: WholeDatabaseView | None = None
 
     @property
     def shown_pick(self) -> MethodPick:
@@ -311,6 +322,10 @@ def _log_static(rec: Any, s: _Scene) -> None:
     if detail.queries:
         m, cols = np.asarray(detail.queries[0].rank_matrix).shape
         log_rank_matrix_layout(rec, int(m), int(cols), s.explanation.row_names)
+    if s.whole_database is not None:
+        from relattr_viz.viz.wholedb import log_whole_database_static
+
+        log_whole_database_static(rec, s.whole_database, s.database)
 
 
 def _log_queries(rec: Any, s: _Scene) -> None:
@@ -347,6 +362,11 @@ def _log_queries(rec: Any, s: _Scene) -> None:
         log_method_picks(rec, picks, qb.span, qb.times, small)
         log_rank_matrices(rec, qb.details, qb.times)
     log_ap_series(rec, s.queries, s.detail)
+    if s.whole_database is not None:
+        from relattr_viz.viz.wholedb import log_whole_database_queries
+
+        every = QueryBatch.of(s.detail.queries, 0, s.queries, running)
+        log_whole_database_queries(rec, s.whole_database, s.database, s.queries, every.times)
 
 
 def _record(

@@ -31,7 +31,9 @@ def map_zoom(grid: PlaceGrid, latitude: float | None) -> float:
     return float(min(MAX_ZOOM, max(1.0, math.floor(fit * 2) / 2)))
 
 
-def _map_views(grid: PlaceGrid, latitude: float | None, trial_classes: int) -> rrb.Tabs:
+def _map_views(
+    grid: PlaceGrid, latitude: float | None, trial_classes: int, extra: Sequence[rrb.View] = ()
+) -> rrb.Tabs:
     """The map in metres (framed on the grid and the legend below it, north up: the logged y is
     ``-north``) and, in a tab behind it, the geo view zoomed to fit the grid around ``latitude``."""
     de, dn = grid.cell_size
@@ -47,7 +49,7 @@ def _map_views(grid: PlaceGrid, latitude: float | None, trial_classes: int) -> r
         background=(24, 24, 28),
     )
     geo_view = rrb.MapView(origin=paths.GEO, name="Trajectories (lat/lon)", zoom=map_zoom(grid, latitude))
-    return rrb.Tabs(map_view, geo_view, active_tab=0)
+    return rrb.Tabs(map_view, geo_view, *extra, active_tab=0)
 
 
 def _rank_view(rank_shape: tuple[int, int] | None) -> rrb.Spatial2DView:
@@ -70,7 +72,7 @@ def _methods_row(compared: Sequence[str]) -> rrb.Horizontal:
     return rrb.Horizontal(*views, name="Methods on this query: top match, rank of the first correct")
 
 
-def _plots(methods: Sequence[str], pr_curve: bool) -> rrb.Tabs:
+def _plots(methods: Sequence[str], pr_curve: bool, extra: Sequence[rrb.View] = ()) -> rrb.Tabs:
     """The AP plot, when given the PR curve, and the per-trial mAP (a static chart and a series)."""
     bounds = rrb.VisualBounds2D(x_range=CHART_BOUNDS[0], y_range=CHART_BOUNDS[1])
     tabs: list[rrb.View] = [
@@ -95,7 +97,7 @@ def _plots(methods: Sequence[str], pr_curve: bool) -> rrb.Tabs:
             axis_y=rrb.ScalarAxis(range=(0.0, 1.0)),
         ),
     ]
-    return rrb.Tabs(*tabs, active_tab=0)
+    return rrb.Tabs(*tabs, *extra, active_tab=0)
 
 
 def build_blueprint(
@@ -108,17 +110,20 @@ def build_blueprint(
     rank_shape: tuple[int, int] | None = None,
     pr_curve: bool = False,
     trial_classes: int = 8,
+    whole_database: Sequence[rrb.View] = (),
 ) -> rrb.Blueprint:
     """Map | query | ranked list | rank matrix on top; the ``k`` matches and the first correct one;
     every ``compared`` method's top match; then plots, the queries by AP and the summary.
 
     ``methods`` names the per-trial plot's contents; ``rank_shape`` (rows, columns) frames the
-    rank matrix; ``pr_curve`` adds the PR-curve tab; ``trial_classes`` sizes the map's legend.
+    rank matrix; ``pr_curve`` adds the PR-curve tab; ``trial_classes`` sizes the map's legend;
+    ``whole_database`` (:func:`relattr_viz.viz.wholedb.views`: its map, then its other views) adds
+    a tab behind the map and tabs behind the plots.
     Sized for a 1600 x 1000 window.
     """
     rows: list[rrb.Container] = [
         rrb.Horizontal(
-            _map_views(grid, latitude, trial_classes),
+            _map_views(grid, latitude, trial_classes, whole_database[:1]),
             rrb.Spatial2DView(origin=paths.QUERY, contents=["$origin/image", "$origin/frame"], name="Query"),
             rrb.TextDocumentView(origin=f"{paths.QUERY}/info", name="Query and its ranked list"),
             _rank_view(rank_shape),
@@ -132,7 +137,7 @@ def build_blueprint(
         shares.append(15.5)
     rows.append(
         rrb.Horizontal(
-            _plots(methods, pr_curve),
+            _plots(methods, pr_curve, whole_database[1:]),
             rrb.TextDocumentView(origin=paths.QUERIES_BY_AP, name="Queries by AP (worst first)"),
             rrb.TextDocumentView(origin=paths.SUMMARY, name="Summary and how to read it"),
             column_shares=[3, 3, 4],
