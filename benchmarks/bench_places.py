@@ -18,8 +18,11 @@ trials, one seed for all), every place in a grid cell of its own:
 - each ``--vpr DIR``: a VPR dataset (``DIR/images/test/{database,queries}``) on its default grid.
 
 It prints, per set, mAP +- std over trials, chance and R@1 of the paper's methods (``brs``,
-``rrs``), their per-image twins, and the full-feature nearest neighbour, then each model's
-describer throughput (preprocessing + features + heads on 1232 x 1616 frames, CPU unless CUDA).
+``rrs``), their per-image twins, and the full-feature nearest neighbour; then, per set, the
+whole-database (VPR) protocol on the same sessions (every query ranks the whole database,
+positives within 25 m, ``--draws`` prototype draws): R@1 +- std over draws, R@5 and the median
+error of every method of the run; then each model's describer throughput (preprocessing +
+features + heads on 1232 x 1616 frames, CPU unless CUDA).
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ from relattr_viz.convert import ConvertOptions
 from relattr_viz.grid import GridSpec
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import ProtocolConfig
+from relattr_viz.localization.config import WholeDatabaseConfig
+from relattr_viz.localization.wholedb import WholeDatabaseResults
 from relattr_viz.source import FrameSource, open_source
 from relattr_viz.stages import ConvertRequest, LocalizeRequest, run_convert, run_localize
 from relattr_viz.vpr.names import format_name
@@ -149,6 +154,7 @@ def main() -> None:
     ap.add_argument("--only", action="append", default=[], help="evaluate only these models (names)")
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--draws", type=int, default=10, help="whole-database protocol: prototype draws")
     ap.add_argument("--work", type=Path, default=Path("bench-places-work"))
     ap.add_argument("--json", type=Path, default=None, help="write every figure here")
     ap.add_argument(
@@ -172,11 +178,16 @@ def main() -> None:
         for ps in sets:
             t0 = time.perf_counter()
             db, q = _convert_pair(ps, mpath, args.work)
-            run = run_localize(LocalizeRequest(db, q, config, model=mpath)).run
+            request = LocalizeRequest(
+                db, q, config, model=mpath, whole_database=WholeDatabaseConfig(args.draws)
+            )
+            run = run_localize(request).run
             s = run.results.summary
             keys = ("map_mean", "map_std", "chance_mean", "recall_at_1")
             figures[mname][ps.name] = {m: {k: round(float(s[m][k]), 4) for k in keys} for m in METHODS}
             figures[mname][ps.name]["queries"] = len(run.queries.descriptors)
+            if run.whole_database is not None:
+                figures[mname][ps.name]["whole_database"] = _whole_figures(run.whole_database)
             print(f"  {mname} / {ps.name}: {time.perf_counter() - t0:.0f} s", flush=True)
     for ps in sets:
         print(f"\n{ps.name}: mAP +- std over {args.trials} trials (R@1)")
@@ -187,6 +198,8 @@ def main() -> None:
                 f"{f[m]['map_mean']:.3f}+-{f[m]['map_std']:.3f} ({f[m]['recall_at_1']:.2f})" for m in METHODS
             ]
             print(f"  {mname:28s} " + " ".join(f"{c:>20s}" for c in cells))
+    for ps in sets:
+        _print_whole(ps.name, {mname: figures[mname][ps.name] for mname in models}, args.draws)
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 256, (1616, 1232), dtype=np.uint8) for _ in range(64)]
     print("\ndescriber throughput, 64 frames of 1232 x 1616:")
@@ -201,6 +214,56 @@ def main() -> None:
     if args.write_cards:
         for mname, mpath in models.items():
             _write_card(mpath, figures[mname], args)
+
+
+def _whole_figures(whole: WholeDatabaseResults) -> dict[str, Any]:
+    """The whole-database figures of a run, per method of the run (whatever the table holds)."""
+    keys = ("metric_recall_at_1", "metric_recall_at_5", "error_median_m")
+    out: dict[str, Any] = {
+        m: {
+            **{k: _rounded(s["mean"][k]) for k in keys},
+            "metric_recall_at_1_std": _rounded(s["std"]["metric_recall_at_1"]),
+            "bytes": int(s["bytes_per_descriptor"]),
+        }
+        for m, s in whole.summary.items()
+    }
+    out["queries_kept"], out["queries_left_out"] = whole.n_kept, whole.n_left_out
+    out["database_frames"] = whole.n_database
+    return out
+
+
+def _rounded(v: float) -> float | None:
+    return None if v != v else round(float(v), 4)
+
+
+def _print_whole(name: str, per_model: dict[str, dict[str, Any]], draws: int) -> None:
+    """One table per set: the whole-database protocol, every method of the run as a column."""
+    wholes = {m: f["whole_database"] for m, f in per_model.items() if "whole_database" in f}
+    if not wholes:
+        return
+    first = next(iter(wholes.values()))
+    methods = [m for m, v in first.items() if isinstance(v, dict)]
+    print(
+        f"\n{name}: whole database (VPR), R@1 +- std over {draws} draws (R@5; median error m); "
+        f"{first['queries_kept']} queries ranked against {first['database_frames']} frames, "
+        f"{first['queries_left_out']} left out"
+    )
+    print(f"  {'model':28s} " + " ".join(f"{m:>24s}" for m in methods))
+    for mname, w in wholes.items():
+        cells = []
+        for m in methods:
+            f = w[m]
+            r1, sd, r5, med = (
+                f[k]
+                for k in (
+                    "metric_recall_at_1",
+                    "metric_recall_at_1_std",
+                    "metric_recall_at_5",
+                    "error_median_m",
+                )
+            )
+            cells.append("-" if r1 is None else f"{r1:.3f}+-{sd or 0:.3f} ({r5:.2f}; {med or 0:.0f})")
+        print(f"  {mname:28s} " + " ".join(f"{c:>24s}" for c in cells))
 
 
 def _write_card(model: Path, figures: dict[str, Any], args: argparse.Namespace) -> None:
