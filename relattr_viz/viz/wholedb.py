@@ -53,7 +53,7 @@ RECALL = f"{ROOT}/recall"
 MAP = f"{ROOT}/map"
 INFO = f"{ROOT}/info"
 #: ``(x_range, y_range)`` of the bar chart, its legend and axis labels
-RECALL_BOUNDS = ((-16.0, 190.0), (-114.0, 12.0))
+RECALL_BOUNDS = ((-16.0, 215.0), (-114.0, 12.0))
 _GREY = np.array([120, 120, 120, 255], dtype=np.uint8)
 _QUERY = np.array([255, 230, 40, 255], dtype=np.uint8)
 
@@ -135,7 +135,7 @@ def _log_recall_bars(rec: rr.RecordingStream, results: WholeDatabaseResults) -> 
         rec.log(
             f"{RECALL}/legend/{m}",
             rr.Points2D(
-                [[125.0, -100.0 + j * step]],
+                [[160.0, -100.0 + j * step]],
                 colors=colors[m],
                 radii=-4.0,
                 labels=[f"{m} R@1 {r1:.3f}"],
