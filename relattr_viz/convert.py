@@ -20,6 +20,7 @@ from typing import Any
 from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.conversion.batches import write_frames
 from relattr_viz.conversion.describer import Describer, ModelDescriber, load_describer
+from relattr_viz.conversion.digest import inputs_digest
 from relattr_viz.conversion.options import SKIP_UNREADABLE, ConvertOptions, ConvertSummary
 from relattr_viz.conversion.selection import FrameSelection
 from relattr_viz.conversion.worker import FrameWorker, processed_frames
@@ -90,7 +91,18 @@ def output_metadata(
     }
     if reference is not None:
         metadata["grid_from"] = printable(str(reference.path))
+    metadata["inputs"] = inputs_digest(_digested_inputs(source, options))
     return metadata
+
+
+def _digested_inputs(source: FrameSource, options: ConvertOptions) -> list[tuple[str, Path]]:
+    """The files an output is made from (the model is recorded by its own sha256)."""
+    inputs = list(source.inputs())
+    if options.undistort_map is not None:
+        inputs.append(("undistortion map", options.undistort_map))
+    if options.grid_from is not None:
+        inputs.append(("--grid-from session", options.grid_from))
+    return inputs
 
 
 def resolve_grid(
@@ -105,6 +117,8 @@ def _grid(options: ConvertOptions, opened: OpenedSession, reference: SessionRefe
         return reference.grid
     if isinstance(options.grid, PlaceGrid):
         return options.grid
+    if options.grid is None and opened.default_grid is not None:
+        return opened.default_grid
     return (options.grid or GridSpec()).resolve(opened.default_bounds)
 
 
@@ -176,12 +190,63 @@ def convert_session(
             stream=fh, grid=grid, camera=opened.camera, metadata=metadata, descriptors=channel, geo=opened.geo
         )
         with processed_frames(worker, selection.frames(), workers) as results:
-            write_frames(results, selection.meta, writer, summary, model=model, batch_size=options.batch_size)
+            write_frames(
+                results,
+                selection.meta,
+                writer,
+                summary,
+                model=model,
+                batch_size=options.batch_size,
+                on_written=selection.report,
+            )
         summary.frames_written = writer.frames_written
         _refuse_empty(source, opened, summary)
         writer.finish()
+    summary.grid = describe_grid(grid, _grid_origin(options, opened, reference))
+    summary.warnings += grid_warnings(grid, summary)
     summary.seconds = time.perf_counter() - t0
     return summary
+
+
+def _grid_origin(options: ConvertOptions, opened: OpenedSession, reference: SessionReference | None) -> str:
+    if reference is not None:
+        return f"from {printable(str(reference.path))}"
+    if options.grid is not None:
+        return "as given"
+    if opened.default_grid is not None:
+        return "one made-up cell per place"
+    return "default"
+
+
+def describe_grid(grid: PlaceGrid, origin: str) -> str:
+    """``10 x 10 cells of 87.0 x 45.0 m over east -740..130, north -330..120 (default)``."""
+    de, dn = grid.cell_size
+    return (
+        f"{grid.cols} x {grid.rows} cells of {de:.4g} x {dn:.4g} m over east "
+        f"{grid.east_min:.6g}..{grid.east_max:.6g}, "
+        f"north {grid.north_min:.6g}..{grid.north_max:.6g} ({origin})"
+    )
+
+
+def grid_warnings(grid: PlaceGrid, summary: ConvertSummary) -> list[str]:
+    """Warnings on a grid that merges labelled places or whose cells are slivers."""
+    out: list[str] = []
+    shared = {c: len(p) for c, p in summary.places_per_cell.items() if c >= 0 and len(p) > 1}
+    if shared:
+        merged = sum(shared.values())
+        worst = max(shared, key=lambda c: shared[c])
+        out.append(
+            f"{merged} labelled places share {len(shared)} cells (up to {shared[worst]} in "
+            f"{grid.label(worst)}): their images get one place class; give a finer grid "
+            "(--grid-cells) or leave the default, one cell per place"
+        )
+    de, dn = grid.cell_size
+    if max(de, dn) > 20 * min(de, dn) and summary.occupied_cells > 1:
+        out.append(
+            f"the grid's cells are {de:.3g} x {dn:.3g} m (east x north): places along the short side "
+            "share a class; give --grid-cell-size or --grid-bounds"
+        )
+    return out
 
 
 def _frame_worker(options: ConvertOptions, opened: OpenedSession, model: Describer | None) -> FrameWorker:

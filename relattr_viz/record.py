@@ -1,7 +1,8 @@
 """Stage 4 glue: a Rerun recording of one trial of a localization run (``localize --rrd``).
 
 Explains the shown trial with :func:`relattr_viz.localization.explain_trial` for every ranked
-method of the run (over the whole ranking, so that each method's first correct match is known),
+method of the run (over the whole ranking, so that each method's first correct match is known;
+the equal-bytes codes only when one is the shown method, so that the comparison stays readable),
 and hands the shown method's detail, every method's pick, the model's attribute names and the
 optional PR curves, with the two sessions' views, to :func:`relattr_viz.visualize.visualize`.
 Check a request before the run with :func:`relattr_viz.visualize.check_request`.
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from relattr_viz.localization import (
     TrialDetail,
     explain_trial,
 )
-from relattr_viz.localization.methods import Family, method_spec
+from relattr_viz.localization.methods import Family, Kind, method_spec
 from relattr_viz.localize import LocalizeRun
 
 if TYPE_CHECKING:
@@ -64,6 +65,7 @@ def explain_run(
         row_names=tuple(str(n) for n in names),
         context=run.model.context_strengths if run.model.has_context else None,
         pr_curves=pr_curves,
+        codes=run.results.codebook if run.results.codebook is not None else run.model.code_fits,
     )
 
 
@@ -77,6 +79,7 @@ def explain(
     row_names: tuple[str, ...] = (),
     context: ContextStrengths | None = None,
     pr_curves: PrCurves | None = None,
+    codes: Any = None,
 ) -> tuple[TrialDetail, Explanation]:
     """:func:`explain_run` on the descriptor sets themselves (the benchmark's entry point)."""
     from relattr_viz.localization import check_trial_index, sample_trials
@@ -91,21 +94,30 @@ def explain(
     shown: TrialDetail | None = None
     picks = []
     for m in config.methods:
-        if not method_spec(m).ranked:
+        spec = method_spec(m)
+        # the equal-bytes codes join the comparison only when shown: 13 more tiles would crowd it
+        if not spec.ranked or (spec.kind is Kind.CODE and m != method):
             continue
-        detail = explain_trial(database, queries, config, trial, m, k=n_db, context_strengths=context)
+        detail = explain_trial(
+            database, queries, config, trial, m, k=n_db, context_strengths=context, code_fits=codes
+        )
         picks.append(MethodPick.from_detail(detail))
         if m == method:
             shown = _top_k(detail, config.top_k)
     if shown is None:  # not a method of the run: explain_trial says why
-        shown = explain_trial(database, queries, config, trial, method, context_strengths=context)
+        shown = explain_trial(
+            database, queries, config, trial, method, context_strengths=context, code_fits=codes
+        )
     return shown, Explanation(tuple(picks), row_names, pr_curves)
 
 
 def run_pr_curves(run: LocalizeRun, trial: int) -> PrCurves:
     """Each ranked method's top-1 precision-recall curve in trial ``trial`` of ``run``."""
     context = run.model.context_strengths if run.model.has_context else None
-    return pr_curves(run.database.descriptors, run.queries.descriptors, run.results.config, trial, context)
+    codes = run.results.codebook if run.results.codebook is not None else run.model.code_fits
+    return pr_curves(
+        run.database.descriptors, run.queries.descriptors, run.results.config, trial, context, codes
+    )
 
 
 def pr_curves(
@@ -114,13 +126,14 @@ def pr_curves(
     config: ProtocolConfig,
     trial: int,
     context: ContextStrengths | None = None,
+    codes: Any = None,
 ) -> PrCurves:
     """:func:`run_pr_curves` on the descriptor sets themselves: each curve from (recall 0,
     precision 1) as its AUC-PR is measured; none where no query of the trial has a positive."""
     from relattr_viz.localization import check_trial_index, trial_pr_curves
 
     check_trial_index(trial, config.trials)
-    curves = trial_pr_curves(database, queries, config, trial, context)
+    curves = trial_pr_curves(database, queries, config, trial, context, codes)
     return {m: (np.r_[0.0, c.recall], np.r_[1.0, c.precision]) for m, c in curves.items() if c.recall.size}
 
 

@@ -12,6 +12,7 @@ from relattr_viz.cli.defaults import default
 from relattr_viz.cli.progress import staged_progress
 from relattr_viz.cli.report import reported, say
 from relattr_viz.convert import ConvertOptions
+from relattr_viz.errors import ConfigError
 from relattr_viz.stages import ConvertRequest, GridOptions, SourceOptions
 
 if TYPE_CHECKING:
@@ -38,19 +39,23 @@ def convert(
         ),
     ] = None,
     session: Annotated[
-        str,
+        list[str] | None,
         typer.Option(
             "--session",
             "-s",
+            metavar="<str>",
             help="NCLT: the session date, e.g. 2012-08-04. VPR: a name (default: from the path).",
         ),
-    ] = default(SourceOptions, "session"),
+    ] = None,
     fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = default(
         SourceOptions, "fmt"
     ),
+    condition: Annotated[
+        str, typer.Option(help="Place = subfolder datasets: the condition folder to read, e.g. day.")
+    ] = default(SourceOptions, "condition"),
     out: Annotated[Path, typer.Option("--out", "-o", help="Output MCAP file.")] = DEFAULT_OUT,
     images: Annotated[
-        Path | None, typer.Option(help="Unpacked images folder (…/<date>/lb3), instead of ROOT.")
+        Path | None, typer.Option(help="Unpacked images folder (.../<date>/lb3), instead of ROOT.")
     ] = None,
     tarball: Annotated[
         Path | None, typer.Option(help="The session's <date>_lb3.tar.gz, read as a stream.")
@@ -108,8 +113,23 @@ def convert(
     classes, descriptors)."""
     from relattr_viz.stages import run_convert
 
+    with reported(out):
+        if session is not None and len(session) > 1:  # click would keep the last one only
+            raise ConfigError(
+                f"is given {len(session)} times; convert writes one session: for several, use "
+                f"relattr-viz convert-many ROOT {' '.join(f'-s {d}' for d in session)} -o FOLDER",
+                option="session",
+            )
     request = ConvertRequest(
-        source=SourceOptions(root, fmt, session, images=images, tarball=tarball, groundtruth=groundtruth),
+        source=SourceOptions(
+            root,
+            fmt,
+            session[0] if session else default(SourceOptions, "session"),
+            images=images,
+            tarball=tarball,
+            groundtruth=groundtruth,
+            condition=condition,
+        ),
         out=out,
         options=ConvertOptions(
             camera=camera,
@@ -137,6 +157,8 @@ def print_summary(summary: ConvertSummary) -> None:
     """What one convert wrote and skipped."""
     say(f"wrote {summary.output}: {summary.frames_written} frames in {summary.seconds:.1f} s")
     say(f"  {'camera frames' if summary.groundtruth_rows else 'images'} seen: {summary.frames_seen}")
+    if summary.grid:
+        say(f"  grid: {summary.grid}; {summary.occupied_cells} cells occupied")
     for reason, n in sorted(summary.skipped.items()):
         say(f"  skipped, {reason}: {n}")
     if summary.outside_grid:
@@ -150,3 +172,5 @@ def print_summary(summary: ConvertSummary) -> None:
         say(f"  duplicate: {example}")
     for note in summary.notes:
         say(f"  {note}")
+    for warning in summary.warnings:
+        say(f"  warning: {warning}")

@@ -17,8 +17,9 @@ import typer
 from relattr_viz.cli import protocol_options as po
 from relattr_viz.cli.app import app
 from relattr_viz.cli.defaults import default
-from relattr_viz.cli.many_cmd import NumCpus, RayAddress, many_reported
+from relattr_viz.cli.many_cmd import NumCpus, RayAddress, RayTimeout, many_reported
 from relattr_viz.cli.report import EXIT_FAILED, one_of, say
+from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
 from relattr_viz.cluster.runner import EngineOptions
 
 if TYPE_CHECKING:
@@ -85,6 +86,7 @@ def localize_many_command(
         Path | None, typer.Option("--rrd", help="Write a Rerun recording of the matrix here (.rrd).")
     ] = None,
     ray_address: RayAddress = None,
+    ray_timeout: RayTimeout = DEFAULT_CONNECT_TIMEOUT_S,
     num_cpus: NumCpus = None,
     max_retries: Annotated[int, typer.Option(help="Reruns of a pair whose worker process died.")] = default(
         EngineOptions, "max_retries"
@@ -97,7 +99,7 @@ def localize_many_command(
     per method, mAP ± std and chance for every pair with the time gap between its sessions.
     """
     from relattr_viz.cluster.stages import LocalizeManyRequest, RayOptions, run_localize_many
-    from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+    from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
 
     results = one_of(out, results, "--out", "--results")
     if results is None:
@@ -108,7 +110,7 @@ def localize_many_command(
             classes=classes,
             prototypes=prototypes,
             seed=seed,
-            methods=po.chosen_methods(methods) or ALL_METHODS,
+            methods=po.chosen_methods(methods) or DEFAULT_METHODS,
             positive_radius=positive_radius,
         )
         request = LocalizeManyRequest(
@@ -125,7 +127,7 @@ def localize_many_command(
         with _pairs_progress() as progress:
             outcome = run_localize_many(
                 request,
-                RayOptions(ray_address, num_cpus),
+                RayOptions(ray_address, num_cpus, ray_timeout),
                 progress.update,
                 on_run=progress.then(_show_matrix),
             )
@@ -137,15 +139,21 @@ def localize_many_command(
         raise typer.Exit(EXIT_FAILED)
 
 
+#: the bar's phase while Ray starts and the sessions are read
+STARTING = "starting Ray, reading the sessions"
+
+
 class _PairsBar:
     """The pairs' progress bar; it is closed before anything else is printed."""
 
     def __init__(self, bar: Any) -> None:
         self.bar = bar
-        self.task = bar.add_task("pairs", total=None)
+        # a named phase until the first pair is counted (not ``0/?``): Ray starts first
+        self.task = bar.add_task(STARTING, total=None, count="")
 
     def update(self, done: int, total: int | None) -> None:
-        self.bar.update(self.task, completed=done, total=total)
+        count = f"{done}/{total}" if total is not None else str(done)
+        self.bar.update(self.task, completed=done, total=total, description="pairs", count=count)
 
     def then(self, show: Callable[[MatrixRun], None]) -> Callable[[MatrixRun], None]:
         def stop_and_show(run: MatrixRun) -> None:
@@ -157,12 +165,12 @@ class _PairsBar:
 
 @contextmanager
 def _pairs_progress() -> Iterator[_PairsBar]:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(
-        TextColumn("pairs"),
+        TextColumn("{task.description}"),
         BarColumn(),
-        MofNCompleteColumn(),
+        TextColumn("{task.fields[count]}"),
         TimeElapsedColumn(),
         disable=not sys.stderr.isatty(),
     ) as bar:

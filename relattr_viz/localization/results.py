@@ -107,11 +107,16 @@ class Rankings:
     query_utime: npt.NDArray[np.int64]
     top_utime: npt.NDArray[np.int64]
     top_distance: npt.NDArray[np.float64]
+    #: the same frames by their source names (a VPR file name, ``Cam5/<utime>.tiff``)
+    query_name: tuple[str, ...] = ()
+    top_name: tuple[tuple[str, ...], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "query_utime": self.query_utime.tolist(),
+            "query_name": list(self.query_name),
             "top_utime": self.top_utime.tolist(),
+            "top_name": [list(r) for r in self.top_name],
             "top_distance": self.top_distance.tolist(),
         }
 
@@ -199,6 +204,10 @@ class LocalizationResults:
     dropped_queries: int
     eligible_cells: tuple[int, ...]
     context_aware: bool
+    #: per equal-bytes method: its code's scheme, bytes (from the codes), bits, dims and fit
+    codes: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: the run's fitted and encoded codes (a ``CodeBook``), for explaining its trials; not written
+    codebook: Any = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: the protocol, display and execution options, every trial, ``summary``."""
@@ -210,6 +219,7 @@ class LocalizationResults:
             "eligible_cells": list(self.eligible_cells),
             "trials": [t.to_dict() for t in self.trials],
             "summary": {m: dict(v) for m, v in self.summary.items()},
+            "codes": {m: dict(v) for m, v in self.codes.items()},
         }
 
 

@@ -39,6 +39,7 @@ from relattr_viz._jit import kernel
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.evaluation import chance_recall_at_k, metrics_for_block, sort_order
 from relattr_viz.limits import MAX_TOP_K, resolve_workers
+from relattr_viz.localization.codebook import CodeBook
 from relattr_viz.localization.config import METRIC_KS, ProtocolConfig, WholeDatabaseConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import MethodSpec, check_ranked, method_spec
@@ -377,13 +378,15 @@ def _units(
     rows: tuple[I64, I64],
     protos: list[I64],
     context: ContextStrengths | None,
+    codes: CodeBook,
 ) -> tuple[list[_Unit], dict[tuple[str, int | None], tuple[Any, ...]], list[Trial], Trial]:
     """The distinct distances to score and, per (method, draw) (draw None: once), their key."""
     db_rows, q_rows = rows
     features = FeatureCache.build(database, queries, config.methods)
-    once = Trial.from_rows(database, queries, db_rows, q_rows, (), config, context, features)
+    once = Trial.from_rows(database, queries, db_rows, q_rows, (), config, context, features, codes)
     trials = [
-        Trial.from_rows(database, queries, db_rows, q_rows, p, config, context, features) for p in protos
+        Trial.from_rows(database, queries, db_rows, q_rows, p, config, context, features, codes)
+        for p in protos
     ]
     units: dict[tuple[Any, ...], _Unit] = {}
     which: dict[tuple[str, int | None], tuple[Any, ...]] = {}
@@ -412,13 +415,16 @@ def run_whole_database(
     context_strengths: ContextStrengths | None = None,
     progress: Progress | None = None,
     workers: int | None = None,
+    codes: CodeBook | None = None,
 ) -> WholeDatabaseResults:
     """Score every method of ``config.methods`` with the whole-database protocol (module doc).
 
     ``config`` gives the prototypes N, seed, methods, positive radius and query block; ``options``
     the number of draws. Blocks of queries are scored on ``workers`` threads (default: one per
     core); the results do not depend on ``workers`` or on the block size. ``progress(done,
-    total)`` is called after each block.
+    total)`` is called after each block. ``codes`` is the run's code book
+    (``LocalizationResults.codebook``: the equal-bytes codes fit once, shared with the class
+    protocol); by default one is made here (``*-map`` codes fit on the database session).
     """
     options = options or WholeDatabaseConfig()
     n_workers = resolve_workers(workers)
@@ -431,8 +437,10 @@ def run_whole_database(
     q_rows = q_all[kept_mask]
     need_protos = any(method_spec(m).uses_prototypes for m in config.methods)
     protos = draw_prototypes(db_rows, config.prototypes, config.seed, options.draws) if need_protos else []
+    if codes is None:
+        codes = CodeBook(database, queries, config.prototypes, config.seed, None, config.methods)
     units, which, trials, once = _units(
-        database, queries, config, (db_rows, q_rows), protos, context_strengths
+        database, queries, config, (db_rows, q_rows), protos, context_strengths, codes
     )
     qxy = _xy(queries, q_rows)
     for u in units if q_rows.size else ():  # the lazy caches are filled here, not by racing threads

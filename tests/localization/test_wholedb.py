@@ -12,8 +12,9 @@ import pytest
 from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matrix
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.evaluation import metrics_for_block
-from relattr_viz.localization import ALL_METHODS, DescriptorSet, ProtocolConfig
+from relattr_viz.localization import DescriptorSet, ProtocolConfig
 from relattr_viz.localization.config import METRIC_KS
+from relattr_viz.localization.methods import method_spec
 from relattr_viz.localization.metric import planar_distances, top_matches
 from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
 from relattr_viz.localization.wholedb import (
@@ -131,9 +132,10 @@ def test_every_method_runs_and_the_summary_is_mean_and_std_over_draws(
     cfg = ProtocolConfig(prototypes=4, seed=3, positive_radius=0.6)
     res = run_whole_database(db, q, cfg, WholeDatabaseConfig(draws=3), context_strengths=context, workers=1)
     summary = res.summary
-    assert list(summary) == list(ALL_METHODS)
+    assert list(summary) == list(cfg.methods)
     for m, s in summary.items():
         per_draw = m not in ("nn-feature", "chance")
+        assert per_draw is method_spec(m).uses_prototypes
         assert s["per_draw"] is per_draw and s["draws"] == (3 if per_draw else 1)
         values = res.method_values(m)
         for key in METRIC_KEYS:
@@ -236,3 +238,34 @@ def test_recalls_from_the_first_frames_equal_those_of_whole_rows(seed: int) -> N
     got = metric_recalls(d, pos)
     for k in METRIC_KS:
         np.testing.assert_allclose(got[k], want[k], atol=1e-12)
+
+
+def test_equal_bytes_codes_run_once_in_the_whole_database_with_the_run_s_fits() -> None:
+    from relattr_viz.localization import run_protocol
+
+    def one(n: int, seed: int) -> DescriptorSet:
+        rng = np.random.default_rng(seed)
+        x = rng.uniform(0, 300, n)
+        f = np.sin(x[:, None] / np.arange(1, 33)[None, :] * 3) + rng.normal(0, 0.3, (n, 32))
+        scores = (f[:, :6] * 3).round().astype(np.float32)
+        return DescriptorSet(
+            np.arange(n, dtype=np.int64),
+            x,
+            np.zeros(n),
+            (x // 30).astype(np.int32),
+            scores,
+            features=f.astype(np.float16),
+        )
+
+    db, q = one(300, 1), one(200, 2)
+    methods = ("brs", "pca-sign-brs-map", "itq-brs-map", "pq-brs-map", "nn-feature", "chance")
+    cfg = ProtocolConfig(trials=2, classes=4, methods=methods, positive_radius=5.0)
+    res = run_protocol(db, q, cfg, workers=1)
+    whole = run_whole_database(db, q, cfg, WholeDatabaseConfig(draws=2), workers=1, codes=res.codebook)
+    for m in methods[1:4]:
+        s = whole.summary[m]
+        assert not s["per_draw"] and s["draws"] == 1 and s["bytes_per_descriptor"] == 3
+        assert s["bytes_per_descriptor"] == res.summary[m]["bytes_per_descriptor"]
+    # a code book of its own fits the same codes (fit on the database session)
+    alone = run_whole_database(db, q, cfg, WholeDatabaseConfig(draws=2), workers=1)
+    assert alone.to_dict()["summary"] == whole.to_dict()["summary"]
