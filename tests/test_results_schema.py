@@ -12,6 +12,7 @@ import pytest
 
 from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
 from relattr_viz.localization.config import WholeDatabaseConfig
+from relattr_viz.localization.methods import method_spec
 from relattr_viz.localize import RESULTS_SCHEMA_VERSION, file_sha256, localize, write_results
 from tests.conftest import ConvertedSample
 
@@ -115,7 +116,8 @@ def test_both_protocols_are_in_the_file(
     assert whole["queries_kept"] + whole["queries_left_out"] == whole["queries"]
     assert [d["index"] for d in whole["draws"]] == [0, 1]
     assert all(len(d["prototype_rows"]) == CONFIG.prototypes for d in whole["draws"])
-    assert set(whole["once"]) == {"nn-feature", "chance"}
+    assert set(whole["once"]) == {m for m in CONFIG.methods if not method_spec(m).uses_prototypes}
+    assert {"nn-feature", "chance"} <= set(whole["once"]) and "brs" not in whole["once"]
     assert set(whole["summary"]) == set(CONFIG.methods)
     assert whole["summary"]["brs"]["draws"] == 2 and whole["summary"]["chance"]["draws"] == 1
     off = copy.deepcopy(written)

@@ -69,8 +69,15 @@ def whole_database_notes(whole: WholeDatabaseResults) -> list[str]:
         f"(seed {cfg.seed})",
         "whole database ± : the standard deviation of R@1 over the draws",
     ]
+    line = "whole database, scored once (no prototypes):"
+    for i, m in enumerate(once):  # as many lines of at most 80 columns as the names need
+        word = f" {m}" + ("," if i < len(once) - 1 else "")
+        if len(line) + len(word) > 80:
+            notes.append(line)
+            line = " "
+        line += word
     if once:
-        notes.append(f"whole database, scored once (no prototypes): {', '.join(once)}")
+        notes.append(line)
     notes.append(
         f"whole database: {whole.n_kept} of {whole.n_queries} queries scored, {whole.n_left_out} left "
         f"out (none within {cfg.positive_radius:g} m)"

@@ -116,7 +116,8 @@ def test_the_whole_database_table_follows_with_its_draws_and_left_out_queries(ru
     assert row.split()[-1] == f"{s['mean']['recall_at_100_precision']:.3f}"
     notes = table_notes(run)
     assert any(f"{whole.n_left_out} left out" in n for n in notes)
-    assert any("scored once" in n and "nn-feature" in n for n in notes)
+    once = "\n".join(notes[next(i for i, n in enumerate(notes) if "scored once" in n) :])
+    assert "nn-feature," in once or "nn-feature\n" in once or once.endswith("nn-feature")
     assert all(len(n) <= 80 for n in notes)
     # at its widest (errors of thousands of metres) it still fits 80 columns
     big = dataclasses.replace(
