@@ -214,6 +214,17 @@ def _short(info: DescriptorChannelInfo) -> str:
     return f"{info.model_name} (sha256 {info.model_sha256[:12]})"
 
 
+def _same_descriptors(model_file: Path) -> tuple[str, ...]:
+    """The sha256 of earlier files of a shipped model that its card lists as making the same
+    descriptors (the same feature and ranker tensors; e.g. before code fits were added)."""
+    card = model_file.with_name(model_file.name.replace(".safetensors", ".card.json"))
+    try:
+        listed = json.loads(card.read_text()).get("same_descriptors_as_sha256", [])
+    except (OSError, ValueError):
+        return ()
+    return tuple(str(s) for s in listed) if isinstance(listed, list) else ()
+
+
 def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> AttributeModel:
     """The attribute model that made ``channel``: the given file, or the shipped one with its hash."""
     from relattr_viz.attributes.model import load_model, shipped_models
@@ -231,6 +242,10 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
     for path in shipped_models().values():
         # the model's identity is the hash of its file: only the matching file is loaded
         if hashlib.sha256(path.read_bytes()).hexdigest() == channel.model_sha256:
+            return load_model(path)
+    for path in shipped_models().values():
+        # an earlier file of a shipped model whose descriptors this one makes alike (its card says)
+        if channel.model_sha256 in _same_descriptors(path):
             return load_model(path)
     raise ModelError(
         f"the descriptors were made by {_short(channel)}, which is not a shipped model; "

@@ -157,3 +157,27 @@ def test_descriptors_of_different_models_are_refused(
 def test_too_few_cells_is_a_clear_error(converted_sample: ConvertedSample) -> None:
     with pytest.raises(ConfigError, match="cells"):
         localize(converted_sample.database, converted_sample.queries, ProtocolConfig(trials=1, classes=90))
+
+
+def test_an_earlier_file_of_a_shipped_model_resolves_to_it_by_its_card() -> None:
+    """MCAPs described before the code fits were added to the shipped models still localize: the
+    card lists the earlier file's sha256, and only a listed one is accepted."""
+    import json
+
+    from relattr_viz.attributes.model import shipped_models
+    from relattr_viz.errors import ModelError
+    from relattr_viz.localize import resolve_model
+    from relattr_viz.mcapio.channels import DescriptorChannelInfo
+
+    path = shipped_models()["efficientnet-lite0-bands"]
+    listed = json.loads(path.with_name("efficientnet-lite0-bands.card.json").read_text())
+    old = listed["same_descriptors_as_sha256"][0]
+
+    def channel(sha: str) -> DescriptorChannelInfo:
+        return DescriptorChannelInfo(
+            "efficientnet-lite0-bands", sha, "efficientnet-lite0-bands", 5952, (), ()
+        )
+
+    assert resolve_model(channel(old), None).path == path
+    with pytest.raises(ModelError, match="not a shipped model"):
+        resolve_model(channel("0" * 64), None)

@@ -150,7 +150,9 @@ def test_both_protocols_are_in_the_file(
     assert all(len(d["prototype_rows"]) == CONFIG.prototypes for d in whole["draws"])
     assert set(whole["once"]) == {m for m in CONFIG.methods if not method_spec(m).uses_prototypes}
     assert {"nn-feature", "chance"} <= set(whole["once"]) and "brs" not in whole["once"]
-    assert set(whole["summary"]) == set(CONFIG.methods)
+    assert set(whole["summary"]) == set(CONFIG.methods) - set(
+        written["folded"]
+    )  # one row per distinct method
     assert whole["summary"]["brs"]["draws"] == 2 and whole["summary"]["chance"]["draws"] == 1
     off = copy.deepcopy(written)
     off["whole_database"] = None  # a run without it
