@@ -40,9 +40,13 @@ __all__ = [
     "LocalizeRun",
     "file_sha256",
     "load_session",
+    "describe_inputs",
+    "json_ready",
     "localize",
+    "open_pair",
     "resolve_model",
     "run_inputs",
+    "run_versions",
     "write_results",
 ]
 
@@ -215,7 +219,22 @@ RESULTS_NOTES = {
 }
 
 
-def _versions() -> dict[str, str | None]:
+def describe_inputs(database: LoadedSession, queries: LoadedSession, model: AttributeModel) -> dict[str, Any]:
+    """What a run read: both sessions (paths, sha256, frames), the model file and the grid."""
+    return {
+        "database": database.describe(),
+        "queries": queries.describe(),
+        "model": {
+            "name": model.name,
+            "path": printable(str(model.path.resolve())),
+            "sha256": model.sha256,
+            "feature_name": model.feature_name,
+        },
+        "grid": database.grid.to_dict(),
+    }
+
+
+def run_versions() -> dict[str, str | None]:
     from importlib.metadata import PackageNotFoundError, version
 
     out: dict[str, str | None] = {"python": platform.python_version()}
@@ -227,14 +246,14 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
-def _finite(value: Any) -> Any:
+def json_ready(value: Any) -> Any:
     """``value`` with every NaN or infinity replaced by None (JSON has no NaN)."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
+        return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
+        return [json_ready(v) for v in value]
     return value
 
 
@@ -261,22 +280,40 @@ class LocalizeRun:
             "created": self.started,
             "command": list(self.command) if self.command is not None else None,
             "wall_s": round(self.wall_s, 3),
-            "versions": _versions(),
-            "inputs": {
-                "database": self.database.describe(),
-                "queries": self.queries.describe(),
-                "model": {
-                    "name": self.model.name,
-                    "path": printable(str(self.model.path.resolve())),
-                    "sha256": self.model.sha256,
-                    "feature_name": self.model.feature_name,
-                },
-                "grid": self.database.grid.to_dict(),
-            },
+            "versions": run_versions(),
+            "inputs": describe_inputs(self.database, self.queries, self.model),
             "notes": dict(RESULTS_NOTES),
         }
         out.update(self.results.to_dict())
-        return _finite(out)  # type: ignore[no-any-return]
+        return json_ready(out)  # type: ignore[no-any-return]
+
+
+def open_pair(
+    database: Path | LoadedSession, queries: Path | LoadedSession, model: Path | None = None
+) -> tuple[LoadedSession, LoadedSession, AttributeModel]:
+    """The two sessions (paths, or sessions already loaded) and the model that made their
+    descriptors, once checked to be comparable: one model, one grid, one local frame."""
+    db = database if isinstance(database, LoadedSession) else load_session(database)
+    q = queries if isinstance(queries, LoadedSession) else load_session(queries)
+    if db.channel.model_sha256 != q.channel.model_sha256:
+        raise ModelError(
+            f"descriptor channels come from different models: {db.path} has {_short(db.channel)}, "
+            f"{q.path} has {_short(q.channel)}; convert both with the same --model"
+        )
+    if db.grid != q.grid:
+        raise McapFormatError(
+            f"the two sessions use different place-class grids ({db.grid.to_dict()} vs {q.grid.to_dict()}); "
+            f"convert the queries with --grid-from {db.path}",
+            q.path,
+        )
+    if db.geo != q.geo:
+        raise McapFormatError(
+            f"the two sessions use different local frames ({db.geo.describe()} vs {q.geo.describe()}), "
+            f"so their positions are not comparable; convert the queries with --grid-from {db.path}",
+            q.path,
+        )
+    attr_model = resolve_model(db.channel, model)
+    return db, q, attr_model
 
 
 def localize(
@@ -299,26 +336,7 @@ def localize(
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     clock = time.perf_counter()
     config = config or ProtocolConfig()
-    db = database if isinstance(database, LoadedSession) else load_session(database)
-    q = queries if isinstance(queries, LoadedSession) else load_session(queries)
-    if db.channel.model_sha256 != q.channel.model_sha256:
-        raise ModelError(
-            f"descriptor channels come from different models: {db.path} has {_short(db.channel)}, "
-            f"{q.path} has {_short(q.channel)}; convert both with the same --model"
-        )
-    if db.grid != q.grid:
-        raise McapFormatError(
-            f"the two sessions use different place-class grids ({db.grid.to_dict()} vs {q.grid.to_dict()}); "
-            f"convert the queries with --grid-from {db.path}",
-            q.path,
-        )
-    if db.geo != q.geo:
-        raise McapFormatError(
-            f"the two sessions use different local frames ({db.geo.describe()} vs {q.geo.describe()}), "
-            f"so their positions are not comparable; convert the queries with --grid-from {db.path}",
-            q.path,
-        )
-    attr_model = resolve_model(db.channel, model)
+    db, q, attr_model = open_pair(database, queries, model)
     context = attr_model.context_strengths if attr_model.has_context else None
     results = run_protocol(
         db.descriptors,

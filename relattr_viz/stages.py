@@ -4,7 +4,9 @@
   (:class:`ConvertRequest` -> :class:`~relattr_viz.convert.ConvertSummary`);
 - :func:`run_localize`: two MCAPs -> results, optionally the results JSON and a recording
   (:class:`LocalizeRequest` -> :class:`LocalizeOutcome`);
-- :func:`run_record`: a Rerun recording of one trial of a run (:class:`RecordOptions`).
+- :func:`run_record`: a Rerun recording of one trial of a run (:class:`RecordOptions`);
+- :func:`run_frontier`: two MCAPs -> the compression frontier's JSON, figure and recording
+  (:class:`FrontierRequest` -> :class:`FrontierOutcome`).
 
 The CLI, the demo, the benchmarks and the many-session runner call these and nothing below them.
 Every check that can fail runs before any work, in the order the options are listed.
@@ -25,12 +27,16 @@ from relattr_viz.progress import StageProgress, for_stage
 from relattr_viz.source import FrameSource, open_source
 
 if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
+    from relattr_viz.frontier import FrontierRun
     from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.localization.frontier import FrontierConfig
     from relattr_viz.localize import LocalizeRun
 
 __all__ = [
     "SAVED_RANKS",
     "ConvertRequest",
+    "FrontierOutcome",
+    "FrontierRequest",
     "GridOptions",
     "LocalizeOutcome",
     "LocalizeRequest",
@@ -39,6 +45,7 @@ __all__ = [
     "check_record",
     "default_shown_method",
     "run_convert",
+    "run_frontier",
     "run_localize",
     "run_record",
 ]
@@ -151,9 +158,9 @@ def default_shown_method(methods: tuple[str, ...] | None) -> str:
     without a choice of methods (None) the paper's RRS."""
     if not methods:
         return RecordOptions.method
-    from relattr_viz.localization import METHODS
+    from relattr_viz.localization.methods import is_method, method_spec
 
-    ranked = [m for m in methods if m in METHODS and METHODS[m].ranked]
+    ranked = [m for m in methods if is_method(m) and method_spec(m).ranked]
     return ranked[0] if ranked else methods[0]
 
 
@@ -261,3 +268,51 @@ def run_localize(
     )
     written = run_record(run, recording) if recording is not None else None
     return LocalizeOutcome(run=run, results=results, recording=written)
+
+
+@dataclass(frozen=True)
+class FrontierRequest:
+    """Two converted sessions, what the frontier sweeps, and the folder its files go to."""
+
+    database: Path
+    queries: Path
+    out: Path  # a folder: frontier.json, frontier.png/.svg, frontier.rrd
+    config: FrontierConfig | None = None  # None: the paper's protocol, N = 2..15, codes of 1..64 B
+    model: Path | None = None
+    figure: bool = True
+    recording: bool = True
+    workers: int | None = None
+    force: bool = False
+    command: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class FrontierOutcome:
+    run: FrontierRun
+    written: tuple[Path, ...]
+
+
+def run_frontier(request: FrontierRequest, progress: StageProgress | None = None) -> FrontierOutcome:
+    """Sweep the compression frontier and write its files; progress as stage ``frontier``."""
+    from relattr_viz.frontier import check_frontier_outputs, frontier, frontier_outputs, write_frontier
+
+    resolve_workers(request.workers)
+    outputs = frontier_outputs(request.out, request.figure, request.recording)
+    inputs = [("database MCAP", request.database), ("query MCAP", request.queries)]
+    if request.model is not None:
+        inputs.append(("model file", request.model))
+    check_frontier_outputs(outputs, inputs, request.force)
+    if request.figure:
+        from relattr_viz.viz.frontier_plot import check_plotting
+
+        check_plotting()
+    run = frontier(
+        request.database,
+        request.queries,
+        request.config,
+        model=request.model,
+        progress=for_stage(progress, "frontier"),
+        workers=request.workers,
+        command=request.command,
+    )
+    return FrontierOutcome(run=run, written=tuple(write_frontier(run, outputs, force=request.force)))

@@ -34,6 +34,8 @@ def code_bytes(spec: MethodSpec, attributes: int, prototypes: int) -> int:
         return bytes_per_code(attributes)
     if spec.code.size == "rrs":
         return bytes_per_code(attributes * (prototypes + 1))
+    if spec.code.size.isdigit():
+        return int(spec.code.size)
     return 0
 
 

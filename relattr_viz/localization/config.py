@@ -7,7 +7,7 @@ from typing import Any
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES, MAX_TOP_K, MAX_TRIALS
-from relattr_viz.localization.methods import ALL_METHODS, DEFAULT_METHODS, METHODS
+from relattr_viz.localization.methods import ALL_METHODS, DEFAULT_METHODS, is_method
 
 __all__ = ["METRIC_KS", "RECALL_KS", "ProtocolConfig", "check_trial_index"]
 
@@ -67,7 +67,7 @@ class ProtocolConfig:
     def _check_methods(self) -> None:
         if not self.methods:
             raise ConfigError("methods is empty; name at least one of " + ", ".join(ALL_METHODS))
-        unknown = [m for m in self.methods if m not in METHODS]
+        unknown = [m for m in self.methods if not is_method(m)]
         if unknown:
             raise ConfigError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(ALL_METHODS)}")
         if len(set(self.methods)) != len(self.methods):

@@ -10,6 +10,7 @@ features, the VPR convention; ``osr``: the OSR training images, stored in the mo
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from enum import Enum
 
@@ -20,6 +21,7 @@ __all__ = [
     "CODE_METHODS",
     "DEFAULT_METHODS",
     "FIT_ON",
+    "MAX_SIZED_BYTES",
     "METHODS",
     "METHOD_GROUPS",
     "CodeMethod",
@@ -27,6 +29,7 @@ __all__ = [
     "Kind",
     "MethodSpec",
     "check_ranked",
+    "is_method",
     "method_spec",
 ]
 
@@ -59,7 +62,8 @@ FIT_ON = {"map": "database session", "osr": "OSR training images"}
 @dataclass(frozen=True)
 class CodeMethod:
     """Which code a ``Kind.CODE`` method scores: scheme (a :class:`relattr_viz.codes.Scheme`
-    value), whose size it takes (``brs``, ``rrs``, or ``feature``: the scheme's own) and fit."""
+    value), whose size it takes (``brs``, ``rrs``, ``feature``: the scheme's own, or a number of
+    bytes in digits for a sized code) and fit."""
 
     scheme: str
     size: str
@@ -117,11 +121,34 @@ METHOD_GROUPS: dict[str, tuple[str, ...]] = {
 }
 
 
+#: the largest size of a sized code method (``<scheme>-<b>B-<fit>``), as :mod:`relattr_viz.codes` fits
+MAX_SIZED_BYTES = 64
+_SIZED = re.compile(r"(pca-sign|itq|pq)-([1-9][0-9]?)B-(map|osr)")
+
+
+def _sized_code(name: str) -> MethodSpec | None:
+    """``<scheme>-<b>B-<fit>`` (e.g. ``pq-8B-map``): a code of exactly ``b`` bytes, 1 to 64 (the
+    frontier's sweep; not listed in :data:`ALL_METHODS`)."""
+    match = _SIZED.fullmatch(name)
+    if match is None or int(match.group(2)) > MAX_SIZED_BYTES:
+        return None
+    scheme, size, fit = match.groups()
+    return MethodSpec(name, Family.FEATURE, Kind.CODE, CodeMethod(scheme, size, fit))
+
+
+def is_method(name: str) -> bool:
+    """Whether ``name`` is a method: one of the table's, or a sized code."""
+    return name in METHODS or _sized_code(name) is not None
+
+
 def method_spec(name: str) -> MethodSpec:
     """The method called ``name``; ConfigError naming the known ones otherwise."""
-    spec = METHODS.get(name)
+    spec = METHODS.get(name) or _sized_code(name)
     if spec is None:
-        raise ConfigError(f"unknown method {name}; known: {', '.join(ALL_METHODS)}")
+        raise ConfigError(
+            f"unknown method {name}; known: {', '.join(ALL_METHODS)}, "
+            f"and codes of b = 1..{MAX_SIZED_BYTES} bytes as <pca-sign|itq|pq>-<b>B-<map|osr>"
+        )
     return spec
 
 

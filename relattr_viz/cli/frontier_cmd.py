@@ -1,0 +1,108 @@
+"""``relattr-viz frontier``: accuracy against bytes per image for every kind of code."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from relattr_viz.cli import protocol_options as po
+from relattr_viz.cli.app import app
+from relattr_viz.cli.progress import staged_progress
+from relattr_viz.cli.report import reported, say
+from relattr_viz.errors import ConfigError
+
+__all__ = ["frontier"]
+
+
+def _numbers(text: str, option: str) -> tuple[int, ...]:
+    """``2-15`` or ``1,2,4,8`` (or both, comma-separated) as numbers, in the order given."""
+    out: list[int] = []
+    try:
+        for part in (p.strip() for p in text.split(",") if p.strip()):
+            lo, sep, hi = part.partition("-")
+            out.extend(range(int(lo), int(hi) + 1) if sep else [int(part)])
+    except ValueError:
+        raise ConfigError(
+            f"must be numbers or ranges like 2-15 or 1,2,4, got {text!r}", option=option
+        ) from None
+    return tuple(out)
+
+
+@app.command()
+def frontier(
+    database: Annotated[Path, typer.Argument(help="MCAP of the database session (from convert).")],
+    queries: Annotated[Path, typer.Argument(help="MCAP of the query session (from convert).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for frontier.json, .png, .svg and .rrd.")],
+    trials: po.Trials = po.trials_default,
+    classes: po.Classes = po.classes_default,
+    prototypes: Annotated[
+        int, typer.Option(help="N of the codes' and abs-* points (BRS and RRS sweep --prototype-range).")
+    ] = po.prototypes_default,
+    prototype_range: Annotated[str, typer.Option(help="N of the BRS and RRS points.")] = "2-15",
+    code_bytes: Annotated[
+        str, typer.Option("--code-bytes", help="Sizes (bytes) of the PCA-sign, ITQ and PQ points.")
+    ] = "1,2,3,4,8,16,27,32,64",
+    seed: po.Seed = po.seed_default,
+    positive_radius: po.PositiveRadius = po.radius_default,
+    draws: Annotated[int, typer.Option(help="Whole-database protocol: prototype draws.")] = 10,
+    whole_database: Annotated[
+        bool,
+        typer.Option("--whole-database/--no-whole-database", help="Also score R@1 on the whole database."),
+    ] = True,
+    osr: Annotated[bool, typer.Option("--osr/--no-osr", help="Add the model file's OSR-fit codes.")] = True,
+    figure: Annotated[
+        bool, typer.Option("--figure/--no-figure", help="Write the PNG and SVG figure.")
+    ] = True,
+    rrd: Annotated[bool, typer.Option("--rrd/--no-rrd", help="Write the Rerun recording.")] = True,
+    model: Annotated[
+        Path | None, typer.Option(help="Attribute model that made the descriptors (default: shipped).")
+    ] = None,
+    workers: Annotated[int | None, typer.Option(help="Threads that score (default: all cores).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+) -> None:
+    """Accuracy against bytes per image: BRS and RRS over N, codes over size, references."""
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.localization.config import WholeDatabaseConfig
+    from relattr_viz.localization.frontier import FrontierConfig
+    from relattr_viz.stages import FrontierRequest, run_frontier
+
+    t0 = time.perf_counter()
+    with reported(out):
+        config = FrontierConfig(
+            protocol=ProtocolConfig(
+                trials=trials,
+                classes=classes,
+                prototypes=prototypes,
+                seed=seed,
+                methods=("brs",),
+                positive_radius=positive_radius,
+            ),
+            whole=WholeDatabaseConfig(draws=draws) if whole_database else None,
+            prototype_range=_numbers(prototype_range, "prototype_range"),
+            code_bytes=_numbers(code_bytes, "code_bytes"),
+            osr=osr,
+        )
+        request = FrontierRequest(
+            database,
+            queries,
+            out,
+            config,
+            model=model,
+            figure=figure,
+            recording=rrd,
+            workers=workers,
+            force=force,
+            command=("relattr-viz", *sys.argv[1:]),
+        )
+        with staged_progress() as progress:
+            outcome = run_frontier(request, progress)
+        from relattr_viz.viz.frontier_view import frontier_table
+
+        say(frontier_table(outcome.run.results))
+        for path in outcome.written:
+            say(f"wrote {path}")
+    say(f"done in {time.perf_counter() - t0:.1f} s")

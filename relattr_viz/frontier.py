@@ -1,0 +1,146 @@
+"""The frontier stage's work: two converted sessions -> the sweep -> its JSON, figure and recording.
+
+:func:`frontier` loads and checks the two sessions as :func:`~relattr_viz.localize.localize`
+does (:func:`~relattr_viz.localize.open_pair`), runs
+:func:`~relattr_viz.localization.frontier.sweep_frontier`, and returns a :class:`FrontierRun`
+whose :meth:`~FrontierRun.to_dict` is the self-describing ``frontier.json``
+(``schemas/frontier.schema.json``). :func:`write_frontier` writes the JSON, the figure (PNG and
+SVG) and the Rerun recording, each atomically, into one output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
+from relattr_viz.attributes.model import AttributeModel
+from relattr_viz.localization.frontier import FrontierConfig, FrontierResults, sweep_frontier
+from relattr_viz.localize import LoadedSession, describe_inputs, json_ready, open_pair, run_versions
+from relattr_viz.progress import Progress
+
+__all__ = [
+    "FRONTIER_FILES",
+    "FRONTIER_SCHEMA_VERSION",
+    "FrontierRun",
+    "frontier",
+    "frontier_outputs",
+    "write_frontier",
+]
+
+FRONTIER_SCHEMA_VERSION = 1
+#: the files of an output folder, by role
+FRONTIER_FILES = {
+    "results": "frontier.json",
+    "figure": "frontier.png",
+    "figure_svg": "frontier.svg",
+    "recording": "frontier.rrd",
+}
+
+
+@dataclass(frozen=True)
+class FrontierRun:
+    database: LoadedSession
+    queries: LoadedSession
+    model: AttributeModel
+    results: FrontierResults
+    started: str = ""
+    wall_s: float = 0.0
+    command: tuple[str, ...] | None = None
+
+    @property
+    def title(self) -> str:
+        return f"{self.database.session or self.database.path.stem} vs {self.queries.session or self.queries.path.stem}"
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "schema_version": FRONTIER_SCHEMA_VERSION,
+            "created": self.started,
+            "command": list(self.command) if self.command is not None else None,
+            "wall_s": round(self.wall_s, 3),
+            "versions": run_versions(),
+            "inputs": describe_inputs(self.database, self.queries, self.model),
+            "notes": {
+                "bytes": "bytes per image of each method's descriptor, from the code itself",
+                "class_map": "the paper's class protocol: mAP mean and std over trials",
+                "whole_recall_at_1": (
+                    "the whole-database protocol: Recall@1 within positive_radius_m, mean and std over "
+                    "prototype draws (0 for methods without prototypes); null when it was not run"
+                ),
+                "prototypes": "the N a point was scored at (codes and nn-feature do not use prototypes)",
+            },
+        }
+        out.update(self.results.to_dict())
+        return json_ready(out)  # type: ignore[no-any-return]
+
+
+def frontier(
+    database: Path | LoadedSession,
+    queries: Path | LoadedSession,
+    config: FrontierConfig | None = None,
+    *,
+    model: Path | None = None,
+    progress: Progress | None = None,
+    workers: int | None = None,
+    command: Sequence[str] | None = None,
+) -> FrontierRun:
+    """Sweep the frontier of two converted sessions (module doc)."""
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    clock = time.perf_counter()
+    db, q, attr_model = open_pair(database, queries, model)
+    results = sweep_frontier(
+        db.descriptors,
+        q.descriptors,
+        config,
+        context_strengths=attr_model.context_strengths if attr_model.has_context else None,
+        code_fits=attr_model.code_fits,
+        progress=progress,
+        workers=workers,
+    )
+    return FrontierRun(
+        database=db,
+        queries=q,
+        model=attr_model,
+        results=results,
+        started=started,
+        wall_s=time.perf_counter() - clock,
+        command=None if command is None else tuple(command),
+    )
+
+
+def frontier_outputs(out_dir: Path, figure: bool, recording: bool) -> dict[str, Path]:
+    """The files a run writes into ``out_dir``, by role."""
+    roles = ["results"] + (["figure", "figure_svg"] if figure else []) + (["recording"] if recording else [])
+    return {role: Path(out_dir) / FRONTIER_FILES[role] for role in roles}
+
+
+def check_frontier_outputs(outputs: dict[str, Path], inputs: Sequence[tuple[str, Path]], force: bool) -> None:
+    """Refuse, before any work, outputs that are inputs or exist without ``force``."""
+    check_distinct([(f"frontier {role}", p) for role, p in outputs.items()], inputs)
+    for p in outputs.values():
+        check_output_path(p, force=force)
+
+
+def write_frontier(run: FrontierRun, outputs: dict[str, Path], force: bool = False) -> list[Path]:
+    """Write the JSON, then the figure and the recording where asked; returns the files written."""
+    written = []
+    data = json.dumps(run.to_dict(), indent=2, allow_nan=False).encode()
+    with atomic_write(outputs["results"], force=force) as fh:
+        fh.write(data + b"\n")
+    written.append(outputs["results"])
+    if "figure" in outputs:
+        from relattr_viz.viz.frontier_plot import write_frontier_figure
+
+        written += write_frontier_figure(
+            outputs["figure"].with_suffix(""), run.results, run.title, force=force
+        )
+    if "recording" in outputs:
+        from relattr_viz.viz.frontier_view import record_frontier
+
+        written.append(record_frontier(run.results, outputs["recording"], run.title, force=force))
+    return written

@@ -1,0 +1,293 @@
+"""The compression frontier: how much localization each number of bytes per image keeps.
+
+Every point is one method at one descriptor size, scored with both protocols on the same two
+sessions: the paper's class protocol (mAP, mean and std over its trials) and the whole-database
+protocol (Recall@1 within the positive radius, mean and std over prototype draws; see
+:mod:`~relattr_viz.localization.wholedb`). The series:
+
+=================  =====================================================================  ===========
+series             points                                                                 bytes
+=================  =====================================================================  ===========
+``brs``            the paper's BRS at N = 2..15 prototypes                               ceil(M/2)
+``rrs``            the paper's RRS at N = 2..15 (its size grows with N)                   ceil(M(N+1)/2)
+``<scheme> (map)`` PCA-sign, ITQ and PQ codes of the feature, fit on the database         1..64
+                   session, at each size of ``code_bytes`` (sized code methods
+                   ``<scheme>-<b>B-map``)
+``<scheme> (osr)`` the same fit on the OSR training images, at the sizes the model file   as stored
+                   stores
+``abs-brs/-rrs``   the absolute-attribute counterparts at the run's N                     ceil(K/2), ...
+``nn-feature``     the full feature at float16 and at int8                                2 D, D
+``chance``         a random ranking (0 bytes: drawn as a line)                            0
+=================  =====================================================================  ===========
+
+Runs: one class-protocol run and one whole-database run hold every method at the run's N (so
+those methods share their trials and draws exactly); each other N adds one run of each for
+``brs`` and ``rrs``. Trials at another N are drawn from the same seed, but the draws of cells and
+prototypes interleave, so they are other trials than at the run's N. A code size whose scheme
+needs more principal components than the feature has dimensions is left out and named in
+``skipped``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from relattr_viz.errors import ConfigError
+from relattr_viz.limits import MAX_PROTOTYPES
+from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
+from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
+from relattr_viz.localization.methods import MAX_SIZED_BYTES, method_spec
+from relattr_viz.localization.run import run_protocol
+from relattr_viz.localization.wholedb import run_whole_database
+from relattr_viz.progress import Progress
+
+if TYPE_CHECKING:
+    from relattr_viz.codes import CodeFits
+
+__all__ = [
+    "DEFAULT_CODE_BYTES",
+    "DEFAULT_PROTOTYPE_RANGE",
+    "FrontierConfig",
+    "FrontierPoint",
+    "FrontierResults",
+    "sweep_frontier",
+]
+
+#: the sizes of the code sweep (bytes): powers of two, and BRS's and RRS's sizes at M = 6, N = 8
+DEFAULT_CODE_BYTES: tuple[int, ...] = (1, 2, 3, 4, 8, 16, 27, 32, 64)
+#: the prototype counts of the BRS and RRS series (4-bit ranks hold N + 1 <= 16 values)
+DEFAULT_PROTOTYPE_RANGE: tuple[int, ...] = tuple(range(2, MAX_PROTOTYPES + 1))
+#: the schemes of the code series, in drawing order
+SCHEMES: tuple[str, ...] = ("pca-sign", "itq", "pq")
+#: the fixed-size methods scored at the run's N
+FIXED_METHODS: tuple[str, ...] = ("abs-brs", "abs-rrs", "nn-feature", "nn-feature-int8")
+
+
+@dataclass(frozen=True)
+class FrontierConfig:
+    """What the frontier sweeps. ``protocol`` gives trials, classes, the run's N, seed and radius."""
+
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    whole: WholeDatabaseConfig | None = field(default_factory=WholeDatabaseConfig)  # None: class only
+    prototype_range: tuple[int, ...] = DEFAULT_PROTOTYPE_RANGE
+    code_bytes: tuple[int, ...] = DEFAULT_CODE_BYTES
+    osr: bool = True  # the model file's OSR-fit codes too, where it has them
+
+    def __post_init__(self) -> None:
+        bad_n = [n for n in self.prototype_range if not 1 <= n <= MAX_PROTOTYPES]
+        if not self.prototype_range or bad_n:
+            raise ConfigError(
+                f"must be numbers of prototypes in 1..{MAX_PROTOTYPES}, got {list(self.prototype_range)}",
+                option="prototype_range",
+            )
+        bad_b = [b for b in self.code_bytes if not 1 <= b <= MAX_SIZED_BYTES]
+        if bad_b:
+            raise ConfigError(
+                f"must be code sizes in 1..{MAX_SIZED_BYTES} bytes, got {list(self.code_bytes)}",
+                option="code_bytes",
+            )
+        for name, values in (("prototype_range", self.prototype_range), ("code_bytes", self.code_bytes)):
+            if len(set(values)) != len(values):
+                raise ConfigError(f"lists a value twice: {list(values)}", option=name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "protocol": self.protocol.to_dict(),
+            "draws": None if self.whole is None else self.whole.draws,
+            "prototype_range": list(self.prototype_range),
+            "code_bytes": list(self.code_bytes),
+            "osr": self.osr,
+        }
+
+
+@dataclass(frozen=True)
+class FrontierPoint:
+    """One method at one size: its bytes and both protocols' headline figures."""
+
+    series: str
+    method: str
+    prototypes: int  # the N it was scored at (codes and nn-feature do not use it)
+    nbytes: int
+    class_map: float
+    class_map_std: float
+    whole_r1: float | None = None
+    whole_r1_std: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "series": self.series,
+            "method": self.method,
+            "prototypes": self.prototypes,
+            "bytes": self.nbytes,
+            "class_map_mean": self.class_map,
+            "class_map_std": self.class_map_std,
+            "whole_recall_at_1_mean": self.whole_r1,
+            "whole_recall_at_1_std": self.whole_r1_std,
+        }
+
+
+@dataclass(frozen=True)
+class FrontierResults:
+    config: FrontierConfig
+    points: tuple[FrontierPoint, ...]
+    chance_map: float
+    chance_r1: float | None
+    skipped: tuple[str, ...]
+    codes: dict[str, dict[str, Any]]  # what each code was fit on, per method
+
+    def series(self) -> Iterator[tuple[str, list[FrontierPoint]]]:
+        """The points grouped by series, in the order they were first made, sorted by bytes
+        (BRS, whose size does not change with N, by N)."""
+        names: list[str] = []
+        for p in self.points:
+            if p.series not in names:
+                names.append(p.series)
+        for name in names:
+            pts = [p for p in self.points if p.series == name]
+            yield name, sorted(pts, key=lambda p: (p.nbytes, p.prototypes))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "config": self.config.to_dict(),
+            "chance": {"class_map_mean": self.chance_map, "whole_recall_at_1_mean": self.chance_r1},
+            "points": [p.to_dict() for p in self.points],
+            "skipped": list(self.skipped),
+            "codes": self.codes,
+        }
+
+
+@dataclass(frozen=True)
+class _Job:
+    prototypes: int
+    methods: tuple[str, ...]
+
+
+def _code_methods(
+    config: FrontierConfig, dim: int, code_fits: CodeFits | None
+) -> tuple[list[str], list[str]]:
+    """The sized code methods of the sweep, and the sizes left out (with why)."""
+    from relattr_viz.codes import Scheme, pca_dims
+
+    methods, skipped = [], []
+    stored: list[tuple[str, int]] = []
+    if config.osr and code_fits is not None:
+        stored = [(s.value, b) for s, b in code_fits.fits]
+    for scheme in SCHEMES:
+        for b in config.code_bytes:
+            if pca_dims(Scheme(scheme), b) > dim:
+                skipped.append(
+                    f"{scheme}-{b}B-map: needs {pca_dims(Scheme(scheme), b)} components, the feature has {dim}"
+                )
+                continue
+            methods.append(f"{scheme}-{b}B-map")
+        methods.extend(f"{scheme}-{b}B-osr" for s, b in sorted(stored, key=lambda t: t[1]) if s == scheme)
+    return methods, skipped
+
+
+def _jobs(config: FrontierConfig, codes: list[str]) -> list[_Job]:
+    n0 = config.protocol.prototypes
+    jobs = [_Job(n0, ("brs", "rrs", *FIXED_METHODS, *codes, "chance"))]
+    jobs.extend(_Job(n, ("brs", "rrs")) for n in config.prototype_range if n != n0)
+    return jobs
+
+
+def _series_of(method: str) -> str:
+    spec = method_spec(method)
+    if spec.code is not None and spec.code.size.isdigit():
+        return f"{spec.code.scheme} ({spec.code.fit})"
+    return {"nn-feature-int8": "nn-feature", "abs-rrs": "abs-brs/abs-rrs", "abs-brs": "abs-brs/abs-rrs"}.get(
+        method, method
+    )
+
+
+def _whole_r1(whole: Any, method: str) -> tuple[float | None, float | None]:
+    if whole is None:
+        return None, None
+    s = whole.summary[method]
+    return float(s["mean"]["recall_at_1"]), float(s["std"]["recall_at_1"])
+
+
+def sweep_frontier(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    config: FrontierConfig | None = None,
+    *,
+    context_strengths: ContextStrengths | None = None,
+    code_fits: CodeFits | None = None,
+    progress: Progress | None = None,
+    workers: int | None = None,
+) -> FrontierResults:
+    """Score every point of the frontier (module doc); ``progress(done, total)`` counts runs."""
+    config = config or FrontierConfig()
+    if database.features is None or queries.features is None:
+        raise ConfigError(
+            "the frontier needs the feature vectors in both sessions (convert with descriptors)"
+        )
+    dim = int(np.asarray(database.features).shape[1])
+    codes, skipped = _code_methods(config, dim, code_fits)
+    jobs = _jobs(config, codes)
+    per_job = 1 if config.whole is None else 2
+    total = per_job * len(jobs)
+    done = 0
+    report: Callable[[int, int | None], None] = progress or (lambda _d, _t: None)
+    report(0, total)
+    points: list[FrontierPoint] = []
+    chance_map, chance_r1 = math.nan, None
+    code_info: dict[str, dict[str, Any]] = {}
+    for job in jobs:
+        proto = replace(config.protocol, prototypes=job.prototypes, methods=job.methods)
+        cls = run_protocol(
+            database,
+            queries,
+            proto,
+            context_strengths=context_strengths,
+            code_fits=code_fits,
+            workers=workers,
+        )
+        done += 1
+        report(done, total)
+        whole = None
+        if config.whole is not None:
+            whole = run_whole_database(
+                database,
+                queries,
+                proto,
+                config.whole,
+                context_strengths=context_strengths,
+                code_fits=code_fits,
+                workers=workers,
+            )
+            done += 1
+            report(done, total)
+        summary = cls.summary
+        code_info.update({m: d for m, d in cls.codes.items() if m in job.methods})
+        for m in job.methods:
+            r1, r1_std = _whole_r1(whole, m)
+            if m == "chance":
+                chance_map, chance_r1 = float(summary[m]["map_mean"]), r1
+                continue
+            points.append(
+                FrontierPoint(
+                    series=_series_of(m),
+                    method=m,
+                    prototypes=job.prototypes,
+                    nbytes=int(summary[m]["bytes_per_descriptor"]),
+                    class_map=float(summary[m]["map_mean"]),
+                    class_map_std=float(summary[m]["map_std"]),
+                    whole_r1=r1,
+                    whole_r1_std=r1_std,
+                )
+            )
+    return FrontierResults(
+        config=config,
+        points=tuple(points),
+        chance_map=chance_map,
+        chance_r1=chance_r1,
+        skipped=tuple(skipped),
+        codes=code_info,
+    )

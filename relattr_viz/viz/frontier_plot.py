@@ -1,0 +1,120 @@
+"""The compression frontier as a figure for a paper: accuracy against bytes per image, log axis.
+
+Two panels side by side: the paper's class-protocol mAP and the whole-database Recall@1, each
+against the bytes one image's descriptor takes (log 2 axis). One line per series of
+:class:`~relattr_viz.localization.frontier.FrontierResults` (BRS and RRS over the number of
+prototypes, each binary or PQ code over its size, the fixed-size methods), and chance as a
+dashed line (it takes no bytes). Written as PNG and SVG through
+:func:`~relattr_viz.atomic.atomic_write`, without dates, so one run writes the same bytes.
+
+matplotlib is the optional ``plot`` extra; without it :class:`~relattr_viz.errors.ConfigError`
+says how to install it.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from relattr_viz.atomic import atomic_write
+from relattr_viz.errors import ConfigError
+
+if TYPE_CHECKING:
+    from relattr_viz.localization.frontier import FrontierResults
+
+__all__ = ["FIGURE_SUFFIXES", "SERIES_COLOURS", "check_plotting", "write_frontier_figure"]
+
+#: the files one figure is written as
+FIGURE_SUFFIXES = (".png", ".svg")
+
+#: one colour per series, in order (Okabe-Ito's and Tol's colour-blind safe sets)
+SERIES_COLOURS = (
+    "#000000",
+    "#E69F00",
+    "#56B4E9",
+    "#009E73",
+    "#0072B2",
+    "#D55E00",
+    "#CC79A7",
+    "#882255",
+    "#117733",
+    "#332288",
+    "#AA4499",
+    "#999933",
+)
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "h", "<", ">", "p")
+
+
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot as plt
+    except ImportError as exc:  # pragma: no cover - the extra is installed with [dev]
+        raise ConfigError(
+            "the frontier figure needs matplotlib: pip install 'relattr-viz[plot]' "
+            "(or leave the figure out with --no-figure)"
+        ) from exc
+    return plt
+
+
+def check_plotting() -> None:
+    """Fail before any work when the figure cannot be drawn (matplotlib missing)."""
+    _pyplot()
+
+
+def _panel(ax: Any, results: FrontierResults, which: str, title: str) -> None:
+    for i, (name, pts) in enumerate(results.series()):
+        colour, marker = SERIES_COLOURS[i % len(SERIES_COLOURS)], _MARKERS[i % len(_MARKERS)]
+        xy = [
+            (p.nbytes, v) for p in pts if (v := p.class_map if which == "class" else p.whole_r1) is not None
+        ]
+        if not xy:
+            continue
+        xs, ys = zip(*xy, strict=True)
+        style = "-" if len(xs) > 1 else ""
+        ax.plot(xs, ys, style, color=colour, marker=marker, markersize=4, linewidth=1.2, label=name)
+    chance = results.chance_map if which == "class" else results.chance_r1
+    if chance is not None:
+        ax.axhline(chance, color="#777777", linestyle="--", linewidth=1.0, label="chance (0 B)")
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("bytes per image (log scale)")
+    ax.set_ylabel("mAP (class protocol)" if which == "class" else "Recall@1 (whole database)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", linewidth=0.3, alpha=0.6)
+    ax.set_ylim(bottom=0.0)
+
+
+def write_frontier_figure(
+    stem: Path, results: FrontierResults, title: str, force: bool = False
+) -> list[Path]:
+    """Draw the panels and write ``stem`` + ``.png`` and ``.svg``; returns the files written."""
+    plt = _pyplot()
+    has_whole = any(p.whole_r1 is not None for p in results.points)
+    panels = 2 if has_whole else 1
+    width = 5.0 * panels + 2.2
+    fig, axes = plt.subplots(1, panels, figsize=(width, 4.2), squeeze=False)
+    _panel(axes[0][0], results, "class", "paper's class protocol (mAP)")
+    if has_whole:
+        radius = results.config.protocol.positive_radius
+        _panel(axes[0][1], results, "whole", f"whole-database protocol (R@1, {radius:g} m)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right", fontsize=7, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0 - 2.0 / width, 0.95))
+    written: list[Path] = []
+    try:
+        for suffix in FIGURE_SUFFIXES:
+            buf = io.BytesIO()
+            # no dates in the files: the same results give the same bytes
+            meta = {"Date": None} if suffix == ".svg" else {"Software": None}
+            fig.savefig(buf, format=suffix[1:], dpi=200, metadata=meta)
+            out = stem.with_suffix(suffix)
+            with atomic_write(out, force=force) as fh:
+                fh.write(buf.getvalue())
+            written.append(out)
+    finally:
+        plt.close(fig)
+    return written

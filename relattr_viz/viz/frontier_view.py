@@ -1,0 +1,160 @@
+"""The compression frontier as a Rerun recording: the two panels of the figure and a table.
+
+Chart coordinates as in :mod:`relattr_viz.viz.charts`: x in [0, 100] across the chart (here
+log 2 of the bytes per image, from 1 byte to the largest size of the run), y = -100 * value
+(screen y points down). Entities: ``frontier/class`` and ``frontier/whole`` (axes, one line
+strip and its points per series, a label at each series' last point, chance as a grey line),
+``frontier/table`` (markdown, every point). The file is written to a temporary sibling and
+renamed when complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import uuid
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+import rerun.blueprint as rrb
+
+from relattr_viz.atomic import check_output_path, partial_path
+from relattr_viz.errors import OutputError
+from relattr_viz.localization.frontier import FrontierPoint, FrontierResults
+from relattr_viz.viz.frontier_plot import SERIES_COLOURS
+
+__all__ = ["frontier_table", "record_frontier"]
+
+_PANELS = (("class", "mAP, class protocol"), ("whole", "Recall@1, whole database"))
+
+
+def _hex_rgb(colour: str) -> tuple[int, int, int]:
+    return int(colour[1:3], 16), int(colour[3:5], 16), int(colour[5:7], 16)
+
+
+def _x(nbytes: float, top: float) -> float:
+    return 100.0 * math.log2(max(nbytes, 1.0)) / top
+
+
+def _value(p: FrontierPoint, panel: str) -> float | None:
+    return p.class_map if panel == "class" else p.whole_r1
+
+
+def _log_axes(rec: rr.RecordingStream, entity: str, title: str, top: float) -> None:
+    frame = np.array([[0, 0], [100, 0], [100, -100], [0, -100], [0, 0]], dtype=np.float32)
+    grid = [np.array([[0, -y], [100, -y]], dtype=np.float32) for y in (25, 50, 75)]
+    sizes = [2**k for k in range(0, int(top) + 1, 2)]
+    ticks = [[-7.0, -y] for y in (0, 25, 50, 75, 100)] + [[_x(b, top), 5.0] for b in sizes]
+    labels = ["0", "0.25", "0.5", "0.75", "1"] + [f"{b:,} B" for b in sizes]
+    ticks += [[50.0, 11.0], [50.0, -108.0]]
+    labels += ["bytes per image (log scale)", title]
+    rec.log(
+        f"{entity}/axes",
+        rr.LineStrips2D([frame, *grid], colors=[(150, 150, 150, 255)] + [(70, 70, 70, 255)] * 3, radii=-0.5),
+        rr.Points2D(
+            np.array(ticks, dtype=np.float32),
+            radii=0.0,
+            colors=(200, 200, 200, 255),
+            show_labels=True,
+            labels=labels,
+        ),
+        static=True,
+    )
+
+
+def _log_panel(rec: rr.RecordingStream, results: FrontierResults, panel: str, title: str, top: float) -> None:
+    entity = f"frontier/{panel}"
+    _log_axes(rec, entity, title, top)
+    chance = results.chance_map if panel == "class" else results.chance_r1
+    if chance is not None and math.isfinite(chance):
+        line = np.array([[0, -100 * chance], [100, -100 * chance]], dtype=np.float32)
+        rec.log(
+            f"{entity}/chance",
+            rr.LineStrips2D([line], colors=(120, 120, 120, 255), radii=-0.7, labels=["chance"]),
+            static=True,
+        )
+    for i, (name, pts) in enumerate(results.series()):
+        xy = [(_x(p.nbytes, top), -100.0 * v) for p in pts if (v := _value(p, panel)) is not None]
+        if not xy:
+            continue
+        colour = _hex_rgb(SERIES_COLOURS[i % len(SERIES_COLOURS)])
+        arr: npt.NDArray[np.float32] = np.array(xy, dtype=np.float32)
+        path = f"{entity}/series/{i:02d}"
+        labels = [""] * (len(xy) - 1) + [name]
+        rec.log(
+            path,
+            rr.LineStrips2D([arr], colors=colour, radii=-1.2),
+            rr.Points2D(arr, colors=colour, radii=-3.0, labels=labels, show_labels=True),
+            static=True,
+        )
+
+
+def frontier_table(results: FrontierResults) -> str:
+    """Every point as a markdown table (series, method, N, bytes, both protocols' figures)."""
+
+    def cell(v: float | None, s: float | None) -> str:
+        if v is None or not math.isfinite(v):
+            return "-"
+        return f"{v:.3f} ± {s:.3f}" if s is not None and math.isfinite(s) else f"{v:.3f}"
+
+    rows = [
+        "| series | method | N | bytes | mAP (class) | R@1 (whole database) |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for name, pts in results.series():
+        for p in pts:
+            rows.append(
+                f"| {name} | {p.method} | {p.prototypes} | {p.nbytes:,} | "
+                f"{cell(p.class_map, p.class_map_std)} | {cell(p.whole_r1, p.whole_r1_std)} |"
+            )
+    r1 = "-" if results.chance_r1 is None else f"{results.chance_r1:.3f}"
+    rows.append(f"| chance | chance | - | 0 | {results.chance_map:.3f} | {r1} |")
+    return "\n".join(rows)
+
+
+def _blueprint(has_whole: bool) -> rrb.Blueprint:
+    panels = [rrb.Spatial2DView(origin="frontier/class", name="mAP (class protocol) vs bytes")]
+    if has_whole:
+        panels.append(rrb.Spatial2DView(origin="frontier/whole", name="R@1 (whole database) vs bytes"))
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(*panels),
+            rrb.TextDocumentView(origin="frontier/table", name="every point"),
+            row_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def record_frontier(results: FrontierResults, out: Path, title: str, force: bool = False) -> Path:
+    """Write the frontier recording to ``out`` (.rrd), atomically; returns ``out``."""
+    final = check_output_path(Path(out), force=force)
+    has_whole = any(p.whole_r1 is not None for p in results.points)
+    top = max(math.log2(max((p.nbytes for p in results.points), default=2)), 1.0)
+    rec = rr.RecordingStream("relattr-viz-frontier", recording_id=uuid.uuid4())
+    rec.set_log_time_enabled(False)
+    tmp = partial_path(final)
+    try:
+        rec.save(str(tmp), default_blueprint=_blueprint(has_whole))
+        for panel, name in _PANELS:
+            if panel == "class" or has_whole:
+                _log_panel(rec, results, panel, f"{name}: {title}", top)
+        rec.log(
+            "frontier/table",
+            rr.TextDocument(frontier_table(results), media_type="text/markdown"),
+            static=True,
+        )
+        rec.flush(timeout_sec=1e38)
+        rec.disconnect()
+        if final.exists() and not force:
+            raise OutputError("appeared while this run was writing it; not replaced", final)
+        tmp.replace(final)
+    except BaseException:
+        with contextlib.suppress(Exception):
+            rec.disconnect()
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    return final
