@@ -55,7 +55,8 @@ class FrontierRun:
 
     @property
     def title(self) -> str:
-        return f"{self.database.session or self.database.path.stem} vs {self.queries.session or self.queries.path.stem}"
+        db, q = self.database, self.queries
+        return f"{db.session or db.path.stem} vs {q.session or q.path.stem}"
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {

@@ -179,10 +179,9 @@ def _code_methods(
         stored = [(s.value, b) for s, b in code_fits.fits]
     for scheme in SCHEMES:
         for b in config.code_bytes:
-            if pca_dims(Scheme(scheme), b) > dim:
-                skipped.append(
-                    f"{scheme}-{b}B-map: needs {pca_dims(Scheme(scheme), b)} components, the feature has {dim}"
-                )
+            need = pca_dims(Scheme(scheme), b)
+            if need > dim:
+                skipped.append(f"{scheme}-{b}B-map: needs {need} components, the feature has {dim}")
                 continue
             methods.append(f"{scheme}-{b}B-map")
         methods.extend(f"{scheme}-{b}B-osr" for s, b in sorted(stored, key=lambda t: t[1]) if s == scheme)
