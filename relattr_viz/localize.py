@@ -11,13 +11,14 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import platform
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 import numpy.typing as npt
@@ -26,13 +27,16 @@ from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.errors import McapFormatError, ModelError, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol
+from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol, twins
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.reader import open_mcap, session_file
 from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel
+    from relattr_viz.localization.config import WholeDatabaseConfig
+    from relattr_viz.localization.wholedb import WholeDatabaseResults
 
 __all__ = [
     "RESULTS_SCHEMA_VERSION",
@@ -63,6 +67,29 @@ class LoadedSession:
     z_down: npt.NDArray[np.float64]
     geo: GeoReference = NCLT_GEO
     sha256: str = ""  # of the MCAP file as read
+    #: (device, inode, size, mtime) of the file as read: a later read by path must find the same file
+    identity: tuple[int, int, int, int] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (sent to or from a Ray worker) without the open file, which stays here."""
+        state = dict(self.__dict__)
+        state.pop("_held", None)
+        return state
+
+    def _reader(self) -> SessionReader:
+        """The session's MCAP as it was read: the file held open since :func:`load_session` (a
+        file replaced at the path since is not read), else the path, which must still be that file."""
+        held: BinaryIO | None = self.__dict__.get("_held")
+        if held is not None and not held.closed:
+            return SessionReader(self.path, stream=held)
+        reader = SessionReader(self.path)
+        if self.identity is not None and _identity(reader._fh) != self.identity:
+            reader.close()
+            raise McapFormatError(
+                "was replaced or changed since this run read it; run again on the file as it is now",
+                self.path,
+            )
+        return reader
 
     def describe(self) -> dict[str, Any]:
         """What the results file says of this input: where it is, its hash, its session and model."""
@@ -83,12 +110,12 @@ class LoadedSession:
         """JPEG bytes of the given rows, read from the MCAP on demand."""
         ut = self.descriptors.utime
         wanted = {int(ut[r]): int(r) for r in rows}
-        with SessionReader(self.path) as reader:
+        with self._reader() as reader:
             return {wanted[u]: data for u, data in reader.images(list(wanted))}
 
     def latlon(self) -> npt.NDArray[np.float64]:
         """``(n, 2)`` latitude and longitude of every row from the GPS channel (NaN: no fix)."""
-        with SessionReader(self.path) as reader:
+        with self._reader() as reader:
             fixes = reader.gps()
         ut = self.descriptors.utime
         out = np.full((ut.shape[0], 2), np.nan, dtype=np.float64)
@@ -109,9 +136,37 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _identity(fh: BinaryIO) -> tuple[int, int, int, int]:
+    st = os.fstat(fh.fileno())
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def _digest(fh: BinaryIO) -> str:
+    digest = hashlib.sha256()
+    fh.seek(0)
+    for chunk in iter(lambda: fh.read(1 << 20), b""):
+        digest.update(chunk)
+    return digest.hexdigest()
+
+
 def load_session(path: Path) -> LoadedSession:
-    """Frames, poses, classes and descriptors of one converted session (and the file's sha256)."""
-    with SessionReader(Path(path)) as reader:
+    """Frames, poses, classes and descriptors of one converted session (and the file's sha256).
+
+    The file is opened once and held: its sha256, its arrays and, later, the images of a recording
+    all come from that one file, even if another file is put at ``path`` meanwhile.
+    """
+    held = open_mcap(session_file(Path(path)))
+    try:
+        loaded = _load(Path(path), held)
+    except BaseException:
+        held.close()
+        raise
+    object.__setattr__(loaded, "_held", held)
+    return loaded
+
+
+def _load(path: Path, held: BinaryIO) -> LoadedSession:
+    with SessionReader(path, stream=held) as reader:
         info = reader.info
         if reader.descriptor_info() is None:
             raise McapFormatError(
@@ -142,7 +197,8 @@ def load_session(path: Path) -> LoadedSession:
         descriptors=ds,
         z_down=frames.xyz[:, 2].copy(),
         geo=info.geo,
-        sha256=file_sha256(Path(path)),
+        sha256=_digest(held),
+        identity=_identity(held),
     )
 
 
@@ -187,7 +243,7 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 3
+RESULTS_SCHEMA_VERSION = 4
 #: the distributions whose versions a results file records
 VERSIONED = ("relattr-viz", "numpy", "numba", "torch", "rerun-sdk", "mcap")
 
@@ -210,11 +266,23 @@ RESULTS_NOTES = {
         "queries, ranked by their top match's descriptor distance (VPR-Bench), trapezoid from "
         "(recall 0, precision 1). NaN is written as null."
     ),
+    "whole_database": (
+        "whole_database: the VPR protocol on the same sessions. Every query ranks every database "
+        "frame with a position (in the grid or not); positives lie within positive_radius_m metres; "
+        "queries without one are left out (queries_left_out). Prototype-dependent methods are scored "
+        "on each of `draws` seeded draws of N database frames (summary: mean and sample std over "
+        "draws); the others once (std 0). null when the run was made without it."
+    ),
     "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
     "rankings": (
         "top_utime lists each query's first database frames, ties broken by database row; "
         "query_name and top_name name the same frames by their source (a VPR image's file name, "
         "an NCLT frame's Cam<k>/<utime>.tiff)"
+    ),
+    "folded": (
+        "without a context-aware ranker each -pointwise method equals its twin (brs, rrs, "
+        "rrs-strength): folded maps it to the twin whose summary row it shares; its per-trial "
+        "figures stay under trials"
     ),
 }
 
@@ -266,6 +334,7 @@ class LocalizeRun:
     started: str = ""  # UTC, ISO 8601
     wall_s: float = 0.0
     command: tuple[str, ...] | None = None
+    whole_database: WholeDatabaseResults | None = None  # the VPR protocol, when it was run
 
     @property
     def same_session(self) -> bool:
@@ -285,7 +354,16 @@ class LocalizeRun:
             "notes": dict(RESULTS_NOTES),
         }
         out.update(self.results.to_dict())
+        res = self.results
+        fold = twins.folded(res.config.methods, res.context_aware)
+        out["folded"] = fold  # one summary row per distinct method
+        out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
+        out["whole_database"] = None if self.whole_database is None else self.whole_database.to_dict()
+        if out["whole_database"] is not None:  # the same folding in the whole-database summary
+            whole = out["whole_database"]
+            whole["summary"] = {m: s for m, s in whole["summary"].items() if m not in fold}
         return json_ready(out)  # type: ignore[no-any-return]
+
 
 
 def open_pair(
@@ -326,8 +404,15 @@ def localize(
     workers: int | None = None,
     rankings: int = 0,
     command: Sequence[str] | None = None,
+    whole_database: WholeDatabaseConfig | None = None,
+    whole_database_progress: Progress | None = None,
 ) -> LocalizeRun:
     """Run the protocol on two converted sessions (paths, or sessions already loaded).
+
+    ``whole_database`` also runs the VPR whole-database protocol
+    (:func:`~relattr_viz.localization.wholedb.run_whole_database`) on the same sessions, with
+    the same prototypes N, seed, methods and radius (off when None), reporting to
+    ``whole_database_progress``.
 
     ``workers`` threads score the trials (default: one per core); results do not depend on it.
     ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
@@ -348,6 +433,20 @@ def localize(
         rankings=rankings,
         code_fits=attr_model.code_fits,
     )
+    whole = None
+    if whole_database is not None:
+        from relattr_viz.localization.wholedb import run_whole_database
+
+        whole = run_whole_database(
+            db.descriptors,
+            q.descriptors,
+            config,
+            whole_database,
+            context_strengths=context,
+            progress=whole_database_progress,
+            workers=workers,
+            codes=results.codebook,
+        )
     return LocalizeRun(
         database=db,
         queries=q,
@@ -356,6 +455,7 @@ def localize(
         started=started,
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
+        whole_database=whole,
     )
 
 

@@ -9,9 +9,13 @@ the place grid with the trial's cells coloured and named, both trajectories (met
 the prototypes, the summary (how to read it first), the trial's queries sorted by AP, the per-trial
 mAP of every method and the PR curves when given. Per query (``query`` timeline = position in the
 trial, and ``utime`` = the query's capture time): its image, its position and class, the top-k
-matches as thumbnails with lines to them (green correct, red wrong), the first correct match,
-every method's top match with the rank of its first correct match, the labelled rank matrix, its
-AP and the running mAP. The entity tree is documented in :mod:`relattr_viz.viz.paths`.
+matches as thumbnails with lines to them (green correct, red wrong; captions beside or under the
+image, with the descriptor distance and the metres from the query), the first correct match,
+every distinct method's top match with the rank of its first correct match (a ``-pointwise``
+method that equals its twin is folded into it, :mod:`relattr_viz.localization.twins`), why the
+top match won (the query's rank column beside the top match's and the first correct one's, and
+each attribute's share of the distance, :mod:`relattr_viz.viz.why`), the labelled rank matrix,
+its AP and the running mAP. The entity tree is documented in :mod:`relattr_viz.viz.paths`.
 """
 
 from __future__ import annotations
@@ -19,22 +23,31 @@ from __future__ import annotations
 import contextlib
 import os
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from relattr_viz.atomic import check_output_path, partial_path
 from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import LocalizationResults, ProtocolConfig, TrialDetail, check_trial_index
+from relattr_viz.localization import (
+    LocalizationResults,
+    ProtocolConfig,
+    QueryDetail,
+    TrialDetail,
+    check_trial_index,
+)
 from relattr_viz.localization.methods import check_ranked
 from relattr_viz.viz import paths
 from relattr_viz.viz.blueprint import build_blueprint
 from relattr_viz.viz.compare import Explanation, MethodPick
 from relattr_viz.viz.session import JpegReader, SessionView, session_view
+
+if TYPE_CHECKING:
+    from relattr_viz.viz.wholedb import WholeDatabaseView
 
 __all__ = [
     "Explanation",
@@ -102,6 +115,36 @@ def _sink_choice(out: Path | None, spawn: bool, connect: str | None) -> None:
         raise ConfigError("give an output path, spawn=True or connect=URL (or a path and one of them)")
     if spawn and connect is not None:
         raise ConfigError("give spawn=True or connect=URL, not both")
+    if connect is not None:
+        check_viewer(connect)
+
+
+#: how long a viewer given by URL may take to accept a connection
+VIEWER_TIMEOUT_S = 5.0
+
+
+def check_viewer(url: str, timeout_s: float = VIEWER_TIMEOUT_S) -> None:
+    """OutputError naming ``url`` unless something accepts a connection at its host and port
+    within ``timeout_s`` (Rerun's own client retries for most of a minute, printing errors)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(url)
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise ConfigError(f"{url!r} is not a URL ({exc})", option="connect") from None
+    if not host:
+        raise ConfigError(f"{url!r} names no host (e.g. rerun+http://127.0.0.1:9876/proxy)", option="connect")
+    port = port or (443 if parts.scheme.endswith("https") else 80)
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+        raise OutputError(
+            f"{url}: no Rerun viewer answers there ({reason}); start one with: rerun", option="connect"
+        ) from None
 
 
 def check_request(
@@ -189,7 +232,10 @@ def _blueprint(
     detail: TrialDetail,
     explanation: Explanation,
     k: int,
+    whole: WholeDatabaseView | None = None,
 ) -> Any:
+    from relattr_viz.viz import wholedb
+
     lat = database.lat_lon()[:, 0]
     lat = lat[np.isfinite(lat)]
     shape = np.asarray(detail.queries[0].rank_matrix).shape if detail.queries else None
@@ -202,6 +248,7 @@ def _blueprint(
         rank_shape=(int(shape[0]), int(shape[1])) if shape is not None and len(shape) == 2 else None,
         pr_curve=bool(explanation.pr_curves),
         trial_classes=len(detail.cells),
+        whole_database=wholedb.views(wholedb.bounds_of(database)) if whole is not None else (),
     )
 
 
@@ -219,8 +266,11 @@ def visualize(
     application_id: str = "relattr-viz",
     force: bool = False,
     explanation: Explanation | None = None,
+    whole_database: WholeDatabaseView | None = None,
 ) -> Path | None:
     """Write the recording of ``detail`` (one trial, one method) to ``out``, or stream it.
+
+    ``whole_database`` adds the whole-database protocol's views (:mod:`relattr_viz.viz.wholedb`).
 
     ``explanation`` adds every method's top match side by side, the rank matrix's row names and
     the PR curves (see :class:`~relattr_viz.viz.compare.Explanation`); without it the shown
@@ -249,11 +299,11 @@ def visualize(
     explanation.check(detail)
 
     k = max([len(q.top_indices) for q in detail.queries], default=results.config.top_k)
-    blueprint = _blueprint(grid, database, results, detail, explanation, k)
+    blueprint = _blueprint(grid, database, results, detail, explanation, k, whole_database)
     rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
     rec.set_log_time_enabled(False)  # only our own timelines: query, utime, trial
     tmp = partial_path(final) if final is not None else None
-    scene = _Scene(grid, database, queries, results, detail, explanation, k, thumbnail_width)
+    scene = _Scene(grid, database, queries, results, detail, explanation, k, thumbnail_width, whole_database)
     with _sink_path(tmp) as target:
         _record(rr, rec, blueprint, (tmp, target), (spawn, connect), scene)
     if final is None or tmp is None:
@@ -278,6 +328,7 @@ class _Scene:
     explanation: Explanation
     k: int
     thumbnail_width: int
+    whole_database: WholeDatabaseView | None = None
 
     @property
     def shown_pick(self) -> MethodPick:
@@ -300,7 +351,10 @@ def _log_static(rec: Any, s: _Scene) -> None:
     static.log_trajectories(rec, s.database, s.queries, db_colors)
     static.log_prototypes(rec, grid, s.database, detail.prototypes)
     static.log_geo_trajectories(rec, s.database, s.queries, db_colors)
-    text.log_summary(rec, text.summary_markdown(s.results, detail, s.database, s.queries, grid))
+    from relattr_viz.viz.blueprint import method_titles
+
+    titles = method_titles([p.method for p in s.explanation.picks])
+    text.log_summary(rec, text.summary_markdown(s.results, detail, s.database, s.queries, grid, titles))
     text.log_text(
         rec, paths.QUERIES_BY_AP, text.queries_by_ap_markdown(grid, s.queries, detail, s.shown_pick)
     )
@@ -311,6 +365,10 @@ def _log_static(rec: Any, s: _Scene) -> None:
     if detail.queries:
         m, cols = np.asarray(detail.queries[0].rank_matrix).shape
         log_rank_matrix_layout(rec, int(m), int(cols), s.explanation.row_names)
+    if s.whole_database is not None:
+        from relattr_viz.viz.wholedb import log_whole_database_static
+
+        log_whole_database_static(rec, s.whole_database, s.database)
 
 
 def _log_queries(rec: Any, s: _Scene) -> None:
@@ -342,11 +400,55 @@ def _log_queries(rec: Any, s: _Scene) -> None:
             thumbs[row] = make_thumbnail(data, s.thumbnail_width, f"database row {row}")
         for row in tops - small.keys():
             small[row] = make_thumbnail(thumbs[row].jpeg, small_width, f"database row {row}")
-        log_query_batch(rec, s.grid, (s.database, s.queries), qb, q_jpegs, thumbs, s.k, s.detail.method)
-        log_first_correct(rec, s.grid, s.database, shown, qb.span, qb.times, thumbs)
-        log_method_picks(rec, picks, qb.span, qb.times, small, s.database)
+        sessions = (s.database, s.queries)
+        whys = _whys(s, qb.details, qb.span)
+        log_query_batch(rec, s.grid, sessions, qb, q_jpegs, thumbs, s.k, s.detail.method, whys)
+        log_first_correct(rec, s.grid, sessions, shown, qb.span, qb.times, thumbs)
+        log_method_picks(rec, picks, qb.span, qb.times, small, sessions, s.explanation.labels)
         log_rank_matrices(rec, qb.details, qb.times)
     log_ap_series(rec, s.queries, s.detail)
+    if s.whole_database is not None:
+        from relattr_viz.viz.wholedb import log_whole_database_queries
+
+        every = QueryBatch.of(s.detail.queries, 0, s.queries, running)
+        log_whole_database_queries(rec, s.whole_database, s.database, s.queries, every.times)
+
+
+def _whys(s: _Scene, details: Sequence[QueryDetail], span: slice) -> list[str]:
+    """For each query of a batch: why its top match won, against its first correct match (the
+    query's rank column beside theirs, each attribute's share of the distance); none without
+    the database's rank matrices."""
+    from relattr_viz.localization import Kind, method_spec
+    from relattr_viz.viz.columns import metres_apart
+    from relattr_viz.viz.why import Side, why_markdown
+
+    ranks = s.explanation.match_ranks
+    if ranks is None:
+        return []
+    kind = method_spec(s.detail.method).kind
+    note = "" if kind in (Kind.BRS, Kind.RRS) else f"; `{s.detail.method}` ranks by its own distance"
+    shown = s.shown_pick
+    firsts = shown.first_rows[span]
+    out: list[str] = []
+    for qd, first, first_rank in zip(details, firsts, shown.first_ranks[span], strict=True):
+        rows = [int(qd.top_indices[0])] if len(qd.top_indices) else []
+        tags = [(1, bool(qd.top_correct[0]))] if rows else []
+        if rows and not tags[0][1] and first >= 0:
+            rows.append(int(first))
+            tags.append((int(first_rank), True))
+        away = metres_apart(s.database, s.queries, rows, [qd.query_index] * len(rows))
+        sides = []
+        for row, (rank, ok), m in zip(rows, tags, away, strict=True):
+            mat = ranks.of(row)
+            if mat is None:
+                break
+            cls = s.grid.label(int(s.database.class_id[row]))
+            sides.append(Side(rank, cls, float(m), ok, mat))
+        if not sides or np.asarray(qd.rank_matrix).shape != sides[0].ranks.shape:
+            out.append("")
+            continue
+        out.append(why_markdown(qd.rank_matrix, sides, ranks.kind, s.explanation.row_names, note))
+    return out
 
 
 def _record(

@@ -18,10 +18,15 @@ from relattr_viz.stages import ConvertRequest, GridOptions, SourceOptions
 if TYPE_CHECKING:
     from relattr_viz.convert import ConvertSummary
 
-__all__ = ["DEFAULT_OUT", "WORKERS_HELP", "convert"]
+__all__ = ["DEFAULT_OUT", "PROFILE_HELP", "WORKERS_HELP", "convert"]
 
-#: where ``convert`` writes without ``-o``
+#: where ``convert`` writes without ``-o`` (profile ros2: the bag folder ``session``)
 DEFAULT_OUT = Path("session.mcap")
+
+PROFILE_HELP = (
+    "foxglove: one MCAP file of Foxglove's protobuf messages (Foxglove, Rerun). ros2: a rosbag2 "
+    "folder (metadata.yaml + .mcap) of ROS 2 messages, for ros2 bag play and rviz2."
+)
 
 WORKERS_HELP = (
     "Worker processes, 1 to the number of cores (default: all cores). Capped there because a "
@@ -53,7 +58,13 @@ def convert(
     condition: Annotated[
         str, typer.Option(help="Place = subfolder datasets: the condition folder to read, e.g. day.")
     ] = default(SourceOptions, "condition"),
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output MCAP file.")] = DEFAULT_OUT,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", "-o", help="Output MCAP file (profile ros2: the rosbag2 folder). [default: session.mcap]"
+        ),
+    ] = None,
+    profile: Annotated[str, typer.Option(help=PROFILE_HELP)] = default(ConvertOptions, "profile"),
     images: Annotated[
         Path | None, typer.Option(help="Unpacked images folder (.../<date>/lb3), instead of ROOT.")
     ] = None,
@@ -113,6 +124,8 @@ def convert(
     classes, descriptors)."""
     from relattr_viz.stages import run_convert
 
+    if out is None:
+        out = DEFAULT_OUT.with_suffix("") if profile == "ros2" else DEFAULT_OUT
     with reported(out):
         if session is not None and len(session) > 1:  # click would keep the last one only
             raise ConfigError(
@@ -142,6 +155,7 @@ def convert(
             max_gap_s=max_gap,
             grid_from=grid_from,
             workers=workers,
+            profile=profile,
         ),
         grid=GridOptions(grid_cells, grid_bounds, grid_cell_size),
         model=model,

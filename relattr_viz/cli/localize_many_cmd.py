@@ -17,8 +17,9 @@ import typer
 from relattr_viz.cli import protocol_options as po
 from relattr_viz.cli.app import app
 from relattr_viz.cli.defaults import default
-from relattr_viz.cli.many_cmd import NumCpus, RayAddress, many_reported
+from relattr_viz.cli.many_cmd import NumCpus, RayAddress, RayTimeout, many_reported
 from relattr_viz.cli.report import EXIT_FAILED, one_of, say
+from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
 from relattr_viz.cluster.runner import EngineOptions
 
 if TYPE_CHECKING:
@@ -32,16 +33,19 @@ def _show_matrix(run: MatrixRun) -> None:
     if len(run.cells) - len(run.failed):
         _print_matrix(run)
         return
+    from relattr_viz.cluster.matrix import short_reason
+
     names = [s.session for s in run.sessions]
     for c in run.failed:
-        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {c.error}")
+        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {short_reason(c.error or '')}")
 
 
 def _print_matrix(run: MatrixRun) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from relattr_viz.cluster.matrix_view import method_trends
+    from relattr_viz.cluster.matrix import short_reason
+    from relattr_viz.cluster.matrix_view import method_trends, slope_notes
 
     n_ok = len(run.cells) - len(run.failed)
     table = Table(
@@ -52,13 +56,16 @@ def _print_matrix(run: MatrixRun) -> None:
     )
     for col in ("method", "mean mAP", "min", "max", "chance", "per 100 days"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
-    for t in method_trends(run):
-        slope = "" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
+    trends = method_trends(run)
+    for t in trends:
+        slope = "-" if t.slope_per_100_days is None else f"{t.slope_per_100_days:+.3f}"
         table.add_row(t.method, f"{t.mean:.3f}", f"{t.low:.3f}", f"{t.high:.3f}", f"{t.chance:.3f}", slope)
     Console().print(table)
+    for note in slope_notes(trends):
+        say(f"per 100 days: {note}")
     names = [s.session for s in run.sessions]
     for c in run.failed:
-        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {c.error}")
+        say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {short_reason(c.error or '')}")
 
 
 def localize_many_command(
@@ -85,6 +92,7 @@ def localize_many_command(
         Path | None, typer.Option("--rrd", help="Write a Rerun recording of the matrix here (.rrd).")
     ] = None,
     ray_address: RayAddress = None,
+    ray_timeout: RayTimeout = DEFAULT_CONNECT_TIMEOUT_S,
     num_cpus: NumCpus = None,
     max_retries: Annotated[int, typer.Option(help="Reruns of a pair whose worker process died.")] = default(
         EngineOptions, "max_retries"
@@ -125,7 +133,7 @@ def localize_many_command(
         with _pairs_progress() as progress:
             outcome = run_localize_many(
                 request,
-                RayOptions(ray_address, num_cpus),
+                RayOptions(ray_address, num_cpus, ray_timeout),
                 progress.update,
                 on_run=progress.then(_show_matrix),
             )

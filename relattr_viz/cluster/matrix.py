@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import json
+import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,11 +24,14 @@ from typing import Any
 from relattr_viz.atomic import atomic_write
 from relattr_viz.cluster.engine import import_ray
 from relattr_viz.errors import ConfigError, McapFormatError, RelattrError, printable
+from relattr_viz.mcapio.ros2.bag import is_bag_folder
 from relattr_viz.progress import Progress
 from relattr_viz.protocol import ProtocolConfig
 
 __all__ = [
+    "MADE_UP_BEFORE_US",
     "MATRIX_KIND",
+    "MATRIX_SCHEMA_VERSION",
     "Cell",
     "MatrixRun",
     "SessionEntry",
@@ -35,11 +39,33 @@ __all__ = [
     "localize_many",
     "read_entries",
     "resolve_pairs",
+    "short_reason",
     "write_matrix",
 ]
 
 MATRIX_KIND = "relattr-viz localize matrix"
+#: the layout of matrix.json (schemas/localize-matrix.schema.json); raised on any change
+MATRIX_SCHEMA_VERSION = 1
 _DAY_US = 86_400 * 1_000_000
+#: a session that starts before this (1971-01-01) has made-up times: a VPR folder's frames are
+#: numbered from 1970-01-01T00:00:01, one second apart, when their names carry no timestamp
+MADE_UP_BEFORE_US = 365 * _DAY_US
+#: the longest failure reason shown (the whole one stays in matrix.json's ``detail``)
+REASON_CHARS = 160
+
+
+def short_reason(error: str) -> str:
+    """One line of at most ``REASON_CHARS`` characters: the first line of ``error``, with every
+    ``{...}`` dump (a grid's or a frame's fields) written as ``{…}`` and a ``({…} vs {…})``
+    comparison dropped."""
+    line = next((ln.strip() for ln in error.splitlines() if ln.strip()), "")
+    while True:
+        shorter = re.sub(r"\{(?:[^{}]|\{…\})*\}", "{…}", line)
+        if shorter == line:
+            break
+        line = shorter
+    line = re.sub(r"\s*\(\{…\} vs \{…\}\)", "", line)
+    return line if len(line) <= REASON_CHARS else line[: REASON_CHARS - 1].rstrip() + "…"
 
 
 @dataclass(frozen=True)
@@ -50,6 +76,12 @@ class SessionEntry:
     session: str
     start_utime: int | None = None  # its first frame
     error: str | None = None
+    grid: dict[str, Any] | None = None  # its place-class grid, as in its metadata
+
+    @property
+    def made_up_time(self) -> bool:
+        """Whether the session's times are made up (see ``MADE_UP_BEFORE_US``)."""
+        return self.start_utime is not None and self.start_utime < MADE_UP_BEFORE_US
 
     @property
     def start_utc(self) -> str | None:
@@ -81,9 +113,13 @@ class MatrixRun:
         return [c for c in self.cells if c.error is not None]
 
     def gap_days(self, cell: Cell) -> float | None:
-        """Start of the query session minus start of the database session, in days."""
-        a, b = self.sessions[cell.database].start_utime, self.sessions[cell.queries].start_utime
-        return None if a is None or b is None else (b - a) / _DAY_US
+        """Start of the query session minus start of the database session, in days; None when
+        either start is unknown or made up (:attr:`SessionEntry.made_up_time`)."""
+        db, q = self.sessions[cell.database], self.sessions[cell.queries]
+        a, b = db.start_utime, q.start_utime
+        if a is None or b is None or db.made_up_time or q.made_up_time:
+            return None
+        return (b - a) / _DAY_US
 
     def to_dict(self) -> dict[str, Any]:
         """The matrix JSON (see the module docstring); a single pair: ``localize``'s own shape."""
@@ -108,7 +144,8 @@ class MatrixRun:
                 "gap_days": None if gap is None else round(gap, 6),
             }
             if c.result is None:
-                entry["error"] = c.error
+                entry["error"] = short_reason(c.error or "")
+                entry["detail"] = c.error
             else:
                 first = first or c.result
                 entry["dropped"] = c.result.get("dropped")
@@ -119,6 +156,7 @@ class MatrixRun:
             cells.append(entry)
         inputs = (first or {}).get("inputs", {})
         return {
+            "schema_version": MATRIX_SCHEMA_VERSION,
             "kind": MATRIX_KIND,
             "config": self.config.to_dict(),
             "sessions": [
@@ -126,7 +164,9 @@ class MatrixRun:
                     "session": s.session,
                     "path": str(s.path),
                     "start_utc": s.start_utc,
-                    **({"error": s.error} if s.error else {}),
+                    "times": "unknown" if s.start_utime is None else "made-up" if s.made_up_time else "real",
+                    "grid": s.grid,
+                    **({"error": short_reason(s.error)} if s.error else {}),
                 }
                 for s in self.sessions
             ],
@@ -136,7 +176,11 @@ class MatrixRun:
             "matrix": {"rows": "database", "columns": "queries", "sessions": names, "methods": grids},
             "cells": cells,
             "failed": [
-                {"database": names[c.database], "queries": names[c.queries], "error": c.error}
+                {
+                    "database": names[c.database],
+                    "queries": names[c.queries],
+                    "error": short_reason(c.error or ""),
+                }
                 for c in self.failed
             ],
             "seconds": round(self.seconds, 3),
@@ -149,8 +193,17 @@ def collect_mcaps(inputs: Sequence[Path]) -> list[Path]:
     found: list[Path] = []
     for p in inputs:
         p = Path(p)
-        if p.is_dir():
-            found.extend(sorted(f for f in p.glob("*.mcap") if not f.name.startswith(".") and f.is_file()))
+        if is_bag_folder(p):  # one session in the ros2 profile
+            found.append(p)
+        elif p.is_dir():  # MCAP files and rosbag2 folders
+            found.extend(
+                sorted(
+                    f
+                    for f in p.iterdir()
+                    if not f.name.startswith(".")
+                    and ((f.suffix == ".mcap" and f.is_file()) or is_bag_folder(f))
+                )
+            )
         elif p.is_file():
             found.append(p)
         else:
@@ -165,18 +218,19 @@ def read_entries(paths: Sequence[Path]) -> list[SessionEntry]:
     """Session name and start time of each file, from its metadata and statistics (cheap)."""
     from mcap.reader import make_reader
 
-    from relattr_viz.mcapio.reader import SessionReader
+    from relattr_viz.mcapio.reader import SessionReader, session_file
 
     entries = []
     for p in paths:
         try:
             with SessionReader(p) as reader:
                 name = reader.info.session or p.stem
-            with p.open("rb") as fh:
+                grid = reader.info.grid.to_dict()
+            with session_file(p).open("rb") as fh:
                 summary = make_reader(fh).get_summary()
             stats = summary.statistics if summary is not None else None
             start = None if stats is None or not stats.message_count else stats.message_start_time // 1000
-            entries.append(SessionEntry(path=p, session=name, start_utime=start))
+            entries.append(SessionEntry(path=p, session=name, start_utime=start, grid=grid))
         except McapFormatError as exc:
             entries.append(SessionEntry(path=p, session=p.stem, error=printable(str(exc))))
     order = sorted(range(len(entries)), key=lambda i: (entries[i].start_utime or 0, entries[i].session))
@@ -293,9 +347,12 @@ def localize_many(
             if progress is not None and done:
                 progress(len(cells), len(pairs))
     except BaseException:
-        for ref in refs:
+        started = [*refs, *loaded.values()]
+        for ref in started:
             with contextlib.suppress(Exception):
                 ray.cancel(ref, force=True)
+        with contextlib.suppress(Exception):  # the killed tasks end before the driver does
+            ray.wait(started, num_returns=len(started), timeout=5.0)
         raise
     return MatrixRun(
         sessions=tuple(entries),

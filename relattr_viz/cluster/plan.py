@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from relattr_viz.errors import ConfigError, printable
+from relattr_viz.mcapio.encoding import FOXGLOVE
+from relattr_viz.mcapio.output import output_name
 from relattr_viz.nclt.session import nclt_sessions  # re-exported: convert-many's --all
 
 __all__ = ["SessionJob", "nclt_sessions", "plan_jobs"]
@@ -37,9 +39,15 @@ class SessionJob:
 
 
 def plan_jobs(
-    roots: Sequence[Path], sessions: Sequence[str], all_sessions: bool, out_dir: Path, fmt: str = "auto"
+    roots: Sequence[Path],
+    sessions: Sequence[str],
+    all_sessions: bool,
+    out_dir: Path,
+    fmt: str = "auto",
+    profile: str = FOXGLOVE,
 ) -> list[SessionJob]:
-    """The sessions to convert, one output ``<out_dir>/<name>.mcap`` each.
+    """The sessions to convert, one output ``<out_dir>/<name>.mcap`` each (with ``profile``
+    ``ros2``: one rosbag2 folder ``<out_dir>/<name>``).
 
     Each root is a VPR image folder (one session) or an NCLT dataset root, of which ``sessions``
     (dates) or, with ``all_sessions``, every session with images are converted.
@@ -67,7 +75,9 @@ def plan_jobs(
             name = default_session_name(root)
             jobs.append(
                 SessionJob(
-                    out=out_dir / f"{name.replace('/', '_')}.mcap", root=root, fmt="vpr" if vpr else fmt
+                    out=out_dir / output_name(name.replace("/", "_"), profile),
+                    root=root,
+                    fmt="vpr" if vpr else fmt,
                 )
             )
             continue
@@ -86,7 +96,9 @@ def plan_jobs(
                 "or images/<date>/lb3)"
             )
         for date in dict.fromkeys(dates):
-            jobs.append(SessionJob(out=out_dir / f"{date}.mcap", root=root, session=date, fmt="nclt"))
+            jobs.append(
+                SessionJob(out=out_dir / output_name(date, profile), root=root, session=date, fmt="nclt")
+            )
     outs: dict[Path, SessionJob] = {}
     for job in jobs:
         if job.out in outs:

@@ -18,7 +18,7 @@ from relattr_viz.convert import ConvertOptions, output_metadata, resolve_grid
 from relattr_viz.errors import McapFormatError, RelattrError
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
-from relattr_viz.mcapio.reader import SessionReader
+from relattr_viz.mcapio.reader import SessionReader, session_file
 from relattr_viz.source import FrameSource, read_reference
 
 __all__ = ["check_output"]
@@ -39,13 +39,19 @@ def _counts(path: Path) -> Counter[str]:
 
     counts: Counter[str] = Counter()
     try:
-        with path.open("rb") as fh:
+        with session_file(path).open("rb") as fh:
             reader = make_reader(fh, validate_crcs=True)
             for _schema, channel, _message in reader.iter_messages():
                 counts[channel.topic] += 1
     except Exception as exc:  # the mcap library raises many kinds on damaged bytes
         raise McapFormatError(f"unreadable MCAP ({type(exc).__name__}: {exc})", path) from exc
     return counts
+
+
+def _inputs_text(entry: Any) -> str:
+    if not isinstance(entry, dict):
+        return "no record of them"
+    return f"{entry.get('files')} files of {entry.get('bytes')} bytes, digest {str(entry.get('sha256'))[:12]}"
 
 
 def _differs(stored: dict[str, Any], expected: dict[str, Any]) -> str | None:
@@ -55,6 +61,8 @@ def _differs(stored: dict[str, Any], expected: dict[str, Any]) -> str | None:
         a, b = stored.get(key), _plain(expected.get(key))
         if a == b:
             continue
+        if key == "inputs":
+            return f"was made from other inputs ({_inputs_text(a)} then, {_inputs_text(b)} now)"
         if key == "options" and isinstance(a, dict) and isinstance(b, dict):
             names = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
             shown = ", ".join(f"{k} {a.get(k)!r}, now {b.get(k)!r}" for k in names[:3])
@@ -74,9 +82,12 @@ def check_output(
         with SessionReader(out) as reader:
             info = reader.info
             stored_channel = reader.descriptor_info()
+            profile = reader.profile
         counts = _counts(out)
     except McapFormatError as exc:
         return f"is not a complete converted session ({exc.detail})"
+    if profile != options.profile:
+        return f"was written in the {profile} profile, this run writes {options.profile}"
     if stored_channel != channel:
         have = "no descriptors" if stored_channel is None else f"descriptors of {stored_channel.model_name}"
         want = "none" if channel is None else f"those of {channel.model_name}"

@@ -258,8 +258,8 @@ def sweep_frontier(
                 proto,
                 config.whole,
                 context_strengths=context_strengths,
-                code_fits=code_fits,
                 workers=workers,
+                codes=cls.codebook,
             )
             done += 1
             report(done, total)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
@@ -21,15 +22,18 @@ from relattr_viz.mcapio._pb.relattr_viz.FrameDescriptor_pb2 import FrameDescript
 from relattr_viz.mcapio._pb.relattr_viz.PlaceClass_pb2 import PlaceClass
 
 __all__ = [
+    "CAMERA_INFO_TOPIC",
     "DESCRIPTOR_TOPIC",
     "GPS_TOPIC",
     "IMAGE_TOPIC",
     "MESSAGE_TYPES",
     "METADATA_NAME",
+    "OPTIONAL_TYPES",
     "PLACE_CLASS_TOPIC",
     "POSE_TOPIC",
     "PROFILE",
     "TF_TOPIC",
+    "CameraCalibration",
     "CompressedImage",
     "FrameDescriptor",
     "FrameTransform",
@@ -42,6 +46,7 @@ __all__ = [
 PROFILE = ""  # protobuf channels use no MCAP profile
 METADATA_NAME = "relattr_viz"
 IMAGE_TOPIC = "/camera/image/compressed"
+CAMERA_INFO_TOPIC = "/camera/camera_info"  # only where the source knows the camera's intrinsics
 POSE_TOPIC = "/pose"
 TF_TOPIC = "/tf"
 GPS_TOPIC = "/gps/fix"
@@ -61,6 +66,8 @@ MESSAGE_TYPES: dict[str, Any] = {
     PLACE_CLASS_TOPIC: PlaceClass,
     DESCRIPTOR_TOPIC: FrameDescriptor,
 }
+#: topic -> message class of the channels written only where the source knows what they need
+OPTIONAL_TYPES: dict[str, Any] = {CAMERA_INFO_TOPIC: CameraCalibration}
 
 
 def schema_data(message_class: Any) -> bytes:

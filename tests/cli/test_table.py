@@ -9,7 +9,7 @@ import pytest
 from rich.console import Console
 
 from relattr_viz.cli.table import METRIC_COLUMNS, results_tables, table_notes
-from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+from relattr_viz.localization import ALL_METHODS, ProtocolConfig, twins
 from relattr_viz.localize import LocalizeRun
 from relattr_viz.stages import LocalizeRequest, run_localize
 
@@ -36,13 +36,46 @@ def _with_metrics(run: LocalizeRun, keys: list[str]) -> LocalizeRun:
     return dataclasses.replace(run, results=dataclasses.replace(run.results, summary=summary))
 
 
+def _names(lines: list[str]) -> list[str]:
+    return [ln.split("│")[1].strip() for ln in lines if ln.count("│") > 2]
+
+
+def _context_aware(run: LocalizeRun) -> LocalizeRun:
+    return dataclasses.replace(run, results=dataclasses.replace(run.results, context_aware=True))
+
+
 def test_the_table_fits_80_columns_with_every_method(run: LocalizeRun) -> None:
-    lines = _rendered(run, width=200)  # its natural width, not squeezed by the console
-    assert max(len(ln) for ln in lines) <= 80, "\n".join(lines)
-    assert "…" not in "\n".join(_rendered(run, width=80))  # nothing cut at 80 columns
-    for name in ALL_METHODS:
-        assert any(ln.split("│")[1].strip() == name for ln in lines if ln.count("│") > 2), name
-    assert all(len(n) <= 80 for n in table_notes(run))
+    for shown in (run, _context_aware(run)):  # with a context ranker every row is there
+        lines = _rendered(shown, width=200)  # its natural width, not squeezed by the console
+        assert max(len(ln) for ln in lines) <= 80, "\n".join(lines)
+        assert "…" not in "\n".join(_rendered(shown, width=80))  # nothing cut at 80 columns
+        assert all(len(n) <= 80 for n in table_notes(shown))
+    assert _names(_rendered(_context_aware(run), width=200)) == list(ALL_METHODS)
+
+
+def test_pointwise_rows_fold_into_their_twins_without_a_context_ranker(run: LocalizeRun) -> None:
+    s = run.results.summary
+    assert not run.results.context_aware  # the default model: the twins are one method
+    for p, t in twins.POINTWISE_TWINS.items():
+        assert s[p] == s[t], p  # so folding loses nothing
+    names = _names(_rendered(run, width=200))
+    assert names == [m for m in ALL_METHODS if m not in twins.POINTWISE_TWINS]
+    assert len(names) == len(set(names))
+    notes = table_notes(run)
+    assert any("no context-aware ranker, so each pointwise method is its twin" in n for n in notes)
+    assert "brs-pointwise = brs, rrs-pointwise = rrs, rrs-strength-pointwise = rrs-strength" in notes
+    assert not any("pointwise" in n for n in table_notes(_context_aware(run)))
+    wide = _rendered(_with_metrics(run, ["metric_recall_at_1"]), width=200, wide=True)
+    assert "brs-pointwise" not in "\n".join(wide)
+
+
+def test_a_pointwise_method_run_without_its_twin_is_shown_as_its_alias(run: LocalizeRun) -> None:
+    config = dataclasses.replace(run.results.config, methods=("brs-pointwise", "rrs"))
+    summary = {m: run.results.summary[m] for m in config.methods}
+    alone = dataclasses.replace(run, results=dataclasses.replace(run.results, config=config, summary=summary))
+    assert _names(_rendered(alone, width=200)) == ["brs-pointwise (= brs)", "rrs"]
+    assert any("brs-pointwise = brs" in n for n in table_notes(alone))
+    assert _names(_rendered(_context_aware(alone), width=200)) == ["brs-pointwise", "rrs"]
 
 
 def test_the_table_says_what_plus_minus_and_chance_are(run: LocalizeRun) -> None:
@@ -62,10 +95,11 @@ def test_the_table_says_what_plus_minus_and_chance_are(run: LocalizeRun) -> None
 
 
 def test_wide_shows_the_metric_columns_only_when_the_summary_has_them(run: LocalizeRun) -> None:
-    assert len(results_tables(run, wide=True)) == (
+    whole = 1 if run.whole_database is not None else 0  # the whole-database table comes last
+    assert len(results_tables(run, wide=True)) == whole + (
         2 if any(c[0] in s for c in METRIC_COLUMNS for s in run.results.summary.values()) else 1
     )
-    plain = _with_metrics(run, [])
+    plain = _with_metrics(dataclasses.replace(run, whole_database=None), [])
     plain = dataclasses.replace(
         plain,
         results=dataclasses.replace(
@@ -81,7 +115,8 @@ def test_wide_shows_the_metric_columns_only_when_the_summary_has_them(run: Local
     with_metrics = _with_metrics(plain, keys)
     assert len(results_tables(with_metrics, wide=False)) == 1
     text = "\n".join(_rendered(with_metrics, width=200, wide=True))
-    assert f"within {run.results.config.positive_radius:g} m" in text
+    words = " ".join(w for w in text.split() if w not in "│┃")  # a title wraps to its table's width
+    assert f"within {run.results.config.positive_radius:g} m" in words
     assert "R@1" in text and "med m" in text and "AUC-PR" in text
     assert "R@20" not in text  # absent from the summary, so not shown
     assert "0.500" in text and "1.5" in text and "2.500" in text
@@ -99,3 +134,33 @@ def test_the_wide_table_fits_80_columns_too(run: LocalizeRun) -> None:
     assert max(len(ln) for ln in lines) <= 80, "\n".join(lines)
     text = "\n".join(_rendered(full, width=80, wide=True))
     assert "…" not in text and "1234.5" in text and "R@100%P" in text
+
+
+def test_the_whole_database_table_follows_with_its_draws_and_left_out_queries(run: LocalizeRun) -> None:
+    from relattr_viz.cli.wholedb_table import whole_database_table
+
+    whole = run.whole_database
+    assert whole is not None  # on by default in the stage, as in the CLI
+    lines = _rendered(run, width=200)
+    at = next(i for i, ln in enumerate(lines) if ln.strip().startswith("whole database (VPR)"))
+    assert at > max(i for i, ln in enumerate(lines) if "│" in ln)  # after the class table
+    s = whole.summary["brs"]
+    row = next(ln for ln in lines[at:] if ln.split() and ln.split()[0] == "brs")
+    assert row.split()[1] == f"{s['mean']['metric_recall_at_1']:.3f}±{s['std']['metric_recall_at_1']:.3f}"
+    assert row.split()[-1] == f"{s['mean']['recall_at_100_precision']:.3f}"
+    notes = table_notes(run)
+    assert any(f"{whole.n_left_out} left out" in n for n in notes)
+    once = "\n".join(notes[next(i for i, n in enumerate(notes) if "scored once" in n) :])
+    assert "nn-feature," in once or "nn-feature\n" in once or once.endswith("nn-feature")
+    assert all(len(n) <= 80 for n in notes)
+    # at its widest (errors of thousands of metres) it still fits 80 columns
+    big = dataclasses.replace(
+        whole,
+        once={
+            m: dataclasses.replace(v, error_median_m=1234.5, error_p90_m=9876.5)
+            for m, v in whole.once.items()
+        },
+    )
+    buf = io.StringIO()
+    Console(file=buf, width=200, color_system=None).print(whole_database_table(big))
+    assert max(len(ln) for ln in buf.getvalue().splitlines()) <= 80, buf.getvalue()
