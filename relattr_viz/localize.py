@@ -365,7 +365,6 @@ class LocalizeRun:
         return json_ready(out)  # type: ignore[no-any-return]
 
 
-
 def open_pair(
     database: Path | LoadedSession, queries: Path | LoadedSession, model: Path | None = None
 ) -> tuple[LoadedSession, LoadedSession, AttributeModel]:

@@ -208,7 +208,7 @@ def _whole_r1(whole: Any, method: str) -> tuple[float | None, float | None]:
     if whole is None:
         return None, None
     s = whole.summary[method]
-    return float(s["mean"]["recall_at_1"]), float(s["std"]["recall_at_1"])
+    return float(s["mean"]["metric_recall_at_1"]), float(s["std"]["metric_recall_at_1"])
 
 
 def sweep_frontier(

@@ -110,7 +110,8 @@ def write_frontier_figure(
             buf = io.BytesIO()
             # no dates in the files: the same results give the same bytes
             meta = {"Date": None} if suffix == ".svg" else {"Software": None}
-            fig.savefig(buf, format=suffix[1:], dpi=200, metadata=meta)
+            with plt.rc_context({"svg.hashsalt": "relattr-viz"}):  # the SVG's ids, fixed
+                fig.savefig(buf, format=suffix[1:], dpi=200, metadata=meta)
             out = stem.with_suffix(suffix)
             with atomic_write(out, force=force) as fh:
                 fh.write(buf.getvalue())
