@@ -102,7 +102,8 @@ def frontier(
             outcome = run_frontier(request, progress)
         from relattr_viz.viz.frontier_view import frontier_table
 
-        say(frontier_table(outcome.run.results))
+        for line in frontier_table(outcome.run.results).splitlines():
+            say(line)
         for path in outcome.written:
             say(f"wrote {path}")
     say(f"done in {time.perf_counter() - t0:.1f} s")

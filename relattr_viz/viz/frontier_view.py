@@ -31,6 +31,9 @@ _PANELS = (("class", "mAP, class protocol"), ("whole", "Recall@1, whole database
 
 
 def _hex_rgb(colour: str) -> tuple[int, int, int]:
+    """The figure's colour on the viewer's dark background (its black, BRS's, drawn light grey)."""
+    if colour == "#000000":
+        return 230, 230, 230
     return int(colour[1:3], 16), int(colour[3:5], 16), int(colour[5:7], 16)
 
 
@@ -75,18 +78,31 @@ def _log_panel(rec: rr.RecordingStream, results: FrontierResults, panel: str, ti
             rr.LineStrips2D([line], colors=(120, 120, 120, 255), radii=-0.7, labels=["chance"]),
             static=True,
         )
-    for i, (name, pts) in enumerate(results.series()):
+    series = list(results.series())
+    step = 100.0 / max(len(series), 1)
+    for i, (name, pts) in enumerate(series):
         xy = [(_x(p.nbytes, top), -100.0 * v) for p in pts if (v := _value(p, panel)) is not None]
         if not xy:
             continue
         colour = _hex_rgb(SERIES_COLOURS[i % len(SERIES_COLOURS)])
         arr: npt.NDArray[np.float32] = np.array(xy, dtype=np.float32)
         path = f"{entity}/series/{i:02d}"
-        labels = [""] * (len(xy) - 1) + [name]
         rec.log(
             path,
             rr.LineStrips2D([arr], colors=colour, radii=-1.2),
-            rr.Points2D(arr, colors=colour, radii=-3.0, labels=labels, show_labels=True),
+            rr.Points2D(arr, colors=colour, radii=-3.0),
+            static=True,
+        )
+        # the legend, right of the chart, one row per series (no label over a line)
+        rec.log(
+            f"{path}/legend",
+            rr.Points2D(
+                [[106.0, -100.0 + (i + 0.5) * step]],
+                colors=colour,
+                radii=-4.0,
+                labels=[name],
+                show_labels=True,
+            ),
             static=True,
         )
 
