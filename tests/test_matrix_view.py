@@ -87,8 +87,9 @@ def test_failure_reasons_are_one_short_line() -> None:
         "/x/q.mcap: the two sessions use different place-class grids; "
         "convert the queries with --grid-from /x/db.mcap"
     )
-    long = short_reason("x" * 500)
-    assert len(long) == REASON_CHARS and long.endswith("…")
+    long = short_reason("/a/file.mcap: " + "x" * 500 + "; it may be truncated")
+    assert len(long) == REASON_CHARS and "…" in long
+    assert long.startswith("/a/file.mcap: ") and long.endswith("; it may be truncated")
     assert short_reason("nested {'a': {'b': 1}} here") == "nested {…} here"
 
 

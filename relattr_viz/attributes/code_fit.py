@@ -73,7 +73,7 @@ def _training_features(
     arrays, split = training_images(osr_dir, seed, per_cat, progress)
     ext: FeatureExtractor = model.extractor
     feats = extract_batches(ext, arrays, 64, for_stage(progress, "features"))
-    return feats, f"{len(arrays)} training images of {Path(osr_dir)} ({split}; seed {seed})"
+    return feats, f"{len(arrays)} training images of {Path(osr_dir).resolve().name} ({split}; seed {seed})"
 
 
 def add_code_fits(

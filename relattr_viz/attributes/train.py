@@ -263,7 +263,7 @@ def train_model(
     rankers = ("linear",) + (("context",) if heads.context is not None else ())
     kind = "fine-tuned" if backbone else "pretrained"
     meta = _metadata(ext, orderings, images.dataset, list(rankers), s, kind, seed)
-    source = f"{len(images.tr)} training images of {images.dataset.root} ({images.split}; seed {seed})"
+    source = f"{len(images.tr)} training images of {images.dataset.root.name} ({images.split}; seed {seed})"
     fits = osr_code_fits(feats[images.tr], default_code_sizes(len(orderings.attribute_names)), seed, source)
     code_tensors, meta["codes"] = code_fit_tensors(fits)
     sha = save_model(out, {**_tensors(heads, backbone), **code_tensors}, meta, force=force)

@@ -57,7 +57,8 @@ REASON_CHARS = 160
 def short_reason(error: str) -> str:
     """One line of at most ``REASON_CHARS`` characters: the first line of ``error``, with every
     ``{...}`` dump (a grid's or a frame's fields) written as ``{…}`` and a ``({…} vs {…})``
-    comparison dropped."""
+    comparison dropped; a longer one keeps its start (the file) and its end (the verdict and the
+    fix), with ``…`` between."""
     line = next((ln.strip() for ln in error.splitlines() if ln.strip()), "")
     while True:
         shorter = re.sub(r"\{(?:[^{}]|\{…\})*\}", "{…}", line)
@@ -65,7 +66,10 @@ def short_reason(error: str) -> str:
             break
         line = shorter
     line = re.sub(r"\s*\(\{…\} vs \{…\}\)", "", line)
-    return line if len(line) <= REASON_CHARS else line[: REASON_CHARS - 1].rstrip() + "…"
+    if len(line) <= REASON_CHARS:
+        return line
+    tail = REASON_CHARS // 3
+    return line[: REASON_CHARS - tail - 1] + "…" + line[-tail:]
 
 
 @dataclass(frozen=True)

@@ -56,7 +56,7 @@ class ProtocolConfig:
         if not 1 <= self.top_k <= MAX_TOP_K:
             raise ConfigError(f"must be in 1..{MAX_TOP_K}, got {self.top_k}", option="top_k")
         if self.query_block < 1:
-            raise ConfigError(f"must be >= 1, got {self.query_block}", option="query_block")
+            raise ConfigError(f"query_block must be >= 1, got {self.query_block}")
         if not 0.0 < self.positive_radius <= MAX_POSITIVE_RADIUS:  # also refuses NaN
             raise ConfigError(
                 f"must be a distance in metres in (0, {MAX_POSITIVE_RADIUS:g}], got {self.positive_radius}",
