@@ -171,3 +171,24 @@ def test_the_schema_rejects_a_damaged_matrix(
 def test_failure_count_is_not_copied_from_a_copy() -> None:
     run = _run([REAL, REAL + DAY], failed=False)
     assert copy.deepcopy(run.to_dict()) == run.to_dict()
+
+
+def test_only_sessions_on_one_grid_are_paired_by_default() -> None:
+    """Two VPR datasets in one run: their own database/queries pairs, not the pairs across them
+    (which could only fail); an unreadable session is still paired, so that it is reported."""
+    from relattr_viz.cluster.matrix import resolve_pairs
+    from relattr_viz.errors import ConfigError
+
+    a, b = {"cells": [10, 10], "bounds": [0, 1, 0, 1]}, {"cells": [10, 10], "bounds": [0, 2, 0, 2]}
+    entries = [
+        SessionEntry(Path("essex_db.mcap"), "essex/database", grid=a),
+        SessionEntry(Path("essex_q.mcap"), "essex/queries", grid=a),
+        SessionEntry(Path("sped_db.mcap"), "sped/database", grid=b),
+        SessionEntry(Path("sped_q.mcap"), "sped/queries", grid=b),
+    ]
+    assert resolve_pairs(entries, []) == [(0, 1), (1, 0), (2, 3), (3, 2)]
+    broken = [*entries[:2], SessionEntry(Path("x.mcap"), "x", error="truncated")]
+    assert (0, 2) in resolve_pairs(broken, []) and (2, 1) in resolve_pairs(broken, [])
+    assert resolve_pairs(entries, ["essex/database:sped/queries"]) == [(0, 3)]  # named: as asked
+    with pytest.raises(ConfigError, match="share a place-class grid"):
+        resolve_pairs([entries[0], entries[2]], [])

@@ -247,11 +247,23 @@ def read_entries(paths: Sequence[Path]) -> list[SessionEntry]:
 
 
 def resolve_pairs(entries: Sequence[SessionEntry], named: Sequence[str]) -> list[tuple[int, int]]:
-    """Every ordered pair of different sessions, or the pairs named ``DB:QUERIES`` (each side a
-    session name, a file's path or its stem)."""
+    """Every ordered pair of different sessions on one place-class grid (sessions of different
+    grids, e.g. two VPR datasets, cannot be compared; an unreadable session is paired, so that its
+    failure is reported), or the pairs named ``DB:QUERIES`` (each side a session name, a file's
+    path or its stem)."""
     n = len(entries)
     if not named:
-        return [(i, j) for i in range(n) for j in range(n) if i != j]
+
+        def comparable(a: SessionEntry, b: SessionEntry) -> bool:
+            return a.grid is None or b.grid is None or a.grid == b.grid
+
+        pairs = [(i, j) for i in range(n) for j in range(n) if i != j and comparable(entries[i], entries[j])]
+        if n > 1 and not pairs:
+            raise ConfigError(
+                "no two of the sessions share a place-class grid, so no pair can be localized; "
+                "convert the queries with --grid-from their database's MCAP"
+            )
+        return pairs
 
     def find(key: str) -> int:
         hits = [
