@@ -10,7 +10,6 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from relattr_viz.errors import ConfigError
@@ -19,31 +18,15 @@ from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localization.frontier import FrontierConfig, sweep_frontier
 from relattr_viz.localization.methods import MAX_SIZED_BYTES, is_method, method_spec
 from relattr_viz.localization.wholedb import run_whole_database
+from tests.localization.test_codebook import make_set
 
 M, D = 6, 64
 SCHEMA = Path(__file__).resolve().parents[2] / "schemas" / "frontier.schema.json"
 
 
-def make_set(n: int, cells: int, seed: int) -> DescriptorSet:
-    rng = np.random.default_rng(seed)
-    classes = rng.integers(0, cells, size=n).astype(np.int32)
-    centers = np.random.default_rng(99).normal(size=(cells, D)).astype(np.float32) * 2
-    feats = centers[classes] + rng.normal(size=(n, D)).astype(np.float32)
-    w = np.random.default_rng(7).normal(size=(D, M)).astype(np.float32)
-    return DescriptorSet(
-        utime=np.arange(n, dtype=np.int64),
-        x=classes * 100.0 + rng.normal(size=n),
-        y=rng.normal(size=n),
-        classes=classes,
-        scores=(feats @ w).astype(np.float32),
-        absolute=np.abs(feats[:, :8]).astype(np.float32),
-        features=feats.astype(np.float16),
-    )
-
-
 @pytest.fixture(scope="module")
 def sets() -> tuple[DescriptorSet, DescriptorSet]:
-    return make_set(150, 8, 1), make_set(100, 8, 2)
+    return make_set(150, 8, 1, dim=D, absolute=True), make_set(100, 8, 2, dim=D, absolute=True)
 
 
 CONFIG = FrontierConfig(
