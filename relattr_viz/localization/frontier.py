@@ -188,9 +188,13 @@ def _code_methods(
     return methods, skipped
 
 
-def _jobs(config: FrontierConfig, codes: list[str]) -> list[_Job]:
+def _jobs(config: FrontierConfig, codes: list[str], absolute: bool) -> list[_Job]:
+    """One job at the run's N with the fixed-size methods and the codes (and BRS and RRS when N
+    is in the range), then BRS and RRS at every other N of the range."""
     n0 = config.protocol.prototypes
-    jobs = [_Job(n0, ("brs", "rrs", *FIXED_METHODS, *codes, "chance"))]
+    paper = ("brs", "rrs") if n0 in config.prototype_range else ()
+    fixed = tuple(m for m in FIXED_METHODS if absolute or not m.startswith("abs-"))
+    jobs = [_Job(n0, (*paper, *fixed, *codes, "chance"))]
     jobs.extend(_Job(n, ("brs", "rrs")) for n in config.prototype_range if n != n0)
     return jobs
 
@@ -229,7 +233,7 @@ def sweep_frontier(
         )
     dim = int(np.asarray(database.features).shape[1])
     codes, skipped = _code_methods(config, dim, code_fits)
-    jobs = _jobs(config, codes)
+    jobs = _jobs(config, codes, database.absolute is not None and queries.absolute is not None)
     per_job = 1 if config.whole is None else 2
     total = per_job * len(jobs)
     done = 0

@@ -149,3 +149,20 @@ def test_the_command_writes_every_file(converted_sample, tmp_path: Path) -> None
     assert {"brs", "rrs", "pq-3B-map", "pq-3B-osr", "nn-feature", "nn-feature-int8"} <= methods
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
     assert again.returncode == 2 and "force" in again.stderr and again.stderr.count("\n") == 1
+
+
+def test_the_sweep_has_only_the_asked_prototype_counts_and_what_the_sets_hold() -> None:
+    db, q = make_set(120, 6, 3, dim=D), make_set(90, 6, 4, dim=D)  # no absolute attributes
+    config = FrontierConfig(
+        protocol=ProtocolConfig(trials=2, classes=4, prototypes=4),
+        whole=None,
+        prototype_range=(2, 3),
+        code_bytes=(1,),
+        osr=False,
+    )
+    res = sweep_frontier(db, q, config, workers=1)
+    assert sorted((p.method, p.prototypes) for p in res.points if p.method in ("brs", "rrs")) == [
+        ("brs", 2), ("brs", 3), ("rrs", 2), ("rrs", 3)
+    ]  # fmt: skip
+    assert not [p for p in res.points if p.method.startswith("abs-")]
+    assert all(p.whole_r1 is None for p in res.points) and res.chance_r1 is None
