@@ -46,7 +46,8 @@ from relattr_viz.descriptors import (
     scan_packed,
 )
 from relattr_viz.limits import available_cores
-from relattr_viz.localization import ALL_METHODS, DescriptorSet, ProtocolConfig, run_protocol
+from relattr_viz.localization import DescriptorSet, ProtocolConfig, run_protocol
+from relattr_viz.localization.methods import DEFAULT_METHODS
 
 M, N, K_ABS, D = 6, 8, 10, 1280
 
@@ -102,7 +103,7 @@ def bench_protocol(trials: int) -> None:
     print(f"== 1. paper-scale protocol: {trials} trials, every method ==")
     db = make_session(100, 125, seed=1)
     q = make_session(100, 125, seed=2)
-    cfg = ProtocolConfig(trials=trials, methods=ALL_METHODS)
+    cfg = ProtocolConfig(trials=trials, methods=DEFAULT_METHODS)
     workers = available_cores()  # the cap --workers has (affinity mask, not every core)
     t0 = time.perf_counter()
     res = run_protocol(db, q, cfg, workers=workers)
@@ -272,7 +273,7 @@ def bench_metric_cost(repeats: int) -> None:
     print("\n== 4. metric-space figures: cost per trial (1 thread, ms, medians) ==")
     db = make_session(100, 125, seed=1)
     q = make_session(100, 125, seed=2)
-    cfg = ProtocolConfig(trials=1, methods=ALL_METHODS)
+    cfg = ProtocolConfig(trials=1, methods=DEFAULT_METHODS)
     sample = sample_trials(db, q, cfg)[0]
     print(f"{'method':14s} {'class only':>11s} {'+ metric':>9s} {'ratio':>6s}")
     for name in ("brs", "rrs", "rrs-strength", "nn-feature"):
@@ -301,7 +302,7 @@ def bench_metric_cost(repeats: int) -> None:
 def warm_up() -> None:
     """Compile (or load from cache) every kernel once, so that no timing includes it."""
     db = make_session(8, 4, seed=0)
-    run_protocol(db, db, ProtocolConfig(trials=1, methods=ALL_METHODS), workers=1)
+    run_protocol(db, db, ProtocolConfig(trials=1, methods=DEFAULT_METHODS), workers=1)
     _, rrs_db, _, rrs_q = packed_sets(16, seed=0)
     scan_packed(rrs_q[:2], rrs_db)
     scan_packed(rrs_q[0], rrs_db)
