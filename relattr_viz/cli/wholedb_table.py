@@ -9,6 +9,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
+from relattr_viz.cli.table import METRIC_COLUMNS
+
 if TYPE_CHECKING:
     from rich.table import Table
 
@@ -16,16 +18,9 @@ if TYPE_CHECKING:
 
 __all__ = ["WHOLE_DATABASE_COLUMNS", "whole_database_notes", "whole_database_table"]
 
-#: summary keys after R@1, with their headers and formats
-WHOLE_DATABASE_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("metric_recall_at_5", "R@5", "{:.3f}"),
-    ("metric_recall_at_10", "R@10", "{:.3f}"),
-    ("metric_recall_at_20", "R@20", "{:.3f}"),
-    ("error_median_m", "med m", "{:.1f}"),
-    ("error_p90_m", "p90 m", "{:.1f}"),
-    ("auc_pr", "AUC-PR", "{:.3f}"),
-    ("recall_at_100_precision", "R@100%P", "{:.3f}"),
-)
+#: summary keys after R@1, with their headers and formats: the metric columns of the class
+#: protocol's table, R@1 apart (it carries its std over draws here)
+WHOLE_DATABASE_COLUMNS: tuple[tuple[str, str, str], ...] = METRIC_COLUMNS[1:]
 
 
 def _fmt(fmt: str, value: float) -> str:

@@ -19,18 +19,19 @@ from relattr_viz.viz import paths
 from relattr_viz.viz.compare import PrCurves
 from relattr_viz.viz.static import method_colors
 
-__all__ = ["CHART_BOUNDS", "log_pr_curves", "log_trial_maps"]
+__all__ = ["CHART_BOUNDS", "log_chart_axes", "log_pr_curves", "log_trial_maps"]
 
 #: ``(x_range, y_range)`` of a chart, its axis labels and its legend
 CHART_BOUNDS = ((-16.0, 190.0), (-114.0, 11.0))
 _HALF_TICK = np.array([2.0, 0.0], dtype=np.float32)
 
 
-def _log_axes(rec: rr.RecordingStream, entity: str, y_name: str, x_labels: tuple[str, str, str]) -> None:
-    """A frame and three grid lines; ``0 .. 1`` up the left side under ``y_name``, and
-    ``x_labels`` (left end, name, right end) along the bottom: no two labels share a place."""
+def log_chart_axes(
+    rec: rr.RecordingStream, entity: str, ticks: Sequence[Sequence[float]], labels: Sequence[str]
+) -> None:
+    """A chart's frame (x 0..100, y 0..-100), its three grid lines, and ``labels`` at ``ticks``
+    (the one way every chart of a recording draws its axes)."""
     frame = np.array([[0, 0], [100, 0], [100, -100], [0, -100], [0, 0]], dtype=np.float32)
-    ticks = [[-6, 0], [-6, -25], [-6, -50], [-6, -75], [-6, -100], [12, -106], [0, 4], [50, 4], [100, 4]]
     rec.log(
         f"{entity}/axes",
         rr.LineStrips2D(
@@ -43,10 +44,17 @@ def _log_axes(rec: rr.RecordingStream, entity: str, y_name: str, x_labels: tuple
             radii=0.0,
             colors=(200, 200, 200, 255),
             show_labels=True,
-            labels=["0", "0.25", "0.5", "0.75", "1", y_name, *x_labels],
+            labels=list(labels),
         ),
         static=True,
     )
+
+
+def _log_axes(rec: rr.RecordingStream, entity: str, y_name: str, x_labels: tuple[str, str, str]) -> None:
+    """``0 .. 1`` up the left side under ``y_name``, and ``x_labels`` (left end, name, right end)
+    along the bottom: no two labels share a place."""
+    ticks = [[-6, 0], [-6, -25], [-6, -50], [-6, -75], [-6, -100], [12, -106], [0, 4], [50, 4], [100, 4]]
+    log_chart_axes(rec, entity, ticks, ["0", "0.25", "0.5", "0.75", "1", y_name, *x_labels])
 
 
 def _log_legend(

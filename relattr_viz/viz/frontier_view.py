@@ -23,6 +23,7 @@ import rerun.blueprint as rrb
 from relattr_viz.atomic import check_output_path, partial_path
 from relattr_viz.errors import OutputError
 from relattr_viz.localization.frontier import FrontierPoint, FrontierResults
+from relattr_viz.viz.charts import log_chart_axes
 from relattr_viz.viz.frontier_plot import SERIES_COLOURS
 
 __all__ = ["frontier_table", "record_frontier"]
@@ -46,25 +47,12 @@ def _value(p: FrontierPoint, panel: str) -> float | None:
 
 
 def _log_axes(rec: rr.RecordingStream, entity: str, title: str, top: float) -> None:
-    frame = np.array([[0, 0], [100, 0], [100, -100], [0, -100], [0, 0]], dtype=np.float32)
-    grid = [np.array([[0, -y], [100, -y]], dtype=np.float32) for y in (25, 50, 75)]
     sizes = [2**k for k in range(0, int(top) + 1, 2)]
     ticks = [[-7.0, -y] for y in (0, 25, 50, 75, 100)] + [[_x(b, top), 5.0] for b in sizes]
     labels = ["0", "0.25", "0.5", "0.75", "1"] + [f"{b:,} B" for b in sizes]
     ticks += [[50.0, 11.0], [50.0, -108.0]]
     labels += ["bytes per image (log scale)", title]
-    rec.log(
-        f"{entity}/axes",
-        rr.LineStrips2D([frame, *grid], colors=[(150, 150, 150, 255)] + [(70, 70, 70, 255)] * 3, radii=-0.5),
-        rr.Points2D(
-            np.array(ticks, dtype=np.float32),
-            radii=0.0,
-            colors=(200, 200, 200, 255),
-            show_labels=True,
-            labels=labels,
-        ),
-        static=True,
-    )
+    log_chart_axes(rec, entity, ticks, labels)
 
 
 def _log_panel(rec: rr.RecordingStream, results: FrontierResults, panel: str, title: str, top: float) -> None:

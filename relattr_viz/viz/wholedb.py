@@ -31,6 +31,7 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.localization.config import METRIC_KS
 from relattr_viz.localization.wholedb import WholeDatabaseMatches, WholeDatabaseResults
 from relattr_viz.viz import paths
+from relattr_viz.viz.charts import log_chart_axes
 from relattr_viz.viz.columns import GREEN, RED, BatchTimes
 from relattr_viz.viz.session import SessionView
 from relattr_viz.viz.static import method_colors
@@ -74,26 +75,13 @@ class WholeDatabaseView:
 
 
 def _log_bar_axes(rec: rr.RecordingStream) -> None:
-    frame = np.array([[0, 0], [100, 0], [100, -100], [0, -100], [0, 0]], dtype=np.float32)
-    grid = [np.array([[0, -y], [100, -y]], dtype=np.float32) for y in (25, 50, 75)]
     slot = 100.0 / len(METRIC_KS)
     ticks: list[list[float]] = [[-6, 0], [-6, -25], [-6, -50], [-6, -75], [-6, -100], [10, -106]]
     labels = ["0", "0.25", "0.5", "0.75", "1", "recall"]
     for i, k in enumerate(METRIC_KS):
         ticks.append([slot * (i + 0.5), 5])
         labels.append(f"R@{k}")
-    rec.log(
-        f"{RECALL}/axes",
-        rr.LineStrips2D([frame, *grid], colors=[(150, 150, 150, 255)] + [(70, 70, 70, 255)] * 3, radii=-0.5),
-        rr.Points2D(
-            np.array(ticks, dtype=np.float32),
-            radii=0.0,
-            colors=(200, 200, 200, 255),
-            show_labels=True,
-            labels=labels,
-        ),
-        static=True,
-    )
+    log_chart_axes(rec, RECALL, ticks, labels)
 
 
 def _log_recall_bars(rec: rr.RecordingStream, results: WholeDatabaseResults) -> None:
