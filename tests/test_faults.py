@@ -42,6 +42,7 @@ from relattr_viz.errors import DatasetError, McapFormatError, ModelError
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.nclt.session import locate_session
+from tests.faults.conftest import snapshot
 
 from .conftest import ConvertedSample, FakeSession, stored_frame
 
@@ -54,18 +55,6 @@ GIST = default_model_path().with_name("gist.safetensors")
 
 
 # -- helpers -------------------------------------------------------------------------------------
-
-
-def snapshot(*roots: Path) -> dict[str, tuple[int, int, str]]:
-    """Size, mtime and sha256 of every file under ``roots`` (files or folders)."""
-    out: dict[str, tuple[int, int, str]] = {}
-    for root in roots:
-        files: Iterable[Path] = [root] if root.is_file() else sorted(root.rglob("*"))
-        for p in files:
-            if p.is_file():
-                st = p.stat()
-                out[str(p)] = (st.st_size, st.st_mtime_ns, hashlib.sha256(p.read_bytes()).hexdigest())
-    return out
 
 
 def cli(*args: object) -> Result:

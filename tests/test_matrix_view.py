@@ -23,12 +23,12 @@ from relattr_viz.cluster.matrix import (
 )
 from relattr_viz.cluster.matrix_view import (
     MIN_SLOPE_SPAN_DAYS,
-    method_colors,
     method_trends,
     session_labels,
     shown_methods,
 )
 from relattr_viz.protocol import ProtocolConfig
+from relattr_viz.viz.static import method_colors
 
 SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "localize-matrix.schema.json"
 DAY = 86_400_000_000

@@ -28,6 +28,7 @@ import numpy.typing as npt
 from relattr_viz.atomic import check_output_path, partial_path
 from relattr_viz.cluster.matrix import MatrixRun
 from relattr_viz.errors import OutputError
+from relattr_viz.viz.static import method_colors  # one palette for every recording's methods
 
 __all__ = [
     "MIN_SLOPE_SPAN_DAYS",
@@ -35,7 +36,6 @@ __all__ = [
     "column_key",
     "heatmap_rgb",
     "matrix_blueprint",
-    "method_colors",
     "method_trends",
     "record_matrix",
     "session_labels",
@@ -169,26 +169,6 @@ def column_key(i: int) -> str:
         i, r = divmod(i - 1, 26)
         key = chr(ord("A") + r) + key
     return key
-
-
-#: tab10: ten colours that no two methods share (a run has at most ten methods)
-METHOD_COLORS: tuple[tuple[int, int, int], ...] = (
-    (31, 119, 180),
-    (255, 127, 14),
-    (44, 160, 44),
-    (214, 39, 40),
-    (148, 103, 189),
-    (140, 86, 75),
-    (227, 119, 194),
-    (127, 127, 127),
-    (188, 189, 34),
-    (23, 190, 207),
-)
-
-
-def method_colors(methods: Sequence[str]) -> dict[str, tuple[int, int, int]]:
-    """One colour per method, each different while there are at most ten."""
-    return {m: METHOD_COLORS[i % len(METHOD_COLORS)] for i, m in enumerate(methods)}
 
 
 #: how far a heatmap's value label's anchor sits above its cell's centre, in cells (the viewer
