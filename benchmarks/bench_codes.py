@@ -31,7 +31,7 @@ from relattr_viz.localization import ProtocolConfig, run_protocol
 from relattr_viz.localization.codebook import CodeBook
 from relattr_viz.localization.methods import METHOD_GROUPS, METHODS, Kind
 from relattr_viz.localization.trial import FeatureCache
-from relattr_viz.localize import load_session
+from relattr_viz.runs.sessions import load_session
 
 
 def _same_rankers(fits_model: Path, descriptor_model: Path) -> None:

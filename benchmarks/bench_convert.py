@@ -20,8 +20,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from relattr_viz.convert import ConvertOptions
-from relattr_viz.stages import ConvertRequest, SourceOptions, run_convert
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.stages.convert import ConvertRequest, SourceOptions, run_convert
 
 
 def make_session(root: Path, frames: int) -> None:

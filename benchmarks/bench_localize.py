@@ -37,17 +37,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.descriptors import (
-    PackedDatabase,
-    brs_code,
-    pointwise_strengths,
-    rank_matrix,
-    rrs_code,
-    scan_packed,
-)
+from relattr_viz.descriptors import brs_code, pointwise_strengths, rank_matrix, rrs_code
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import DescriptorSet, ProtocolConfig, run_protocol
 from relattr_viz.localization.methods import DEFAULT_METHODS
+from relattr_viz.packed_scan import PackedDatabase, scan_packed
 
 M, N, K_ABS, D = 6, 8, 10, 1280
 
@@ -263,10 +257,10 @@ def bench_memory(sizes: list[int]) -> None:
 
 
 def bench_metric_cost(repeats: int) -> None:
-    from relattr_viz.evaluation import metrics_for_block
     from relattr_viz.localization import sample_trials
     from relattr_viz.localization.config import RECALL_KS
     from relattr_viz.localization.methods import method_spec
+    from relattr_viz.localization.metrics import metrics_for_block
     from relattr_viz.localization.run import _Accumulator
     from relattr_viz.localization.trial import Trial
 

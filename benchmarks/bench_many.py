@@ -85,9 +85,9 @@ def per_core_rates(root: Path, model: Path | None, frames: int = 24) -> dict[str
 
     import torch
 
-    from relattr_viz.convert import load_describer
+    from relattr_viz.conversion.describer import load_describer
     from relattr_viz.features.preprocess import preprocess
-    from relattr_viz.nclt.images import iter_tarball
+    from relattr_viz.sources.nclt.images import iter_tarball
 
     def timed(fn: Callable[[], int]) -> tuple[float, float]:
         t, c = time.perf_counter(), time.process_time()
@@ -134,12 +134,16 @@ def in_process(
 ) -> dict[str, float]:
     """Stage loops in this process against the Ray runners on a started local instance."""
     from relattr_viz.cluster.engine import ray_cluster
-    from relattr_viz.cluster.matrix import collect_mcaps, localize_many, read_entries, resolve_pairs
-    from relattr_viz.cluster.runner import convert_many, plan_jobs
-    from relattr_viz.convert import ConvertOptions, convert_session, load_describer
+    from relattr_viz.cluster.plan import plan_jobs
+    from relattr_viz.cluster.runner import convert_many
+    from relattr_viz.conversion.describer import load_describer
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.conversion.pipeline import convert_session
     from relattr_viz.grid import GridSpec
-    from relattr_viz.nclt.session import locate_session
-    from relattr_viz.stages import LocalizeRequest, run_localize
+    from relattr_viz.runs.matrix import collect_mcaps, read_entries, resolve_pairs
+    from relattr_viz.sources.nclt.session import locate_session
+    from relattr_viz.stages.localize import LocalizeRequest, run_localize
+    from relattr_viz.stages.localize_many import localize_many
 
     grid_opts = grid_args(frames)
     grid = GridSpec.parse(grid_opts[1], grid_opts[3], None)

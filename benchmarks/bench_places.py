@@ -40,16 +40,18 @@ from typing import Any
 import numpy as np
 
 from relattr_viz.attributes.model import load_model, shipped_models
-from relattr_viz.convert import ConvertOptions
+from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.grid import GridSpec
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localization.methods import METHOD_GROUPS
 from relattr_viz.localization.wholedb import WholeDatabaseResults
-from relattr_viz.source import FrameSource, open_source
-from relattr_viz.stages import ConvertRequest, LocalizeRequest, run_convert, run_localize
-from relattr_viz.vpr.names import format_name
+from relattr_viz.sources.registry import open_source
+from relattr_viz.sources.types import FrameSource
+from relattr_viz.sources.vpr.names import format_name
+from relattr_viz.stages.convert import ConvertRequest, run_convert
+from relattr_viz.stages.localize import LocalizeRequest, run_localize
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 METHODS = ("brs", "rrs", "brs-pointwise", "rrs-pointwise", "nn-feature", "chance")
@@ -286,7 +288,7 @@ def _print_whole(name: str, per_model: dict[str, dict[str, Any]], draws: int) ->
 def _write_card(model: Path, figures: dict[str, Any], args: argparse.Namespace) -> None:
     """Put the model's place-benchmark figures into its card, beside the OSR accuracy."""
     from relattr_viz.atomic import atomic_write
-    from relattr_viz.attributes.train import card_path
+    from relattr_viz.attributes.card import card_path
 
     card = card_path(model)
     if not card.is_file():

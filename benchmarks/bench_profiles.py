@@ -12,9 +12,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from relattr_viz.convert import ConvertOptions, convert_session, load_describer
-from relattr_viz.nclt.session import locate_session
+from relattr_viz.conversion.describer import load_describer
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.sample import generate_sample
+from relattr_viz.sources.nclt.session import locate_session
 
 
 def _size(path: Path) -> int:

@@ -34,8 +34,9 @@ from relattr_viz.localization import (
     TrialDetail,
     run_protocol,
 )
-from relattr_viz.record import explain, pr_curves
-from relattr_viz.visualize import SessionView, visualize
+from relattr_viz.viz.explain import explain, pr_curves
+from relattr_viz.viz.recording import visualize
+from relattr_viz.viz.session import SessionView
 
 
 def _trajectory(n: int, rng: np.random.Generator, grid: PlaceGrid) -> tuple[np.ndarray, np.ndarray]:

@@ -36,12 +36,12 @@ import tracemalloc
 import numpy as np
 
 from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matrix
-from relattr_viz.evaluation import metrics_for_block
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import ALL_METHODS, DescriptorSet, ProtocolConfig
 from relattr_viz.localization.config import METRIC_KS, WholeDatabaseConfig
 from relattr_viz.localization.methods import method_spec
-from relattr_viz.localization.metric import planar_distances, top_matches
+from relattr_viz.localization.metric_space import planar_distances, top_matches
+from relattr_viz.localization.metrics import metrics_for_block
 from relattr_viz.localization.results import MetricTrialMetrics
 from relattr_viz.localization.wholedb import draw_prototypes, run_whole_database
 

@@ -25,11 +25,11 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.descriptors import bytes_per_code, pointwise_strengths, rank_l1_distances, rank_matrix
-from relattr_viz.evaluation import average_precision, chance_average_precision
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.localization.inputs import DescriptorSet
+from relattr_viz.localization.metrics import average_precision, chance_average_precision
 from relattr_viz.localization.sampling import TrialSample, sample_trials
-from relattr_viz.localize import load_session
+from relattr_viz.runs.sessions import load_session
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]

@@ -18,8 +18,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import BinaryIO
 
-from relattr_viz.errors import OutputError
-from relattr_viz.limits import printable
+from relattr_viz.errors import OutputError, printable
 
 __all__ = [
     "atomic_folder",

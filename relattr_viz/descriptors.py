@@ -44,16 +44,12 @@ import numpy.typing as npt
 from relattr_viz._jit import kernel
 from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES, RANK_BITS  # re-exported: ranks are stored in RANK_BITS
-from relattr_viz.packed_scan import PackedDatabase, nibble_l1_tables, scan_dtype, scan_packed
+from relattr_viz.packed_scan import PackedDatabase, scan_packed
 
 __all__ = [
-    "MAX_PROTOTYPES",
-    "RANK_BITS",
-    "PackedDatabase",
     "brs_code",
     "brs_distance",
     "bytes_per_code",
-    "nibble_l1_tables",
     "pack_ranks",
     "pointwise_strengths",
     "rank_l1_distances",
@@ -61,8 +57,6 @@ __all__ = [
     "rrs_code",
     "rrs_distance",
     "rrs_strength_distance",
-    "scan_dtype",
-    "scan_packed",
     "strength_l1_distances",
     "unpack_ranks",
 ]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-from relattr_viz.errors import ConfigError, printable  # printable: re-exported, one spelling
+from relattr_viz.errors import ConfigError  # printable: re-exported, one spelling
 
 __all__ = [
     "MAX_ABS_ANGLE_RAD",
@@ -29,7 +29,6 @@ __all__ = [
     "MAX_UTIME_US",
     "RANK_BITS",
     "available_cores",
-    "printable",
     "resolve_workers",
 ]
 

@@ -20,7 +20,8 @@ import rerun.blueprint as rrb
 import relattr_viz.viz.blueprint as blueprint
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.sample.generate import SAMPLE_DATES
-from relattr_viz.stages import LocalizeRequest, RecordOptions, run_localize
+from relattr_viz.stages.localize import LocalizeRequest, run_localize
+from relattr_viz.stages.record import RecordOptions
 
 
 def _last_tab_first(make):  # type: ignore[no-untyped-def]

@@ -126,9 +126,11 @@ class ConvertedSample:
 
 @pytest.fixture(scope="session")
 def converted_sample(tmp_path_factory: pytest.TempPathFactory) -> ConvertedSample:
-    from relattr_viz.convert import ConvertOptions, convert_session, load_describer
-    from relattr_viz.nclt.session import locate_session
+    from relattr_viz.conversion.describer import load_describer
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.conversion.pipeline import convert_session
     from relattr_viz.sample import generate_sample
+    from relattr_viz.sources.nclt.session import locate_session
 
     base = tmp_path_factory.mktemp("converted-sample")
     info = generate_sample(base / "sample", seed=0, frames_per_session=120, image_size=(96, 128))

@@ -11,14 +11,16 @@ import numpy as np
 import pytest
 import torch
 
+from relattr_viz.attributes.card import card_path
+from relattr_viz.attributes.evaluate import pairwise_accuracy
 from relattr_viz.attributes.model import (
     DEFAULT_MODEL,
     AttributeModel,
     default_model_path,
     load_model,
-    save_model,
     shipped_models,
 )
+from relattr_viz.attributes.model_file import save_model
 from relattr_viz.attributes.osr import (
     ATTRIBUTE_NAMES,
     OSR_CATEGORIES,
@@ -29,7 +31,8 @@ from relattr_viz.attributes.osr import (
     strength_table,
 )
 from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, LinearRanker
-from relattr_viz.attributes.train import TrainSettings, card_path, pairwise_accuracy, train_attributes
+from relattr_viz.attributes.settings import TrainSettings
+from relattr_viz.attributes.train import train_attributes
 from relattr_viz.errors import DatasetError, ModelError
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

@@ -273,9 +273,10 @@ def test_localize_many_cells_equal_single_localize(
     dataset: Dataset, converted: Converted, ray_cluster: RayTestCluster, tmp_path: Path
 ) -> None:
     from relattr_viz.cluster.engine import ray_cluster as connect
-    from relattr_viz.cluster.matrix import collect_mcaps, localize_many, read_entries, resolve_pairs
-    from relattr_viz.localize import localize
-    from relattr_viz.protocol import ProtocolConfig
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.runs.localize import localize
+    from relattr_viz.runs.matrix import collect_mcaps, read_entries, resolve_pairs
+    from relattr_viz.stages.localize_many import localize_many
 
     config = ProtocolConfig(trials=10, classes=3, prototypes=2, seed=3)
     entries = read_entries(collect_mcaps([converted.out]))

@@ -11,15 +11,16 @@ import numpy as np
 import pytest
 
 from relattr_viz.cluster.engine import is_loopback
-from relattr_viz.cluster.matrix import Cell, MatrixRun, SessionEntry, collect_mcaps, resolve_pairs
 from relattr_viz.cluster.matrix_view import column_key, heatmap_rgb, method_trends
-from relattr_viz.cluster.runner import nclt_sessions, plan_jobs
+from relattr_viz.cluster.plan import plan_jobs
 from relattr_viz.cluster.verify import check_output
-from relattr_viz.convert import ConvertOptions, convert_session, creation_time
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import convert_session, creation_time
 from relattr_viz.errors import ConfigError
 from relattr_viz.grid import GridSpec
-from relattr_viz.nclt.session import locate_session
-from relattr_viz.protocol import ProtocolConfig
+from relattr_viz.localization import ProtocolConfig
+from relattr_viz.runs.matrix import Cell, MatrixRun, SessionEntry, collect_mcaps, resolve_pairs
+from relattr_viz.sources.nclt.session import locate_session, nclt_sessions
 from tests.conftest import FakeSession
 
 
@@ -116,7 +117,7 @@ def test_check_output_finds_what_differs(make_session: Callable[..., FakeSession
     assert "another place grid" in str(
         check_output(out, src, replace(options, grid=GridSpec(cols=5, rows=5)), None)
     )
-    from relattr_viz.convert import load_describer
+    from relattr_viz.conversion.describer import load_describer
 
     channel = load_describer(Path(__file__).resolve().parents[1] / "relattr_viz/models/gist.safetensors")
     assert "this run writes those of gist" in str(check_output(out, src, options, channel.channel_info()))

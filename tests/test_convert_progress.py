@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.convert import ConvertOptions, convert_session
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
-from relattr_viz.source import open_source
+from relattr_viz.sources.registry import open_source
 
 from .test_vpr import grid_places, write_folder
 

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from relattr_viz.demo import DemoResult, run_demo
-from relattr_viz.protocol import ProtocolConfig
+from relattr_viz.localization import ProtocolConfig
+from relattr_viz.stages.demo import DemoResult, run_demo
 
 CONFIG = ProtocolConfig(trials=20, seed=0, methods=("brs", "rrs", "nn-feature", "chance"))
 

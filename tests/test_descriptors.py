@@ -9,12 +9,9 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from relattr_viz.descriptors import (
-    MAX_PROTOTYPES,
-    PackedDatabase,
     brs_code,
     brs_distance,
     bytes_per_code,
-    nibble_l1_tables,
     pack_ranks,
     pointwise_strengths,
     rank_l1_distances,
@@ -22,12 +19,12 @@ from relattr_viz.descriptors import (
     rrs_code,
     rrs_distance,
     rrs_strength_distance,
-    scan_dtype,
-    scan_packed,
     strength_l1_distances,
     unpack_ranks,
 )
 from relattr_viz.errors import ConfigError
+from relattr_viz.limits import MAX_PROTOTYPES
+from relattr_viz.packed_scan import PackedDatabase, nibble_l1_tables, scan_dtype, scan_packed
 
 
 def _brute_ranks(s: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from relattr_viz.errors import ConfigError
-from relattr_viz.evaluation import (
+from relattr_viz.localization.metrics import (
     average_precision,
     chance_average_precision,
     chance_recall_at_k,

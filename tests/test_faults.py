@@ -34,14 +34,17 @@ import pytest
 import torch
 from typer.testing import CliRunner, Result
 
-from relattr_viz.attributes.model import default_model_path, load_model, tensors_digest
+from relattr_viz.attributes.model import default_model_path, load_model
+from relattr_viz.attributes.model_file import tensors_digest
 from relattr_viz.attributes.osr import OSR_CATEGORIES
 from relattr_viz.cli import app
-from relattr_viz.convert import SKIP_UNREADABLE, ConvertOptions, convert_session
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import DatasetError, McapFormatError, ModelError
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio import schemas as S
-from relattr_viz.nclt.session import locate_session
+from relattr_viz.sources.nclt.session import locate_session
+from relattr_viz.sources.types import SKIP_UNREADABLE
 from tests.faults.conftest import snapshot
 
 from .conftest import ConvertedSample, FakeSession, stored_frame
@@ -1863,7 +1866,7 @@ def test_vpr_oversized_image_is_skipped_unread(tmp_path: Path) -> None:
 @pytest.mark.parametrize("case", ["timestamp-1900", "timestamp-9999", "east-1e300", "one-image-4000-km-away"])
 def test_vpr_name_out_of_range_is_an_error_naming_the_file(tmp_path: Path, case: str) -> None:
     """Numbers from a VPR name are checked where they enter (a time past 2262 gave struct.error)."""
-    from relattr_viz.vpr.names import format_name
+    from relattr_viz.sources.vpr.names import format_name
 
     folder = tmp_path / "f"
     images = vpr_folder(folder, n=3)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from relattr_viz.errors import DatasetError
-from relattr_viz.nclt.frames import FrameOptions, load_u2d, parse_u2d, process_image
+from relattr_viz.sources.nclt.frames import FrameOptions, load_u2d, parse_u2d, process_image
 
 
 def _u2d_text(width: int, height: int, shift: int) -> str:

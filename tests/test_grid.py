@@ -6,7 +6,7 @@ import pytest
 from relattr_viz.errors import ConfigError
 from relattr_viz.geo import NCLT_ORIGIN, local_to_latlon
 from relattr_viz.grid import NO_CLASS, PlaceGrid
-from relattr_viz.nclt.groundtruth import load_groundtruth
+from relattr_viz.sources.nclt.groundtruth import load_groundtruth
 
 from .conftest import shared_path
 

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from relattr_viz.errors import DatasetError
-from relattr_viz.nclt.groundtruth import PoseStatus, euler_to_quaternion, load_groundtruth, parse_groundtruth
+from relattr_viz.sources.nclt.groundtruth import (
+    PoseStatus,
+    euler_to_quaternion,
+    load_groundtruth,
+    parse_groundtruth,
+)
 
 
 def _rot(q: np.ndarray) -> np.ndarray:

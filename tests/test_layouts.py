@@ -9,12 +9,13 @@ import cv2
 import numpy as np
 import pytest
 
-from relattr_viz.convert import ConvertOptions, convert_session
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.grid import GridSpec
 from relattr_viz.mcapio import SessionReader
-from relattr_viz.source import open_source
-from relattr_viz.vpr.layouts import GROUND_TRUTH_NAME, LAYOUTS, SKIP_NO_MATCH, PlaceLayoutSource
+from relattr_viz.sources.registry import open_source
+from relattr_viz.sources.vpr.layouts import GROUND_TRUTH_NAME, LAYOUTS, SKIP_NO_MATCH, PlaceLayoutSource
 
 from .conftest import shared_path
 from .test_vpr import place_image

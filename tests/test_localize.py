@@ -9,16 +9,19 @@ import numpy as np
 import pytest
 
 from relattr_viz.attributes.model import default_model_path, load_model, shipped_models
-from relattr_viz.convert import ConvertOptions, convert_session, load_describer
+from relattr_viz.conversion.describer import load_describer
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matrix, rrs_distance
 from relattr_viz.errors import ConfigError, McapFormatError, ModelError
 from relattr_viz.features.preprocess import preprocess
+from relattr_viz.localization import ProtocolConfig
 from relattr_viz.localization.results import METRIC_KEYS
-from relattr_viz.localize import load_session, localize, write_results
 from relattr_viz.mcapio import SessionReader
-from relattr_viz.nclt.frames import FrameOptions, process_image
-from relattr_viz.nclt.session import locate_session
-from relattr_viz.protocol import ProtocolConfig
+from relattr_viz.runs.localize import localize, write_results
+from relattr_viz.runs.sessions import load_session
+from relattr_viz.sources.nclt.frames import FrameOptions, process_image
+from relattr_viz.sources.nclt.session import locate_session
 
 from .conftest import ConvertedSample
 
@@ -166,8 +169,8 @@ def test_an_earlier_file_of_a_shipped_model_resolves_to_it_by_its_card() -> None
 
     from relattr_viz.attributes.model import shipped_models
     from relattr_viz.errors import ModelError
-    from relattr_viz.localize import resolve_model
     from relattr_viz.mcapio.channels import DescriptorChannelInfo
+    from relattr_viz.runs.sessions import resolve_model
 
     path = shipped_models()["efficientnet-lite0-bands"]
     listed = json.loads(path.with_name("efficientnet-lite0-bands.card.json").read_text())

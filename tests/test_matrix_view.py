@@ -11,7 +11,14 @@ from typing import Any
 import jsonschema
 import pytest
 
-from relattr_viz.cluster.matrix import (
+from relattr_viz.cluster.matrix_view import (
+    MIN_SLOPE_SPAN_DAYS,
+    method_trends,
+    session_labels,
+    shown_methods,
+)
+from relattr_viz.localization import ProtocolConfig
+from relattr_viz.runs.matrix import (
     MADE_UP_BEFORE_US,
     MATRIX_SCHEMA_VERSION,
     REASON_CHARS,
@@ -21,13 +28,6 @@ from relattr_viz.cluster.matrix import (
     short_reason,
     write_matrix,
 )
-from relattr_viz.cluster.matrix_view import (
-    MIN_SLOPE_SPAN_DAYS,
-    method_trends,
-    session_labels,
-    shown_methods,
-)
-from relattr_viz.protocol import ProtocolConfig
 from relattr_viz.viz.static import method_colors
 
 SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "localize-matrix.schema.json"
@@ -176,8 +176,8 @@ def test_failure_count_is_not_copied_from_a_copy() -> None:
 def test_only_sessions_on_one_grid_are_paired_by_default() -> None:
     """Two VPR datasets in one run: their own database/queries pairs, not the pairs across them
     (which could only fail); an unreadable session is still paired, so that it is reported."""
-    from relattr_viz.cluster.matrix import resolve_pairs
     from relattr_viz.errors import ConfigError
+    from relattr_viz.runs.matrix import resolve_pairs
 
     a, b = {"cells": [10, 10], "bounds": [0, 1, 0, 1]}, {"cells": [10, 10], "bounds": [0, 2, 0, 2]}
     entries = [

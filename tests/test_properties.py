@@ -20,18 +20,18 @@ from hypothesis.extra import numpy as hnp
 
 from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matrix, rrs_distance
 from relattr_viz.errors import ConfigError, DatasetError, McapFormatError
-from relattr_viz.evaluation import (
+from relattr_viz.grid import PlaceGrid
+from relattr_viz.localization.metrics import (
     average_precision,
     chance_average_precision,
     metrics_for_block,
     recall_at_k,
 )
-from relattr_viz.grid import PlaceGrid
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
-from relattr_viz.nclt.frames import parse_u2d
-from relattr_viz.nclt.groundtruth import GroundTruth, parse_groundtruth
+from relattr_viz.sources.nclt.frames import parse_u2d
+from relattr_viz.sources.nclt.groundtruth import GroundTruth, parse_groundtruth
 
 pytestmark = pytest.mark.faults
 

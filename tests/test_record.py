@@ -17,10 +17,11 @@ from rerun.chunk import RrdReader
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.localization import ProtocolConfig, QueryDetail, TrialDetail, explain_trial
-from relattr_viz.localize import LocalizeRun, localize
-from relattr_viz.record import explain_run, record_run, run_pr_curves
+from relattr_viz.runs.localize import LocalizeRun, localize
+from relattr_viz.stages.record import record_run
 from relattr_viz.viz.charts import log_pr_curves
 from relattr_viz.viz.compare import Explanation, MethodPick
+from relattr_viz.viz.explain import explain_run, run_pr_curves
 from relattr_viz.viz.rankmatrix import matrix_image, rank_colors
 
 from .conftest import ConvertedSample
@@ -140,7 +141,7 @@ def test_the_query_text_says_why_its_top_match_won(small_run: LocalizeRun, tmp_p
 
 
 def test_pointwise_twins_get_one_methods_view(small_run: LocalizeRun) -> None:
-    from relattr_viz.record import explain, pr_curves
+    from relattr_viz.viz.explain import explain, pr_curves
 
     db, q = small_run.database.descriptors, small_run.queries.descriptors
     methods = ("brs", "brs-pointwise", "rrs")

@@ -11,8 +11,9 @@ from rerun.chunk import RrdReader
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localization.wholedb import whole_database_matches
-from relattr_viz.localize import LocalizeRun, localize
-from relattr_viz.record import record_run, whole_database_view
+from relattr_viz.runs.localize import LocalizeRun, localize
+from relattr_viz.stages.record import record_run
+from relattr_viz.viz.explain import whole_database_view
 from relattr_viz.viz.wholedb import INFO, MAP, RECALL
 
 from .conftest import ConvertedSample

@@ -13,7 +13,9 @@ import pytest
 from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
 from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localization.methods import method_spec
-from relattr_viz.localize import RESULTS_SCHEMA_VERSION, file_sha256, localize, write_results
+from relattr_viz.runs.localize import localize, write_results
+from relattr_viz.runs.results import RESULTS_SCHEMA_VERSION
+from relattr_viz.runs.sessions import file_sha256
 from tests.conftest import ConvertedSample
 
 SCHEMA = Path(__file__).resolve().parents[1] / "schemas" / "localize-results.schema.json"

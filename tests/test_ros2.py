@@ -11,14 +11,16 @@ import numpy as np
 import pytest
 import yaml
 
-from relattr_viz.convert import ConvertOptions, convert_session, load_describer
+from relattr_viz.conversion.describer import load_describer
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import McapFormatError, OutputError
-from relattr_viz.localize import localize
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES, TF_STATIC_TOPIC
 from relattr_viz.mcapio.ros2.frames import camera_transform, enu_to_ned, ned_to_enu
 from relattr_viz.mcapio.ros2.msgdefs import MSG_DIR, schema_text
-from relattr_viz.nclt.session import locate_session
+from relattr_viz.runs.localize import localize
+from relattr_viz.sources.nclt.session import locate_session
 from tests.conftest import ConvertedSample
 from tests.test_faults import cli, one_line_error, snapshot
 from tests.test_localize import SMALL
@@ -158,7 +160,7 @@ def test_localize_gives_the_same_results_from_both_profiles(
 ) -> None:
     from rerun.chunk import RrdReader
 
-    from relattr_viz.record import record_run
+    from relattr_viz.stages.record import record_run
 
     a = localize(converted_sample.database, converted_sample.queries, SMALL)
     b = localize(ros2_sample[0], ros2_sample[1], SMALL)
@@ -355,10 +357,10 @@ def test_a_bag_output_is_a_folder_and_is_replaced_only_when_it_is_a_bag(
 
 
 def test_many_session_helpers_and_grid_from_know_bag_folders(make_session: object, tmp_path: Path) -> None:
-    from relattr_viz.cluster.matrix import collect_mcaps
-    from relattr_viz.cluster.runner import plan_jobs
+    from relattr_viz.cluster.plan import plan_jobs
     from relattr_viz.cluster.verify import check_output
-    from relattr_viz.source import read_reference
+    from relattr_viz.runs.matrix import collect_mcaps
+    from relattr_viz.sources.types import read_reference
 
     s = make_session(n_frames=4, extra=False)  # type: ignore[operator]
     src = locate_session(s.root, s.date)

@@ -10,9 +10,6 @@ import pytest
 
 from relattr_viz.errors import ConfigError, OutputError
 from relattr_viz.grid import NO_CLASS, PlaceGrid
-from relattr_viz.nclt.groundtruth import load_groundtruth
-from relattr_viz.nclt.images import iter_folder
-from relattr_viz.nclt.session import locate_session
 from relattr_viz.sample import (
     SUMMER,
     WINTER,
@@ -27,6 +24,9 @@ from relattr_viz.sample import (
 )
 from relattr_viz.sample.route import LANE_OFFSET
 from relattr_viz.sample.world import SETBACK
+from relattr_viz.sources.nclt.groundtruth import load_groundtruth
+from relattr_viz.sources.nclt.images import iter_folder
+from relattr_viz.sources.nclt.session import locate_session
 
 FRAMES = 6
 LANE = SETBACK + LANE_OFFSET

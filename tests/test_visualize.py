@@ -30,9 +30,11 @@ from relattr_viz.localization import (
     explain_trial,
     run_protocol,
 )
-from relattr_viz.visualize import SessionView, build_blueprint, check_request, session_view, visualize
+from relattr_viz.viz.blueprint import build_blueprint
+from relattr_viz.viz.columns import jpeg_size, make_thumbnail
 from relattr_viz.viz.paths import map_xy
-from relattr_viz.viz.queries import jpeg_size, make_thumbnail
+from relattr_viz.viz.recording import check_request, visualize
+from relattr_viz.viz.session import SessionView, session_view
 
 RERUN_BIN = Path(sys.executable).with_name("rerun")
 K = 3

@@ -11,15 +11,17 @@ import cv2
 import numpy as np
 import pytest
 
-from relattr_viz.convert import SKIP_UNREADABLE, ConvertOptions, ConvertSummary, convert_session
+from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
+from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import ConfigError, DatasetError, McapFormatError
 from relattr_viz.geo import NCLT_GEO, UtmFrame, geo_from_dict, latlon_to_utm, utm_to_latlon, utm_zone_of
 from relattr_viz.grid import GridSpec, PlaceGrid, extent_bounds
 from relattr_viz.mcapio import SessionReader
-from relattr_viz.nclt.session import SessionSource
-from relattr_viz.source import open_source
-from relattr_viz.vpr import VprSource, format_name, open_vpr_folder, parse_name, parse_timestamp
-from relattr_viz.vpr.names import FIELDS
+from relattr_viz.sources.nclt.session import SessionSource
+from relattr_viz.sources.registry import open_source
+from relattr_viz.sources.types import SKIP_UNREADABLE
+from relattr_viz.sources.vpr import VprSource, format_name, open_vpr_folder, parse_name, parse_timestamp
+from relattr_viz.sources.vpr.names import FIELDS
 
 from .conftest import shared_path
 
@@ -515,9 +517,9 @@ def test_the_real_essex3in1_folders(tmp_path: Path) -> None:
 
 
 def test_two_generated_vpr_sessions_convert_and_localize(tmp_path: Path) -> None:
-    from relattr_viz.convert import load_describer
-    from relattr_viz.localize import localize
-    from relattr_viz.protocol import ProtocolConfig
+    from relattr_viz.conversion.describer import load_describer
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.runs.localize import localize
 
     places = grid_places(4, 4)
     write_folder(tmp_path / "ds" / "images" / "test" / "database", places, size=(40, 48))

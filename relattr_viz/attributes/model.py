@@ -17,13 +17,9 @@ import torch
 from numpy.typing import NDArray
 
 from relattr_viz.attributes.model_file import (
-    FORMAT,
-    FORMAT_VERSION,
     ModelParts,
     parse_model,
     read_model_file,
-    save_model,
-    tensors_digest,
 )
 from relattr_viz.batching import batch_slices
 from relattr_viz.errors import ModelError
@@ -32,15 +28,11 @@ from relattr_viz.features.efficientnet import EfficientNetLite0Extractor
 
 __all__ = [
     "DEFAULT_MODEL",
-    "FORMAT",
-    "FORMAT_VERSION",
     "AttributeModel",
     "FrameDescriptors",
     "default_model_path",
     "load_model",
-    "save_model",
     "shipped_models",
-    "tensors_digest",
 ]
 
 #: File name (in ``relattr_viz/models/``) of the shipped default model.

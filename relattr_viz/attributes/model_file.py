@@ -42,9 +42,8 @@ import torch
 from relattr_viz.atomic import atomic_write
 from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, FeatureNorm, LinearRanker
 from relattr_viz.codes import CodeFits, codes_from_tensors
-from relattr_viz.errors import ModelError
+from relattr_viz.errors import ModelError, printable
 from relattr_viz.features import FEATURE_DIMS
-from relattr_viz.limits import printable
 
 __all__ = [
     "FORMAT",

@@ -25,14 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = [
-    "AbsoluteHead",
-    "ContextRanker",
-    "FeatureNorm",
-    "LinearRanker",
-    "SetBlock",
-    "ranknet_loss",
-]
+__all__ = ["AbsoluteHead", "ContextRanker", "FeatureNorm", "LinearRanker", "SetBlock", "ranknet_loss"]
 
 
 class FeatureNorm(nn.Module):

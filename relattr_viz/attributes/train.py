@@ -35,12 +35,11 @@ from relattr_viz.attributes.card import SplitSummary, TrainData, TrainResult, ca
 from relattr_viz.attributes.code_fit import code_fit_tensors, default_code_sizes, osr_code_fits
 from relattr_viz.attributes.evaluate import (
     best_ranker,
-    context_pair_accuracy,
     evaluate_model,
-    pairwise_accuracy,
 )
 from relattr_viz.attributes.fit import finetune_backbone, fit_absolute, fit_context, fit_linear
-from relattr_viz.attributes.model import load_model, save_model
+from relattr_viz.attributes.model import load_model
+from relattr_viz.attributes.model_file import save_model
 from relattr_viz.attributes.osr import (
     OSR_CATEGORIES,
     Orderings,
@@ -57,16 +56,7 @@ from relattr_viz.features import FeatureExtractor, extract_batches, get_extracto
 from relattr_viz.features.efficientnet import EfficientNetLite0Extractor
 from relattr_viz.progress import StageProgress, for_stage
 
-__all__ = [
-    "TrainResult",
-    "TrainSettings",
-    "card_path",
-    "context_pair_accuracy",
-    "pairwise_accuracy",
-    "train_attributes",
-    "train_model",
-    "training_images",
-]
+__all__ = ["train_attributes", "train_model", "training_images"]
 
 RANKER_CHOICES = ("linear", "context", "both")
 

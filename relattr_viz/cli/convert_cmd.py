@@ -11,12 +11,12 @@ from relattr_viz.cli.app import app
 from relattr_viz.cli.defaults import default
 from relattr_viz.cli.progress import staged_progress
 from relattr_viz.cli.report import reported, say
-from relattr_viz.convert import ConvertOptions
+from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.errors import ConfigError
-from relattr_viz.stages import ConvertRequest, GridOptions, SourceOptions
+from relattr_viz.stages.convert import ConvertRequest, GridOptions, SourceOptions
 
 if TYPE_CHECKING:
-    from relattr_viz.convert import ConvertSummary
+    from relattr_viz.conversion.options import ConvertSummary
 
 __all__ = ["DEFAULT_OUT", "PROFILE_HELP", "WORKERS_HELP", "convert"]
 
@@ -122,7 +122,7 @@ def convert(
 ) -> None:
     """Convert one session (NCLT, or a VPR image folder) into one MCAP file (images, poses, place
     classes, descriptors)."""
-    from relattr_viz.stages import run_convert
+    from relattr_viz.stages.convert import run_convert
 
     if out is None:
         out = DEFAULT_OUT.with_suffix("") if profile == "ros2" else DEFAULT_OUT

@@ -14,7 +14,7 @@ from relattr_viz.cli.convert_cmd import WORKERS_HELP
 from relattr_viz.cli.progress import staged_progress
 from relattr_viz.cli.report import one_of, reported, say
 from relattr_viz.cli.table import print_results
-from relattr_viz.demo import DEFAULT_FRAMES, DEFAULT_OUT_DIR, DEFAULT_RECORDING
+from relattr_viz.stages.demo import DEFAULT_FRAMES, DEFAULT_OUT_DIR, DEFAULT_RECORDING
 
 __all__ = ["demo"]
 
@@ -39,8 +39,8 @@ def demo(
     force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
 ) -> None:
     """The whole job on the built-in sample campus: generate, convert, localize, record."""
-    from relattr_viz.demo import run_demo
     from relattr_viz.localization import ALL_METHODS, ProtocolConfig
+    from relattr_viz.stages.demo import run_demo
 
     shown_rrd = one_of(rrd, recording, "--rrd", "--recording") or DEFAULT_RECORDING
     with reported():

@@ -68,7 +68,7 @@ def frontier(
     from relattr_viz.localization import ProtocolConfig
     from relattr_viz.localization.config import WholeDatabaseConfig
     from relattr_viz.localization.frontier import FrontierConfig
-    from relattr_viz.stages import FrontierRequest, run_frontier
+    from relattr_viz.stages.frontier import FrontierRequest, run_frontier
 
     t0 = time.perf_counter()
     with reported(out):

@@ -16,10 +16,11 @@ from relattr_viz.cli.defaults import default
 from relattr_viz.cli.progress import staged_progress
 from relattr_viz.cli.report import one_of, reported, say, warn
 from relattr_viz.cli.table import print_results
-from relattr_viz.stages import SAVED_RANKS, RecordOptions
+from relattr_viz.stages.localize import SAVED_RANKS
+from relattr_viz.stages.record import RecordOptions
 
 if TYPE_CHECKING:
-    from relattr_viz.localize import LocalizeRun
+    from relattr_viz.runs.localize import LocalizeRun
 
 __all__ = ["localize", "same_session"]
 
@@ -109,7 +110,8 @@ def localize(
     """Place recognition between two converted sessions with the paper's protocol."""
     from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
     from relattr_viz.localization.config import WholeDatabaseConfig
-    from relattr_viz.stages import LocalizeRequest, default_shown_method, run_localize
+    from relattr_viz.stages.localize import LocalizeRequest, run_localize
+    from relattr_viz.stages.record import default_shown_method
 
     t0 = time.perf_counter()
     out = one_of(out, results, "--out", "--results")

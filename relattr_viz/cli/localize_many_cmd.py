@@ -23,7 +23,7 @@ from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
 from relattr_viz.cluster.runner import EngineOptions
 
 if TYPE_CHECKING:
-    from relattr_viz.cluster.matrix import MatrixRun
+    from relattr_viz.runs.matrix import MatrixRun
 
 __all__ = ["localize_many_command"]
 
@@ -33,7 +33,7 @@ def _show_matrix(run: MatrixRun) -> None:
     if len(run.cells) - len(run.failed):
         _print_matrix(run)
         return
-    from relattr_viz.cluster.matrix import short_reason
+    from relattr_viz.runs.matrix import short_reason
 
     names = [s.session for s in run.sessions]
     for c in run.failed:
@@ -44,8 +44,8 @@ def _print_matrix(run: MatrixRun) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from relattr_viz.cluster.matrix import short_reason
     from relattr_viz.cluster.matrix_view import method_trends, slope_notes
+    from relattr_viz.runs.matrix import short_reason
 
     n_ok = len(run.cells) - len(run.failed)
     table = Table(
@@ -104,8 +104,9 @@ def localize_many_command(
     Each cell is what `localize DB QUERIES` gives with the same options and seed. The JSON holds,
     per method, mAP ± std and chance for every pair with the time gap between its sessions.
     """
-    from relattr_viz.cluster.stages import LocalizeManyRequest, RayOptions, run_localize_many
+    from relattr_viz.cluster.engine import RayOptions
     from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
+    from relattr_viz.stages.localize_many import LocalizeManyRequest, run_localize_many
 
     results = one_of(out, results, "--out", "--results")
     if results is None:

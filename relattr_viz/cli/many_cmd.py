@@ -18,12 +18,12 @@ from relattr_viz.cli.app import app
 from relattr_viz.cli.convert_cmd import PROFILE_HELP
 from relattr_viz.cli.defaults import default
 from relattr_viz.cli.report import EXIT_FAILED, reported, say
-from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
+from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S, RayOptions
 from relattr_viz.cluster.runner import EngineOptions  # no Ray: it is imported when a command runs
-from relattr_viz.cluster.stages import ConvertManyRequest, RayOptions
-from relattr_viz.convert import ConvertOptions
+from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.errors import shown
-from relattr_viz.stages import GridOptions
+from relattr_viz.stages.convert import GridOptions
+from relattr_viz.stages.convert_many import ConvertManyRequest
 
 if TYPE_CHECKING:
     from relattr_viz.cluster.runner import ManyResult, SessionProgress
@@ -266,7 +266,7 @@ def convert_many_command(
     SOURCE_DATE_EPOCH). A failed session does not stop the others; a rerun skips the sessions whose
     output exists and verifies.
     """
-    from relattr_viz.cluster.stages import run_convert_many
+    from relattr_viz.stages.convert_many import run_convert_many
 
     request = ConvertManyRequest(
         roots,

@@ -19,17 +19,7 @@ import typer
 from relattr_viz.errors import RelattrError, shown
 from relattr_viz.flags import flag  # re-exported: one spelling table for every command
 
-__all__ = [
-    "EXIT_ERROR",
-    "EXIT_FAILED",
-    "EXIT_INTERRUPTED",
-    "err",
-    "flag",
-    "one_of",
-    "reported",
-    "say",
-    "warn",
-]
+__all__ = ["EXIT_ERROR", "EXIT_FAILED", "EXIT_INTERRUPTED", "err", "one_of", "reported", "say", "warn"]
 
 EXIT_FAILED = 1  # a many-session run finished, but some sessions or pairs failed
 EXIT_ERROR = 2

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from rich.console import Console
     from rich.table import Table
 
-    from relattr_viz.localize import LocalizeRun
+    from relattr_viz.runs.localize import LocalizeRun
 
 __all__ = ["METRIC_COLUMNS", "print_results", "results_tables", "table_notes"]
 

@@ -3,7 +3,7 @@
 :class:`DescriberActor` loads the model once and describes batches of model inputs; on a cluster
 with GPUs there is one actor per GPU (``num_gpus=1``), otherwise one per node, pinned to it, that
 computes on all its cores with torch's intra-op threads. :class:`RemoteDescriber` is convert's
-:class:`~relattr_viz.convert.Describer` backed by the pool, so that the convert stage runs
+:class:`~relattr_viz.conversion.pipeline.Describer` backed by the pool, so that the convert stage runs
 unchanged inside a session task: each batch that a session's convert hands it goes to one actor,
 the actors taken in turn, and every actor serves the batches of every session.
 

@@ -34,13 +34,18 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from types import ModuleType
+from typing import TYPE_CHECKING
 
 from relattr_viz.errors import ClusterError, ConfigError
+
+if TYPE_CHECKING:
+    pass
 
 __all__ = [
     "DEFAULT_CONNECT_TIMEOUT_S",
     "ClusterInfo",
     "NodeInfo",
+    "RayOptions",
     "check_reachable",
     "import_ray",
     "is_local",
@@ -291,3 +296,12 @@ def _own_signal_handlers() -> Iterator[None]:
         for sig, handler in before.items():
             if handler is not None:
                 signal.signal(sig, handler)
+
+
+@dataclass(frozen=True)
+class RayOptions:
+    """Where the work runs: an existing cluster's address, else a local instance of ``num_cpus``."""
+
+    address: str | None = None  # None or "local": a local instance
+    num_cpus: int | None = None  # None: all cores
+    timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S  # joining an address that does not answer fails after this

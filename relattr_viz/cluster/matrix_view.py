@@ -26,8 +26,8 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.atomic import check_output_path, partial_path
-from relattr_viz.cluster.matrix import MatrixRun
 from relattr_viz.errors import OutputError
+from relattr_viz.runs.matrix import MatrixRun
 from relattr_viz.viz.static import method_colors  # one palette for every recording's methods
 
 __all__ = [
@@ -228,7 +228,7 @@ def slope_notes(trends: Sequence[MethodTrend]) -> list[str]:
 
 
 def _summary_markdown(run: MatrixRun) -> str:
-    from relattr_viz.cluster.matrix import short_reason
+    from relattr_viz.runs.matrix import short_reason
 
     names = [s.session for s in run.sessions]
     cfg = run.config

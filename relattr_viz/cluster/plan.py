@@ -16,14 +16,14 @@ from pathlib import Path
 from relattr_viz.errors import ConfigError, printable
 from relattr_viz.mcapio.encoding import FOXGLOVE
 from relattr_viz.mcapio.output import output_name
-from relattr_viz.nclt.session import nclt_sessions  # re-exported: convert-many's --all
+from relattr_viz.sources.nclt.session import nclt_sessions
 
-__all__ = ["SessionJob", "nclt_sessions", "plan_jobs"]
+__all__ = ["SessionJob", "plan_jobs"]
 
 
 @dataclass(frozen=True)
 class SessionJob:
-    """One session to convert: what :func:`~relattr_viz.source.open_source` is given, and the
+    """One session to convert: what :func:`~relattr_viz.sources.registry.open_source` is given, and the
     output MCAP."""
 
     out: Path
@@ -52,8 +52,12 @@ def plan_jobs(
     Each root is a VPR image folder (one session) or an NCLT dataset root, of which ``sessions``
     (dates) or, with ``all_sessions``, every session with images are converted.
     """
-    from relattr_viz.vpr.folder import default_session_name, find_session_folders, looks_like_vpr_folder
-    from relattr_viz.vpr.layouts import GROUND_TRUTH_NAME
+    from relattr_viz.sources.vpr.folder import (
+        default_session_name,
+        find_session_folders,
+        looks_like_vpr_folder,
+    )
+    from relattr_viz.sources.vpr.layouts import GROUND_TRUTH_NAME
 
     if not roots:
         raise ConfigError("give an NCLT dataset root or one or more VPR image folders")

@@ -11,7 +11,7 @@ from pathlib import Path
 from relattr_viz.cluster.plan import SessionJob
 from relattr_viz.cluster.runner import SessionOutcome
 from relattr_viz.cluster.verify import check_output
-from relattr_viz.convert import ConvertOptions
+from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.errors import RelattrError, printable
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 
@@ -20,7 +20,7 @@ __all__ = ["check_existing", "model_channel"]
 
 def model_channel(model: Path | None) -> DescriptorChannelInfo:
     """What the descriptor channel of ``model`` (None: the shipped default) says of it."""
-    from relattr_viz.convert import load_describer
+    from relattr_viz.conversion.describer import load_describer
 
     return load_describer(model).channel_info()
 
@@ -32,7 +32,7 @@ def check_existing(
 ) -> dict[int, SessionOutcome]:
     """The outcome of each job whose output exists: skipped when it verifies, failed when not
     (or when its input cannot be read); jobs without an output are left to the run."""
-    from relattr_viz.source import open_source
+    from relattr_viz.sources.registry import open_source
 
     done: dict[int, SessionOutcome] = {}
     for i, job in enumerate(jobs):

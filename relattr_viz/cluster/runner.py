@@ -24,21 +24,13 @@ from typing import Any, Literal
 
 from relattr_viz.cluster.describer import DescriberPool, RemoteDescriber, start_describers, stop_describers
 from relattr_viz.cluster.engine import ClusterInfo, import_ray
-from relattr_viz.cluster.plan import SessionJob, nclt_sessions, plan_jobs
+from relattr_viz.cluster.plan import SessionJob
 from relattr_viz.cluster.verify import check_output
-from relattr_viz.convert import ConvertOptions, ConvertSummary, convert_session, creation_time
+from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
+from relattr_viz.conversion.pipeline import convert_session, creation_time
 from relattr_viz.errors import ConfigError, OutputError, RelattrError, printable
 
-__all__ = [
-    "EngineOptions",
-    "ManyResult",
-    "SessionJob",
-    "SessionOutcome",
-    "SessionProgress",
-    "convert_many",
-    "nclt_sessions",
-    "plan_jobs",
-]
+__all__ = ["EngineOptions", "ManyResult", "SessionOutcome", "SessionProgress", "convert_many"]
 
 Status = Literal["waiting", "running", "converted", "skipped", "failed"]
 
@@ -164,7 +156,7 @@ def convert_task(
     session's failure; anything else is raised, and a dead worker makes Ray run it again.
     ``after``: the outcome of the database session whose grid this one shares (``job.grid_from``).
     """
-    from relattr_viz.source import open_source
+    from relattr_viz.sources.registry import open_source
 
     if after is not None and after.status == "failed":
         return SessionOutcome(
@@ -340,7 +332,7 @@ def _final_row(row: SessionProgress, outcome: SessionOutcome, described: bool) -
     s = outcome.summary
     if s is None:
         return replace(row, status=outcome.status, error=outcome.error)
-    from relattr_viz.convert import SKIP_UNREADABLE
+    from relattr_viz.sources.types import SKIP_UNREADABLE
 
     unreadable = s.skipped.get(SKIP_UNREADABLE, 0)
     return replace(

@@ -14,12 +14,13 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from relattr_viz.convert import ConvertOptions, output_metadata, resolve_grid
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import output_metadata, resolve_grid
 from relattr_viz.errors import McapFormatError, RelattrError
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.reader import SessionReader, session_file
-from relattr_viz.source import FrameSource, read_reference
+from relattr_viz.sources.types import FrameSource, read_reference
 
 __all__ = ["check_output"]
 

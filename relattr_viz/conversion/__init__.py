@@ -1,4 +1,4 @@
-"""The steps of the convert stage (:mod:`relattr_viz.convert` runs them in this order):
+"""The steps of the convert stage (:mod:`relattr_viz.conversion.pipeline` runs them in this order):
 
 - :mod:`.options`: what a conversion is asked to do, and what it reports;
 - :mod:`.selection`: which of a source's frames are kept, and why the others are not;

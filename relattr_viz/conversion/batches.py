@@ -6,12 +6,13 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 
 from relattr_viz.conversion.describer import Describer
-from relattr_viz.conversion.options import SKIP_UNREADABLE, ConvertSummary
+from relattr_viz.conversion.options import ConvertSummary
 from relattr_viz.conversion.selection import EXAMPLES, FrameMeta
 from relattr_viz.conversion.worker import Processed, WorkResult
 from relattr_viz.errors import printable
 from relattr_viz.grid import NO_CLASS
 from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
+from relattr_viz.sources.types import SKIP_UNREADABLE
 
 __all__ = ["write_frames"]
 

@@ -14,11 +14,7 @@ from relattr_viz.grid import GridSpec, PlaceGrid
 from relattr_viz.limits import MAX_GAP_S, MAX_MIN_DISTANCE_M, resolve_workers
 from relattr_viz.mcapio.encoding import FOXGLOVE, check_profile
 
-__all__ = ["SKIP_DUPLICATE", "SKIP_SUBSAMPLED", "SKIP_UNREADABLE", "ConvertOptions", "ConvertSummary"]
-
-SKIP_UNREADABLE = "unreadable or undecodable image"
-SKIP_SUBSAMPLED = "dropped by subsampling"
-SKIP_DUPLICATE = "duplicate utime (an earlier file has the same time; the first is kept)"
+__all__ = ["ConvertOptions", "ConvertSummary"]
 
 
 @dataclass(frozen=True)

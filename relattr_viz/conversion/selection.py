@@ -11,12 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.conversion.options import SKIP_DUPLICATE, SKIP_SUBSAMPLED, ConvertOptions, ConvertSummary
+from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
 from relattr_viz.conversion.worker import WorkItem
 from relattr_viz.errors import printable
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.progress import Progress
-from relattr_viz.source import OpenedSession, PosedFrame
+from relattr_viz.sources.types import SKIP_DUPLICATE, SKIP_SUBSAMPLED, OpenedSession, PosedFrame
 
 __all__ = ["EXAMPLES", "FrameMeta", "FrameSelection"]
 

@@ -15,8 +15,8 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.features.preprocess import preprocess
-from relattr_viz.nclt.frames import FrameOptions, UndistortMap, load_u2d, process_image
-from relattr_viz.nclt.images import RawFrame
+from relattr_viz.sources.nclt.frames import FrameOptions, UndistortMap, load_u2d, process_image
+from relattr_viz.sources.types import RawFrame
 
 __all__ = ["FrameWorker", "Processed", "WorkItem", "WorkResult", "processed_frames"]
 

@@ -4,7 +4,7 @@ One trial (``docs/method.md``, "Evaluation protocol"): sample ``classes`` cells 
 hold at least one database and one query image; draw ``prototypes`` prototype images from the
 sampled cells' database images; the database is every database image in those cells, the queries
 every query image in them; relevant = same cell. Each method ranks the database for each query;
-the trial's score is the mean tie-aware AP over its queries (see :mod:`relattr_viz.evaluation`).
+the trial's score is the mean tie-aware AP over its queries (see :mod:`relattr_viz.localization.metrics`).
 
 Modules, in the order data flows: :mod:`.methods` (the method table), :mod:`.config`,
 :mod:`.inputs` (descriptor sets), :mod:`.sampling`, :mod:`.trial` (one trial's distances),
@@ -88,8 +88,9 @@ if TYPE_CHECKING:
         TrialDetail,
         TrialResult,
     )
-    from relattr_viz.localization.run import Progress, explain_trial, run_protocol, trial_pr_curves
+    from relattr_viz.localization.run import explain_trial, run_protocol, trial_pr_curves
     from relattr_viz.localization.sampling import TrialSample, sample_trials
+    from relattr_viz.progress import Progress
 
 #: where each name lives; a name is imported on first use (PEP 562), so that the light modules
 #: (``methods``, ``config``) load without the scoring kernels (numba), e.g. for the CLI's defaults

@@ -9,7 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
-from relattr_viz.localization.metric import TopMatches, pr_curve, weighted_quantile
+from relattr_viz.localization.metric_space import TopMatches, pr_curve, weighted_quantile
 from relattr_viz.localization.sampling import TrialSample
 
 __all__ = [
@@ -38,7 +38,7 @@ METRIC_KEYS: tuple[str, ...] = (
 
 @dataclass(frozen=True)
 class MetricTrialMetrics:
-    """One method's metric-space figures in one trial (see :mod:`relattr_viz.localization.metric`)."""
+    """One method's metric-space figures in one trial (see :mod:`relattr_viz.localization.metric_space`)."""
 
     recall_at: dict[int, float]
     error_median_m: float

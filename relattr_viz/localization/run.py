@@ -12,23 +12,23 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError
-from relattr_viz.evaluation import (
-    chance_average_precision,
-    chance_recall_at_k,
-    metrics_for_block,
-    sort_order,
-)
 from relattr_viz.limits import MAX_SAVED_MATCHES, MAX_TOP_K, resolve_workers
 from relattr_viz.localization.codebook import CodeBook
 from relattr_viz.localization.config import METRIC_KS, RECALL_KS, ProtocolConfig, check_trial_index
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import Family, MethodSpec, check_ranked, method_spec
-from relattr_viz.localization.metric import (
+from relattr_viz.localization.metric_space import (
     PrCurve,
     TopMatches,
     pr_curve,
     squared_distances,
     top_matches,
+)
+from relattr_viz.localization.metrics import (
+    chance_average_precision,
+    chance_recall_at_k,
+    metrics_for_block,
+    sort_order,
 )
 from relattr_viz.localization.results import (
     LocalizationResults,
@@ -47,7 +47,7 @@ from relattr_viz.progress import Progress
 if TYPE_CHECKING:
     from relattr_viz.codes import CodeFits
 
-__all__ = ["Progress", "explain_trial", "run_protocol", "trial_pr_curves"]
+__all__ = ["explain_trial", "run_protocol", "trial_pr_curves"]
 
 
 F64 = npt.NDArray[np.float64]
@@ -337,7 +337,7 @@ def trial_pr_curves(
     code_fits: CodeFits | CodeBook | None = None,
 ) -> dict[str, PrCurve]:
     """The top-1 precision-recall curve of each ranked method of ``config`` in one trial (the
-    curves whose areas are the trial's ``auc_pr``; see :mod:`relattr_viz.localization.metric`)."""
+    curves whose areas are the trial's ``auc_pr``; see :mod:`relattr_viz.localization.metric_space`)."""
     check_trial_index(trial_index, config.trials)
     check_inputs(database, queries, config.methods)
     sample = sample_trials(database, queries, config, count=trial_index + 1)[trial_index]

@@ -16,13 +16,11 @@ import numpy.typing as npt
 
 from relattr_viz.codes import DatabaseView
 from relattr_viz.descriptors import (
-    PackedDatabase,
     brs_code,
     bytes_per_code,
     pointwise_strengths,
     rank_matrix,
     rrs_code,
-    scan_packed,
     strength_l1_distances,
 )
 from relattr_viz.errors import ConfigError, ModelError
@@ -30,8 +28,9 @@ from relattr_viz.localization.codebook import CodeBook
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, method_spec
-from relattr_viz.localization.metric import squared_distances
+from relattr_viz.localization.metric_space import squared_distances
 from relattr_viz.localization.sampling import TrialSample
+from relattr_viz.packed_scan import PackedDatabase, scan_packed
 
 __all__ = ["FeatureCache", "Trial"]
 

@@ -4,7 +4,7 @@ Every query ranks the *whole* database (every database frame with a finite posit
 or not); a database frame is a positive when it lies within ``positive_radius`` metres of the
 query (VPR-methods-evaluation, VPR-Bench: 25 m). A query without any positive cannot be scored;
 it is left out of every figure and counted (``queries_left_out``). The figures are those of the
-class protocol's metric view (:mod:`relattr_viz.localization.metric`, the same code): Recall@1/5/
+class protocol's metric view (:mod:`relattr_viz.localization.metric_space`, the same code): Recall@1/5/
 10/20, the median and p90 error in metres of the top match, AUC-PR and recall at 100 % precision
 of the top-1 PR curve, each the exact expected value under random tie-breaking.
 
@@ -37,19 +37,18 @@ import numpy.typing as npt
 
 from relattr_viz._jit import kernel
 from relattr_viz.errors import ConfigError, DatasetError
-from relattr_viz.evaluation import chance_recall_at_k, metrics_for_block, sort_order
 from relattr_viz.limits import MAX_TOP_K, resolve_workers
 from relattr_viz.localization.codebook import CodeBook
 from relattr_viz.localization.config import METRIC_KS, ProtocolConfig, WholeDatabaseConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import MethodSpec, check_ranked, method_spec
-from relattr_viz.localization.metric import TopMatches, pr_curve, squared_distances, top_matches
+from relattr_viz.localization.metric_space import TopMatches, pr_curve, squared_distances, top_matches
+from relattr_viz.localization.metrics import chance_recall_at_k, metrics_for_block, sort_order
 from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
 from relattr_viz.localization.trial import FeatureCache, Trial
 from relattr_viz.progress import Progress
 
 __all__ = [
-    "WholeDatabaseConfig",
     "WholeDatabaseDraw",
     "WholeDatabaseMatches",
     "WholeDatabaseResults",
@@ -297,7 +296,7 @@ def _first_frames(
 
 def metric_recalls(distances: npt.NDArray[Any], positive: npt.NDArray[np.bool_]) -> dict[int, F64]:
     """Each query's expected Recall@K (K in ``METRIC_KS``) under random tie-breaking, as
-    :func:`~relattr_viz.evaluation.metrics_for_block` gives it, without sorting whole rows.
+    :func:`~relattr_viz.localization.metrics.metrics_for_block` gives it, without sorting whole rows.
 
     Only the frames at or below a row's ``max(K)``-th smallest distance can enter its first
     ``max(K)`` (its tie group at that place whole), so float distances are cut to those (padded

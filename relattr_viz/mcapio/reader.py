@@ -27,10 +27,9 @@ import numpy.typing as npt
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader, make_reader
 
-from relattr_viz.errors import ConfigError, McapFormatError
+from relattr_viz.errors import ConfigError, McapFormatError, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference, geo_from_dict
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.encoding import FOXGLOVE, ROS2

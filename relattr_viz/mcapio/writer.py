@@ -15,9 +15,9 @@ import numpy as np
 import numpy.typing as npt
 from mcap.writer import CompressionType, Writer
 
+from relattr_viz.errors import printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import NO_CLASS, PlaceGrid
-from relattr_viz.limits import printable
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.encoding import (

@@ -1,4 +1,4 @@
-"""Building blocks of the Rerun recordings (see :mod:`relattr_viz.visualize` for the entry point).
+"""Building blocks of the Rerun recordings (see :mod:`relattr_viz.viz.recording` for the entry point).
 
 ``session`` holds :class:`SessionView`; ``paths`` the entity path tree; ``static`` the data logged
 once (grid, trajectories, summary, per-trial mAP); ``queries`` the per-query scene; ``blueprint``

@@ -23,9 +23,7 @@ from relattr_viz.viz.columns import (
     Thumbnail,
     frame_columns,
     frame_size,
-    jpeg_size,
     log_frame_style,
-    make_thumbnail,
     metres,
     metres_apart,
     send_thumbnails,
@@ -34,15 +32,7 @@ from relattr_viz.viz.session import SessionView, short_name
 from relattr_viz.viz.static import class_ids
 from relattr_viz.viz.text import info_markdown
 
-__all__ = [
-    "QueryBatch",
-    "Thumbnail",
-    "jpeg_size",
-    "log_ap_series",
-    "log_query_batch",
-    "log_query_styles",
-    "make_thumbnail",
-]
+__all__ = ["QueryBatch", "log_ap_series", "log_query_batch", "log_query_styles"]
 
 QUERY_COLOR = np.array([255, 230, 40, 255], dtype=np.uint8)
 

@@ -13,7 +13,7 @@ from relattr_viz.errors import DatasetError
 from relattr_viz.geo import NCLT_GEO, GeoReference
 
 if TYPE_CHECKING:
-    from relattr_viz.localize import LoadedSession
+    from relattr_viz.runs.sessions import LoadedSession
 
 __all__ = ["JpegReader", "SessionView", "session_view", "short_name"]
 
@@ -96,7 +96,7 @@ class SessionView:
 
 
 def session_view(loaded: LoadedSession, role: str) -> SessionView:
-    """The view of a session loaded by :func:`relattr_viz.localize.load_session`.
+    """The view of a session loaded by :func:`relattr_viz.runs.sessions.load_session`.
 
     ``role`` names it in the recording (``"database"`` / ``"queries"``); the JPEGs are read from
     its MCAP on demand, the positions on the map from its GPS channel.

@@ -18,10 +18,10 @@ from typer.testing import CliRunner
 from relattr_viz import __version__
 from relattr_viz.cli import app
 from relattr_viz.cli.defaults import default
-from relattr_viz.cli.report import flag
-from relattr_viz.convert import ConvertOptions
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.flags import flag
 from relattr_viz.localization import ProtocolConfig
-from relattr_viz.stages import default_shown_method
+from relattr_viz.stages.record import default_shown_method
 
 from ..conftest import ConvertedSample
 
@@ -229,7 +229,7 @@ def test_save_rankings_keeps_enough_for_every_metric_recall(
     import json
 
     from relattr_viz.localization.config import METRIC_KS
-    from relattr_viz.stages import SAVED_RANKS
+    from relattr_viz.stages.localize import SAVED_RANKS
 
     assert max(METRIC_KS) == SAVED_RANKS
     res = tmp_path / "r.json"

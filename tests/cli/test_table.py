@@ -10,8 +10,8 @@ from rich.console import Console
 
 from relattr_viz.cli.table import METRIC_COLUMNS, results_tables, table_notes
 from relattr_viz.localization import ALL_METHODS, ProtocolConfig, twins
-from relattr_viz.localize import LocalizeRun
-from relattr_viz.stages import LocalizeRequest, run_localize
+from relattr_viz.runs.localize import LocalizeRun
+from relattr_viz.stages.localize import LocalizeRequest, run_localize
 
 from ..conftest import ConvertedSample
 

@@ -12,8 +12,8 @@ import torch
 
 from relattr_viz.attributes import code_fit
 from relattr_viz.attributes.code_fit import add_code_fits, code_fit_tensors, default_code_sizes, osr_code_fits
-from relattr_viz.attributes.model import default_model_path, load_model, save_model
-from relattr_viz.attributes.model_file import read_model_file
+from relattr_viz.attributes.model import default_model_path, load_model
+from relattr_viz.attributes.model_file import read_model_file, save_model
 from relattr_viz.codes import Scheme
 from relattr_viz.errors import ConfigError, ModelError
 

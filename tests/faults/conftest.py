@@ -20,7 +20,7 @@ import pytest
 from typer.testing import CliRunner, Result
 
 from relattr_viz.cli import app
-from relattr_viz.vpr import format_name
+from relattr_viz.sources.vpr import format_name
 
 E0, N0 = 500_000.0, 5_700_000.0  # UTM 31U
 runner = CliRunner()

@@ -81,8 +81,9 @@ def test_a_web_server_port_is_refused_within_ray_timeout(tmp_path: Path, http_po
 
 def test_localize_many_address_that_does_not_answer_fails_fast(tmp_path: Path) -> None:
     """issue 21 #1 for localize-many (an MCAP that exists, so that only the address is wrong)."""
-    from relattr_viz.convert import ConvertOptions, convert_session
-    from relattr_viz.vpr import open_vpr_folder
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.conversion.pipeline import convert_session
+    from relattr_viz.sources.vpr import open_vpr_folder
 
     mcaps = []
     for name in ("db", "q"):

@@ -13,10 +13,11 @@ from pathlib import Path
 import pytest
 
 from relattr_viz.cluster.verify import check_output
-from relattr_viz.convert import ConvertOptions, convert_session
-from relattr_viz.nclt.session import locate_session
-from relattr_viz.source import open_source
-from relattr_viz.vpr import open_vpr_folder
+from relattr_viz.conversion.options import ConvertOptions
+from relattr_viz.conversion.pipeline import convert_session
+from relattr_viz.sources.nclt.session import locate_session
+from relattr_viz.sources.registry import open_source
+from relattr_viz.sources.vpr import open_vpr_folder
 
 from ..conftest import FakeSession, RayTestCluster
 from .conftest import cli, vpr_folder, vpr_name

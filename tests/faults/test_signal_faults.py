@@ -179,8 +179,10 @@ def test_sigterm_to_localize_many_on_a_cluster_leaves_no_results(
 ) -> None:
     """issue 21 #2 for localize-many: 143, one line, no results file and no partial."""
     from relattr_viz.attributes.model import default_model_path
-    from relattr_viz.convert import ConvertOptions, convert_session, load_describer
-    from relattr_viz.vpr import open_vpr_folder
+    from relattr_viz.conversion.describer import load_describer
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.conversion.pipeline import convert_session
+    from relattr_viz.sources.vpr import open_vpr_folder
 
     gist = default_model_path().with_name("gist.safetensors")
     describer = load_describer(gist)

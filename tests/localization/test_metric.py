@@ -10,9 +10,9 @@ import numpy.typing as npt
 import pytest
 
 from relattr_viz.errors import ConfigError
-from relattr_viz.evaluation import chance_recall_at_k, recall_at_k
 from relattr_viz.localization import DescriptorSet, ProtocolConfig, run_protocol, sample_trials
-from relattr_viz.localization.metric import planar_distances, pr_curve, top_matches, weighted_quantile
+from relattr_viz.localization.metric_space import planar_distances, pr_curve, top_matches, weighted_quantile
+from relattr_viz.localization.metrics import chance_recall_at_k, recall_at_k
 from relattr_viz.localization.trial import Trial
 
 F64 = npt.NDArray[np.float64]

@@ -9,7 +9,6 @@ import pytest
 
 from relattr_viz.descriptors import pointwise_strengths
 from relattr_viz.errors import ConfigError, DatasetError, ModelError
-from relattr_viz.evaluation import average_precision
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import (
     DEFAULT_METHODS,
@@ -19,6 +18,7 @@ from relattr_viz.localization import (
     run_protocol,
     sample_trials,
 )
+from relattr_viz.localization.metrics import average_precision
 from relattr_viz.localization.results import METRIC_KEYS
 
 M, K, D = 6, 5, 16

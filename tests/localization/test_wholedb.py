@@ -11,14 +11,13 @@ import pytest
 
 from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matrix
 from relattr_viz.errors import ConfigError, DatasetError
-from relattr_viz.evaluation import metrics_for_block
 from relattr_viz.localization import DescriptorSet, ProtocolConfig
-from relattr_viz.localization.config import METRIC_KS
+from relattr_viz.localization.config import METRIC_KS, WholeDatabaseConfig
 from relattr_viz.localization.methods import method_spec
-from relattr_viz.localization.metric import planar_distances, top_matches
+from relattr_viz.localization.metric_space import planar_distances, top_matches
+from relattr_viz.localization.metrics import metrics_for_block
 from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
 from relattr_viz.localization.wholedb import (
-    WholeDatabaseConfig,
     draw_prototypes,
     metric_recalls,
     positioned_rows,

@@ -1,43 +1,43 @@
-"""What convert reads: a dataset session as posed frames, whichever reader made them.
-
-Two readers implement :class:`FrameSource`: an NCLT session (:class:`relattr_viz.nclt.SessionSource`,
-poses interpolated in the ground truth) and a VPR image folder (:class:`relattr_viz.vpr.VprSource`,
-poses from the image names). :func:`open_source` picks one from a path (``fmt="auto"``) or as told.
-Convert (:mod:`relattr_viz.convert`) only sees the :class:`OpenedSession` a source opens into: one
-:class:`PosedFrame` per stored image, in time order, each with a pose or the reason it has none.
-"""
+"""What every dataset reader gives: one :class:`PosedFrame` per stored image (its
+:class:`RawFrame` and pose, or the reason it has none), in an :class:`OpenedSession`; the
+:class:`FrameSource` protocol readers implement; and the skip reasons a summary counts."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.errors import ConfigError, DatasetError, McapFormatError
+from relattr_viz.errors import McapFormatError
 from relattr_viz.geo import GeoReference
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.nclt.images import RawFrame
+from relattr_viz.limits import MAX_FRAME_BYTES
 
 if TYPE_CHECKING:
-    from relattr_viz.convert import ConvertOptions
+    from relattr_viz.conversion.options import ConvertOptions
+if TYPE_CHECKING:
+    from relattr_viz.conversion.options import ConvertOptions
     from relattr_viz.mcapio.encoding import CameraIntrinsics
 
 __all__ = [
-    "FORMATS",
+    "SKIP_DUPLICATE",
+    "SKIP_GAP",
+    "SKIP_OUTSIDE",
+    "SKIP_SUBSAMPLED",
+    "SKIP_TOO_LARGE",
+    "SKIP_UNREADABLE",
     "FrameSource",
     "OpenedSession",
     "PosedFrame",
+    "RawFrame",
     "SessionReference",
-    "open_source",
+    "check_reference_format",
     "read_reference",
 ]
-
-Format = Literal["auto", "nclt", "vpr"]
-FORMATS: tuple[str, ...] = ("auto", "nclt", "vpr")
 
 
 @dataclass(frozen=True)
@@ -130,74 +130,6 @@ def read_reference(path: Path) -> SessionReference:
         )
 
 
-def open_source(
-    root: Path | None,
-    fmt: str = "auto",
-    *,
-    session: str = "",
-    images: Path | None = None,
-    tarball: Path | None = None,
-    groundtruth: Path | None = None,
-    condition: str = "",
-) -> FrameSource:
-    """The session at ``root`` (an NCLT dataset root, a VPR image folder, or one of the layouts of
-    :mod:`relattr_viz.vpr.layouts`) or given by its parts.
-
-    ``fmt="auto"`` recognises a VPR folder by its ``@...@.ext`` image names; a VPR dataset root
-    (holding ``images/<split>/database`` and ``queries``) is an error that lists those folders.
-    NCLT needs ``session`` (a date); for VPR it is optional (default: from the folder's path).
-    A folder that is none of these is an error that lists the recognised layouts.
-    """
-    from relattr_viz.nclt.session import locate_session
-    from relattr_viz.vpr.folder import detect_folder, looks_like_vpr_folder
-    from relattr_viz.vpr.layouts import LAYOUTS, detect_layout
-    from relattr_viz.vpr.source import open_vpr_folder
-
-    if fmt not in FORMATS:
-        raise ConfigError(f"must be one of {', '.join(FORMATS)}, got {fmt!r}", option="format")
-    nclt_parts = [
-        name
-        for name, v in (("images", images), ("tarball", tarball), ("groundtruth", groundtruth))
-        if v is not None
-    ]
-    if fmt == "auto":
-        fmt = "nclt"
-        if root is None and not nclt_parts and not session:
-            raise DatasetError(f"give the dataset to convert; {LAYOUTS}")
-        if root is not None and not Path(root).exists() and not nclt_parts and not session:
-            raise DatasetError("not found", root)
-        if root is not None and Path(root).is_dir():
-            # with NCLT parts given, ROOT may be any folder; a VPR folder is still a mistake
-            vpr = looks_like_vpr_folder(Path(root)) if nclt_parts else detect_folder(Path(root)) == "vpr"
-            fmt = "vpr" if vpr else "nclt"
-            if fmt == "nclt" and not nclt_parts and not session and not _looks_like_nclt(Path(root)):
-                layout = detect_layout(Path(root), condition)
-                if layout is not None:
-                    return layout
-                raise DatasetError(f"is not a dataset that convert reads; {LAYOUTS}", root)
-    if condition:
-        raise ConfigError("applies to a place = subfolder dataset only", option="condition")
-    if fmt == "vpr":
-        if nclt_parts:
-            raise ConfigError("applies to NCLT sessions only, not to a VPR folder", option=nclt_parts[0])
-        if root is None:
-            raise DatasetError("give the VPR image folder (e.g. <dataset>/images/test/database)")
-        return open_vpr_folder(Path(root), session=session or None)
-    if not session:
-        raise ConfigError("is required for an NCLT session: its date, e.g. 2012-08-04", option="session")
-    return locate_session(root, session, images=images, tarball=tarball, groundtruth=groundtruth)
-
-
-def _looks_like_nclt(root: Path) -> bool:
-    """Whether ``root`` has an NCLT dataset's folders or lb3 tarballs (then it needs a date)."""
-    if (root / "images").is_dir() or (root / "ground_truth").is_dir():
-        return True
-    try:
-        return any(p.name.endswith("_lb3.tar.gz") for p in root.iterdir())
-    except OSError:
-        return False
-
-
 def check_reference_format(reference: SessionReference, fmt: str, what: str) -> None:
     """Refuse to share the local frame of a session of another format."""
     if reference.format != fmt:
@@ -211,3 +143,38 @@ def check_reference_format(reference: SessionReference, fmt: str, what: str) -> 
             reference.path,
             option="grid_from",
         )
+
+
+SKIP_TOO_LARGE = f"file larger than a frame can be ({MAX_FRAME_BYTES // (1024 * 1024)} MB), not read"
+
+
+@dataclass(frozen=True)
+class RawFrame:
+    """One stored image: its time, where it came from, and either a path or the bytes.
+
+    ``problem`` (a skip reason) marks a frame that is not read at all: it has neither. ``name`` is
+    the frame's name as a user finds it again (an NCLT frame's ``Cam<k>/<utime>.tiff``, a VPR
+    image's file name relative to its folder); stored in the MCAP with the frame.
+    """
+
+    utime: int
+    source: str
+    path: Path | None = None
+    data: bytes | None = None
+    problem: str | None = None
+    name: str = ""
+
+
+SKIP_OUTSIDE = "no pose: outside the ground-truth time span"
+
+
+SKIP_GAP = "no pose: ground-truth gap longer than the tolerance"
+
+
+SKIP_UNREADABLE = "unreadable or undecodable image"
+
+
+SKIP_SUBSAMPLED = "dropped by subsampling"
+
+
+SKIP_DUPLICATE = "duplicate utime (an earlier file has the same time; the first is kept)"

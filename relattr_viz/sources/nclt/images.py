@@ -15,36 +15,18 @@ import stat
 import tarfile
 import zlib
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 from relattr_viz.errors import DatasetError
 from relattr_viz.limits import MAX_FRAME_BYTES, MAX_UTIME_US
+from relattr_viz.sources.types import SKIP_TOO_LARGE, RawFrame
 
-__all__ = ["CAMERAS", "SKIP_BAD_NAME", "SKIP_TOO_LARGE", "RawFrame", "iter_folder", "iter_tarball"]
+__all__ = ["CAMERAS", "SKIP_BAD_NAME", "iter_folder", "iter_tarball"]
 
 CAMERAS = range(6)
 _NAME = re.compile(r"^(\d+)\.tiff?$", re.IGNORECASE)
 #: Skip reasons of frames that are never read (``RawFrame.problem``).
 SKIP_BAD_NAME = "file name is not a utime in range (microseconds since 1970)"
-SKIP_TOO_LARGE = f"file larger than a frame can be ({MAX_FRAME_BYTES // (1024 * 1024)} MB), not read"
-
-
-@dataclass(frozen=True)
-class RawFrame:
-    """One stored image: its time, where it came from, and either a path or the bytes.
-
-    ``problem`` (a skip reason) marks a frame that is not read at all: it has neither. ``name`` is
-    the frame's name as a user finds it again (an NCLT frame's ``Cam<k>/<utime>.tiff``, a VPR
-    image's file name relative to its folder); stored in the MCAP with the frame.
-    """
-
-    utime: int
-    source: str
-    path: Path | None = None
-    data: bytes | None = None
-    problem: str | None = None
-    name: str = ""
 
 
 def _utime_of(digits: str) -> int | None:

@@ -1,9 +1,10 @@
 """Stage 1: one session becomes one MCAP file (``relattr-viz convert``).
 
-Data flows one way: a reader (:class:`~relattr_viz.source.FrameSource`: an NCLT session from
-:mod:`relattr_viz.nclt`, or a VPR image folder from :mod:`relattr_viz.vpr`) gives each image with
-its pose; convert subsamples, gives each kept image a place class, processes it in worker processes
-(decode, undistort, rotate, resize, JPEG), optionally describes it with the attribute model, and
+Data flows one way: a reader (:class:`~relattr_viz.sources.types.FrameSource`: an NCLT session from
+:mod:`relattr_viz.sources.nclt`, or a VPR image folder from :mod:`relattr_viz.sources.vpr`) gives
+each image with its pose; convert subsamples, gives each kept image a place class, processes it
+in worker processes (decode, undistort, rotate, resize, JPEG), optionally describes it with the
+attribute model, and
 writes it with :class:`~relattr_viz.mcapio.SessionWriter`. The output is written atomically: an
 error or Ctrl-C leaves nothing at the output path.
 """
@@ -19,9 +20,9 @@ from typing import Any
 
 from relattr_viz.atomic import check_distinct
 from relattr_viz.conversion.batches import write_frames
-from relattr_viz.conversion.describer import Describer, ModelDescriber, load_describer
+from relattr_viz.conversion.describer import Describer, ModelDescriber
 from relattr_viz.conversion.digest import inputs_digest
-from relattr_viz.conversion.options import SKIP_UNREADABLE, ConvertOptions, ConvertSummary
+from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
 from relattr_viz.conversion.selection import FrameSelection
 from relattr_viz.conversion.worker import FrameWorker, processed_frames
 from relattr_viz.errors import ConfigError, DatasetError, printable
@@ -29,26 +30,17 @@ from relattr_viz.grid import GridSpec, PlaceGrid
 from relattr_viz.limits import resolve_workers
 from relattr_viz.mcapio.output import check_session_output, session_output
 from relattr_viz.mcapio.writer import SessionWriter
-from relattr_viz.nclt.frames import FrameOptions
-from relattr_viz.nclt.source import SKIP_GAP, SKIP_OUTSIDE
 from relattr_viz.progress import Progress
-from relattr_viz.source import FrameSource, OpenedSession, SessionReference, read_reference
+from relattr_viz.sources.nclt.frames import FrameOptions
+from relattr_viz.sources.types import (
+    SKIP_UNREADABLE,
+    FrameSource,
+    OpenedSession,
+    SessionReference,
+    read_reference,
+)
 
-__all__ = [
-    "SKIP_GAP",
-    "SKIP_OUTSIDE",
-    "SKIP_UNREADABLE",
-    "ConvertOptions",
-    "ConvertSummary",
-    "Describer",
-    "ModelDescriber",
-    "check_convert_paths",
-    "convert_session",
-    "creation_time",
-    "load_describer",
-    "output_metadata",
-    "resolve_grid",
-]
+__all__ = ["check_convert_paths", "convert_session", "creation_time", "output_metadata", "resolve_grid"]
 
 
 #: options that are not stored in the metadata's ``options`` (the grid is stored on its own)

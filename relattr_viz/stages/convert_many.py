@@ -1,12 +1,7 @@
-"""One function per many-session verb, as :mod:`relattr_viz.stages` has for one session.
+"""The convert-many stage: many sessions -> one MCAP each, on Ray
+(:class:`ConvertManyRequest` -> :class:`~relattr_viz.cluster.runner.ManyResult`).
 
-- :func:`run_convert_many`: many sessions -> one MCAP each (:class:`ConvertManyRequest` ->
-  :class:`~relattr_viz.cluster.runner.ManyResult`);
-- :func:`run_localize_many`: converted sessions -> the matrix JSON and optionally its recording
-  (:class:`LocalizeManyRequest` -> :class:`LocalizeManyOutcome`).
-
-Every check that can fail runs before Ray starts. Ray is imported only when the work starts.
-"""
+Every check that can fail runs before Ray starts. Ray is imported only when the work starts."""
 
 from __future__ import annotations
 
@@ -17,35 +12,18 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from relattr_viz.atomic import check_distinct, check_output_path, remove_stale_partials
-from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
-from relattr_viz.cluster.runner import EngineOptions, ManyResult, ProgressFn, SessionJob, SessionOutcome
-from relattr_viz.convert import ConvertOptions
+from relattr_viz.atomic import check_distinct, remove_stale_partials
+from relattr_viz.cluster.engine import RayOptions
+from relattr_viz.cluster.plan import SessionJob
+from relattr_viz.cluster.runner import EngineOptions, ManyResult, ProgressFn, SessionOutcome
+from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.errors import OutputError, RelattrError
-from relattr_viz.progress import Progress
-from relattr_viz.stages import GridOptions
+from relattr_viz.stages.convert import GridOptions
 
 if TYPE_CHECKING:
-    from relattr_viz.cluster.matrix import MatrixRun
-    from relattr_viz.localization import ProtocolConfig
+    pass
 
-__all__ = [
-    "ConvertManyRequest",
-    "LocalizeManyOutcome",
-    "LocalizeManyRequest",
-    "RayOptions",
-    "run_convert_many",
-    "run_localize_many",
-]
-
-
-@dataclass(frozen=True)
-class RayOptions:
-    """Where the work runs: an existing cluster's address, else a local instance of ``num_cpus``."""
-
-    address: str | None = None  # None or "local": a local instance
-    num_cpus: int | None = None  # None: all cores
-    timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S  # joining an address that does not answer fails after this
+__all__ = ["ConvertManyRequest", "run_convert_many"]
 
 
 @dataclass(frozen=True)
@@ -73,7 +51,8 @@ def run_convert_many(
 ) -> ManyResult:
     """Convert every planned session on Ray; ``on_plan(jobs)`` is called once they are known."""
     from relattr_viz.cluster.engine import ray_cluster
-    from relattr_viz.cluster.runner import convert_many, plan_jobs
+    from relattr_viz.cluster.plan import plan_jobs
+    from relattr_viz.cluster.runner import convert_many
 
     ray = ray or RayOptions()
     jobs = plan_jobs(
@@ -142,7 +121,7 @@ def _check_many_outputs(
 ) -> None:
     """Before Ray starts: the output folder can be written, and no session's output is, or lies
     inside, an input of any session of the run (nor of the shared options and model)."""
-    from relattr_viz.source import open_source
+    from relattr_viz.sources.registry import open_source
 
     out = Path(request.out)
     if out.exists() and not out.is_dir():
@@ -169,75 +148,3 @@ def _check_many_outputs(
     if request.model is not None:
         inputs.append(("model file", request.model))
     check_distinct([(f"output of {job.name}", job.out) for job in jobs], inputs)
-
-
-@dataclass(frozen=True)
-class LocalizeManyRequest:
-    """Converted sessions (MCAPs or folders of them), the pairs to localize, and the outputs."""
-
-    inputs: Sequence[Path]
-    results: Path
-    pairs: Sequence[str] = ()  # DATABASE:QUERIES by session name or file; none: every ordered pair
-    config: ProtocolConfig | None = None  # None: the paper's settings
-    model: Path | None = None  # None: the shipped model that made the descriptors
-    rrd: Path | None = None
-    max_retries: int = EngineOptions.max_retries
-    force: bool = False
-    command: tuple[str, ...] | None = None  # the command line, recorded in the results file
-
-
-@dataclass(frozen=True)
-class LocalizeManyOutcome:
-    run: MatrixRun
-    results: Path
-    recording: Path | None
-
-
-def _check_outputs(request: LocalizeManyRequest) -> None:
-    EngineOptions(max_retries=request.max_retries).validate()
-    check_output_path(request.results, force=request.force)
-    if request.rrd is not None:
-        check_output_path(request.rrd, force=request.force)
-        if request.rrd.suffix != ".rrd":
-            raise OutputError("a Rerun recording must end in .rrd", request.rrd)
-
-
-def run_localize_many(
-    request: LocalizeManyRequest,
-    ray: RayOptions | None = None,
-    progress: Progress | None = None,
-    on_run: Callable[[MatrixRun], None] | None = None,
-) -> LocalizeManyOutcome:
-    """Localize every pair on Ray, then write the matrix JSON and the recording where asked.
-
-    ``on_run(run)`` is called once every pair has run, before anything is written (the CLI prints
-    the matrix there, so that it is shown even when a write fails).
-    """
-    from relattr_viz.cluster.engine import ray_cluster
-    from relattr_viz.cluster.matrix import (
-        collect_mcaps,
-        localize_many,
-        read_entries,
-        resolve_pairs,
-        write_matrix,
-    )
-    from relattr_viz.localization import ProtocolConfig
-
-    ray = ray or RayOptions()
-    config = request.config or ProtocolConfig()
-    _check_outputs(request)
-    entries = read_entries(collect_mcaps(request.inputs))
-    pairs = resolve_pairs(entries, request.pairs)
-    with ray_cluster(ray.address, num_cpus=ray.num_cpus, timeout_s=ray.timeout_s):
-        run = localize_many(
-            entries, pairs, config, model=request.model, progress=progress, max_retries=request.max_retries
-        )
-    if on_run is not None:
-        on_run(run)
-    results = write_matrix(run, request.results, force=request.force, command=request.command)
-    recording = None
-    if request.rrd is not None:
-        from relattr_viz.cluster.matrix_view import record_matrix
-
-        recording = record_matrix(run, request.rrd, force=request.force)
-    return LocalizeManyOutcome(run=run, results=results, recording=recording)

@@ -1,7 +1,7 @@
 """The frontier stage's work: two converted sessions -> the sweep -> its JSON, figure and recording.
 
-:func:`frontier` loads and checks the two sessions as :func:`~relattr_viz.localize.localize`
-does (:func:`~relattr_viz.localize.open_pair`), runs
+:func:`frontier` loads and checks the two sessions as :func:`~relattr_viz.runs.localize.localize`
+does (:func:`~relattr_viz.runs.sessions.open_pair`), runs
 :func:`~relattr_viz.localization.frontier.sweep_frontier`, and returns a :class:`FrontierRun`
 whose :meth:`~FrontierRun.to_dict` is the self-describing ``frontier.json``
 (``schemas/frontier.schema.json``). :func:`write_frontier` writes the JSON, the figure (PNG and
@@ -21,8 +21,9 @@ from typing import Any
 from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.attributes.model import AttributeModel
 from relattr_viz.localization.frontier import FrontierConfig, FrontierResults, sweep_frontier
-from relattr_viz.localize import LoadedSession, describe_inputs, json_ready, open_pair, run_versions
 from relattr_viz.progress import Progress
+from relattr_viz.runs.results import describe_inputs, json_ready, run_versions
+from relattr_viz.runs.sessions import LoadedSession, open_pair
 
 __all__ = [
     "FRONTIER_FILES",

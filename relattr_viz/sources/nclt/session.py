@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING
 from relattr_viz.errors import DatasetError
 
 if TYPE_CHECKING:
-    from relattr_viz.convert import ConvertOptions
-    from relattr_viz.source import OpenedSession, SessionReference
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.sources.types import OpenedSession, SessionReference
 
 __all__ = ["SessionSource", "locate_session", "nclt_sessions"]
 
@@ -45,8 +45,8 @@ class SessionSource:
         return p
 
     def open(self, options: ConvertOptions, reference: SessionReference | None = None) -> OpenedSession:
-        """The session's frames posed by its ground truth (:func:`relattr_viz.nclt.source.open_nclt`)."""
-        from relattr_viz.nclt.source import open_nclt  # here: nclt.source needs relattr_viz.source
+        """The session's frames posed by its ground truth (:func:`.source.open_nclt`)."""
+        from relattr_viz.sources.nclt.source import open_nclt
 
         return open_nclt(self, options, reference)
 

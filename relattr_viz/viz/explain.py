@@ -1,17 +1,10 @@
-"""Stage 4 glue: a Rerun recording of one trial of a localization run (``localize --rrd``).
-
-Explains the shown trial with :func:`relattr_viz.localization.explain_trial` for every ranked
-method of the run (over the whole ranking, so that each method's first correct match is known;
-the equal-bytes codes only when one is the shown method, so that the comparison stays readable),
-and hands the shown method's detail, every method's pick, the model's attribute names and the
-optional PR curves, with the two sessions' views, to :func:`relattr_viz.visualize.visualize`.
-Check a request before the run with :func:`relattr_viz.visualize.check_request`.
-"""
+"""What a recording shows of a run, worked out from the run: each method's picks and why the
+top match won (:class:`~relattr_viz.viz.compare.Explanation`), the PR curves and the
+whole-database matches."""
 
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -25,13 +18,13 @@ from relattr_viz.localization import (
     explain_trial,
 )
 from relattr_viz.localization.methods import Family, Kind, method_spec
-from relattr_viz.localize import LocalizeRun
+from relattr_viz.runs.localize import LocalizeRun
 
 if TYPE_CHECKING:
     from relattr_viz.viz.compare import Explanation, PrCurves
     from relattr_viz.viz.wholedb import WholeDatabaseView
 
-__all__ = ["explain", "explain_run", "pr_curves", "record_run", "run_pr_curves", "whole_database_view"]
+__all__ = ["explain", "explain_run", "pr_curves", "run_pr_curves", "whole_database_view"]
 
 
 def _top_k(detail: TrialDetail, k: int) -> TrialDetail:
@@ -150,51 +143,6 @@ def pr_curves(
         for m, c in curves.items()
         if c.recall.size and m not in fold
     }
-
-
-def record_run(
-    run: LocalizeRun,
-    rrd: Path | None,
-    *,
-    trial: int = 0,
-    method: str = "rrs",
-    spawn: bool = False,
-    connect: str | None = None,
-    force: bool = False,
-    pr_curves: PrCurves | None = None,
-) -> Path | None:
-    """Record trial ``trial`` of ``run`` as seen by ``method``; returns the .rrd written (if any).
-
-    ``pr_curves`` (``method -> (recall, precision)``) is the PR-curve view's data; by default each
-    ranked method's top-1 curve of the trial (:func:`run_pr_curves`).
-    """
-    from relattr_viz.atomic import check_distinct
-    from relattr_viz.localize import run_inputs
-    from relattr_viz.visualize import check_request, visualize
-    from relattr_viz.viz.session import session_view
-
-    if rrd is not None:
-        check_distinct([("recording", Path(rrd))], run_inputs(run))
-    check_request(
-        rrd, trial=trial, method=method, config=run.results.config, spawn=spawn, connect=connect, force=force
-    )
-    if pr_curves is None:
-        pr_curves = run_pr_curves(run, trial)
-    detail, explanation = explain_run(run, trial, method, pr_curves)
-    whole = whole_database_view(run, detail) if run.whole_database is not None else None
-    return visualize(
-        run.database.grid,
-        session_view(run.database, "database"),
-        session_view(run.queries, "queries"),
-        run.results,
-        detail,
-        rrd,
-        spawn=spawn,
-        connect=connect,
-        force=force,
-        explanation=explanation,
-        whole_database=whole,
-    )
 
 
 def whole_database_view(run: LocalizeRun, detail: TrialDetail) -> WholeDatabaseView:

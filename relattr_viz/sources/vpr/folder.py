@@ -1,6 +1,6 @@
 """Finding VPR image folders: the downloader's tree ``<dataset>/images/<split>/{database,queries}``.
 
-A *VPR folder* is a folder of images named ``@...@.ext`` (:mod:`relattr_viz.vpr.names`); it is
+A *VPR folder* is a folder of images named ``@...@.ext`` (:mod:`relattr_viz.sources.vpr.names`); it is
 one session. A *dataset root* (``<dataset>``, ``<dataset>/images`` or ``<dataset>/images/<split>``)
 holds several such folders; convert reads one at a time and says which ones there are.
 Nothing here writes into a folder.
@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 from relattr_viz.errors import DatasetError, printable
-from relattr_viz.vpr.names import VprName, is_vpr_name, parse_name
+from relattr_viz.sources.vpr.names import VprName, is_vpr_name, parse_name
 
 __all__ = [
     "VPR_ROLES",

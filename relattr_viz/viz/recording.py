@@ -4,7 +4,7 @@
 a :class:`~relattr_viz.localization.LocalizationResults`, from the
 :class:`~relattr_viz.localization.TrialDetail` that :func:`~relattr_viz.localization.explain_trial`
 made, and optionally an :class:`~relattr_viz.viz.compare.Explanation` (every method's pick, the
-rank matrix's row names, PR curves; :func:`relattr_viz.record.explain_run` makes one). Static:
+rank matrix's row names, PR curves; :func:`relattr_viz.viz.explain.explain_run` makes one). Static:
 the place grid with the trial's cells coloured and named, both trajectories (metres and lat/lon),
 the prototypes, the summary (how to read it first), the trial's queries sorted by AP, the per-trial
 mAP of every method and the PR curves when given. Per query (``query`` timeline = position in the
@@ -44,22 +44,12 @@ from relattr_viz.localization.methods import check_ranked
 from relattr_viz.viz import paths
 from relattr_viz.viz.blueprint import build_blueprint
 from relattr_viz.viz.compare import Explanation, MethodPick
-from relattr_viz.viz.session import JpegReader, SessionView, session_view
+from relattr_viz.viz.session import SessionView
 
 if TYPE_CHECKING:
     from relattr_viz.viz.wholedb import WholeDatabaseView
 
-__all__ = [
-    "Explanation",
-    "JpegReader",
-    "MethodPick",
-    "SessionView",
-    "build_blueprint",
-    "check_inputs",
-    "check_request",
-    "session_view",
-    "visualize",
-]
+__all__ = ["check_inputs", "check_request", "visualize"]
 
 #: queries whose images are read and logged together (bounds memory: one batch of JPEGs at a time)
 QUERY_BATCH = 32
@@ -373,15 +363,9 @@ def _log_static(rec: Any, s: _Scene) -> None:
 
 def _log_queries(rec: Any, s: _Scene) -> None:
     """Every query of the trial, ``QUERY_BATCH`` at a time (one batch of JPEGs in memory)."""
+    from relattr_viz.viz.columns import Thumbnail, make_thumbnail
     from relattr_viz.viz.compare import log_first_correct, log_method_picks
-    from relattr_viz.viz.queries import (
-        QueryBatch,
-        Thumbnail,
-        log_ap_series,
-        log_query_batch,
-        log_query_styles,
-        make_thumbnail,
-    )
+    from relattr_viz.viz.queries import QueryBatch, log_ap_series, log_query_batch, log_query_styles
     from relattr_viz.viz.rankmatrix import log_rank_matrices
 
     picks, shown = s.explanation.picks, s.shown_pick

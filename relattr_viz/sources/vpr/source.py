@@ -26,13 +26,19 @@ from relattr_viz.errors import ConfigError, DatasetError, McapFormatError, print
 from relattr_viz.geo import UtmFrame, latlon_to_utm, utm_zone_of
 from relattr_viz.grid import extent_bounds
 from relattr_viz.limits import MAX_ABS_POSITION_M, MAX_FRAME_BYTES
-from relattr_viz.nclt.images import SKIP_TOO_LARGE, RawFrame
-from relattr_viz.source import OpenedSession, PosedFrame, SessionReference, check_reference_format
-from relattr_viz.vpr.folder import default_session_name, list_images
-from relattr_viz.vpr.names import VprName, is_vpr_name
+from relattr_viz.sources.types import (
+    SKIP_TOO_LARGE,
+    OpenedSession,
+    PosedFrame,
+    RawFrame,
+    SessionReference,
+    check_reference_format,
+)
+from relattr_viz.sources.vpr.folder import default_session_name, list_images
+from relattr_viz.sources.vpr.names import VprName, is_vpr_name
 
 if TYPE_CHECKING:
-    from relattr_viz.convert import ConvertOptions
+    from relattr_viz.conversion.options import ConvertOptions
 
 __all__ = ["SYNTHETIC_STEP_US", "VprSource", "open_vpr_folder"]
 

@@ -1,55 +1,51 @@
-"""Every session pair localized on Ray, as one long-term matrix (``relattr-viz localize-many``).
-
-Each converted session is loaded once, by a Ray task, into the object store; each ordered pair
-(database session, query session) is one Ray task that calls the localize stage itself,
-:func:`relattr_viz.localize.localize`, with the same :class:`~relattr_viz.protocol.ProtocolConfig`
-(and so the same seeds) as a single ``localize``: a cell is exactly what ``localize`` gives on that
-pair. The result is one JSON file: per method a matrix of mAP ± std and chance, rows the database
-sessions and columns the query sessions, with the time gap between the two sessions of every cell.
-A single pair is written in the single-pair shape of ``localize -o``.
-"""
+"""TODO docstring"""
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import json
 import re
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from relattr_viz.atomic import atomic_write
-from relattr_viz.cluster.engine import import_ray
-from relattr_viz.errors import ConfigError, McapFormatError, RelattrError, printable
+from relattr_viz.errors import ConfigError, McapFormatError, printable
+from relattr_viz.localization import ProtocolConfig
 from relattr_viz.mcapio.ros2.bag import is_bag_folder
-from relattr_viz.progress import Progress
-from relattr_viz.protocol import ProtocolConfig
 
 __all__ = [
     "MADE_UP_BEFORE_US",
     "MATRIX_KIND",
     "MATRIX_SCHEMA_VERSION",
+    "REASON_CHARS",
     "Cell",
     "MatrixRun",
     "SessionEntry",
     "collect_mcaps",
-    "localize_many",
     "read_entries",
     "resolve_pairs",
     "short_reason",
     "write_matrix",
 ]
 
+
 MATRIX_KIND = "relattr-viz localize matrix"
+
+
 #: the layout of matrix.json (schemas/localize-matrix.schema.json); raised on any change
 MATRIX_SCHEMA_VERSION = 1
+
+
 _DAY_US = 86_400 * 1_000_000
+
+
 #: a session that starts before this (1971-01-01) has made-up times: a VPR folder's frames are
 #: numbered from 1970-01-01T00:00:01, one second apart, when their names carry no timestamp
 MADE_UP_BEFORE_US = 365 * _DAY_US
+
+
 #: the longest failure reason shown (the whole one stays in matrix.json's ``detail``)
 REASON_CHARS = 160
 
@@ -284,98 +280,6 @@ def resolve_pairs(entries: Sequence[SessionEntry], named: Sequence[str]) -> list
             raise ConfigError(f"must be DATABASE:QUERIES, got {spec!r}", option="pair")
         pairs.append((find(parts[0]), find(parts[1])))
     return list(dict.fromkeys(pairs))
-
-
-# -- tasks (run on workers) -------------------------------------------------------------------------
-
-
-def load_task(path: str) -> Any:
-    """A converted session as arrays (LoadedSession), or its error as a string (a Ray task)."""
-    from relattr_viz.localize import load_session
-
-    try:
-        return load_session(Path(path))
-    except RelattrError as exc:
-        return printable(str(exc))
-
-
-def pair_task(database: Any, queries: Any, config: ProtocolConfig, model: str | None) -> dict[str, Any] | str:
-    """``localize`` on one pair of loaded sessions (a Ray task): its results dict, or its error."""
-    from relattr_viz.localize import localize
-
-    for side in (database, queries):
-        if isinstance(side, str):
-            return side
-    try:
-        run = localize(database, queries, config, model=None if model is None else Path(model), workers=1)
-    except RelattrError as exc:
-        return printable(str(exc))
-    return run.to_dict()
-
-
-# -- the driver ----------------------------------------------------------------------------------------
-
-
-def localize_many(
-    entries: Sequence[SessionEntry],
-    pairs: Sequence[tuple[int, int]],
-    config: ProtocolConfig | None = None,
-    *,
-    model: Path | None = None,
-    progress: Progress | None = None,
-    max_retries: int = 3,
-    poll_s: float = 0.5,
-) -> MatrixRun:
-    """Run every pair on the connected cluster; a failed pair fails alone (its ``error``)."""
-    ray = import_ray()
-    t0 = time.perf_counter()
-    config = config or ProtocolConfig()
-    if not pairs:
-        raise ConfigError("no session pairs to localize")
-    model_arg = None if model is None else str(Path(model).resolve())
-    used = sorted({i for p in pairs for i in p})
-    load = ray.remote(load_task).options(num_cpus=1, max_retries=max_retries)
-    loaded = {i: load.remote(str(entries[i].path)) for i in used if entries[i].error is None}
-    task = ray.remote(pair_task).options(num_cpus=1, max_retries=max_retries, retry_exceptions=False)
-    refs: dict[Any, tuple[int, int]] = {}
-    cells: dict[tuple[int, int], Cell] = {}
-    for db, q in pairs:
-        bad = entries[db].error or entries[q].error
-        if bad is not None:
-            cells[(db, q)] = Cell(db, q, error=bad)
-        else:
-            refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
-    if progress is not None:
-        progress(len(cells), len(pairs))
-    try:
-        pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=len(pending), timeout=poll_s)
-            for ref in done:
-                db, q = refs[ref]
-                try:
-                    out = ray.get(ref)
-                except ray.exceptions.RayError as exc:
-                    cause = getattr(exc, "cause", None) or exc
-                    lines = [ln for ln in str(cause).splitlines() if ln.strip()]
-                    out = printable(f"{type(cause).__name__}: {lines[-1] if lines else ''}")
-                cells[(db, q)] = Cell(db, q, error=out) if isinstance(out, str) else Cell(db, q, result=out)
-            if progress is not None and done:
-                progress(len(cells), len(pairs))
-    except BaseException:
-        started = [*refs, *loaded.values()]
-        for ref in started:
-            with contextlib.suppress(Exception):
-                ray.cancel(ref, force=True)
-        with contextlib.suppress(Exception):  # the killed tasks end before the driver does
-            ray.wait(started, num_returns=len(started), timeout=5.0)
-        raise
-    return MatrixRun(
-        sessions=tuple(entries),
-        cells=tuple(cells[p] for p in pairs),
-        config=config,
-        seconds=time.perf_counter() - t0,
-    )
 
 
 def write_matrix(

@@ -14,23 +14,18 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from relattr_viz.atomic import check_output_path
-from relattr_viz.convert import ConvertOptions, ConvertSummary
+from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
 from relattr_viz.limits import resolve_workers
 from relattr_viz.localization import ALL_METHODS, ProtocolConfig
-from relattr_viz.nclt.session import locate_session
 from relattr_viz.progress import StageProgress
 from relattr_viz.sample.generate import SAMPLE_DATES, SampleInfo, generate_sample
-from relattr_viz.stages import (
-    ConvertRequest,
-    LocalizeRequest,
-    RecordOptions,
-    check_record,
-    run_convert,
-    run_localize,
-)
+from relattr_viz.sources.nclt.session import locate_session
+from relattr_viz.stages.convert import ConvertRequest, run_convert
+from relattr_viz.stages.localize import LocalizeRequest, run_localize
+from relattr_viz.stages.record import RecordOptions, check_record
 
 if TYPE_CHECKING:  # the localize stage loads its kernels when it runs, not when the CLI starts
-    from relattr_viz.localize import LocalizeRun
+    from relattr_viz.runs.localize import LocalizeRun
 
 __all__ = [
     "DEFAULT_FRAMES",

@@ -1,58 +1,31 @@
-"""Stage 3: BRS/RRS place recognition between two converted sessions (``relattr-viz localize``).
-
-Reads two MCAP files made by convert (database session, query session) through
-:class:`~relattr_viz.mcapio.SessionReader`, checks that both hold descriptors made by the same
-attribute model, runs the paper's protocol (:mod:`relattr_viz.localization`) and returns the results.
-No image is decoded here: everything comes from the descriptor channel.
-"""
+"""Converted sessions as localize reads them: an MCAP's descriptors, poses and place classes
+(:class:`LoadedSession`), held open and read once, and the attribute model that made them."""
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
-import platform
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.errors import McapFormatError, ModelError, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.localization import DescriptorSet, LocalizationResults, ProtocolConfig, run_protocol, twins
+from relattr_viz.localization import DescriptorSet
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.reader import open_mcap, session_file
-from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel
-    from relattr_viz.localization.config import WholeDatabaseConfig
-    from relattr_viz.localization.wholedb import WholeDatabaseResults
 
-__all__ = [
-    "RESULTS_SCHEMA_VERSION",
-    "LoadedSession",
-    "LocalizeRun",
-    "describe_inputs",
-    "file_sha256",
-    "json_ready",
-    "load_session",
-    "localize",
-    "open_pair",
-    "resolve_model",
-    "run_inputs",
-    "run_versions",
-    "write_results",
-]
+__all__ = ["LoadedSession", "file_sha256", "load_session", "open_pair", "resolve_model"]
 
 
 @dataclass(frozen=True)
@@ -257,129 +230,6 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
     )
 
 
-#: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 4
-#: the distributions whose versions a results file records
-VERSIONED = ("relattr-viz", "numpy", "numba", "torch", "rerun-sdk", "mcap")
-
-#: what a reader of the results file needs to know to read the numbers
-RESULTS_NOTES = {
-    "ties": (
-        "Every AP, recall, error quantile and PR figure is its exact expected value when database "
-        "frames at equal descriptor distance are put in uniformly random order (never sampled); "
-        "hence fractional recalls such as 0.65 for a single query."
-    ),
-    "class_protocol": (
-        "map/recall_at_K: a match is correct when it lies in the query's place class (grid cell); "
-        "map_std is the sample std over trials."
-    ),
-    "metric_space": (
-        "metric_recall_at_K: a database frame within positive_radius_m metres is a positive; queries "
-        "with none in the trial's database are left out (n_metric_queries were kept). error_*_m: "
-        "metres from the query to its top match (tied top matches weighted equally, inverse-CDF "
-        "quantiles). auc_pr, recall_at_100_precision: the top-1 precision-recall curve over the "
-        "queries, ranked by their top match's descriptor distance (VPR-Bench), trapezoid from "
-        "(recall 0, precision 1). NaN is written as null."
-    ),
-    "whole_database": (
-        "whole_database: the VPR protocol on the same sessions. Every query ranks every database "
-        "frame with a position (in the grid or not); positives lie within positive_radius_m metres; "
-        "queries without one are left out (queries_left_out). Prototype-dependent methods are scored "
-        "on each of `draws` seeded draws of N database frames (summary: mean and sample std over "
-        "draws); the others once (std 0). null when the run was made without it."
-    ),
-    "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
-    "rankings": (
-        "top_utime lists each query's first database frames, ties broken by database row; "
-        "query_name and top_name name the same frames by their source (a VPR image's file name, "
-        "an NCLT frame's Cam<k>/<utime>.tiff)"
-    ),
-    "folded": (
-        "without a context-aware ranker each -pointwise method equals its twin (brs, rrs, "
-        "rrs-strength): folded maps it to the twin whose summary row it shares; its per-trial "
-        "figures stay under trials"
-    ),
-}
-
-
-def describe_inputs(database: LoadedSession, queries: LoadedSession, model: AttributeModel) -> dict[str, Any]:
-    """What a run read: both sessions (paths, sha256, frames), the model file and the grid."""
-    return {
-        "database": database.describe(),
-        "queries": queries.describe(),
-        "model": {
-            "name": model.name,
-            "path": printable(str(model.path.resolve())),
-            "sha256": model.sha256,
-            "feature_name": model.feature_name,
-        },
-        "grid": database.grid.to_dict(),
-    }
-
-
-def run_versions() -> dict[str, str | None]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out: dict[str, str | None] = {"python": platform.python_version()}
-    for name in VERSIONED:
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = None
-    return out
-
-
-def json_ready(value: Any) -> Any:
-    """``value`` with every NaN or infinity replaced by None (JSON has no NaN)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_ready(v) for v in value]
-    return value
-
-
-@dataclass(frozen=True)
-class LocalizeRun:
-    database: LoadedSession
-    queries: LoadedSession
-    model: AttributeModel
-    results: LocalizationResults
-    started: str = ""  # UTC, ISO 8601
-    wall_s: float = 0.0
-    command: tuple[str, ...] | None = None
-    whole_database: WholeDatabaseResults | None = None  # the VPR protocol, when it was run
-
-    @property
-    def same_session(self) -> bool:
-        """Whether database and queries are the same file or the same session."""
-        db, q = self.database, self.queries
-        return db.path.resolve() == q.path.resolve() or (bool(db.session) and db.session == q.session)
-
-    def to_dict(self) -> dict[str, Any]:
-        """The whole results file: what ran, on what, with what, and every figure (JSON-ready)."""
-        out: dict[str, Any] = {
-            "schema_version": RESULTS_SCHEMA_VERSION,
-            "created": self.started,
-            "command": list(self.command) if self.command is not None else None,
-            "wall_s": round(self.wall_s, 3),
-            "versions": run_versions(),
-            "inputs": describe_inputs(self.database, self.queries, self.model),
-            "notes": dict(RESULTS_NOTES),
-        }
-        out.update(self.results.to_dict())
-        res = self.results
-        fold = twins.folded(res.config.methods, res.context_aware)
-        out["folded"] = fold  # one summary row per distinct method
-        out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
-        out["whole_database"] = None if self.whole_database is None else self.whole_database.to_dict()
-        if out["whole_database"] is not None:  # the same folding in the whole-database summary
-            whole = out["whole_database"]
-            whole["summary"] = {m: s for m, s in whole["summary"].items() if m not in fold}
-        return json_ready(out)  # type: ignore[no-any-return]
-
-
 def open_pair(
     database: Path | LoadedSession, queries: Path | LoadedSession, model: Path | None = None
 ) -> tuple[LoadedSession, LoadedSession, AttributeModel]:
@@ -406,86 +256,3 @@ def open_pair(
         )
     attr_model = resolve_model(db.channel, model)
     return db, q, attr_model
-
-
-def localize(
-    database: Path | LoadedSession,
-    queries: Path | LoadedSession,
-    config: ProtocolConfig | None = None,
-    *,
-    model: Path | None = None,
-    progress: Progress | None = None,
-    workers: int | None = None,
-    rankings: int = 0,
-    command: Sequence[str] | None = None,
-    whole_database: WholeDatabaseConfig | None = None,
-    whole_database_progress: Progress | None = None,
-) -> LocalizeRun:
-    """Run the protocol on two converted sessions (paths, or sessions already loaded).
-
-    ``whole_database`` also runs the VPR whole-database protocol
-    (:func:`~relattr_viz.localization.wholedb.run_whole_database`) on the same sessions, with
-    the same prototypes N, seed, methods and radius (off when None), reporting to
-    ``whole_database_progress``.
-
-    ``workers`` threads score the trials (default: one per core); results do not depend on it.
-    ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
-    ``command`` is the command line recorded in the results file.
-    """
-    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    clock = time.perf_counter()
-    config = config or ProtocolConfig()
-    db, q, attr_model = open_pair(database, queries, model)
-    context = attr_model.context_strengths if attr_model.has_context else None
-    results = run_protocol(
-        db.descriptors,
-        q.descriptors,
-        config,
-        context_strengths=context,
-        progress=progress,
-        workers=workers,
-        rankings=rankings,
-        code_fits=attr_model.code_fits,
-    )
-    whole = None
-    if whole_database is not None:
-        from relattr_viz.localization.wholedb import run_whole_database
-
-        whole = run_whole_database(
-            db.descriptors,
-            q.descriptors,
-            config,
-            whole_database,
-            context_strengths=context,
-            progress=whole_database_progress,
-            workers=workers,
-            codes=results.codebook,
-        )
-    return LocalizeRun(
-        database=db,
-        queries=q,
-        model=attr_model,
-        results=results,
-        started=started,
-        wall_s=time.perf_counter() - clock,
-        command=None if command is None else tuple(command),
-        whole_database=whole,
-    )
-
-
-def run_inputs(run: LocalizeRun) -> list[tuple[str, Path]]:
-    """The files a run read (its two MCAPs and its model): no output of it may replace one."""
-    return [
-        ("database MCAP", run.database.path),
-        ("query MCAP", run.queries.path),
-        ("model file", run.model.path),
-    ]
-
-
-def write_results(run: LocalizeRun, path: Path, force: bool = True) -> Path:
-    """The machine-readable results (configuration, every trial, summary) as JSON, atomically."""
-    check_distinct([("results file", Path(path))], run_inputs(run))
-    data = json.dumps(run.to_dict(), indent=2, sort_keys=False, allow_nan=False).encode()
-    with atomic_write(Path(path), force=force) as fh:
-        fh.write(data + b"\n")
-    return Path(path)

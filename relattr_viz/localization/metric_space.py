@@ -6,7 +6,7 @@ gives the second view on the same trials and the same distances:
 
 Recall@K (metric)
     A query is a hit when a database frame within ``radius`` metres is among its first K; tie-aware
-    as the class Recall@K (:mod:`relattr_viz.evaluation`). Queries with no database frame within
+    as the class Recall@K (:mod:`relattr_viz.localization.metrics`). Queries with no database frame within
     the radius in the trial's database cannot be hit by any method; they are left out of the mean
     and counted (``metric_queries`` is the number kept).
 

@@ -24,14 +24,7 @@ from relattr_viz.errors import DatasetError, RelattrError
 from relattr_viz.imagesize import header_size
 from relattr_viz.limits import MAX_FRAME_PIXELS
 
-__all__ = [
-    "FrameOptions",
-    "ProcessedFrame",
-    "UndistortMap",
-    "load_u2d",
-    "parse_u2d",
-    "process_image",
-]
+__all__ = ["FrameOptions", "ProcessedFrame", "UndistortMap", "load_u2d", "parse_u2d", "process_image"]
 
 
 @dataclass(frozen=True)

@@ -18,19 +18,24 @@ from typing import TYPE_CHECKING
 from relattr_viz.errors import printable
 from relattr_viz.geo import NCLT_GEO
 from relattr_viz.grid import PAPER_BOUNDS
-from relattr_viz.nclt.frames import load_u2d
-from relattr_viz.nclt.groundtruth import PoseStatus, load_groundtruth
-from relattr_viz.nclt.images import RawFrame, iter_folder, iter_tarball
-from relattr_viz.source import OpenedSession, PosedFrame, SessionReference, check_reference_format
+from relattr_viz.sources.nclt.frames import load_u2d
+from relattr_viz.sources.nclt.groundtruth import PoseStatus, load_groundtruth
+from relattr_viz.sources.nclt.images import iter_folder, iter_tarball
+from relattr_viz.sources.types import (
+    SKIP_GAP,
+    SKIP_OUTSIDE,
+    OpenedSession,
+    PosedFrame,
+    RawFrame,
+    SessionReference,
+    check_reference_format,
+)
 
 if TYPE_CHECKING:
-    from relattr_viz.convert import ConvertOptions
-    from relattr_viz.nclt.session import SessionSource
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.sources.nclt.session import SessionSource
 
-__all__ = ["SKIP_GAP", "SKIP_OUTSIDE", "open_nclt"]
-
-SKIP_OUTSIDE = "no pose: outside the ground-truth time span"
-SKIP_GAP = "no pose: ground-truth gap longer than the tolerance"
+__all__ = ["open_nclt"]
 
 
 def _frames(source: SessionSource, camera: int) -> tuple[Iterator[RawFrame], int | None]:
@@ -90,7 +95,7 @@ def _why_empty(
 def open_nclt(
     source: SessionSource, options: ConvertOptions, reference: SessionReference | None = None
 ) -> OpenedSession:
-    """The frames of ``source`` with their poses (see :class:`~relattr_viz.source.FrameSource`)."""
+    """The frames of ``source`` with their poses (see :class:`~relattr_viz.sources.types.FrameSource`)."""
     if reference is not None:
         check_reference_format(reference, "nclt", "an NCLT session")
     gt = load_groundtruth(source.groundtruth)

@@ -39,12 +39,18 @@ from relattr_viz.errors import DatasetError, printable
 from relattr_viz.geo import UtmFrame
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.limits import MAX_FRAME_BYTES
-from relattr_viz.nclt.images import SKIP_TOO_LARGE, RawFrame
-from relattr_viz.source import OpenedSession, PosedFrame, SessionReference, check_reference_format
-from relattr_viz.vpr.names import IMAGE_EXTENSIONS, is_vpr_name
+from relattr_viz.sources.types import (
+    SKIP_TOO_LARGE,
+    OpenedSession,
+    PosedFrame,
+    RawFrame,
+    SessionReference,
+    check_reference_format,
+)
+from relattr_viz.sources.vpr.names import IMAGE_EXTENSIONS, is_vpr_name
 
 if TYPE_CHECKING:
-    from relattr_viz.convert import ConvertOptions
+    from relattr_viz.conversion.options import ConvertOptions
 
 __all__ = [
     "CELL_M",

@@ -1,0 +1,154 @@
+"""One localize run: two converted sessions through the paper's protocol (and the VPR
+whole-database protocol beside it) into a :class:`LocalizeRun`."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from relattr_viz.atomic import atomic_write, check_distinct
+from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_protocol, twins
+from relattr_viz.progress import Progress
+from relattr_viz.runs.results import (
+    RESULTS_NOTES,
+    RESULTS_SCHEMA_VERSION,
+    describe_inputs,
+    json_ready,
+    run_versions,
+)
+from relattr_viz.runs.sessions import LoadedSession, open_pair
+
+if TYPE_CHECKING:
+    from relattr_viz.attributes.model import AttributeModel
+    from relattr_viz.localization.config import WholeDatabaseConfig
+    from relattr_viz.localization.wholedb import WholeDatabaseResults
+
+__all__ = ["LocalizeRun", "localize", "run_inputs", "write_results"]
+
+
+@dataclass(frozen=True)
+class LocalizeRun:
+    database: LoadedSession
+    queries: LoadedSession
+    model: AttributeModel
+    results: LocalizationResults
+    started: str = ""  # UTC, ISO 8601
+    wall_s: float = 0.0
+    command: tuple[str, ...] | None = None
+    whole_database: WholeDatabaseResults | None = None  # the VPR protocol, when it was run
+
+    @property
+    def same_session(self) -> bool:
+        """Whether database and queries are the same file or the same session."""
+        db, q = self.database, self.queries
+        return db.path.resolve() == q.path.resolve() or (bool(db.session) and db.session == q.session)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The whole results file: what ran, on what, with what, and every figure (JSON-ready)."""
+        out: dict[str, Any] = {
+            "schema_version": RESULTS_SCHEMA_VERSION,
+            "created": self.started,
+            "command": list(self.command) if self.command is not None else None,
+            "wall_s": round(self.wall_s, 3),
+            "versions": run_versions(),
+            "inputs": describe_inputs(self.database, self.queries, self.model),
+            "notes": dict(RESULTS_NOTES),
+        }
+        out.update(self.results.to_dict())
+        res = self.results
+        fold = twins.folded(res.config.methods, res.context_aware)
+        out["folded"] = fold  # one summary row per distinct method
+        out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
+        out["whole_database"] = None if self.whole_database is None else self.whole_database.to_dict()
+        if out["whole_database"] is not None:  # the same folding in the whole-database summary
+            whole = out["whole_database"]
+            whole["summary"] = {m: s for m, s in whole["summary"].items() if m not in fold}
+        return json_ready(out)  # type: ignore[no-any-return]
+
+
+def localize(
+    database: Path | LoadedSession,
+    queries: Path | LoadedSession,
+    config: ProtocolConfig | None = None,
+    *,
+    model: Path | None = None,
+    progress: Progress | None = None,
+    workers: int | None = None,
+    rankings: int = 0,
+    command: Sequence[str] | None = None,
+    whole_database: WholeDatabaseConfig | None = None,
+    whole_database_progress: Progress | None = None,
+) -> LocalizeRun:
+    """Run the protocol on two converted sessions (paths, or sessions already loaded).
+
+    ``whole_database`` also runs the VPR whole-database protocol
+    (:func:`~relattr_viz.localization.wholedb.run_whole_database`) on the same sessions, with
+    the same prototypes N, seed, methods and radius (off when None), reporting to
+    ``whole_database_progress``.
+
+    ``workers`` threads score the trials (default: one per core); results do not depend on it.
+    ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
+    ``command`` is the command line recorded in the results file.
+    """
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    clock = time.perf_counter()
+    config = config or ProtocolConfig()
+    db, q, attr_model = open_pair(database, queries, model)
+    context = attr_model.context_strengths if attr_model.has_context else None
+    results = run_protocol(
+        db.descriptors,
+        q.descriptors,
+        config,
+        context_strengths=context,
+        progress=progress,
+        workers=workers,
+        rankings=rankings,
+        code_fits=attr_model.code_fits,
+    )
+    whole = None
+    if whole_database is not None:
+        from relattr_viz.localization.wholedb import run_whole_database
+
+        whole = run_whole_database(
+            db.descriptors,
+            q.descriptors,
+            config,
+            whole_database,
+            context_strengths=context,
+            progress=whole_database_progress,
+            workers=workers,
+            codes=results.codebook,
+        )
+    return LocalizeRun(
+        database=db,
+        queries=q,
+        model=attr_model,
+        results=results,
+        started=started,
+        wall_s=time.perf_counter() - clock,
+        command=None if command is None else tuple(command),
+        whole_database=whole,
+    )
+
+
+def run_inputs(run: LocalizeRun) -> list[tuple[str, Path]]:
+    """The files a run read (its two MCAPs and its model): no output of it may replace one."""
+    return [
+        ("database MCAP", run.database.path),
+        ("query MCAP", run.queries.path),
+        ("model file", run.model.path),
+    ]
+
+
+def write_results(run: LocalizeRun, path: Path, force: bool = True) -> Path:
+    """The machine-readable results (configuration, every trial, summary) as JSON, atomically."""
+    check_distinct([("results file", Path(path))], run_inputs(run))
+    data = json.dumps(run.to_dict(), indent=2, sort_keys=False, allow_nan=False).encode()
+    with atomic_write(Path(path), force=force) as fh:
+        fh.write(data + b"\n")
+    return Path(path)

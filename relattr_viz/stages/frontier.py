@@ -1,0 +1,65 @@
+"""The frontier stage: two converted sessions -> the compression frontier's JSON, figure and
+recording (:class:`FrontierRequest` -> :class:`FrontierOutcome`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from relattr_viz.limits import resolve_workers
+from relattr_viz.progress import StageProgress, for_stage
+
+if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
+    from relattr_viz.localization.frontier import FrontierConfig
+    from relattr_viz.runs.frontier import FrontierRun
+
+__all__ = ["FrontierOutcome", "FrontierRequest", "run_frontier"]
+
+
+@dataclass(frozen=True)
+class FrontierRequest:
+    """Two converted sessions, what the frontier sweeps, and the folder its files go to."""
+
+    database: Path
+    queries: Path
+    out: Path  # a folder: frontier.json, frontier.png/.svg, frontier.rrd
+    config: FrontierConfig | None = None  # None: the paper's protocol, N = 2..15, codes of 1..64 B
+    model: Path | None = None
+    figure: bool = True
+    recording: bool = True
+    workers: int | None = None
+    force: bool = False
+    command: tuple[str, ...] | None = None
+
+
+@dataclass(frozen=True)
+class FrontierOutcome:
+    run: FrontierRun
+    written: tuple[Path, ...]
+
+
+def run_frontier(request: FrontierRequest, progress: StageProgress | None = None) -> FrontierOutcome:
+    """Sweep the compression frontier and write its files; progress as stage ``frontier``."""
+    from relattr_viz.runs.frontier import check_frontier_outputs, frontier, frontier_outputs, write_frontier
+
+    resolve_workers(request.workers)
+    outputs = frontier_outputs(request.out, request.figure, request.recording)
+    inputs = [("database MCAP", request.database), ("query MCAP", request.queries)]
+    if request.model is not None:
+        inputs.append(("model file", request.model))
+    check_frontier_outputs(outputs, inputs, request.force)
+    if request.figure:
+        from relattr_viz.viz.frontier_plot import check_plotting
+
+        check_plotting()
+    run = frontier(
+        request.database,
+        request.queries,
+        request.config,
+        model=request.model,
+        progress=for_stage(progress, "frontier"),
+        workers=request.workers,
+        command=request.command,
+    )
+    return FrontierOutcome(run=run, written=tuple(write_frontier(run, outputs, force=request.force)))

@@ -1,0 +1,105 @@
+"""The localize stage: two converted sessions -> results, and the results file and recording
+where asked (:class:`LocalizeRequest` -> :class:`LocalizeOutcome`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from relattr_viz.atomic import check_distinct, check_output_path
+from relattr_viz.limits import resolve_workers
+from relattr_viz.localization.config import WholeDatabaseConfig
+from relattr_viz.progress import StageProgress, for_stage
+from relattr_viz.stages.record import RecordOptions, check_record, run_record
+
+if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.runs.localize import LocalizeRun
+
+__all__ = ["SAVED_RANKS", "LocalizeOutcome", "LocalizeRequest", "run_localize"]
+
+
+#: matches per query that ``--save-rankings`` keeps: enough for the metric Recall@20
+SAVED_RANKS = 20
+
+
+@dataclass(frozen=True)
+class LocalizeRequest:
+    """Two converted sessions, the protocol, and what to write of the run."""
+
+    database: Path
+    queries: Path
+    config: ProtocolConfig | None = None  # None: the paper's settings
+    model: Path | None = None  # None: the shipped model that made the descriptors
+    results: Path | None = None
+    recording: RecordOptions | None = None
+    workers: int | None = None
+    force: bool = False
+    rankings: int = 0  # > 0: the results file keeps each query's first ``rankings`` matches (CLI: 20)
+    command: tuple[str, ...] | None = None  # the command line, recorded in the results file
+    #: the VPR whole-database protocol beside the paper's (None: off); default 10 prototype draws
+    whole_database: WholeDatabaseConfig | None = field(default_factory=WholeDatabaseConfig)
+
+
+@dataclass(frozen=True)
+class LocalizeOutcome:
+    run: LocalizeRun
+    results: Path | None
+    recording: Path | None
+
+
+def _check_localize_paths(request: LocalizeRequest) -> None:
+    """No output of localize may be one of its inputs, or the other output."""
+    inputs = [("database MCAP", request.database), ("query MCAP", request.queries)]
+    if request.model is not None:
+        inputs.append(("model file", request.model))
+    rrd = request.recording.rrd if request.recording is not None else None
+    outputs = [
+        (what, p) for what, p in (("results file", request.results), ("recording", rrd)) if p is not None
+    ]
+    check_distinct(outputs, inputs)
+
+
+def run_localize(
+    request: LocalizeRequest,
+    progress: StageProgress | None = None,
+    on_run: Callable[[LocalizeRun], None] | None = None,
+) -> LocalizeOutcome:
+    """Localize, then write the results file and the recording where asked.
+
+    ``on_run(run)`` is called once the protocol has run, before anything is written (the CLI
+    prints the table there, so that it is shown even when a write fails). Progress is reported
+    as stage ``localize``.
+    """
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.runs.localize import localize, write_results
+
+    config = request.config or ProtocolConfig()
+    resolve_workers(request.workers)
+    _check_localize_paths(request)
+    if request.results is not None:
+        check_output_path(request.results, force=request.force)
+    recording = request.recording if request.recording is not None and request.recording.wanted else None
+    if recording is not None:
+        check_record(recording, config)
+    run = localize(
+        request.database,
+        request.queries,
+        config,
+        model=request.model,
+        progress=for_stage(progress, "localize"),
+        workers=request.workers,
+        rankings=request.rankings,
+        command=request.command,
+        whole_database=request.whole_database,
+        whole_database_progress=for_stage(progress, "whole database"),
+    )
+    if on_run is not None:
+        on_run(run)
+    results = (
+        write_results(run, request.results, force=request.force) if request.results is not None else None
+    )
+    written = run_record(run, recording) if recording is not None else None
+    return LocalizeOutcome(run=run, results=results, recording=written)
