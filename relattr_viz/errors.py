@@ -17,6 +17,7 @@ __all__ = [
     "ModelError",
     "OutputError",
     "RelattrError",
+    "option_flag",
     "printable",
     "shown",
 ]
@@ -24,6 +25,14 @@ __all__ = [
 #: C0 controls, DEL and C1 controls: a line feed would start a new line of output, ESC a terminal
 #: command (``ESC[2J`` clears the screen)
 _CONTROLS = {c: f"\\x{c:02x}" for c in (*range(0x20), 0x7F, *range(0x80, 0xA0))}
+
+
+def option_flag(field: str) -> str:
+    """How the command line spells the option that is field ``field`` of an options dataclass:
+    ``max_gap_s`` -> ``--max-gap-s``. The one spelling rule: every flag is its field's name with
+    dashes, so a message that points at another option names its field through this function and
+    never spells a flag of its own."""
+    return "--" + field.replace("_", "-")
 
 
 def shown(text: str) -> str:

@@ -13,7 +13,7 @@ import pytest
 
 from relattr_viz import atomic
 from relattr_viz.atomic import partial_path
-from relattr_viz.cluster import stages
+from relattr_viz.stages import convert_many as stages
 from relattr_viz.cluster.plan import SessionJob
 
 pytestmark = pytest.mark.faults
