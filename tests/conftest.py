@@ -1,4 +1,5 @@
-"""Shared test fixtures: NCLT-layout sessions generated in tmp_path, and the path to ../shared."""
+"""Shared test fixtures: NCLT-layout sessions generated in tmp_path, the converted built-in sample,
+one loopback Ray cluster and Rerun's strict mode (plain helpers are in tests/helpers/)."""
 
 from __future__ import annotations
 
@@ -11,15 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
-
-
-def shared_path(*parts: str) -> Path:
-    """A path under ../shared, or skip the test with a clear reason when it is absent."""
-    p = SHARED.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"needs the project's shared data at {p} (absent on this machine)")
-    return p
+from tests.helpers.nclt import stored_frame
 
 
 @dataclass(frozen=True)
@@ -31,16 +24,6 @@ class FakeSession:
     images_dir: Path
     tarball: Path | None
     stored_size: tuple[int, int]  # (width, height) as stored, on its side
-
-
-def stored_frame(i: int, width: int, height: int) -> np.ndarray:
-    """A stored (on its side) colour frame: a bright block in the stored top-left corner, and the
-    frame index encoded as the gray level of the bottom-right block."""
-    img = np.full((height, width, 3), 60, dtype=np.uint8)
-    bw, bh = width // 4, height // 4
-    img[:bh, :bw] = 250
-    img[-bh:, -bw:] = (i * 7) % 200 + 20
-    return img
 
 
 def _write_gt(path: Path, t0: int, t1: int, hz: float, gap: tuple[int, int] | None) -> None:
@@ -150,7 +133,7 @@ def converted_sample(tmp_path_factory: pytest.TempPathFactory) -> ConvertedSampl
     )
 
 
-# -- a real local Ray cluster for the cluster tests (tests/test_cluster.py) ---------------------------
+# -- a real local Ray cluster for the cluster tests (tests/cluster/, tests/faults/) ---------------
 
 
 @dataclass(frozen=True)
@@ -235,7 +218,7 @@ def ray_cluster() -> Iterator[RayTestCluster]:
         shutil.rmtree(temp, ignore_errors=True)
 
 
-# -- the Rerun recording tests (tests/test_visualize.py, tests/test_record.py) -------------------------
+# -- the Rerun recording tests (tests/viz/, tests/stages/test_record.py) -------------------------
 
 
 @pytest.fixture

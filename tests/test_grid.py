@@ -5,10 +5,9 @@ import pytest
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.geo import NCLT_ORIGIN, local_to_latlon
-from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.grid import NO_CLASS, GridSpec, PlaceGrid, extent_bounds
 from relattr_viz.sources.nclt.groundtruth import load_groundtruth
-
-from .conftest import shared_path
+from tests.helpers.paths import shared_path
 
 
 def test_paper_grid_cells_and_axis_order() -> None:
@@ -56,3 +55,27 @@ def test_origin_maps_to_nclt_latlon() -> None:
     assert float(lat2) - NCLT_ORIGIN[0] == pytest.approx(0.001, rel=0.01)  # ~111 m per 0.001 deg
     _, lon3, _ = local_to_latlon(0.0, 100.0)
     assert float(lon3) > NCLT_ORIGIN[1]  # east is increasing longitude
+
+
+# -- grids -------------------------------------------------------------------------------------------
+
+
+def test_grid_spec_resolves_over_bounds() -> None:
+    assert GridSpec().resolve((-740.0, 130.0, -330.0, 120.0)) == PlaceGrid()
+    assert GridSpec.parse("4x2").resolve((0, 8, 0, 2)) == PlaceGrid(0, 8, 0, 2, 4, 2)
+    assert GridSpec.parse(None, "-10,10,0,5").resolve((0, 1, 0, 1)) == PlaceGrid(-10, 10, 0, 5, 10, 10)
+    sized = GridSpec(cell_size=50.0).resolve((0.0, 120.0, 0.0, 100.0))
+    assert (sized.cols, sized.rows, sized.east_max, sized.north_max) == (3, 2, 150.0, 100.0)
+    assert extent_bounds([5.0, 5.0], [2.0, 4.0]) == (2.0, 4.0, 4.5, 5.5)  # a line gets 1 m of width
+    # each error names the option whose value is wrong (the CLI spells it as its flag)
+    for args, needle, option in [
+        (("10",), "COLSxROWS", "grid_cells"),
+        (("0x3",), "at least 1x1", "grid_cells"),
+        ((None, "1,2,3"), "four numbers", "grid_bounds"),
+        ((None, "5,1,0,1"), "E1 > E0", "grid_bounds"),
+        (("3x3", None, 10.0), "not both", "grid_cell_size"),
+        ((None, None, -1.0), "positive", "grid_cell_size"),
+    ]:
+        with pytest.raises(ConfigError, match=needle) as err:
+            GridSpec.parse(*args)  # type: ignore[arg-type]
+        assert err.value.option == option and "--" not in str(err.value)

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from relattr_viz.cli import app
 
-from ..conftest import shared_path
+from tests.helpers.paths import shared_path
 
 runner = CliRunner()
 

@@ -16,8 +16,7 @@ from relattr_viz.attributes.model import default_model_path, load_model
 from relattr_viz.attributes.model_file import read_model_file, save_model
 from relattr_viz.codes import Scheme
 from relattr_viz.errors import ConfigError, ModelError
-
-from ..test_attributes import _meta, _tiny_tensors
+from tests.helpers.attributes import model_meta, tiny_tensors
 
 D = 512  # the tiny model's (gist) feature dimension
 
@@ -30,7 +29,7 @@ def _train(n: int = 120, seed: int = 0) -> np.ndarray:
 def _model_with_codes(path: Path) -> tuple[Path, object]:
     fits = osr_code_fits(_train(), (3,), seed=0, source="synthetic")
     tensors, meta_codes = code_fit_tensors(fits)
-    save_model(path, {**_tiny_tensors(), **tensors}, _meta(codes=meta_codes))
+    save_model(path, {**tiny_tensors(), **tensors}, model_meta(codes=meta_codes))
     return path, fits
 
 
@@ -67,11 +66,11 @@ def test_edited_code_tensors_are_detected(tmp_path: Path) -> None:
 def test_code_tensors_without_their_metadata_are_refused(tmp_path: Path) -> None:
     fits = osr_code_fits(_train(), (3,), seed=0, source="synthetic")
     tensors, _ = code_fit_tensors(fits)
-    save_model(tmp_path / "m.safetensors", {**_tiny_tensors(), **tensors}, _meta())
+    save_model(tmp_path / "m.safetensors", {**tiny_tensors(), **tensors}, model_meta())
     with pytest.raises(ModelError, match="no 'codes' metadata"):
         load_model(tmp_path / "m.safetensors", device="cpu")
     wrong = {**tensors, "codes.pq.3.centroids": torch.zeros(3, 300, 8)}
-    save_model(tmp_path / "w.safetensors", {**_tiny_tensors(), **wrong}, _meta(codes=_meta_codes(fits)))
+    save_model(tmp_path / "w.safetensors", {**tiny_tensors(), **wrong}, model_meta(codes=_meta_codes(fits)))
     with pytest.raises(ModelError, match="300 centroids"):
         load_model(tmp_path / "w.safetensors", device="cpu")
 
@@ -82,7 +81,7 @@ def _meta_codes(fits: object) -> str:
 
 def test_a_model_without_code_fits_names_its_file(tmp_path: Path) -> None:
     path = tmp_path / "bare.safetensors"
-    save_model(path, _tiny_tensors(), _meta())
+    save_model(path, tiny_tensors(), model_meta())
     model = load_model(path, device="cpu")
     assert model.code_fits is not None and not model.code_fits.fits
     with pytest.raises(ConfigError, match=r"bare\.safetensors: holds no code fits .*fit-codes"):
@@ -93,7 +92,7 @@ def test_fit_codes_keeps_every_other_tensor_byte_identical(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     src = tmp_path / "src.safetensors"
-    save_model(src, _tiny_tensors(), _meta(seed="4"))
+    save_model(src, tiny_tensors(), model_meta(seed="4"))
     (tmp_path / "src.card.json").write_text(json.dumps({"model_file": "src.safetensors", "sha256": "x"}))
     seen: list[int] = []
 

@@ -24,8 +24,8 @@ from relattr_viz.localization.wholedb import (
     run_whole_database,
     whole_database_matches,
 )
-from tests.localization.test_metric import _brute_force
-from tests.localization.test_protocol import context, make_set
+from tests.localization.test_metric_space import _brute_force
+from tests.localization.test_run import context, make_set
 
 F64 = npt.NDArray[np.float64]
 
