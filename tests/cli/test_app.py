@@ -9,7 +9,6 @@ import pytest
 from typer.testing import CliRunner
 
 from relattr_viz.cli import app
-
 from tests.conftest import ConvertedSample
 
 runner = CliRunner()
@@ -139,7 +138,7 @@ def test_train_attributes_writes_model_and_card(tmp_path: Path) -> None:
 
 
 def test_convert_vpr_folders_and_their_one_line_errors(tmp_path: Path) -> None:
-    from .test_vpr import E0, N0, Place, grid_places, name_with, write_folder
+    from tests.helpers.vpr import E0, N0, Place, grid_places, name_with, write_folder
 
     base = tmp_path / "ds" / "images" / "test"
     write_folder(base / "database", grid_places(3, 2))
@@ -184,7 +183,7 @@ def test_vpr_sessions_convert_localize_and_record_through_the_cli(tmp_path: Path
     import numpy as np
     from rerun.chunk import RrdReader
 
-    from .test_vpr import GIST, grid_places, write_folder
+    from tests.helpers.vpr import GIST, grid_places, write_folder
 
     base = tmp_path / "city" / "images" / "test"
     write_folder(base / "database", grid_places(3, 3), size=(40, 48))

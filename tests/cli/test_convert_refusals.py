@@ -8,7 +8,6 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from relattr_viz.cli import app
-
 from tests.helpers.paths import shared_path
 
 runner = CliRunner()

@@ -311,9 +311,7 @@ def test_localize_many_cli_matrix_json_and_recording(
     assert code == 0, (output, ERRORS)
     data = json.loads(results.read_text())
     assert data["kind"] == "relattr-viz localize matrix"
-    schema = json.loads(
-        (REPO / "schemas" / "localize-matrix.schema.json").read_text()
-    )
+    schema = json.loads((REPO / "schemas" / "localize-matrix.schema.json").read_text())
     jsonschema.validate(data, schema)  # a real run's file, as documented
     assert [s["times"] for s in data["sessions"]] == ["real"] * len(dataset.good)
     assert data["matrix"]["sessions"] == list(dataset.good)

@@ -21,7 +21,6 @@ from relattr_viz.mcapio import schemas as S
 from relattr_viz.sources.nclt.frames import FrameOptions, process_image
 from relattr_viz.sources.nclt.session import locate_session
 from relattr_viz.sources.types import SKIP_GAP, SKIP_OUTSIDE, SKIP_UNREADABLE
-
 from tests.helpers.paths import REPO, shared_path
 
 OPTS = ConvertOptions(scale=1.0, workers=1)

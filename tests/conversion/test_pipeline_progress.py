@@ -13,7 +13,6 @@ from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.sources.registry import open_source
-
 from tests.helpers.vpr import grid_places, write_folder
 
 

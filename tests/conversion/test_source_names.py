@@ -17,7 +17,6 @@ from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
 from relattr_viz.sources.nclt.session import locate_session
 from relattr_viz.sources.registry import open_source
-
 from tests.helpers.vpr import grid_places, write_folder
 
 OPTS = ConvertOptions(workers=1)

@@ -20,9 +20,8 @@ from relattr_viz.localization import DescriptorSet, ProtocolConfig
 from relattr_viz.localization.sampling import sample_trials
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.runs.sessions import load_session
-
-from ..conftest import ConvertedSample
-from .conftest import cli, one_line_error
+from tests.conftest import ConvertedSample
+from tests.helpers.cli import cli, one_line_error
 
 pytestmark = pytest.mark.faults
 

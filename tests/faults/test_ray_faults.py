@@ -17,8 +17,8 @@ import pytest
 
 from relattr_viz.cluster import engine
 from relattr_viz.errors import ClusterError
-
-from .conftest import cli, one_line_error, vpr_folder
+from tests.helpers.cli import cli, one_line_error
+from tests.helpers.faults import vpr_folder
 
 pytestmark = [pytest.mark.faults, pytest.mark.usefixtures("no_ray_env")]
 

@@ -18,9 +18,9 @@ from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.sources.nclt.session import locate_session
 from relattr_viz.sources.registry import open_source
 from relattr_viz.sources.vpr import open_vpr_folder
-
-from ..conftest import FakeSession, RayTestCluster
-from .conftest import cli, vpr_folder, vpr_name
+from tests.conftest import FakeSession, RayTestCluster
+from tests.helpers.cli import cli
+from tests.helpers.faults import vpr_folder, vpr_name
 
 pytestmark = pytest.mark.faults
 OPTS = ConvertOptions(workers=1, created_utc="2026-01-01T00:00:00+00:00")

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from ..conftest import RayTestCluster
-from .conftest import no_partials, vpr_folder
+from tests.conftest import RayTestCluster
+from tests.helpers.faults import no_partials, vpr_folder
 
 pytestmark = [pytest.mark.faults, pytest.mark.slow]
 FRAMES = 300  # enough for a session task to run a few seconds on a busy 2-core machine

@@ -1,6 +1,10 @@
-"""The command line run in the test's process, and what a failed command must print."""
+"""The command line run in the test's process or in its own, and what a failed command must print."""
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
 
 from typer.testing import CliRunner, Result
 
@@ -25,3 +29,28 @@ def sole_error_line(result: Result, *needles: str) -> str:
         assert n in lines[0], (n, lines[0])
     assert "Traceback" not in result.output
     return lines[0]
+
+
+def one_line_error(result: Result, *needles: str, code: int = 2) -> str:
+    """The one ``error:`` line of a failed command (exit status ``code``, no traceback)."""
+    assert result.exit_code == code, (result.exit_code, result.output)
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if ln.startswith("error: ")]
+    assert len(errors) == 1, result.stderr
+    assert "Traceback" not in result.output
+    for n in needles:
+        assert n in errors[0], (n, errors[0])
+    return errors[0]
+
+
+def run_cli(
+    args: list[str], *, env: dict[str, str] | None = None, timeout: float = 60
+) -> subprocess.CompletedProcess[str]:
+    """``relattr-viz ARGS`` in its own process (a command that may block or needs its own signals)."""
+    return subprocess.run(
+        [sys.executable, "-m", "relattr_viz.cli", *args],
+        env={**os.environ, **(env or {})},
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )

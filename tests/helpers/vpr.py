@@ -15,6 +15,7 @@ from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.geo import utm_to_latlon
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.sources.vpr import format_name, open_vpr_folder
+from relattr_viz.sources.vpr.names import FIELDS
 from tests.helpers.paths import REPO
 
 E0, N0 = 500_000.0, 5_700_000.0  # UTM 31U, as in ../shared/data/vpr-pairs-lowres
@@ -91,3 +92,12 @@ def convert(folder: Path, out: Path, options: ConvertOptions = OPTS, **kw: Any) 
 def info_and_frames(path: Path):  # type: ignore[no-untyped-def]
     with SessionReader(path) as r:
         return r.info, r.frames(), r.gps(), [j for _, j in r.images()]
+
+
+def name_with(**fields: str) -> str:
+    """A valid name (UTM 31U at 500000, 5700000) with some fields replaced."""
+    values = dict.fromkeys(FIELDS, "")
+    values.update(UTM_east="500000", UTM_north="5700000", UTM_zone_number="31", UTM_zone_letter="U")
+    values.update(extension=".jpg")
+    values.update(fields)
+    return "@" + "@".join(values.values())

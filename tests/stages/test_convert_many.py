@@ -13,7 +13,6 @@ from relattr_viz.cli import app
 from relattr_viz.cluster.plan import plan_jobs
 from relattr_viz.mcapio import SessionReader
 from tests.conftest import RayTestCluster
-
 from tests.helpers.vpr import GIST, grid_places, write_folder
 
 

@@ -23,7 +23,6 @@ from relattr_viz.viz.charts import log_pr_curves
 from relattr_viz.viz.compare import Explanation, MethodPick
 from relattr_viz.viz.explain import explain_run, run_pr_curves
 from relattr_viz.viz.rankmatrix import matrix_image, rank_colors
-
 from tests.conftest import ConvertedSample
 
 METHODS = ("brs", "rrs", "nn-feature", "chance")

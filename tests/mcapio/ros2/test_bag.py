@@ -20,8 +20,8 @@ from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES, TF_STATIC_TOPIC
 from relattr_viz.runs.localize import localize
 from relattr_viz.sources.nclt.session import locate_session
 from tests.conftest import ConvertedSample
-from tests.faults.conftest import snapshot
 from tests.helpers.cli import cli, sole_error_line
+from tests.helpers.faults import snapshot
 from tests.helpers.localization import SMALL
 from tests.helpers.ros2 import typestore
 

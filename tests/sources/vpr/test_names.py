@@ -11,9 +11,9 @@ import pytest
 from relattr_viz.errors import DatasetError
 from relattr_viz.geo import utm_zone_of
 from relattr_viz.sources.vpr import format_name, parse_name, parse_timestamp
-from relattr_viz.sources.vpr.names import FIELDS
 
 # -- names ------------------------------------------------------------------------------------------
+from tests.helpers.vpr import name_with
 
 
 def test_parse_a_full_name_and_the_downloaders_example() -> None:
@@ -64,15 +64,6 @@ def test_bad_timestamps_say_why(text: str) -> None:
         parse_timestamp(text)
     with pytest.raises(DatasetError, match="timestamp"):
         parse_name(name_with(timestamp=text))
-
-
-def name_with(**fields: str) -> str:
-    """A valid name (UTM 31U at 500000, 5700000) with some fields replaced."""
-    values = dict.fromkeys(FIELDS, "")
-    values.update(UTM_east="500000", UTM_north="5700000", UTM_zone_number="31", UTM_zone_letter="U")
-    values.update(extension=".jpg")
-    values.update(fields)
-    return "@" + "@".join(values.values())
 
 
 @pytest.mark.parametrize(
