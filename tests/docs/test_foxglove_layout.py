@@ -3,23 +3,13 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from typing import Any
 
 from relattr_viz.mcapio.schemas import MESSAGE_TYPES
+from tests.helpers.foxglove import layout_leaves, topic_refs
 from tests.helpers.paths import REPO
 
 LAYOUT = REPO / "docs" / "foxglove-layout.json"
-
-
-def _leaves(node: Any) -> Iterator[str]:
-    if isinstance(node, str):
-        yield node
-    else:
-        assert set(node) >= {"first", "second", "direction"}, node
-        assert node["direction"] in ("row", "column")
-        yield from _leaves(node["first"])
-        yield from _leaves(node["second"])
 
 
 def _field_exists(message_class: Any, path: list[str]) -> bool:
@@ -34,28 +24,14 @@ def _field_exists(message_class: Any, path: list[str]) -> bool:
     return True
 
 
-def _topic_refs(config: dict[str, Any]) -> Iterator[str]:
-    """Every message path (``/topic`` or ``/topic.field.sub``) a panel config names."""
-    if "imageMode" in config:
-        yield config["imageMode"]["imageTopic"]
-    if "followTopic" in config:
-        yield config["followTopic"]
-    yield from config.get("topicColors", {})
-    yield from config.get("disabledTopics", [])
-    for p in config.get("paths", []):
-        yield p["value"]
-    if "topicPath" in config:
-        yield config["topicPath"]
-
-
 def test_layout_is_valid_and_names_only_written_topics_and_fields() -> None:
     doc = json.loads(LAYOUT.read_text())
     panels = doc["configById"]
-    leaves = list(_leaves(doc["layout"]))
+    leaves = list(layout_leaves(doc["layout"]))
     assert sorted(leaves) == sorted(panels), "every panel is placed once and every placed panel is configured"
     kinds = {pid.split("!", 1)[0] for pid in panels}
     assert {"Image", "map", "Plot"} <= kinds  # image, map (LocationFix) and pose plot panels
-    refs = [r for cfg in panels.values() for r in _topic_refs(cfg)]
+    refs = [r for cfg in panels.values() for r in topic_refs(cfg)]
     assert refs, "the layout names no topic"
     for ref in refs:
         topic, _, fields = ref.partition(".")

@@ -7,12 +7,11 @@ import json
 from typing import Any
 
 from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES
-from tests.docs.test_foxglove_layout import _leaves, _topic_refs
+from tests.helpers.foxglove import layout_leaves, topic_refs
 from tests.helpers.paths import REPO
 from tests.helpers.ros2 import typestore
 
-ROOT = REPO
-LAYOUT = ROOT / "docs" / "foxglove-layout-ros2.json"
+LAYOUT = REPO / "docs" / "foxglove-layout-ros2.json"
 
 
 def _store() -> Any:
@@ -35,9 +34,9 @@ def _field_exists(store: Any, msgtype: str, path: list[str]) -> bool:
 def test_ros2_layout_names_only_written_topics_and_fields() -> None:
     doc = json.loads(LAYOUT.read_text())
     panels = doc["configById"]
-    assert sorted(_leaves(doc["layout"])) == sorted(panels)
+    assert sorted(layout_leaves(doc["layout"])) == sorted(panels)
     assert {"Image", "3D", "map", "Plot"} <= {pid.split("!", 1)[0] for pid in panels}
-    refs = [r for cfg in panels.values() for r in _topic_refs(cfg)]
+    refs = [r for cfg in panels.values() for r in topic_refs(cfg)]
     refs += [t for cfg in panels.values() for t in cfg.get("topics", {})]
     store = _store()
     for ref in refs:
