@@ -9,8 +9,6 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.geo import NCLT_GEO, UtmFrame, geo_from_dict, latlon_to_utm, utm_to_latlon
 from tests.helpers.vpr import E0, N0
 
-# -- UTM ------------------------------------------------------------------------------------------
-
 
 def test_inverse_utm_at_known_points() -> None:
     lat, lon = utm_to_latlon(500_000.0, 0.0, 31)

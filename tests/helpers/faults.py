@@ -62,14 +62,8 @@ def u2d_text(width: int, height: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-# -- ground truth --------------------------------------------------------------------------------
-
-
 def gt_lines(sess: FakeSession) -> list[str]:
     return sess.gt_path.read_text().splitlines()
-
-
-# == hostile inputs (issue 14): paths, aliases, full disks, empty results, bad numbers, limits ==
 
 
 def non_utf8(stem: str) -> str:
@@ -134,9 +128,6 @@ def tiff_header(width: int, height: int) -> bytes:
     ]
     ifd = struct.pack("<H", len(entries)) + b"".join(struct.pack("<HHII", *e) for e in entries)
     return b"II*\x00" + struct.pack("<I", 8) + ifd + b"\x00\x00\x00\x00" + b"\x00" * 64
-
-
-# -- 4. no frame: an error, never an empty MCAP ----------------------------------------------------
 
 
 def shift_names(folder: Path, by: int) -> None:

@@ -11,8 +11,6 @@ import pytest
 from relattr_viz.errors import DatasetError
 from relattr_viz.geo import utm_zone_of
 from relattr_viz.sources.vpr import format_name, parse_name, parse_timestamp
-
-# -- names ------------------------------------------------------------------------------------------
 from tests.helpers.vpr import name_with
 
 

@@ -33,8 +33,6 @@ from tests.helpers.vpr import (
     write_folder,
 )
 
-# -- convert ------------------------------------------------------------------------------------------
-
 
 def test_poses_heading_gps_and_default_grid(tmp_path: Path) -> None:
     places = [
