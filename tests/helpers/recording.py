@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -84,8 +85,24 @@ def write_recording(run: Run, path: Path, **kw: object) -> Path:
     return path
 
 
-def chunks(path: Path, entity: str) -> list[object]:
+def chunks(path: Path, entity: str) -> list[Any]:
+    """The chunks of one entity in a written recording."""
     return [c for c in RrdReader(path).store().stream().to_chunks() if c.entity_path == entity]
+
+
+def column(path: Path, entity: str, column: str, *, static: bool) -> list[Any]:
+    """Every row of ``column`` in the entity's static or temporal chunks, in ``query`` order."""
+    rows: list[tuple[int, Any]] = []
+    for c in chunks(path, entity):
+        if c.is_static != static:
+            continue
+        batch = c.to_record_batch()
+        if column not in batch.schema.names:
+            continue
+        values = batch.column(column).to_pylist()
+        order = batch.column("query").to_pylist() if not static else list(range(len(values)))
+        rows += list(zip(order, values, strict=True))
+    return [v for _, v in sorted(rows, key=lambda t: t[0])]
 
 
 def times_of(path: Path, entity: str, timeline: str) -> list[object]:

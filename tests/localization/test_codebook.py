@@ -13,8 +13,8 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.localization import DescriptorSet, ProtocolConfig, explain_trial, run_protocol
 from relattr_viz.localization.codebook import CodeBook
 from relattr_viz.localization.methods import CODE_METHODS, METHODS
+from tests.helpers.code_sets import D, make_set
 
-M, D = 6, 256
 FAST = (  # every scheme and fit at both sizes, but ITQ at 27 bytes (slow in faiss; its own test)
     "pca-sign-brs-map",
     "itq-brs-map",
@@ -31,25 +31,6 @@ FAST = (  # every scheme and fit at both sizes, but ITQ at 27 bytes (slow in fai
     "rrs",
     "chance",
 )
-
-
-def make_set(n: int, cells: int, seed: int, dim: int = D, absolute: bool = False) -> DescriptorSet:
-    """``n`` images of ``cells`` places: features around a centre per place, M pointwise scores
-    linear in them (and, with ``absolute``, 8 absolute attributes); shared with test_frontier."""
-    rng = np.random.default_rng(seed)
-    classes = rng.integers(0, cells, size=n).astype(np.int32)
-    centers = np.random.default_rng(99).normal(size=(cells, dim)).astype(np.float32) * 2
-    feats = centers[classes] + rng.normal(size=(n, dim)).astype(np.float32)
-    w = np.random.default_rng(7).normal(size=(dim, M)).astype(np.float32)
-    return DescriptorSet(
-        utime=np.arange(n, dtype=np.int64),
-        x=classes * 100.0 + rng.normal(size=n),
-        y=rng.normal(size=n),
-        classes=classes,
-        scores=(feats @ w).astype(np.float32),
-        absolute=np.abs(feats[:, :8]).astype(np.float32) if absolute else None,
-        features=feats.astype(np.float16),
-    )
 
 
 @pytest.fixture(scope="module")

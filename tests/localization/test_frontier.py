@@ -18,7 +18,7 @@ from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localization.frontier import FrontierConfig, sweep_frontier
 from relattr_viz.localization.methods import MAX_SIZED_BYTES, is_method, method_spec
 from relattr_viz.localization.wholedb import run_whole_database
-from tests.localization.test_codebook import make_set
+from tests.helpers.code_sets import make_set
 
 M, D = 6, 64
 SCHEMA = Path(__file__).resolve().parents[2] / "schemas" / "frontier.schema.json"

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
-import numpy.typing as npt
 import pytest
 
 from relattr_viz.errors import ConfigError
@@ -14,41 +12,7 @@ from relattr_viz.localization import DescriptorSet, ProtocolConfig, run_protocol
 from relattr_viz.localization.metric_space import planar_distances, pr_curve, top_matches, weighted_quantile
 from relattr_viz.localization.metrics import chance_recall_at_k, recall_at_k
 from relattr_viz.localization.trial import Trial
-
-F64 = npt.NDArray[np.float64]
-
-
-def _deterministic_pr(dist: F64, correct: npt.NDArray[np.bool_], n_pos: int) -> tuple[F64, F64, float, float]:
-    """The top-1 PR curve of one fixed tie-breaking, written the plain way."""
-    precision, recall = [], []
-    for t in np.unique(dist):
-        accepted = dist <= t
-        tp = int((accepted & correct).sum())
-        precision.append(tp / int(accepted.sum()))
-        recall.append(tp / n_pos)
-    r = np.array([0.0, *recall])
-    p = np.array([1.0, *precision])
-    auc = float(np.sum((r[1:] - r[:-1]) * (p[1:] + p[:-1]) / 2.0))
-    full = [rc for rc, pc in zip(recall, precision, strict=True) if pc == 1.0]
-    return np.array(precision), np.array(recall), auc, max(full, default=0.0)
-
-
-def _brute_force(d: npt.NDArray[np.int64], pos: npt.NDArray[np.bool_]) -> tuple[F64, F64, float, float]:
-    """Expected curve, AUC and R@100%P over every choice of each query's top match among its ties."""
-    n_pos = int(pos.any(axis=1).sum())
-    tied = [np.flatnonzero(row == row.min()) for row in d]
-    top_d = d.min(axis=1).astype(np.float64)
-    acc_p = acc_r = 0.0
-    acc_auc = acc_full = 0.0
-    for choice in itertools.product(*tied):
-        weight = math.prod(1.0 / len(t) for t in tied)
-        correct = np.array([pos[q, j] for q, j in enumerate(choice)])
-        p, r, auc, full = _deterministic_pr(top_d, correct, n_pos)
-        acc_p = acc_p + weight * p
-        acc_r = acc_r + weight * r
-        acc_auc += weight * auc
-        acc_full += weight * full
-    return np.asarray(acc_p), np.asarray(acc_r), acc_auc, acc_full
+from tests.helpers.pr_reference import brute_force
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -59,7 +23,7 @@ def test_pr_curve_auc_and_full_precision_recall_match_enumeration(seed: int) -> 
     pos = rng.random((n_q, n_db)) < 0.4
     pos[0, 0] = True
     curve = pr_curve(top_matches(d, pos, np.zeros((n_q, 2)), np.zeros((n_db, 2))))
-    p, r, auc, full = _brute_force(d, pos)
+    p, r, auc, full = brute_force(d, pos)
     np.testing.assert_allclose(curve.precision, p, atol=1e-12)
     np.testing.assert_allclose(curve.recall, r, atol=1e-12)
     assert curve.auc == pytest.approx(auc, abs=1e-12)

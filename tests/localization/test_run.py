@@ -20,8 +20,8 @@ from relattr_viz.localization import (
 )
 from relattr_viz.localization.metrics import average_precision
 from relattr_viz.localization.results import METRIC_KEYS
+from tests.helpers.protocol_sets import D, M, context, make_set
 
-M, K, D = 6, 5, 16
 SUMMARY_KEYS = {
     "map_mean",
     "map_std",
@@ -33,39 +33,12 @@ SUMMARY_KEYS = {
 }
 
 
-def make_set(n: int, cells: list[int], seed: int, noise: float = 1.0) -> DescriptorSet:
-    rng = np.random.default_rng(seed)
-    classes = rng.choice(np.array(cells, dtype=np.int32), size=n).astype(np.int32)
-    centers = np.random.default_rng(123).normal(size=(100, D)).astype(np.float32) * 3
-    feats = centers[classes % 100] + rng.normal(size=(n, D)).astype(np.float32) * noise
-    w = np.random.default_rng(7).normal(size=(D, M)).astype(np.float32)
-    a = np.random.default_rng(8).normal(size=(D, K)).astype(np.float32)
-    return DescriptorSet(
-        utime=np.arange(n, dtype=np.int64),
-        x=rng.normal(size=n),
-        y=rng.normal(size=n),
-        classes=classes,
-        scores=(feats @ w).astype(np.float32),
-        absolute=(feats @ a).astype(np.float32),
-        features=feats.astype(np.float16),
-    )
-
-
 @pytest.fixture(scope="module")
 def sets() -> tuple[DescriptorSet, DescriptorSet]:
     cells = list(range(12))
     db = make_set(240, [*cells, -1], seed=1)
     q = make_set(200, [*cells[:10], 50, -1], seed=2)  # cells 10, 11 have no query; 50 no database
     return db, q
-
-
-def context(qf: np.ndarray, pf: np.ndarray) -> np.ndarray:
-    """A set model: strength of p_i w.r.t. q depends on q beyond a shift."""
-    w = np.random.default_rng(7).normal(size=(D, M)).astype(np.float32)
-    qs, ps = qf.astype(np.float32) @ w, pf.astype(np.float32) @ w
-    s = pointwise_strengths(qs, ps)
-    s[:, :, 1:] += 2.0 * np.tanh(qs[:, :, None] * ps.T[None, :, :] / 10.0)
-    return s
 
 
 @pytest.mark.parametrize(

@@ -24,8 +24,8 @@ from relattr_viz.localization.wholedb import (
     run_whole_database,
     whole_database_matches,
 )
-from tests.localization.test_metric_space import _brute_force
-from tests.localization.test_run import context, make_set
+from tests.helpers.pr_reference import brute_force
+from tests.helpers.protocol_sets import context, make_set
 
 F64 = npt.NDArray[np.float64]
 
@@ -89,7 +89,7 @@ def test_brs_per_draw_matches_brute_force_over_every_tie_order(seed: int) -> Non
         got = draw.metrics["brs"]
         for k in METRIC_KS:
             assert got.recall_at[k] == pytest.approx(_expected_recall(d, pos, k), abs=1e-12)
-        _, _, auc, full = _brute_force(d, pos)
+        _, _, auc, full = brute_force(d, pos)
         assert got.auc_pr == pytest.approx(auc, abs=1e-12)
         assert got.recall_at_100_precision == pytest.approx(full, abs=1e-12)
         assert got.error_median_m == _pooled_quantile(d, err, 0.5)

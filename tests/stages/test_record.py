@@ -8,7 +8,6 @@ matrix's rows named by the model, labels on the trial's cells only, and the PR-c
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -24,6 +23,7 @@ from relattr_viz.viz.compare import Explanation, MethodPick
 from relattr_viz.viz.explain import explain_run, run_pr_curves
 from relattr_viz.viz.rankmatrix import matrix_image, rank_colors
 from tests.conftest import ConvertedSample
+from tests.helpers.recording import chunks, column
 
 METHODS = ("brs", "rrs", "nn-feature", "chance")
 TRIAL = 1
@@ -33,25 +33,6 @@ TRIAL = 1
 def small_run(converted_sample: ConvertedSample) -> LocalizeRun:
     config = ProtocolConfig(trials=2, classes=4, prototypes=4, methods=METHODS, top_k=3)
     return localize(converted_sample.database, converted_sample.queries, config, workers=1)
-
-
-def _chunks(path: Path, entity: str) -> list[Any]:
-    return [c for c in RrdReader(path).store().stream().to_chunks() if c.entity_path == entity]
-
-
-def _column(path: Path, entity: str, column: str, *, static: bool) -> list[Any]:
-    """Every row of ``column`` in the entity's static or temporal chunks, in ``query`` order."""
-    rows: list[tuple[int, Any]] = []
-    for c in _chunks(path, entity):
-        if c.is_static != static:
-            continue
-        batch = c.to_record_batch()
-        if column not in batch.schema.names:
-            continue
-        values = batch.column(column).to_pylist()
-        order = batch.column("query").to_pylist() if not static else list(range(len(values)))
-        rows += list(zip(order, values, strict=True))
-    return [v for _, v in sorted(rows, key=lambda t: t[0])]
 
 
 def _first_correct(detail: TrialDetail) -> list[int]:
@@ -74,7 +55,7 @@ def test_record_run_shows_every_method_and_why(small_run: LocalizeRun, tmp_path:
     n_db = run.results.trials[TRIAL].n_database
     for m in ranked:
         full = explain_trial(db, q, run.results.config, TRIAL, m, k=n_db)
-        labels = _column(out, f"/methods/{m}/frame", "Points2D:labels", static=False)
+        labels = column(out, f"/methods/{m}/frame", "Points2D:labels", static=False)
         assert len(labels) == len(full.queries)  # one thumbnail per query
         for (label,), qd, rank in zip(labels, full.queries, _first_correct(full), strict=True):
             assert label.startswith(f"{m}\n")
@@ -84,7 +65,7 @@ def test_record_run_shows_every_method_and_why(small_run: LocalizeRun, tmp_path:
                 assert f"1st correct #{rank}" in label
 
     # the queries table: worst AP first, every query once, with its timeline value
-    ((text,),) = _column(out, "/queries_by_ap", "TextDocument:text", static=True)
+    ((text,),) = column(out, "/queries_by_ap", "TextDocument:text", static=True)
     rows = [r.split("|") for r in text.splitlines() if r.startswith("| 0.") or r.startswith("| 1.")]
     aps = [float(r[1]) for r in rows]
     positions = [int(r[2].strip(" *")) for r in rows]
@@ -94,18 +75,18 @@ def test_record_run_shows_every_method_and_why(small_run: LocalizeRun, tmp_path:
         assert ap == pytest.approx(shown.queries[pos].average_precision, abs=5e-4)
 
     # the rank matrix's rows carry the model's attribute names
-    (names,) = _column(out, "/rank_matrix/rows", "Points2D:labels", static=True)
+    (names,) = column(out, "/rank_matrix/rows", "Points2D:labels", static=True)
     assert names[: len(run.model.attribute_names)] == list(run.model.attribute_names)
 
     # labels on the trial's cells only; the grid's 100 cells have none
-    (grid_chunk,) = _chunks(out, "/map/grid")
+    (grid_chunk,) = chunks(out, "/map/grid")
     assert "Boxes2D:labels" not in grid_chunk.to_record_batch().schema.names
-    (legend,) = _column(out, "/map/trial_cells/labels", "Points2D:labels", static=True)
+    (legend,) = column(out, "/map/trial_cells/labels", "Points2D:labels", static=True)
     cells = run.results.trials[TRIAL].cells
     assert [entry.split(" · ")[0] for entry in legend] == [run.database.grid.label(c) for c in cells]
 
     # descriptor distances never read as metres; metres are said as such
-    match_labels = _column(out, "/matches/rank_1/frame", "Points2D:labels", static=False)
+    match_labels = column(out, "/matches/rank_1/frame", "Points2D:labels", static=False)
     assert all("descr. dist." in lab and "d=" not in lab for (lab,) in match_labels)
     shown_k = explain_trial(db, q, run.results.config, TRIAL, "rrs", k=1)
     for (lab,), qd in zip(match_labels, shown_k.queries, strict=True):
@@ -122,7 +103,7 @@ def test_the_query_text_says_why_its_top_match_won(small_run: LocalizeRun, tmp_p
     assert out is not None
     db, q = small_run.database.descriptors, small_run.queries.descriptors
     shown = explain_trial(db, q, small_run.results.config, TRIAL, "rrs", k=1)
-    texts = _column(out, "/query/info", "TextDocument:text", static=False)
+    texts = column(out, "/query/info", "TextDocument:text", static=False)
     names = list(small_run.model.attribute_names)
     assert len(texts) == len(shown.queries)
     for (text,), qd in zip(texts, shown.queries, strict=True):

@@ -16,7 +16,7 @@ from relattr_viz.stages.record import record_run
 from relattr_viz.viz.explain import whole_database_view
 from relattr_viz.viz.wholedb import INFO, MAP, RECALL
 from tests.conftest import ConvertedSample
-from tests.stages.test_record import _column
+from tests.helpers.recording import column
 
 METHODS = ("brs", "nn-feature", "chance")
 
@@ -40,10 +40,10 @@ def test_the_recording_shows_the_whole_database_view(run: LocalizeRun, tmp_path:
     assert {f"/{RECALL}/bars/{m}" for m in METHODS} <= entities
     assert {f"/{MAP}/database", f"/{MAP}/query", f"/{MAP}/matches", f"/{INFO}"} <= entities
     # each query of the shown trial: its first 3 matches in the whole database, by rank
-    labels = _column(out, f"/{MAP}/match_points", "Points2D:labels", static=False)
+    labels = column(out, f"/{MAP}/match_points", "Points2D:labels", static=False)
     detail_rows = whole_database_view(run, _shown(run)).matches.query_rows
     assert len(labels) == detail_rows.size and all(lab == ["#1", "#2", "#3"] for lab in labels)
-    texts = _column(out, f"/{INFO}", "TextDocument:text", static=False)
+    texts = column(out, f"/{INFO}", "TextDocument:text", static=False)
     want = whole_database_matches(
         run.database.descriptors, run.queries.descriptors, run.results.config, "brs", detail_rows, 3
     )
