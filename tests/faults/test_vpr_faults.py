@@ -19,7 +19,8 @@ from relattr_viz.errors import DatasetError
 from relattr_viz.mcapio import SessionReader
 from relattr_viz.sources.vpr import open_vpr_folder, parse_name
 from tests.helpers.cli import cli, one_line_error, run_cli
-from tests.helpers.faults import E0, N0, no_partials, snapshot, vpr_folder, vpr_name
+from tests.helpers.faults import no_partials, snapshot, vpr_folder, vpr_name
+from tests.helpers.vpr import E0, N0
 
 pytestmark = [pytest.mark.faults, pytest.mark.usefixtures("no_ray_env")]
 OPTS = ConvertOptions(workers=1)

@@ -24,11 +24,11 @@ from relattr_viz.mcapio import SessionReader
 from relattr_viz.sources.vpr import format_name
 from tests.conftest import FakeSession
 from tests.helpers.cli import cli
+from tests.helpers.vpr import E0, N0
 
 MakeSession = Callable[..., FakeSession]
 OPTS = ConvertOptions(scale=1.0, workers=1)
 GIST = default_model_path().with_name("gist.safetensors")
-E0, N0 = 500_000.0, 5_700_000.0  # UTM 31U
 
 
 def no_output(out: Path) -> None:
