@@ -22,6 +22,7 @@ from relattr_viz.errors import OutputError, printable
 
 __all__ = [
     "atomic_folder",
+    "atomic_path",
     "atomic_write",
     "check_distinct",
     "check_output_folder",
@@ -40,6 +41,7 @@ def _partial_stem(final: Path) -> str:
 
 
 def partial_path(final: Path) -> Path:
+    """The temporary sibling that ``final`` is written to before it is renamed (``.<name>.partial-<pid>``)."""
     return final.with_name(f"{_partial_stem(final)}{os.getpid()}")
 
 
@@ -198,6 +200,24 @@ def atomic_write(path: Path, force: bool = False, durable: bool = True) -> Itera
             raise OutputError(f"cannot write: {exc.strerror or exc}", path) from exc
         if durable:
             _fsync_dir(path.parent)  # make the rename itself survive a power loss
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path, force: bool = False) -> Iterator[Path]:
+    """The temporary sibling of ``path`` (:func:`partial_path`) for a writer that opens the file
+    itself (the Rerun SDK's file sink); renamed onto ``path`` when the block ends, removed on any
+    error. ``path`` is checked already (:func:`check_output_path`, before the work); an output
+    that appeared there meanwhile is replaced only with ``force``."""
+    tmp = partial_path(path)
+    try:
+        yield tmp
+        if path.exists() and not force:
+            raise OutputError("appeared while this run was writing it; not replaced", path)
+        tmp.replace(path)
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from relattr_viz.cluster.engine import is_loopback
-from relattr_viz.cluster.matrix_view import column_key, heatmap_rgb, method_trends
 from relattr_viz.cluster.plan import plan_jobs
 from relattr_viz.cluster.verify import check_output
 from relattr_viz.conversion.options import ConvertOptions
@@ -21,6 +20,7 @@ from relattr_viz.grid import GridSpec
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.runs.matrix import Cell, MatrixRun, SessionEntry, collect_mcaps, resolve_pairs
 from relattr_viz.sources.nclt.session import locate_session, nclt_sessions
+from relattr_viz.viz.matrix_view import column_key, heatmap_rgb, method_trends
 from tests.conftest import FakeSession
 
 

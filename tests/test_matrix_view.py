@@ -11,12 +11,6 @@ from typing import Any
 import jsonschema
 import pytest
 
-from relattr_viz.cluster.matrix_view import (
-    MIN_SLOPE_SPAN_DAYS,
-    method_trends,
-    session_labels,
-    shown_methods,
-)
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.runs.matrix import (
     MADE_UP_BEFORE_US,
@@ -27,6 +21,12 @@ from relattr_viz.runs.matrix import (
     SessionEntry,
     short_reason,
     write_matrix,
+)
+from relattr_viz.viz.matrix_view import (
+    MIN_SLOPE_SPAN_DAYS,
+    method_trends,
+    session_labels,
+    shown_methods,
 )
 from relattr_viz.viz.static import method_colors
 

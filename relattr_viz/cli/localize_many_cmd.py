@@ -44,8 +44,8 @@ def _print_matrix(run: MatrixRun) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from relattr_viz.cluster.matrix_view import method_trends, slope_notes
     from relattr_viz.runs.matrix import short_reason
+    from relattr_viz.viz.matrix_view import method_trends, slope_notes
 
     n_ok = len(run.cells) - len(run.failed)
     table = Table(

@@ -8,7 +8,6 @@ package works without it.
 - :mod:`~relattr_viz.cluster.runner`: ``convert-many``, one Ray task per session.
 - :mod:`~relattr_viz.cluster.verify`: does an existing output match what this run would write?
 - :mod:`~relattr_viz.cluster.matrix`: ``localize-many``, one Ray task per (database, query) pair.
-- :mod:`~relattr_viz.cluster.matrix_view`: the Rerun recording of the matrix.
 - :mod:`~relattr_viz.cluster.stages`: one stage function per verb (``run_convert_many``,
   ``run_localize_many``), which the CLI calls.
 """

@@ -1,11 +1,14 @@
-"""The frontier stage's work: two converted sessions -> the sweep -> its JSON, figure and recording.
+"""A frontier run: two converted sessions -> the sweep -> its JSON, and the files of its folder.
 
 :func:`frontier` loads and checks the two sessions as :func:`~relattr_viz.runs.localize.localize`
 does (:func:`~relattr_viz.runs.sessions.open_pair`), runs
 :func:`~relattr_viz.localization.frontier.sweep_frontier`, and returns a :class:`FrontierRun`
 whose :meth:`~FrontierRun.to_dict` is the self-describing ``frontier.json``
-(``schemas/frontier.schema.json``). :func:`write_frontier` writes the JSON, the figure (PNG and
-SVG) and the Rerun recording, each atomically, into one output folder.
+(``schemas/frontier.schema.json``), written atomically by :func:`write_frontier_results`.
+:func:`frontier_outputs` names the files of one output folder (the JSON, the figure's PNG and SVG,
+the Rerun recording) and :func:`check_frontier_outputs` refuses them before any work. The figure
+and the recording are views of the run (:mod:`relattr_viz.viz.frontier_plot`,
+:mod:`relattr_viz.viz.frontier_view`), written by the frontier stage.
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ __all__ = [
     "FRONTIER_FILES",
     "FRONTIER_SCHEMA_VERSION",
     "FrontierRun",
+    "check_frontier_outputs",
     "frontier",
     "frontier_outputs",
-    "write_frontier",
+    "write_frontier_results",
 ]
 
 FRONTIER_SCHEMA_VERSION = 1
@@ -46,6 +50,8 @@ FRONTIER_FILES = {
 
 @dataclass(frozen=True)
 class FrontierRun:
+    """The sweep of two sessions with what it was made from: their files, the model, the command."""
+
     database: LoadedSession
     queries: LoadedSession
     model: AttributeModel
@@ -56,10 +62,12 @@ class FrontierRun:
 
     @property
     def title(self) -> str:
+        """``<database session> vs <query session>``: the figure's and the recording's title."""
         db, q = self.database, self.queries
         return f"{db.session or db.path.stem} vs {q.session or q.path.stem}"
 
     def to_dict(self) -> dict[str, Any]:
+        """The self-describing ``frontier.json`` (``schemas/frontier.schema.json``)."""
         out: dict[str, Any] = {
             "schema_version": FRONTIER_SCHEMA_VERSION,
             "created": self.started,
@@ -128,21 +136,9 @@ def check_frontier_outputs(outputs: dict[str, Path], inputs: Sequence[tuple[str,
         check_output_path(p, force=force)
 
 
-def write_frontier(run: FrontierRun, outputs: dict[str, Path], force: bool = False) -> list[Path]:
-    """Write the JSON, then the figure and the recording where asked; returns the files written."""
-    written = []
+def write_frontier_results(run: FrontierRun, path: Path, force: bool = False) -> Path:
+    """``frontier.json`` (:meth:`FrontierRun.to_dict`), written atomically; returns ``path``."""
     data = json.dumps(run.to_dict(), indent=2, allow_nan=False).encode()
-    with atomic_write(outputs["results"], force=force) as fh:
+    with atomic_write(path, force=force) as fh:
         fh.write(data + b"\n")
-    written.append(outputs["results"])
-    if "figure" in outputs:
-        from relattr_viz.viz.frontier_plot import write_frontier_figure
-
-        written += write_frontier_figure(
-            outputs["figure"].with_suffix(""), run.results, run.title, force=force
-        )
-    if "recording" in outputs:
-        from relattr_viz.viz.frontier_view import record_frontier
-
-        written.append(record_frontier(run.results, outputs["recording"], run.title, force=force))
-    return written
+    return path

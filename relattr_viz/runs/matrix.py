@@ -1,4 +1,14 @@
-"""TODO docstring"""
+"""The long-term matrix of ``localize-many``: its sessions, its pairs and its JSON file.
+
+:func:`collect_mcaps` finds the converted sessions named, :func:`read_entries` reads each one's
+name, start time and grid (:class:`SessionEntry`), and :func:`resolve_pairs` picks the ordered
+pairs (database session, query session) to localize: every pair on one place-class grid, or the
+pairs named. Each pair's single-pair result (or why it failed) is a :class:`Cell`; a
+:class:`MatrixRun` holds them all, and :func:`write_matrix` writes its JSON
+(``schemas/localize-matrix.schema.json``): per method a matrix of mAP ± std and chance, rows the
+database sessions and columns the query sessions, with the time gap between the two sessions of
+every cell. A single pair is written in the single-pair shape of ``localize -o``.
+"""
 
 from __future__ import annotations
 
@@ -46,6 +56,10 @@ _DAY_US = 86_400 * 1_000_000
 MADE_UP_BEFORE_US = 365 * _DAY_US
 
 
+#: the figures of each pair that the matrix JSON lays out as one grid per method
+_GRID_KEYS = ("map_mean", "map_std", "chance_mean")
+
+
 #: the longest failure reason shown (the whole one stays in matrix.json's ``detail``)
 REASON_CHARS = 160
 
@@ -90,6 +104,17 @@ class SessionEntry:
         t = _dt.datetime.fromtimestamp(self.start_utime / 1e6, _dt.timezone.utc)
         return t.isoformat(timespec="seconds")
 
+    def to_dict(self) -> dict[str, Any]:
+        """The session in the matrix JSON: name, file, start, whether its times are real, grid."""
+        return {
+            "session": self.session,
+            "path": str(self.path),
+            "start_utc": self.start_utc,
+            "times": "unknown" if self.start_utime is None else "made-up" if self.made_up_time else "real",
+            "grid": self.grid,
+            **({"error": short_reason(self.error)} if self.error else {}),
+        }
+
 
 @dataclass(frozen=True)
 class Cell:
@@ -128,53 +153,18 @@ class MatrixRun:
         from relattr_viz import __version__
 
         names = [s.session for s in self.sessions]
-        n = len(names)
-        methods = list(self.config.methods)
-        grids: dict[str, dict[str, list[list[float | None]]]] = {
-            m: {k: [[None] * n for _ in range(n)] for k in ("map_mean", "map_std", "chance_mean")}
-            for m in methods
-        }
-        cells = []
-        first: dict[str, Any] | None = None
-        for c in self.cells:
-            gap = self.gap_days(c)
-            entry: dict[str, Any] = {
-                "database": names[c.database],
-                "queries": names[c.queries],
-                "gap_days": None if gap is None else round(gap, 6),
-            }
-            if c.result is None:
-                entry["error"] = short_reason(c.error or "")
-                entry["detail"] = c.error
-            else:
-                first = first or c.result
-                entry["dropped"] = c.result.get("dropped")
-                entry["summary"] = c.result["summary"]
-                for m, s in c.result["summary"].items():
-                    for k in ("map_mean", "map_std", "chance_mean"):
-                        grids[m][k][c.database][c.queries] = s[k]
-            cells.append(entry)
+        first = next((c.result for c in self.cells if c.result), None)
         inputs = (first or {}).get("inputs", {})
         return {
             "schema_version": MATRIX_SCHEMA_VERSION,
             "kind": MATRIX_KIND,
             "config": self.config.to_dict(),
-            "sessions": [
-                {
-                    "session": s.session,
-                    "path": str(s.path),
-                    "start_utc": s.start_utc,
-                    "times": "unknown" if s.start_utime is None else "made-up" if s.made_up_time else "real",
-                    "grid": s.grid,
-                    **({"error": short_reason(s.error)} if s.error else {}),
-                }
-                for s in self.sessions
-            ],
+            "sessions": [s.to_dict() for s in self.sessions],
             "model": inputs.get("model"),
             "grid": inputs.get("grid"),
-            "methods": methods,
-            "matrix": {"rows": "database", "columns": "queries", "sessions": names, "methods": grids},
-            "cells": cells,
+            "methods": list(self.config.methods),
+            "matrix": {"rows": "database", "columns": "queries", "sessions": names, "methods": self._grids()},
+            "cells": [self._cell_dict(c) for c in self.cells],
             "failed": [
                 {
                     "database": names[c.database],
@@ -186,6 +176,37 @@ class MatrixRun:
             "seconds": round(self.seconds, 3),
             "tool_version": __version__,
         }
+
+    def _grids(self) -> dict[str, dict[str, list[list[float | None]]]]:
+        """Per method, the ``map_mean``, ``map_std`` and ``chance_mean`` of every cell as an
+        ``n x n`` grid (rows database, columns queries; None where a pair was not run or failed)."""
+        n = len(self.sessions)
+        grids: dict[str, dict[str, list[list[float | None]]]] = {
+            m: {k: [[None] * n for _ in range(n)] for k in _GRID_KEYS} for m in self.config.methods
+        }
+        for c in self.cells:
+            if c.result is None:
+                continue
+            for m, s in c.result["summary"].items():
+                for k in _GRID_KEYS:
+                    grids[m][k][c.database][c.queries] = s[k]
+        return grids
+
+    def _cell_dict(self, c: Cell) -> dict[str, Any]:
+        """One pair in the JSON: its sessions, their time gap, and its summary or why it failed."""
+        gap = self.gap_days(c)
+        entry: dict[str, Any] = {
+            "database": self.sessions[c.database].session,
+            "queries": self.sessions[c.queries].session,
+            "gap_days": None if gap is None else round(gap, 6),
+        }
+        if c.result is None:
+            entry["error"] = short_reason(c.error or "")
+            entry["detail"] = c.error
+        else:
+            entry["dropped"] = c.result.get("dropped")
+            entry["summary"] = c.result["summary"]
+        return entry
 
 
 def collect_mcaps(inputs: Sequence[Path]) -> list[Path]:

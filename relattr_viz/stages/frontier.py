@@ -1,5 +1,10 @@
 """The frontier stage: two converted sessions -> the compression frontier's JSON, figure and
-recording (:class:`FrontierRequest` -> :class:`FrontierOutcome`)."""
+recording (:class:`FrontierRequest` -> :class:`FrontierOutcome`).
+
+The run and its JSON are :mod:`relattr_viz.runs.frontier`'s; the figure and the recording are
+views of it (:mod:`relattr_viz.viz.frontier_plot`, :mod:`relattr_viz.viz.frontier_view`). Every
+output is checked before the sweep starts, and each file is written atomically.
+"""
 
 from __future__ import annotations
 
@@ -35,13 +40,15 @@ class FrontierRequest:
 
 @dataclass(frozen=True)
 class FrontierOutcome:
+    """The run, and the files written (the JSON first, then the figure and the recording)."""
+
     run: FrontierRun
     written: tuple[Path, ...]
 
 
 def run_frontier(request: FrontierRequest, progress: StageProgress | None = None) -> FrontierOutcome:
     """Sweep the compression frontier and write its files; progress as stage ``frontier``."""
-    from relattr_viz.runs.frontier import check_frontier_outputs, frontier, frontier_outputs, write_frontier
+    from relattr_viz.runs.frontier import check_frontier_outputs, frontier, frontier_outputs
 
     resolve_workers(request.workers)
     outputs = frontier_outputs(request.out, request.figure, request.recording)
@@ -62,4 +69,23 @@ def run_frontier(request: FrontierRequest, progress: StageProgress | None = None
         workers=request.workers,
         command=request.command,
     )
-    return FrontierOutcome(run=run, written=tuple(write_frontier(run, outputs, force=request.force)))
+    return FrontierOutcome(run=run, written=tuple(_write(run, outputs, request.force)))
+
+
+def _write(run: FrontierRun, outputs: dict[str, Path], force: bool) -> list[Path]:
+    """The JSON, then the figure and the recording where asked (``outputs`` by role, from
+    :func:`~relattr_viz.runs.frontier.frontier_outputs`); returns the files written."""
+    from relattr_viz.runs.frontier import write_frontier_results
+
+    written = [write_frontier_results(run, outputs["results"], force=force)]
+    if "figure" in outputs:
+        from relattr_viz.viz.frontier_plot import write_frontier_figure
+
+        written += write_frontier_figure(
+            outputs["figure"].with_suffix(""), run.results, run.title, force=force
+        )
+    if "recording" in outputs:
+        from relattr_viz.viz.frontier_view import record_frontier
+
+        written.append(record_frontier(run.results, outputs["recording"], run.title, force=force))
+    return written

@@ -94,7 +94,7 @@ def run_localize_many(
     results = write_matrix(run, request.results, force=request.force, command=request.command)
     recording = None
     if request.rrd is not None:
-        from relattr_viz.cluster.matrix_view import record_matrix
+        from relattr_viz.viz.matrix_view import record_matrix
 
         recording = record_matrix(run, request.rrd, force=request.force)
     return LocalizeManyOutcome(run=run, results=results, recording=recording)

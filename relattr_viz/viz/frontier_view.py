@@ -4,15 +4,13 @@ Chart coordinates as in :mod:`relattr_viz.viz.charts`: x in [0, 100] across the 
 log 2 of the bytes per image, from 1 byte to the largest size of the run), y = -100 * value
 (screen y points down). Entities: ``frontier/class`` and ``frontier/whole`` (axes, one line
 strip and its points per series, a label at each series' last point, chance as a grey line),
-``frontier/table`` (markdown, every point). The file is written to a temporary sibling and
-renamed when complete.
+``frontier/table`` (markdown, every point). The file is published as every recording is
+(:func:`~relattr_viz.viz.sinks.publish`: a temporary sibling, renamed when complete).
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -20,11 +18,10 @@ import numpy.typing as npt
 import rerun as rr
 import rerun.blueprint as rrb
 
-from relattr_viz.atomic import check_output_path, partial_path
-from relattr_viz.errors import OutputError
 from relattr_viz.localization.frontier import FrontierPoint, FrontierResults
 from relattr_viz.viz.charts import log_chart_axes
 from relattr_viz.viz.frontier_plot import SERIES_COLOURS
+from relattr_viz.viz.sinks import check_rrd_path, new_recording, publish
 
 __all__ = ["frontier_table", "record_frontier"]
 
@@ -134,14 +131,11 @@ def _blueprint(has_whole: bool) -> rrb.Blueprint:
 
 def record_frontier(results: FrontierResults, out: Path, title: str, force: bool = False) -> Path:
     """Write the frontier recording to ``out`` (.rrd), atomically; returns ``out``."""
-    final = check_output_path(Path(out), force=force)
+    final = check_rrd_path(out, force=force)
     has_whole = any(p.whole_r1 is not None for p in results.points)
     top = max(math.log2(max((p.nbytes for p in results.points), default=2)), 1.0)
-    rec = rr.RecordingStream("relattr-viz-frontier", recording_id=uuid.uuid4())
-    rec.set_log_time_enabled(False)
-    tmp = partial_path(final)
-    try:
-        rec.save(str(tmp), default_blueprint=_blueprint(has_whole))
+    rec = new_recording("relattr-viz-frontier")
+    with publish(rec, _blueprint(has_whole), final, force=force):
         for panel, name in _PANELS:
             if panel == "class" or has_whole:
                 _log_panel(rec, results, panel, f"{name}: {title}", top)
@@ -150,15 +144,4 @@ def record_frontier(results: FrontierResults, out: Path, title: str, force: bool
             rr.TextDocument(frontier_table(results), media_type="text/markdown"),
             static=True,
         )
-        rec.flush(timeout_sec=1e38)
-        rec.disconnect()
-        if final.exists() and not force:
-            raise OutputError("appeared while this run was writing it; not replaced", final)
-        tmp.replace(final)
-    except BaseException:
-        with contextlib.suppress(Exception):
-            rec.disconnect()
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
     return final

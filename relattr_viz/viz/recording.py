@@ -20,18 +20,14 @@ its AP and the running mAP. The entity tree is documented in :mod:`relattr_viz.v
 
 from __future__ import annotations
 
-import contextlib
-import os
-import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from relattr_viz.atomic import check_output_path, partial_path
-from relattr_viz.errors import ConfigError, OutputError
+from relattr_viz.errors import ConfigError
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import (
     LocalizationResults,
@@ -42,9 +38,10 @@ from relattr_viz.localization import (
 )
 from relattr_viz.localization.methods import check_ranked
 from relattr_viz.viz import paths
-from relattr_viz.viz.blueprint import build_blueprint
+from relattr_viz.viz.blueprint import build_blueprint, method_titles
 from relattr_viz.viz.compare import Explanation, MethodPick
 from relattr_viz.viz.session import SessionView
+from relattr_viz.viz.sinks import check_rrd_path, check_sinks, new_recording, publish
 
 if TYPE_CHECKING:
     from relattr_viz.viz.wholedb import WholeDatabaseView
@@ -53,8 +50,6 @@ __all__ = ["check_inputs", "check_request", "visualize"]
 
 #: queries whose images are read and logged together (bounds memory: one batch of JPEGs at a time)
 QUERY_BATCH = 32
-#: seconds the end of a recording may wait for a viewer to take the rest of it
-VIEWER_FLUSH_S = 30.0
 
 
 def check_inputs(
@@ -100,43 +95,6 @@ def check_inputs(
             )
 
 
-def _sink_choice(out: Path | None, spawn: bool, connect: str | None) -> None:
-    if out is None and not spawn and connect is None:
-        raise ConfigError("give an output path, spawn=True or connect=URL (or a path and one of them)")
-    if spawn and connect is not None:
-        raise ConfigError("give spawn=True or connect=URL, not both")
-    if connect is not None:
-        check_viewer(connect)
-
-
-#: how long a viewer given by URL may take to accept a connection
-VIEWER_TIMEOUT_S = 5.0
-
-
-def check_viewer(url: str, timeout_s: float = VIEWER_TIMEOUT_S) -> None:
-    """OutputError naming ``url`` unless something accepts a connection at its host and port
-    within ``timeout_s`` (Rerun's own client retries for most of a minute, printing errors)."""
-    import socket
-    from urllib.parse import urlsplit
-
-    try:
-        parts = urlsplit(url)
-        host, port = parts.hostname, parts.port
-    except ValueError as exc:
-        raise ConfigError(f"{url!r} is not a URL ({exc})", option="connect") from None
-    if not host:
-        raise ConfigError(f"{url!r} names no host (e.g. rerun+http://127.0.0.1:9876/proxy)", option="connect")
-    port = port or (443 if parts.scheme.endswith("https") else 80)
-    try:
-        with socket.create_connection((host, port), timeout=timeout_s):
-            pass
-    except OSError as exc:
-        reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
-        raise OutputError(
-            f"{url}: no Rerun viewer answers there ({reason}); start one with: rerun", option="connect"
-        ) from None
-
-
 def check_request(
     out: Path | None,
     *,
@@ -153,66 +111,13 @@ def check_request(
     is not a ``.rrd``, :class:`ConfigError` when ``method`` / ``trial`` are not in ``config``.
     Returns the checked path.
     """
-    _sink_choice(out, spawn, connect)
-    final: Path | None = None
-    if out is not None:
-        final = check_output_path(Path(out), force=force)
-        if final.suffix != ".rrd":
-            raise OutputError("a Rerun recording must end in .rrd", final)
+    check_sinks(out, spawn, connect)
+    final = check_rrd_path(out, force=force) if out is not None else None
     if method not in config.methods:
         raise ConfigError(f"method {method!r} is not in this run; it has: {', '.join(config.methods)}")
     check_ranked(method)
     check_trial_index(trial, config.trials)
     return final
-
-
-@contextlib.contextmanager
-def _sink_path(path: Path | None) -> Iterator[str | None]:
-    """``path`` as text the Rerun SDK can take (it wants UTF-8).
-
-    A folder whose name is not UTF-8 is reached through this process's open descriptor of it
-    (``/proc/self/fd/N``, Linux), held open until the recording is closed; the file name itself
-    is text already (see :func:`~relattr_viz.atomic.partial_path`).
-    """
-    if path is None:
-        yield None
-        return
-    text = str(path)
-    try:
-        text.encode("utf-8")
-    except UnicodeEncodeError:
-        if not Path("/proc/self/fd").is_dir():
-            raise OutputError(
-                "the Rerun SDK cannot write into a folder whose name is not UTF-8", path
-            ) from None
-        fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            yield f"/proc/self/fd/{fd}/{path.name}"
-        finally:
-            os.close(fd)
-        return
-    yield text
-
-
-def _open_sinks(
-    rr: Any, rec: Any, blueprint: Any, tmp: Path | None, spawn: bool, connect: str | None, target: str | None
-) -> None:
-    """A file (``rec.save``), a new viewer (``rec.spawn``), a running one (``rec.connect_grpc``),
-    or a file and a viewer together (``rec.set_sinks``)."""
-    try:
-        if tmp is not None and not spawn and connect is None:
-            rec.save(target, default_blueprint=blueprint)
-        elif tmp is None and spawn:
-            rec.spawn(default_blueprint=blueprint)
-        elif tmp is None:
-            rec.connect_grpc(connect, default_blueprint=blueprint)
-        else:
-            if spawn:
-                rec.spawn(connect=False)
-            grpc = rr.GrpcSink() if connect is None else rr.GrpcSink(connect)
-            rec.set_sinks(rr.FileSink(target), grpc, default_blueprint=blueprint)
-    except (RuntimeError, OSError, ValueError) as exc:
-        raise OutputError(f"cannot open the recording's output: {exc}", tmp) from exc
 
 
 def _blueprint(
@@ -273,8 +178,6 @@ def visualize(
     :class:`OutputError` / :class:`ConfigError` before any work when the path cannot be written
     or ``detail`` does not match ``results``.
     """
-    import rerun as rr  # heavy: imported where used, so the CLI stays fast
-
     final = check_request(
         out,
         trial=detail.trial_index,
@@ -290,19 +193,11 @@ def visualize(
 
     k = max([len(q.top_indices) for q in detail.queries], default=results.config.top_k)
     blueprint = _blueprint(grid, database, results, detail, explanation, k, whole_database)
-    rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
-    rec.set_log_time_enabled(False)  # only our own timelines: query, utime, trial
-    tmp = partial_path(final) if final is not None else None
+    rec = new_recording(application_id)  # only our own timelines: query, utime, trial
     scene = _Scene(grid, database, queries, results, detail, explanation, k, thumbnail_width, whole_database)
-    with _sink_path(tmp) as target:
-        _record(rr, rec, blueprint, (tmp, target), (spawn, connect), scene)
-    if final is None or tmp is None:
-        return None
-    if final.exists() and not force:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise OutputError("appeared while this run was writing it; not replaced", final)
-    tmp.replace(final)
+    with publish(rec, blueprint, final, spawn=spawn, connect=connect, force=force):
+        _log_static(rec, scene)
+        _log_queries(rec, scene)
     return final
 
 
@@ -341,8 +236,6 @@ def _log_static(rec: Any, s: _Scene) -> None:
     static.log_trajectories(rec, s.database, s.queries, db_colors)
     static.log_prototypes(rec, grid, s.database, detail.prototypes)
     static.log_geo_trajectories(rec, s.database, s.queries, db_colors)
-    from relattr_viz.viz.blueprint import method_titles
-
     titles = method_titles([p.method for p in s.explanation.picks])
     text.log_summary(rec, text.summary_markdown(s.results, detail, s.database, s.queries, grid, titles))
     text.log_text(
@@ -433,38 +326,3 @@ def _whys(s: _Scene, details: Sequence[QueryDetail], span: slice) -> list[str]:
             continue
         out.append(why_markdown(qd.rank_matrix, sides, ranks.kind, s.explanation.row_names, note))
     return out
-
-
-def _record(
-    rr: Any,
-    rec: Any,
-    blueprint: Any,
-    files: tuple[Path | None, str | None],
-    viewer: tuple[bool, str | None],
-    scene: _Scene,
-) -> None:
-    """Log everything into ``rec`` and close it; on any error the partial file is removed.
-
-    ``files`` is (the partial file, the text path its sink writes to); ``viewer`` (spawn, connect).
-    """
-    tmp, target = files
-    spawn, connect = viewer
-    try:
-        _open_sinks(rr, rec, blueprint, tmp, spawn, connect, target)
-        _log_static(rec, scene)
-        _log_queries(rec, scene)
-        try:
-            # a viewer that cannot be reached can leave the SDK waiting for ever once enough was
-            # logged for it: the wait is bounded while streaming (the data has mostly gone out
-            # while logging; this waits only for the rest), unbounded for a file alone
-            rec.flush(timeout_sec=VIEWER_FLUSH_S if spawn or connect is not None else 1e38)
-        except RuntimeError as exc:  # a viewer that cannot be reached
-            raise OutputError(f"could not stream the recording to the Rerun viewer: {exc}") from exc
-        rec.disconnect()  # closes the file sink: the .rrd is complete
-    except BaseException:
-        with contextlib.suppress(Exception):
-            rec.disconnect()
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                tmp.unlink()
-        raise

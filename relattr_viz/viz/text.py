@@ -65,32 +65,59 @@ def summary_markdown(
         "",
         f"**Shown:** `{detail.method}`, trial {detail.trial_index} of {len(results.trials)} "
         f"({trial.n_database} database images, {trial.n_queries} queries, {len(detail.queries)} shown)",
-        "",
-        "| method | bytes/descr. | mAP (mean ± std over trials) | chance | R@1 | R@5 |",
-        "|---|---:|---:|---:|---:|---:|",
     ]
-    fold = twins.folded(cfg.methods, results.context_aware)
-    if detail.method in fold:  # shown under its pointwise name: that row stays, its twin goes
-        fold = {**{p: t for p, t in fold.items() if p != detail.method}, fold[detail.method]: detail.method}
-    for m in cfg.methods:
-        s = results.summary.get(m)
-        if s is None or m in fold:
-            continue
-        label = twins.label(m, cfg.methods, results.context_aware)
-        name = f"**{label}** ◀" if m == detail.method else label
-        lines.append(
-            f"| {name} | {s['bytes_per_descriptor']:.0f} | {s['map_mean']:.3f} ± {s['map_std']:.3f} | "
-            f"{s['chance_mean']:.3f} | {s['recall_at_1']:.3f} | {s['recall_at_5']:.3f} |"
-        )
+    fold = _folded(results, detail.method)
+    lines += _method_table(results, detail.method, fold)
     note = twins.fold_note(cfg.methods, results.context_aware)
     lines += ["", f"*{note[0]} {note[1]}*"] if note else []
     short = [f"{t} = {m}" for m, t in (titles or {}).items() if t != m]
     lines += ["", f"Views' short titles: {', '.join(short)}"] if short else []
     lines += _metric_table(results, detail.method, set(fold))
-    lines += [
+    lines += ["", HELP, ""]
+    lines += _run_markdown(results, detail, database, queries, grid)
+    return "\n".join(lines)
+
+
+def _folded(results: LocalizationResults, shown: str) -> dict[str, str]:
+    """The ``-pointwise`` methods folded into their twins (:func:`~relattr_viz.localization.twins.folded`);
+    the ``shown`` method is never folded: its twin is, so that the row of the name asked for stays."""
+    fold = twins.folded(results.config.methods, results.context_aware)
+    if shown in fold:
+        fold = {**{p: t for p, t in fold.items() if p != shown}, fold[shown]: shown}
+    return fold
+
+
+def _method_table(results: LocalizationResults, shown: str, folded: Mapping[str, str]) -> list[str]:
+    """The per-method results table, one row per method that is not ``folded``, ``shown`` marked."""
+    cfg = results.config
+    lines = [
         "",
-        HELP,
-        "",
+        "| method | bytes/descr. | mAP (mean ± std over trials) | chance | R@1 | R@5 |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for m in cfg.methods:
+        s = results.summary.get(m)
+        if s is None or m in folded:
+            continue
+        label = twins.label(m, cfg.methods, results.context_aware)
+        name = f"**{label}** ◀" if m == shown else label
+        lines.append(
+            f"| {name} | {s['bytes_per_descriptor']:.0f} | {s['map_mean']:.3f} ± {s['map_std']:.3f} | "
+            f"{s['chance_mean']:.3f} | {s['recall_at_1']:.3f} | {s['recall_at_5']:.3f} |"
+        )
+    return lines
+
+
+def _run_markdown(
+    results: LocalizationResults,
+    detail: TrialDetail,
+    database: SessionView,
+    queries: SessionView,
+    grid: PlaceGrid,
+) -> list[str]:
+    """The run's sessions and configuration, the trial's cells, and how to read the map."""
+    cfg = results.config
+    return [
         f"Means over {len(results.trials)} trials · **database** {database.name} ({len(database)} images) · "
         f"**queries** {queries.name} ({len(queries)} images)",
         "",
@@ -106,7 +133,6 @@ def summary_markdown(
         "",
         MAP_HELP,
     ]
-    return "\n".join(lines)
 
 
 def _fmt(value: float, spec: str) -> str:

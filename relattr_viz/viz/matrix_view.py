@@ -15,8 +15,6 @@ Entities: ``matrix/<method>/heatmap`` (image), ``matrix/<method>/values`` and
 
 from __future__ import annotations
 
-import contextlib
-import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,9 +23,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.atomic import check_output_path, partial_path
-from relattr_viz.errors import OutputError
-from relattr_viz.runs.matrix import MatrixRun
+from relattr_viz.runs.matrix import MatrixRun, short_reason
+from relattr_viz.viz.sinks import check_rrd_path, new_recording, publish
 from relattr_viz.viz.static import method_colors  # one palette for every recording's methods
 
 __all__ = [
@@ -228,8 +225,6 @@ def slope_notes(trends: Sequence[MethodTrend]) -> list[str]:
 
 
 def _summary_markdown(run: MatrixRun) -> str:
-    from relattr_viz.runs.matrix import short_reason
-
     names = [s.session for s in run.sessions]
     cfg = run.config
     methods = shown_methods(run)
@@ -356,36 +351,13 @@ def record_matrix(
     run: MatrixRun, out: Path, *, force: bool = False, application_id: str = "relattr-viz"
 ) -> Path:
     """Write the recording of ``run`` to ``out`` (a ``.rrd``), whole or not at all."""
-    import rerun as rr
-
-    final = check_output_path(Path(out), force=force)
-    if final.suffix != ".rrd":
-        raise OutputError("a Rerun recording must end in .rrd", final)
-    tmp = partial_path(final)
-    rec = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
-    rec.set_log_time_enabled(False)
-    try:
-        gaps = [abs(g) for c in run.cells if c.result is not None and (g := run.gap_days(c)) is not None]
-        blueprint = matrix_blueprint(
-            shown_methods(run), len(run.sessions), (min(gaps), max(gaps)) if gaps else None
-        )
-        try:
-            rec.save(tmp, default_blueprint=blueprint)
-        except (RuntimeError, OSError, ValueError) as exc:
-            raise OutputError(f"cannot open the recording's output: {exc}", tmp) from exc
+    final = check_rrd_path(out, force=force)
+    gaps = [abs(g) for c in run.cells if c.result is not None and (g := run.gap_days(c)) is not None]
+    blueprint = matrix_blueprint(
+        shown_methods(run), len(run.sessions), (min(gaps), max(gaps)) if gaps else None
+    )
+    rec = new_recording(application_id)
+    with publish(rec, blueprint, final, force=force):
         rec.send_recording_name(f"long-term matrix · {len(run.sessions)} sessions")
         _log(rec, run)
-        rec.flush()
-        rec.disconnect()
-    except BaseException:
-        with contextlib.suppress(Exception):
-            rec.disconnect()
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    if final.exists() and not force:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise OutputError("appeared while this run was writing it; not replaced", final)
-    tmp.replace(final)
     return final
