@@ -110,7 +110,7 @@ def record(
     out: Path,
     method: str = "brs",
 ) -> tuple[Path | None, TrialDetail]:
-    """What ``record_run`` does for a run: explain, the PR curves, the recording."""
+    """What ``run_record`` does for a run: explain, the PR curves, the recording."""
     curves = pr_curves(db, q, results.config, 0)
     names = tuple(f"attribute {j}" for j in range(np.asarray(db.scores).shape[1]))
     detail, explanation = explain(db, q, results.config, 0, method, row_names=names, pr_curves=curves)

@@ -18,7 +18,7 @@ from rerun.chunk import RrdReader
 from relattr_viz.errors import ConfigError
 from relattr_viz.localization import ProtocolConfig, QueryDetail, TrialDetail, explain_trial
 from relattr_viz.runs.localize import LocalizeRun, localize
-from relattr_viz.stages.record import record_run
+from relattr_viz.stages.record import RecordOptions, run_record
 from relattr_viz.viz.charts import log_pr_curves
 from relattr_viz.viz.compare import Explanation, MethodPick
 from relattr_viz.viz.explain import explain_run, run_pr_curves
@@ -60,10 +60,10 @@ def _first_correct(detail: TrialDetail) -> list[int]:
     return [int(np.flatnonzero(q.top_correct)[0]) + 1 for q in detail.queries]
 
 
-def test_record_run_shows_every_method_and_why(small_run: LocalizeRun, tmp_path: Path, strict: None) -> None:
+def test_run_record_shows_every_method_and_why(small_run: LocalizeRun, tmp_path: Path, strict: None) -> None:
     run = small_run
     curves = {"brs": (np.array([0.0, 0.5, 1.0]), np.array([1.0, 0.8, 0.4]))}
-    out = record_run(run, tmp_path / "r.rrd", trial=TRIAL, method="rrs", pr_curves=curves)
+    out = run_record(run, RecordOptions(rrd=tmp_path / "r.rrd", trial=TRIAL, method="rrs"), pr_curves=curves)
     assert out is not None and out.exists()
     entities = set(RrdReader(out).store().schema().entity_paths())
     ranked = [m for m in METHODS if m != "chance"]
@@ -119,7 +119,9 @@ def test_record_run_shows_every_method_and_why(small_run: LocalizeRun, tmp_path:
 def test_the_query_text_says_why_its_top_match_won(small_run: LocalizeRun, tmp_path: Path) -> None:
     """Each query's text: its rank column beside the top match's (and the first correct one's),
     and each attribute's share of the RRS distance, which add up to the distance ranked by."""
-    out = record_run(small_run, tmp_path / "w.rrd", trial=TRIAL, method="rrs", pr_curves={})
+    out = run_record(
+        small_run, RecordOptions(rrd=tmp_path / "w.rrd", trial=TRIAL, method="rrs"), pr_curves={}
+    )
     assert out is not None
     db, q = small_run.database.descriptors, small_run.queries.descriptors
     shown = explain_trial(db, q, small_run.results.config, TRIAL, "rrs", k=1)
@@ -158,7 +160,7 @@ def test_pointwise_twins_get_one_methods_view(small_run: LocalizeRun) -> None:
 
 
 def test_without_curves_there_is_no_pr_view(small_run: LocalizeRun, tmp_path: Path) -> None:
-    out = record_run(small_run, tmp_path / "r.rrd", trial=0, method="brs", pr_curves={})
+    out = run_record(small_run, RecordOptions(rrd=tmp_path / "r.rrd", trial=0, method="brs"), pr_curves={})
     assert out is not None
     assert not [e for e in RrdReader(out).store().schema().entity_paths() if e.startswith("/pr_curve")]
 
@@ -185,7 +187,7 @@ def test_explain_run_keeps_top_k_for_the_shown_method(small_run: LocalizeRun) ->
     assert pick is not None and np.all(pick.first_ranks >= 1)  # the whole ranking holds a correct one
     np.testing.assert_array_equal(pick.top_rows, [int(q.top_indices[0]) for q in detail.queries])
     with pytest.raises(ConfigError, match="trial 5 is not"):
-        record_run(small_run, None, trial=5, method="brs", spawn=True)
+        run_record(small_run, RecordOptions(trial=5, method="brs", spawn=True))
 
 
 def _query(i: int, correct: list[bool]) -> QueryDetail:

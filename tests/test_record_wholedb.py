@@ -12,7 +12,7 @@ from relattr_viz.localization import ProtocolConfig
 from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localization.wholedb import whole_database_matches
 from relattr_viz.runs.localize import LocalizeRun, localize
-from relattr_viz.stages.record import record_run
+from relattr_viz.stages.record import RecordOptions, run_record
 from relattr_viz.viz.explain import whole_database_view
 from relattr_viz.viz.wholedb import INFO, MAP, RECALL
 
@@ -35,7 +35,7 @@ def run(converted_sample: ConvertedSample) -> LocalizeRun:
 
 
 def test_the_recording_shows_the_whole_database_view(run: LocalizeRun, tmp_path: Path) -> None:
-    out = record_run(run, tmp_path / "w.rrd", trial=0, method="brs", pr_curves={})
+    out = run_record(run, RecordOptions(rrd=tmp_path / "w.rrd", trial=0, method="brs"), pr_curves={})
     assert out is not None
     entities = set(RrdReader(out).store().schema().entity_paths())
     assert {f"/{RECALL}/bars/{m}" for m in METHODS} <= entities
@@ -56,7 +56,7 @@ def test_a_run_without_it_has_no_such_view(converted_sample: ConvertedSample, tm
     config = ProtocolConfig(trials=1, classes=4, prototypes=4, methods=("brs",), top_k=2)
     plain = localize(converted_sample.database, converted_sample.queries, config, workers=1)
     assert plain.whole_database is None
-    out = record_run(plain, tmp_path / "p.rrd", trial=0, method="brs", pr_curves={})
+    out = run_record(plain, RecordOptions(rrd=tmp_path / "p.rrd", trial=0, method="brs"), pr_curves={})
     assert out is not None
     assert not [e for e in RrdReader(out).store().schema().entity_paths() if e.startswith("/whole_database")]
 

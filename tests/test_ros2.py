@@ -160,13 +160,16 @@ def test_localize_gives_the_same_results_from_both_profiles(
 ) -> None:
     from rerun.chunk import RrdReader
 
-    from relattr_viz.stages.record import record_run
+    from relattr_viz.stages.record import RecordOptions, run_record
 
     a = localize(converted_sample.database, converted_sample.queries, SMALL)
     b = localize(ros2_sample[0], ros2_sample[1], SMALL)
     assert a.results.to_dict() == b.results.to_dict()
     # the recordings of both runs show the same entities, and the same images (read from the bag)
-    rrds = [record_run(run, tmp_path / f"{i}.rrd", trial=0, method="rrs") for i, run in enumerate((a, b))]
+    rrds = [
+        run_record(run, RecordOptions(rrd=tmp_path / f"{i}.rrd", trial=0, method="rrs"))
+        for i, run in enumerate((a, b))
+    ]
     paths = [set(RrdReader(r).store().schema().entity_paths()) for r in rrds if r is not None]
     assert len(paths) == 2 and paths[0] == paths[1]
     rows = [0, 5, len(a.database.descriptors) - 1]

@@ -1,5 +1,10 @@
 """The record stage: a Rerun recording of one trial of a localize run, to a file, a new viewer
-or a URL (:class:`RecordOptions`)."""
+or a URL (:class:`RecordOptions`).
+
+:func:`check_record` refuses, before the run, a recording that could not be made of it (the
+localize stage and the demo call it first); :func:`run_record` then works out what the recording
+shows (:mod:`relattr_viz.viz.explain`) and writes it (:func:`relattr_viz.viz.recording.visualize`).
+"""
 
 from __future__ import annotations
 
@@ -14,7 +19,7 @@ if TYPE_CHECKING:  # imported where used: the CLI imports this module for its de
     from relattr_viz.runs.localize import LocalizeRun
     from relattr_viz.viz.compare import PrCurves
 
-__all__ = ["RecordOptions", "check_record", "default_shown_method", "record_run", "run_record"]
+__all__ = ["RecordOptions", "check_record", "default_shown_method", "run_record"]
 
 
 @dataclass(frozen=True)
@@ -30,6 +35,7 @@ class RecordOptions:
 
     @property
     def wanted(self) -> bool:
+        """Whether a recording is asked for at all (a file, a new viewer or a URL)."""
         return self.rrd is not None or self.spawn or self.connect is not None
 
 
@@ -60,49 +66,24 @@ def check_record(options: RecordOptions, config: ProtocolConfig) -> None:
     )
 
 
-def run_record(run: LocalizeRun, options: RecordOptions) -> Path | None:
-    """Record one trial of ``run``; returns the .rrd written (None for a viewer only)."""
-
-    return record_run(
-        run,
-        options.rrd,
-        trial=options.trial,
-        method=options.method,
-        spawn=options.spawn,
-        connect=options.connect,
-        force=options.force,
-    )
-
-
-def record_run(
-    run: LocalizeRun,
-    rrd: Path | None,
-    *,
-    trial: int = 0,
-    method: str = "rrs",
-    spawn: bool = False,
-    connect: str | None = None,
-    force: bool = False,
-    pr_curves: PrCurves | None = None,
-) -> Path | None:
-    """Record trial ``trial`` of ``run`` as seen by ``method``; returns the .rrd written (if any).
+def run_record(run: LocalizeRun, options: RecordOptions, pr_curves: PrCurves | None = None) -> Path | None:
+    """Record trial ``options.trial`` of ``run`` as ``options.method`` sees it; returns the .rrd
+    written (None for a viewer only).
 
     ``pr_curves`` (``method -> (recall, precision)``) is the PR-curve view's data; by default each
-    ranked method's top-1 curve of the trial (:func:`run_pr_curves`).
+    ranked method's top-1 curve of the trial (:func:`~relattr_viz.viz.explain.run_pr_curves`).
     """
     from relattr_viz.runs.localize import run_inputs
     from relattr_viz.viz.explain import explain_run, run_pr_curves, whole_database_view
-    from relattr_viz.viz.recording import check_request, visualize
+    from relattr_viz.viz.recording import visualize
     from relattr_viz.viz.session import session_view
 
-    if rrd is not None:
-        check_distinct([("recording", Path(rrd))], run_inputs(run))
-    check_request(
-        rrd, trial=trial, method=method, config=run.results.config, spawn=spawn, connect=connect, force=force
-    )
+    if options.rrd is not None:
+        check_distinct([("recording", Path(options.rrd))], run_inputs(run))
+    check_record(options, run.results.config)
     if pr_curves is None:
-        pr_curves = run_pr_curves(run, trial)
-    detail, explanation = explain_run(run, trial, method, pr_curves)
+        pr_curves = run_pr_curves(run, options.trial)
+    detail, explanation = explain_run(run, options.trial, options.method, pr_curves)
     whole = whole_database_view(run, detail) if run.whole_database is not None else None
     return visualize(
         run.database.grid,
@@ -110,10 +91,10 @@ def record_run(
         session_view(run.queries, "queries"),
         run.results,
         detail,
-        rrd,
-        spawn=spawn,
-        connect=connect,
-        force=force,
+        options.rrd,
+        spawn=options.spawn,
+        connect=options.connect,
+        force=options.force,
         explanation=explanation,
         whole_database=whole,
     )

@@ -1,11 +1,16 @@
 """What a recording shows of a run, worked out from the run: each method's picks and why the
 top match won (:class:`~relattr_viz.viz.compare.Explanation`), the PR curves and the
-whole-database matches."""
+whole-database matches.
+
+The record stage (:mod:`relattr_viz.stages.record`) calls the ``run_`` forms on a
+:class:`~relattr_viz.runs.localize.LocalizeRun`; :func:`explain` and :func:`pr_curves` take the
+descriptor sets themselves (the recording benchmark's entry points).
+"""
 
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -15,14 +20,18 @@ from relattr_viz.localization import (
     DescriptorSet,
     ProtocolConfig,
     TrialDetail,
+    check_trial_index,
     explain_trial,
+    sample_trials,
+    trial_pr_curves,
+    twins,
 )
 from relattr_viz.localization.methods import Family, Kind, method_spec
+from relattr_viz.localization.wholedb import whole_database_matches
+from relattr_viz.localization.why import database_rank_matrices, share_kind
 from relattr_viz.runs.localize import LocalizeRun
-
-if TYPE_CHECKING:
-    from relattr_viz.viz.compare import Explanation, PrCurves
-    from relattr_viz.viz.wholedb import WholeDatabaseView
+from relattr_viz.viz.compare import Explanation, MatchRanks, MethodPick, PrCurves
+from relattr_viz.viz.wholedb import WholeDatabaseView
 
 __all__ = ["explain", "explain_run", "pr_curves", "run_pr_curves", "whole_database_view"]
 
@@ -75,10 +84,6 @@ def explain(
     codes: Any = None,
 ) -> tuple[TrialDetail, Explanation]:
     """:func:`explain_run` on the descriptor sets themselves (the benchmark's entry point)."""
-    from relattr_viz.localization import check_trial_index, sample_trials, twins
-    from relattr_viz.localization.why import database_rank_matrices, share_kind
-    from relattr_viz.viz.compare import Explanation, MatchRanks, MethodPick
-
     check_trial_index(trial, config.trials)
     # one pick per distinct method: a folded -pointwise twin is left out, unless it is the one
     # shown (then its twin is: the same method under the name asked for)
@@ -133,8 +138,6 @@ def pr_curves(
     """:func:`run_pr_curves` on the descriptor sets themselves: each curve from (recall 0,
     precision 1) as its AUC-PR is measured; none where no query of the trial has a positive, nor
     for a folded ``-pointwise`` twin (:mod:`relattr_viz.localization.twins`)."""
-    from relattr_viz.localization import check_trial_index, trial_pr_curves, twins
-
     check_trial_index(trial, config.trials)
     curves = trial_pr_curves(database, queries, config, trial, context, codes)
     fold = twins.folded(config.methods, context is not None)  # a twin's curve is its twin's
@@ -147,9 +150,6 @@ def pr_curves(
 
 def whole_database_view(run: LocalizeRun, detail: TrialDetail) -> WholeDatabaseView:
     """The shown method's first whole-database matches (first draw) of the shown trial's queries."""
-    from relattr_viz.localization.wholedb import whole_database_matches
-    from relattr_viz.viz.wholedb import WholeDatabaseView
-
     if run.whole_database is None:
         raise ConfigError("this run was made without the whole-database protocol")
     rows = [q.query_index for q in detail.queries]
