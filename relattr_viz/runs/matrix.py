@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from relattr_viz.atomic import atomic_write
-from relattr_viz.errors import ConfigError, McapFormatError, printable
+from relattr_viz.errors import ConfigError, McapFormatError, option_flag, printable
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.mcapio.ros2.bag import is_bag_folder
 
@@ -278,7 +278,7 @@ def resolve_pairs(entries: Sequence[SessionEntry], named: Sequence[str]) -> list
         if n > 1 and not pairs:
             raise ConfigError(
                 "no two of the sessions share a place-class grid, so no pair can be localized; "
-                "convert the queries with --grid-from their database's MCAP"
+                f"convert the queries with {option_flag('grid_from')} their database's MCAP"
             )
         return pairs
 
