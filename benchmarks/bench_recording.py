@@ -5,7 +5,7 @@ descriptors, 640 x 480 JPEGs), then times, several times over:
 
 * ``run_protocol`` (the localization without a recording), and
 * the same plus what ``localize --rrd`` adds: every ranked method explained over the shown
-  trial (``record.explain``), the trial's PR curves, and ``visualize`` to a temporary ``.rrd``,
+  trial (``viz.explain.explain``), the trial's PR curves, and ``visualize`` to a temporary ``.rrd``,
 
 and prints the medians, the recording's own time and bytes per query, and the time ratio
 (goal: under 1.25). ``--keep PATH`` also writes one recording to PATH (to look at it).
