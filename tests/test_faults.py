@@ -1670,7 +1670,7 @@ def test_long_localize_prints_plain_progress_when_not_a_terminal(
 
 
 def test_plain_progress_spacing() -> None:
-    from relattr_viz.cli import _PlainProgress
+    from relattr_viz.cli.progress import _PlainProgress
 
     now = [0.0]
     p = _PlainProgress(10.0, clock=lambda: now[0])

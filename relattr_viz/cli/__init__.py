@@ -26,10 +26,10 @@ from relattr_viz.cli import (  # noqa: F401  (each registers its command on the 
     train_cmd,
 )
 from relattr_viz.cli.app import app
-from relattr_viz.cli.progress import PROGRESS_SECONDS_ENV, _PlainProgress
+from relattr_viz.cli.progress import PROGRESS_SECONDS_ENV
 from relattr_viz.cli.report import EXIT_ERROR, EXIT_INTERRUPTED
 
-__all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "PROGRESS_SECONDS_ENV", "_PlainProgress", "app", "main"]
+__all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "PROGRESS_SECONDS_ENV", "app", "main"]
 
 
 def main() -> None:

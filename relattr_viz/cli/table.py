@@ -10,7 +10,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from relattr_viz.cli.columns import METRIC_COLUMNS
 from relattr_viz.cli.report import say
+from relattr_viz.cli.wholedb_table import whole_database_notes, whole_database_table
 from relattr_viz.localization import twins
 
 if TYPE_CHECKING:
@@ -19,19 +21,8 @@ if TYPE_CHECKING:
 
     from relattr_viz.runs.localize import LocalizeRun
 
-__all__ = ["METRIC_COLUMNS", "print_results", "results_tables", "table_notes"]
+__all__ = ["print_results", "results_tables", "table_notes"]
 
-#: the metric-space summary keys of a method, with their column headers and formats
-METRIC_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("metric_recall_at_1", "R@1", "{:.3f}"),
-    ("metric_recall_at_5", "R@5", "{:.3f}"),
-    ("metric_recall_at_10", "R@10", "{:.3f}"),
-    ("metric_recall_at_20", "R@20", "{:.3f}"),
-    ("error_median_m", "med m", "{:.1f}"),
-    ("error_p90_m", "p90 m", "{:.1f}"),
-    ("auc_pr", "AUC-PR", "{:.3f}"),
-    ("recall_at_100_precision", "R@100%P", "{:.3f}"),
-)
 _NO_VALUE = "-"
 
 
@@ -96,8 +87,6 @@ def results_tables(run: LocalizeRun, wide: bool = False) -> list[Table]:
     if metric is not None:
         tables.append(metric)
     if run.whole_database is not None:
-        from relattr_viz.cli.wholedb_table import whole_database_table
-
         res = run.results
         gone = twins.folded(res.config.methods, res.context_aware)
         labels: dict[str, str | None] = {m: None if m in gone else _label(run, m) for m in res.config.methods}
@@ -124,8 +113,6 @@ def table_notes(run: LocalizeRun) -> list[str]:
             f"dropped outside the grid: {res.dropped_database} database, {res.dropped_queries} query images"
         )
     if run.whole_database is not None:
-        from relattr_viz.cli.wholedb_table import whole_database_notes
-
         notes += whole_database_notes(run.whole_database, twins.folded(cfg.methods, res.context_aware))
     return notes
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
-from relattr_viz.cli.table import METRIC_COLUMNS
+from relattr_viz.cli.columns import METRIC_COLUMNS
 
 if TYPE_CHECKING:
     from rich.table import Table

@@ -8,7 +8,8 @@ import io
 import pytest
 from rich.console import Console
 
-from relattr_viz.cli.table import METRIC_COLUMNS, results_tables, table_notes
+from relattr_viz.cli.columns import METRIC_COLUMNS
+from relattr_viz.cli.table import results_tables, table_notes
 from relattr_viz.localization import ALL_METHODS, ProtocolConfig, twins
 from relattr_viz.runs.localize import LocalizeRun
 from relattr_viz.stages.localize import LocalizeRequest, run_localize
