@@ -61,7 +61,8 @@ class RelattrError(Exception):
 
     ``option`` names the option (a field of an options dataclass, e.g. ``max_gap_s``) whose value
     is wrong; the message then starts with it (``max_gap_s must be ...``), and a front end that
-    calls the option something else (the CLI: ``--max-gap``) passes its own name to :meth:`exact`.
+    spells options its own way passes that spelling to :meth:`exact` (the CLI: :func:`option_flag`,
+    ``--max-gap-s``).
     """
 
     def __init__(

@@ -1,12 +1,19 @@
-"""The ``relattr-viz`` Typer application: its name, ``--version`` and ``-h``/``--help``."""
+"""The ``relattr-viz`` Typer application: its name, ``--version`` and ``-h``/``--help``, and
+:func:`command`, which registers a command on it (options in blocks, old flag spellings refused)."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from collections.abc import Callable
+from typing import Annotated, TypeVar
 
 import typer
 
-__all__ = ["app"]
+from relattr_viz.cli.blocks import grouped
+from relattr_viz.cli.renamed import RenamedFlagsCommand
+
+__all__ = ["app", "command"]
+
+F = TypeVar("F", bound=Callable[..., None])
 
 #: ``-h`` is ``--help`` on every command (subcommands inherit their parent's context settings)
 CONTEXT = {"help_option_names": ["-h", "--help"]}
@@ -39,3 +46,16 @@ def _root(
     ] = False,
 ) -> None:
     """NCLT to MCAP, relative-attribute place recognition (BRS/RRS), and Rerun recordings."""
+
+
+def command(name: str | None = None) -> Callable[[F], F]:
+    """Register a command function on :data:`app` (named ``name``, default: the function's name
+    with dashes): its option blocks spread into flags (:func:`~relattr_viz.cli.blocks.grouped`),
+    an old spelling of a renamed flag refused in one line (:mod:`.renamed`). The function itself
+    is returned as it was."""
+
+    def register(func: F) -> F:
+        app.command(name, cls=RenamedFlagsCommand)(grouped(func))
+        return func
+
+    return register

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from relattr_viz.attributes.settings import DEFAULT_TRAIN_PER_CATEGORY
-from relattr_viz.cli.app import app
+from relattr_viz.cli import options as o
+from relattr_viz.cli.app import command
 from relattr_viz.cli.progress import progress
 from relattr_viz.cli.report import reported, say
 from relattr_viz.errors import ConfigError
@@ -26,11 +26,11 @@ def _sizes(text: str) -> tuple[int, ...]:
     return sizes
 
 
-@app.command("fit-codes")
+@command("fit-codes")
 def fit_codes(
     model: Annotated[Path, typer.Option("--model", help="Model file to add the code fits to.")],
-    osr: Annotated[Path, typer.Option("--osr", help="OSR images, as train-attributes reads them.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Model file to write (.safetensors).")],
+    osr: o.Osr,
+    out: o.ModelOut,
     bytes_: Annotated[
         str,
         typer.Option(
@@ -42,10 +42,8 @@ def fit_codes(
     seed: Annotated[
         int | None, typer.Option(help="Seed of the split and the fits (default: the model's training seed).")
     ] = None,
-    train_per_category: Annotated[
-        int, typer.Option(help="Training images per OSR category (as the model was trained).")
-    ] = DEFAULT_TRAIN_PER_CATEGORY,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
+    train_per_category: o.TrainPerCategory = o.train_per_category_default,
+    force: o.ReplaceModel = False,
 ) -> None:
     """Fit PCA-sign, ITQ and PQ codes of the model's feature on the OSR training images (no labels)
     and write a copy of the model with them (the rankers' tensors unchanged) and its card."""

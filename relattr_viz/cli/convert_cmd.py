@@ -2,123 +2,79 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from relattr_viz.cli.app import app
+from relattr_viz.cli import options as o
+from relattr_viz.cli.app import command
 from relattr_viz.cli.defaults import default
 from relattr_viz.cli.progress import staged_progress
 from relattr_viz.cli.report import reported, say
 from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.errors import ConfigError
-from relattr_viz.stages.convert import ConvertRequest, GridOptions, SourceOptions
+from relattr_viz.stages.convert import ConvertRequest, SourceOptions
 
 if TYPE_CHECKING:
     from relattr_viz.conversion.options import ConvertSummary
 
-__all__ = ["DEFAULT_OUT", "PROFILE_HELP", "WORKERS_HELP", "convert"]
+__all__ = ["DEFAULT_OUT", "NcltFiles", "convert", "print_summary"]
 
 #: where ``convert`` writes without ``-o`` (profile ros2: the bag folder ``session``)
 DEFAULT_OUT = Path("session.mcap")
 
-PROFILE_HELP = (
-    "foxglove: one MCAP file of Foxglove's protobuf messages (Foxglove, Rerun). ros2: a rosbag2 "
-    "folder (metadata.yaml + .mcap) of ROS 2 messages, for ros2 bag play and rviz2."
-)
-
-WORKERS_HELP = (
-    "Worker processes, 1 to the number of cores (default: all cores). Capped there because a "
-    "worker beyond one per core adds no speed, only its ~50 MB of frame buffers."
-)
-
-
-@app.command()
-def convert(
-    root: Annotated[
-        Path | None,
-        typer.Argument(
-            help="NCLT dataset root (holding images/ and ground_truth/), or a VPR image folder "
-            "(<dataset>/images/test/database, images named @UTM_east@UTM_north@...@.jpg)."
-        ),
-    ] = None,
-    session: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--session",
-            "-s",
-            metavar="<str>",
-            help="NCLT: the session date, e.g. 2012-08-04. VPR: a name (default: from the path).",
-        ),
-    ] = None,
-    fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = default(
-        SourceOptions, "fmt"
+Root = Annotated[
+    Path | None,
+    typer.Argument(
+        help="NCLT dataset root (holding images/ and ground_truth/), or a VPR image folder "
+        "(<dataset>/images/test/database, images named @UTM_east@UTM_north@...@.jpg)."
     ),
-    condition: Annotated[
-        str, typer.Option(help="Place = subfolder datasets: the condition folder to read, e.g. day.")
-    ] = default(SourceOptions, "condition"),
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out", "-o", help="Output MCAP file (profile ros2: the rosbag2 folder). [default: session.mcap]"
-        ),
-    ] = None,
-    profile: Annotated[str, typer.Option(help=PROFILE_HELP)] = default(ConvertOptions, "profile"),
+]
+Condition = Annotated[
+    str, typer.Option(help="Place = subfolder datasets: the condition folder to read, e.g. day.")
+]
+Out = Annotated[
+    Path | None,
+    typer.Option(
+        "--out", "-o", help="Output MCAP file (profile ros2: the rosbag2 folder). [default: session.mcap]"
+    ),
+]
+
+
+_SOURCE = SourceOptions()
+
+
+@dataclass(frozen=True)
+class NcltFiles:
+    """An NCLT session's files given one by one, instead of under ROOT."""
+
     images: Annotated[
         Path | None, typer.Option(help="Unpacked images folder (.../<date>/lb3), instead of ROOT.")
-    ] = None,
+    ] = _SOURCE.images
     tarball: Annotated[
         Path | None, typer.Option(help="The session's <date>_lb3.tar.gz, read as a stream.")
-    ] = None,
-    groundtruth: Annotated[Path | None, typer.Option(help="groundtruth_<date>.csv, instead of ROOT.")] = None,
-    camera: Annotated[int, typer.Option(help="Ladybug3 camera 0..5; Cam5 faces forward.")] = default(
-        ConvertOptions, "camera"
-    ),
-    scale: Annotated[
-        float | None, typer.Option(help="Resize factor of the upright frame (default: NCLT 0.5, VPR 1).")
-    ] = default(ConvertOptions, "scale"),
-    gray: Annotated[bool, typer.Option("--gray", help="Keep grayscale frames.")] = default(
-        ConvertOptions, "grayscale"
-    ),
-    jpeg_quality: Annotated[int, typer.Option(help="JPEG quality 1..100.")] = default(
-        ConvertOptions, "jpeg_quality"
-    ),
-    undistort: Annotated[
-        Path | None, typer.Option(help="NCLT U2D map (U2D_Cam<k>_1616X1232.txt) to undistort with.")
-    ] = default(ConvertOptions, "undistort_map"),
-    min_distance: Annotated[
-        float, typer.Option(help="Keep a frame only after moving this many metres (0: off).")
-    ] = default(ConvertOptions, "min_distance"),
-    every: Annotated[int, typer.Option(help="Keep every k-th frame.")] = default(ConvertOptions, "every"),
-    max_gap: Annotated[
-        float, typer.Option(help="Longest ground-truth gap (s) to interpolate a pose across.")
-    ] = default(ConvertOptions, "max_gap_s"),
-    grid_cells: Annotated[
-        str | None, typer.Option(help="Place-class grid COLSxROWS (default 10x10).")
-    ] = default(GridOptions, "cells"),
-    grid_bounds: Annotated[
-        str | None,
-        typer.Option(
-            help="Grid bounds E0,E1,N0,N1 in local metres (default: NCLT the paper's workspace, "
-            "VPR the folder's extent)."
-        ),
-    ] = default(GridOptions, "bounds"),
-    grid_cell_size: Annotated[
-        float | None, typer.Option(help="Square grid cells of this many metres, instead of --grid-cells.")
-    ] = default(GridOptions, "cell_size"),
-    grid_from: Annotated[
-        Path | None,
-        typer.Option(help="Share the grid and local frame of this converted session (the database's MCAP)."),
-    ] = default(ConvertOptions, "grid_from"),
-    workers: Annotated[int | None, typer.Option(help=WORKERS_HELP)] = default(ConvertOptions, "workers"),
-    model: Annotated[
-        Path | None, typer.Option(help="Attribute model file for the descriptor channel (default: shipped).")
-    ] = default(ConvertRequest, "model"),
-    descriptors: Annotated[
-        bool, typer.Option("--descriptors/--no-descriptors", help="Write the descriptor channel.")
-    ] = default(ConvertRequest, "descriptors"),
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing output.")] = False,
+    ] = _SOURCE.tarball
+    groundtruth: Annotated[Path | None, typer.Option(help="groundtruth_<date>.csv, instead of ROOT.")] = (
+        _SOURCE.groundtruth
+    )
+
+
+@command()
+def convert(
+    root: Root = None,
+    session: o.Session = None,
+    format_: o.SourceFormat = o.format_default,
+    condition: Condition = _SOURCE.condition,
+    out: Out = None,
+    profile: o.Profile = o.profile_default,
+    files: NcltFiles = NcltFiles(),
+    frames: o.FrameFlags = o.FrameFlags(),
+    grid: o.GridFlags = o.GridFlags(),
+    workers: o.Workers = default(ConvertOptions, "workers"),
+    descriptor: o.DescriptorFlags = o.DescriptorFlags(),
+    force: o.Reconvert = False,
 ) -> None:
     """Convert one session (NCLT, or a VPR image folder) into one MCAP file (images, poses, place
     classes, descriptors)."""
@@ -133,34 +89,18 @@ def convert(
                 f"relattr-viz convert-many ROOT {' '.join(f'-s {d}' for d in session)} -o FOLDER",
                 option="session",
             )
+    source = SourceOptions(
+        root,
+        format_,
+        session[0] if session else _SOURCE.session,
+        images=files.images,
+        tarball=files.tarball,
+        groundtruth=files.groundtruth,
+        condition=condition,
+    )
+    options = o.convert_options(frames, grid, profile, workers)
     request = ConvertRequest(
-        source=SourceOptions(
-            root,
-            fmt,
-            session[0] if session else default(SourceOptions, "session"),
-            images=images,
-            tarball=tarball,
-            groundtruth=groundtruth,
-            condition=condition,
-        ),
-        out=out,
-        options=ConvertOptions(
-            camera=camera,
-            scale=scale,
-            grayscale=gray,
-            jpeg_quality=jpeg_quality,
-            undistort_map=undistort,
-            min_distance=min_distance,
-            every=every,
-            max_gap_s=max_gap,
-            grid_from=grid_from,
-            workers=workers,
-            profile=profile,
-        ),
-        grid=GridOptions(grid_cells, grid_bounds, grid_cell_size),
-        model=model,
-        descriptors=descriptors,
-        force=force,
+        source, out, options, grid.spec(), descriptor.model, descriptor.descriptors, force=force
     )
     with reported(out), staged_progress() as progress:
         summary = run_convert(request, progress)

@@ -8,41 +8,41 @@ from typing import Annotated
 
 import typer
 
+from relattr_viz.cli import options as o
 from relattr_viz.cli import protocol_options as po
-from relattr_viz.cli.app import app
-from relattr_viz.cli.convert_cmd import WORKERS_HELP
+from relattr_viz.cli.app import command
 from relattr_viz.cli.progress import staged_progress
-from relattr_viz.cli.report import one_of, reported, say
+from relattr_viz.cli.report import reported, say
 from relattr_viz.cli.table import print_results
 from relattr_viz.stages.demo import DEFAULT_FRAMES, DEFAULT_OUT_DIR, DEFAULT_RECORDING
 
 __all__ = ["demo"]
 
+Out = Annotated[Path, typer.Option("--out", "-o", help="Folder for the sample, MCAPs and results.")]
+Rrd = Annotated[
+    Path | None, typer.Option("--rrd", help=f"Rerun recording to write (default: {DEFAULT_RECORDING}).")
+]
+Seed = Annotated[int, typer.Option(help="Seed of the sample world and of the trials.")]
+#: the sample's frames_per_session (not stored in any output, so the flag keeps its short name)
+Frames = Annotated[int, typer.Option(help="Frames per sample session.")]
 
-@app.command()
+
+@command()
 def demo(
-    out: Annotated[
-        Path, typer.Option("--out", "-o", help="Folder for the sample, MCAPs and results.")
-    ] = DEFAULT_OUT_DIR,
-    rrd: Annotated[
-        Path | None, typer.Option("--rrd", help=f"Rerun recording to write (default: {DEFAULT_RECORDING}).")
-    ] = None,
-    recording: Annotated[Path | None, typer.Option("--recording", hidden=True)] = None,  # old name of --rrd
-    seed: Annotated[int, typer.Option(help="Seed of the sample world and of the trials.")] = po.seed_default,
-    frames: Annotated[int, typer.Option(help="Frames per sample session.")] = DEFAULT_FRAMES,
+    out: Out = DEFAULT_OUT_DIR,
+    rrd: Rrd = None,
+    seed: Seed = po.seed_default,
+    frames: Frames = DEFAULT_FRAMES,
     trials: po.Trials = po.trials_default,
     positive_radius: po.PositiveRadius = po.radius_default,
-    wide: Annotated[
-        bool, typer.Option("--wide", help="Also show the metric-space results (recall in metres, errors).")
-    ] = False,
-    workers: Annotated[int | None, typer.Option(help=WORKERS_HELP)] = None,
-    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+    wide: o.Wide = False,
+    workers: o.Workers = None,
+    force: o.ReplaceOutputs = False,
 ) -> None:
     """The whole job on the built-in sample campus: generate, convert, localize, record."""
     from relattr_viz.localization import ALL_METHODS, ProtocolConfig
     from relattr_viz.stages.demo import run_demo
 
-    shown_rrd = one_of(rrd, recording, "--rrd", "--recording") or DEFAULT_RECORDING
     with reported():
         # every method, the equal-bytes codes included (the shipped model holds their OSR fits)
         config = ProtocolConfig(
@@ -54,7 +54,7 @@ def demo(
         with staged_progress() as progress:
             result = run_demo(
                 out,
-                recording=shown_rrd,
+                recording=rrd or DEFAULT_RECORDING,
                 seed=seed,
                 frames_per_session=frames,
                 config=config,

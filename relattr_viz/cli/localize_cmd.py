@@ -5,16 +5,17 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from relattr_viz.cli import options as o
 from relattr_viz.cli import protocol_options as po
-from relattr_viz.cli.app import app
-from relattr_viz.cli.defaults import default
+from relattr_viz.cli.app import command
 from relattr_viz.cli.progress import staged_progress
-from relattr_viz.cli.report import one_of, reported, say, warn
+from relattr_viz.cli.report import reported, say, warn
 from relattr_viz.cli.table import print_results
 from relattr_viz.stages.localize import SAVED_RANKS
 from relattr_viz.stages.record import RecordOptions
@@ -22,7 +23,7 @@ from relattr_viz.stages.record import RecordOptions
 if TYPE_CHECKING:
     from relattr_viz.runs.localize import LocalizeRun
 
-__all__ = ["localize", "same_session"]
+__all__ = ["RecordFlags", "localize", "same_session"]
 
 
 def same_session(run: LocalizeRun) -> str | None:
@@ -49,91 +50,89 @@ def _show_run(wide: bool) -> Callable[[LocalizeRun], None]:
     return show
 
 
-@app.command()
-def localize(
-    database: Annotated[Path, typer.Argument(help="MCAP of the database session (from convert).")],
-    queries: Annotated[Path, typer.Argument(help="MCAP of the query session (from convert).")],
-    trials: po.Trials = po.trials_default,
-    classes: po.Classes = po.classes_default,
-    prototypes: po.Prototypes = po.prototypes_default,
-    seed: po.Seed = po.seed_default,
-    methods: po.Methods = "",
-    positive_radius: po.PositiveRadius = po.radius_default,
-    out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Write the machine-readable results (JSON) here.")
-    ] = None,
-    results: Annotated[Path | None, typer.Option("--results", hidden=True)] = None,  # the old name of -o
-    model: Annotated[
-        Path | None, typer.Option(help="Attribute model that made the descriptors (default: shipped).")
-    ] = None,
+_RECORD = RecordOptions()
+
+Database = Annotated[Path, typer.Argument(help="MCAP of the database session (from convert).")]
+Queries = Annotated[Path, typer.Argument(help="MCAP of the query session (from convert).")]
+Out = Annotated[
+    Path | None, typer.Option("--out", "-o", help="Write the machine-readable results (JSON) here.")
+]
+SaveRankings = Annotated[
+    bool,
+    typer.Option(
+        "--save-rankings",
+        help=f"Keep each query's first {SAVED_RANKS} matches per method in the results file (large).",
+    ),
+]
+Workers = Annotated[
+    int | None,
+    typer.Option(
+        help="Threads that score the trials, 1 to the number of cores (default: all cores; "
+        "more than one per core adds no speed)."
+    ),
+]
+
+
+@dataclass(frozen=True)
+class RecordFlags:
+    """The Rerun recording of one trial (:class:`RecordOptions`): where it goes, what it shows."""
+
     rrd: Annotated[
         Path | None, typer.Option("--rrd", help="Write a Rerun recording of one trial here (.rrd).")
-    ] = default(RecordOptions, "rrd"),
-    spawn: Annotated[bool, typer.Option("--spawn", help="Stream the recording to a new viewer.")] = default(
-        RecordOptions, "spawn"
-    ),
+    ] = _RECORD.rrd
+    spawn: Annotated[bool, typer.Option("--spawn", help="Stream the recording to a new viewer.")] = (
+        _RECORD.spawn
+    )
     connect: Annotated[
         str | None, typer.Option(help="Stream the recording to a running viewer at this URL.")
-    ] = default(RecordOptions, "connect"),
-    show_trial: Annotated[int, typer.Option(help="Trial shown in the recording.")] = default(
-        RecordOptions, "trial"
-    ),
+    ] = _RECORD.connect
+    show_trial: Annotated[int, typer.Option(help="Trial shown in the recording.")] = _RECORD.trial
     show_method: Annotated[
         str | None,
         typer.Option(
             help="Method shown in the recording (default: the first of --methods that ranks; "
             f"{RecordOptions.method} without --methods)."
         ),
-    ] = None,
-    top_k: Annotated[int, typer.Option(help="Matches shown per query in the recording.")] = po.top_k_default,
-    wide: Annotated[
-        bool, typer.Option("--wide", help="Also show the metric-space results (recall in metres, errors).")
-    ] = False,
-    save_rankings: Annotated[
-        bool,
-        typer.Option(
-            "--save-rankings",
-            help=f"Keep each query's first {SAVED_RANKS} matches per method in the results file (large).",
-        ),
-    ] = False,
-    workers: Annotated[
-        int | None,
-        typer.Option(
-            help="Threads that score the trials, 1 to the number of cores (default: all cores; "
-            "more than one per core adds no speed)."
-        ),
-    ] = None,
+    ] = None
+    top_k: Annotated[int, typer.Option(help="Matches shown per query in the recording.")] = po.top_k_default
+
+    def options(self, chosen: tuple[str, ...] | None, force: bool) -> RecordOptions:
+        """The recording, showing ``--show-method`` or the first of the ``chosen`` methods that ranks."""
+        from relattr_viz.stages.record import default_shown_method
+
+        shown = self.show_method if self.show_method is not None else default_shown_method(chosen)
+        return RecordOptions(self.rrd, self.spawn, self.connect, self.show_trial, shown, force=force)
+
+
+@command()
+def localize(
+    database: Database,
+    queries: Queries,
+    protocol: po.ProtocolFlags = po.ProtocolFlags(),
+    out: Out = None,
+    model: o.DescriptorModel = None,
+    recording: RecordFlags = RecordFlags(),
+    wide: o.Wide = False,
+    save_rankings: SaveRankings = False,
+    workers: Workers = None,
     whole_database: po.WholeDatabase = True,
     draws: po.Draws = po.draws_default,
-    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+    force: o.ReplaceOutputs = False,
 ) -> None:
     """Place recognition between two converted sessions with the paper's protocol."""
-    from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
     from relattr_viz.localization.config import WholeDatabaseConfig
     from relattr_viz.stages.localize import LocalizeRequest, run_localize
-    from relattr_viz.stages.record import default_shown_method
 
     t0 = time.perf_counter()
-    out = one_of(out, results, "--out", "--results")
     with reported(out):
-        chosen = po.chosen_methods(methods)
-        config = ProtocolConfig(
-            trials=trials,
-            classes=classes,
-            prototypes=prototypes,
-            seed=seed,
-            methods=chosen or DEFAULT_METHODS,
-            top_k=top_k,
-            positive_radius=positive_radius,
-        )
-        shown = show_method if show_method is not None else default_shown_method(chosen)
+        config = protocol.config(top_k=recording.top_k)
         request = LocalizeRequest(
             database,
             queries,
             config,
             model=model,
             results=out,
-            recording=RecordOptions(rrd, spawn, connect, show_trial, shown, force=force),
+            recording=recording.options(protocol.chosen(), force),
             workers=workers,
             force=force,
             rankings=SAVED_RANKS if save_rankings else 0,

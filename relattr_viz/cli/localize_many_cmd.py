@@ -14,18 +14,18 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from relattr_viz.cli import options as o
 from relattr_viz.cli import protocol_options as po
-from relattr_viz.cli.app import app
+from relattr_viz.cli.app import command
 from relattr_viz.cli.defaults import default
-from relattr_viz.cli.many_cmd import NumCpus, RayAddress, RayTimeout, many_reported
-from relattr_viz.cli.report import EXIT_FAILED, one_of, say
-from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S
+from relattr_viz.cli.many_cmd import many_reported
+from relattr_viz.cli.report import EXIT_FAILED, say
 from relattr_viz.cluster.runner import EngineOptions
 
 if TYPE_CHECKING:
     from relattr_viz.runs.matrix import MatrixRun
 
-__all__ = ["localize_many_command"]
+__all__ = ["localize_many"]
 
 
 def _show_matrix(run: MatrixRun) -> None:
@@ -68,63 +68,46 @@ def _print_matrix(run: MatrixRun) -> None:
         say(f"{names[c.database]} -> {names[c.queries]}: FAILED: {short_reason(c.error or '')}")
 
 
-def localize_many_command(
-    inputs: Annotated[list[Path], typer.Argument(help="Converted sessions: MCAP files, or folders of them.")],
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", "-o", help="The matrix JSON to write (one pair: localize's JSON); required."),
-    ] = None,
-    results: Annotated[Path | None, typer.Option("--results", hidden=True)] = None,  # the old name of -o
-    pair: Annotated[
-        list[str] | None,
-        typer.Option("--pair", help="DATABASE:QUERIES, by session name or file (repeatable; default: all)."),
-    ] = None,
-    trials: po.Trials = po.trials_default,
-    classes: po.Classes = po.classes_default,
-    prototypes: po.Prototypes = po.prototypes_default,
-    seed: po.Seed = po.seed_default,
-    methods: po.Methods = "",
-    positive_radius: po.PositiveRadius = po.radius_default,
-    model: Annotated[
-        Path | None, typer.Option(help="Attribute model that made the descriptors (default: shipped).")
-    ] = None,
-    rrd: Annotated[
-        Path | None, typer.Option("--rrd", help="Write a Rerun recording of the matrix here (.rrd).")
-    ] = None,
-    ray_address: RayAddress = None,
-    ray_timeout: RayTimeout = DEFAULT_CONNECT_TIMEOUT_S,
-    num_cpus: NumCpus = None,
-    max_retries: Annotated[int, typer.Option(help="Reruns of a pair whose worker process died.")] = default(
-        EngineOptions, "max_retries"
-    ),
-    force: Annotated[bool, typer.Option("--force", help="Replace existing outputs.")] = False,
+Inputs = Annotated[list[Path], typer.Argument(help="Converted sessions: MCAP files, or folders of them.")]
+Out = Annotated[
+    Path | None,
+    typer.Option("--out", "-o", help="The matrix JSON to write (one pair: localize's JSON); required."),
+]
+Pair = Annotated[
+    list[str] | None,
+    typer.Option("--pair", help="DATABASE:QUERIES, by session name or file (repeatable; default: all)."),
+]
+Rrd = Annotated[Path | None, typer.Option("--rrd", help="Write a Rerun recording of the matrix here (.rrd).")]
+MaxRetries = Annotated[int, typer.Option(help="Reruns of a pair whose worker process died.")]
+
+
+@command("localize-many")
+def localize_many(
+    inputs: Inputs,
+    out: Out = None,
+    pair: Pair = None,
+    protocol: po.ProtocolFlags = po.ProtocolFlags(),
+    model: o.DescriptorModel = None,
+    rrd: Rrd = None,
+    ray: o.RayFlags = o.RayFlags(),
+    max_retries: MaxRetries = default(EngineOptions, "max_retries"),
+    force: o.ReplaceOutputs = False,
 ) -> None:
     """Localize every ordered pair (database session, query session) on Ray, into one matrix.
 
     Each cell is what `localize DB QUERIES` gives with the same options and seed. The JSON holds,
     per method, mAP ± std and chance for every pair with the time gap between its sessions.
     """
-    from relattr_viz.cluster.engine import RayOptions
-    from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
     from relattr_viz.stages.localize_many import LocalizeManyRequest, run_localize_many
 
-    results = one_of(out, results, "--out", "--results")
-    if results is None:
+    if out is None:
         raise typer.BadParameter("missing: give the matrix JSON to write", param_hint="'--out' / '-o'")
     with many_reported():
-        config = ProtocolConfig(
-            trials=trials,
-            classes=classes,
-            prototypes=prototypes,
-            seed=seed,
-            methods=po.chosen_methods(methods) or DEFAULT_METHODS,
-            positive_radius=positive_radius,
-        )
         request = LocalizeManyRequest(
             inputs,
-            results,
+            out,
             pair or (),
-            config,
+            protocol.config(),
             model=model,
             rrd=rrd,
             max_retries=max_retries,
@@ -133,10 +116,7 @@ def localize_many_command(
         )
         with _pairs_progress() as progress:
             outcome = run_localize_many(
-                request,
-                RayOptions(ray_address, num_cpus, ray_timeout),
-                progress.update,
-                on_run=progress.then(_show_matrix),
+                request, ray.options(), progress.update, on_run=progress.then(_show_matrix)
             )
         say(f"wrote {outcome.results}")
         if outcome.recording is not None:
@@ -182,6 +162,3 @@ def _pairs_progress() -> Iterator[_PairsBar]:
         disable=not sys.stderr.isatty(),
     ) as bar:
         yield _PairsBar(bar)
-
-
-app.command("localize-many")(localize_many_command)

@@ -14,38 +14,18 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from relattr_viz.cli.app import app
-from relattr_viz.cli.convert_cmd import PROFILE_HELP
+from relattr_viz.cli import options as o
+from relattr_viz.cli.app import command
 from relattr_viz.cli.defaults import default
 from relattr_viz.cli.report import EXIT_FAILED, reported, say
-from relattr_viz.cluster.engine import DEFAULT_CONNECT_TIMEOUT_S, RayOptions
-from relattr_viz.cluster.runner import EngineOptions  # no Ray: it is imported when a command runs
-from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.errors import shown
-from relattr_viz.stages.convert import GridOptions
 from relattr_viz.stages.convert_many import ConvertManyRequest
 
 if TYPE_CHECKING:
     from relattr_viz.cluster.runner import ManyResult, SessionProgress
 
-__all__ = ["NumCpus", "RayAddress", "RayTimeout", "convert_many_command", "many_reported"]
+__all__ = ["convert_many", "many_reported"]
 
-RayAddress = Annotated[
-    str | None,
-    typer.Option(
-        "--ray-address",
-        envvar="RAY_ADDRESS",
-        help="Join the Ray cluster at this address (default: start a local Ray instance on all cores).",
-    ),
-]
-NumCpus = Annotated[int | None, typer.Option(help="CPUs of the local Ray instance (default: all cores).")]
-RayTimeout = Annotated[
-    float,
-    typer.Option(
-        "--ray-timeout",
-        help="Seconds to wait for --ray-address to answer before giving up.",
-    ),
-]
 #: what an interrupted many-session run keeps
 _KEPT = "finished sessions are kept, a rerun resumes"
 
@@ -145,20 +125,20 @@ def _row_line(r: SessionProgress) -> str:
 
 
 def _print_many(result: ManyResult) -> None:
-    for o in result.outcomes:
-        name = o.job.name
-        if o.status == "failed":
-            say(f"{name}: FAILED: {o.error}")
-        elif o.status == "skipped":
-            say(f"{name}: skipped, {o.reason} ({o.job.out})")
-        elif o.summary is not None:
-            s = o.summary
+    for one in result.outcomes:
+        name = one.job.name
+        if one.status == "failed":
+            say(f"{name}: FAILED: {one.error}")
+        elif one.status == "skipped":
+            say(f"{name}: skipped, {one.reason} ({one.job.out})")
+        elif one.summary is not None:
+            s = one.summary
             skipped = ", ".join(f"{reason}: {n}" for reason, n in sorted(s.skipped.items()))
             say(
                 f"{name}: wrote {s.output}: {s.frames_written} of {s.frames_seen} frames in {s.seconds:.1f} s"
                 + (f" (skipped, {skipped})" if skipped else "")
             )
-    states = [o.status for o in result.outcomes]
+    states = [one.status for one in result.outcomes]
     say(
         f"{states.count('converted')} converted, {states.count('skipped')} skipped, "
         f"{states.count('failed')} failed in {result.seconds:.1f} s "
@@ -171,94 +151,35 @@ def _print_many(result: ManyResult) -> None:
     )
 
 
-def convert_many_command(
-    roots: Annotated[
-        list[Path],
-        typer.Argument(
-            help="An NCLT dataset root (with --session or --all), or VPR image folders or dataset "
-            "roots (a queries folder shares the grid of its database in the run)."
-        ),
-    ],
-    out: Annotated[
-        Path,
-        typer.Option("--out", "-o", help="Folder for the MCAPs (<session>.mcap; profile ros2: <session>/)."),
-    ],
-    session: Annotated[
-        list[str] | None, typer.Option("--session", "-s", help="An NCLT session date (repeatable).")
-    ] = None,
-    all_sessions: Annotated[
-        bool, typer.Option("--all", help="Every NCLT session with images under the root.")
-    ] = False,
-    fmt: Annotated[str, typer.Option("--format", help="auto (from the folder), nclt or vpr.")] = default(
-        ConvertManyRequest, "fmt"
+Roots = Annotated[
+    list[Path],
+    typer.Argument(
+        help="An NCLT dataset root (with --session or --all), or VPR image folders or dataset "
+        "roots (a queries folder shares the grid of its database in the run)."
     ),
-    camera: Annotated[int, typer.Option(help="Ladybug3 camera 0..5; Cam5 faces forward.")] = default(
-        ConvertOptions, "camera"
-    ),
-    scale: Annotated[
-        float | None, typer.Option(help="Resize factor of the upright frame (default: NCLT 0.5, VPR 1).")
-    ] = default(ConvertOptions, "scale"),
-    gray: Annotated[bool, typer.Option("--gray", help="Keep grayscale frames.")] = default(
-        ConvertOptions, "grayscale"
-    ),
-    jpeg_quality: Annotated[int, typer.Option(help="JPEG quality 1..100.")] = default(
-        ConvertOptions, "jpeg_quality"
-    ),
-    undistort: Annotated[Path | None, typer.Option(help="NCLT U2D map to undistort with.")] = default(
-        ConvertOptions, "undistort_map"
-    ),
-    min_distance: Annotated[
-        float, typer.Option(help="Keep a frame only after moving this many metres (0: off).")
-    ] = default(ConvertOptions, "min_distance"),
-    every: Annotated[int, typer.Option(help="Keep every k-th frame.")] = default(ConvertOptions, "every"),
-    max_gap: Annotated[
-        float, typer.Option(help="Longest ground-truth gap (s) to interpolate a pose across.")
-    ] = default(ConvertOptions, "max_gap_s"),
-    grid_cells: Annotated[str | None, typer.Option(help="Place-class grid COLSxROWS.")] = default(
-        GridOptions, "cells"
-    ),
-    grid_bounds: Annotated[str | None, typer.Option(help="Grid bounds E0,E1,N0,N1 in local metres.")] = (
-        default(GridOptions, "bounds")
-    ),
-    grid_cell_size: Annotated[
-        float | None, typer.Option(help="Square grid cells of this many metres.")
-    ] = default(GridOptions, "cell_size"),
-    grid_from: Annotated[
-        Path | None, typer.Option(help="Share the grid and local frame of this converted session.")
-    ] = default(ConvertOptions, "grid_from"),
-    profile: Annotated[str, typer.Option(help=PROFILE_HELP)] = default(ConvertOptions, "profile"),
-    workers: Annotated[int, typer.Option(help="Decoding processes per session task.")] = default(
-        ConvertManyRequest, "options"
-    ).workers,
-    model: Annotated[
-        Path | None, typer.Option(help="Attribute model file (default: shipped); on every node.")
-    ] = None,
-    descriptors: Annotated[
-        bool, typer.Option("--descriptors/--no-descriptors", help="Write the descriptor channel.")
-    ] = default(ConvertManyRequest, "descriptors"),
-    force: Annotated[
-        bool, typer.Option("--force", help="Convert again and replace outputs that exist.")
-    ] = False,
-    ray_address: RayAddress = None,
-    ray_timeout: RayTimeout = DEFAULT_CONNECT_TIMEOUT_S,
-    num_cpus: NumCpus = None,
-    describers: Annotated[
-        int | None,
-        typer.Option(help="Describer actors (default: one per GPU, or one per node without GPUs)."),
-    ] = default(EngineOptions, "describers"),
-    describer_threads: Annotated[
-        int | None,
-        typer.Option(
-            help="Torch threads of a CPU describer (default: torch's own choice, as in convert; "
-            "another value gives slightly different floats)."
-        ),
-    ] = None,
-    session_cpus: Annotated[float, typer.Option(help="Logical CPUs a session task reserves.")] = default(
-        EngineOptions, "session_cpus"
-    ),
-    max_retries: Annotated[
-        int, typer.Option(help="Reruns of a session whose worker process died.")
-    ] = default(EngineOptions, "max_retries"),
+]
+Out = Annotated[
+    Path, typer.Option("--out", "-o", help="Folder for the MCAPs (<session>.mcap; profile ros2: <session>/).")
+]
+AllSessions = Annotated[bool, typer.Option("--all", help="Every NCLT session with images under the root.")]
+_REQUEST_WORKERS = default(ConvertManyRequest, "options").workers
+
+
+@command("convert-many")
+def convert_many(
+    roots: Roots,
+    out: Out,
+    session: o.Sessions = None,
+    all_: AllSessions = False,
+    format_: o.SourceFormat = o.format_default,
+    frames: o.FrameFlags = o.FrameFlags(),
+    grid: o.GridFlags = o.GridFlags(),
+    profile: o.Profile = o.profile_default,
+    workers: o.TaskWorkers = _REQUEST_WORKERS,
+    descriptor: o.DescriptorFlags = o.DescriptorFlags(),
+    force: o.Reconvert = False,
+    ray: o.RayFlags = o.RayFlags(),
+    engine: o.EngineFlags = o.EngineFlags(),
 ) -> None:
     """Convert many sessions at once on Ray: one task per session, the model in a pool of actors.
 
@@ -272,30 +193,13 @@ def convert_many_command(
         roots,
         out,
         sessions=session or (),
-        all_sessions=all_sessions,
-        fmt=fmt,
-        options=ConvertOptions(
-            camera=camera,
-            scale=scale,
-            grayscale=gray,
-            jpeg_quality=jpeg_quality,
-            undistort_map=undistort,
-            min_distance=min_distance,
-            every=every,
-            max_gap_s=max_gap,
-            grid_from=grid_from,
-            workers=workers,
-            profile=profile,
-        ),
-        grid=GridOptions(grid_cells, grid_bounds, grid_cell_size),
-        engine=EngineOptions(
-            describers=describers,
-            describer_threads=describer_threads,
-            session_cpus=session_cpus,
-            max_retries=max_retries,
-        ),
-        model=model,
-        descriptors=descriptors,
+        all_sessions=all_,
+        fmt=format_,
+        options=o.convert_options(frames, grid, profile, workers),
+        grid=grid.spec(),
+        engine=engine.options(),
+        model=descriptor.model,
+        descriptors=descriptor.descriptors,
         force=force,
     )
 
@@ -303,12 +207,7 @@ def convert_many_command(
         say(f"{len(jobs)} session(s) to {out}", err=True)
 
     with many_reported(), _ManyDisplay() as display:
-        result = run_convert_many(
-            request, RayOptions(ray_address, num_cpus, ray_timeout), display, on_plan=planned
-        )
+        result = run_convert_many(request, ray.options(), display, on_plan=planned)
     _print_many(result)
     if result.failed:
         raise typer.Exit(EXIT_FAILED)
-
-
-app.command("convert-many")(convert_many_command)

@@ -1,8 +1,10 @@
 """The options that every command running the protocol shares, with their defaults from
-:class:`~relattr_viz.localization.ProtocolConfig`."""
+:class:`~relattr_viz.localization.ProtocolConfig`: one alias each, and :class:`ProtocolFlags`, the
+block of the six that localize and localize-many take alike."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Annotated
 
 import typer
@@ -16,6 +18,7 @@ __all__ = [
     "Draws",
     "Methods",
     "PositiveRadius",
+    "ProtocolFlags",
     "Prototypes",
     "Seed",
     "Trials",
@@ -84,3 +87,31 @@ def chosen_methods(text: str) -> tuple[str, ...] | None:
     for name in parts:
         chosen.extend(METHOD_GROUPS.get(name, (name,)))
     return tuple(dict.fromkeys(chosen))
+
+
+@dataclass(frozen=True)
+class ProtocolFlags:
+    """The protocol's trials, classes, prototypes, seed, methods and positive radius."""
+
+    trials: Trials = trials_default
+    classes: Classes = classes_default
+    prototypes: Prototypes = prototypes_default
+    seed: Seed = seed_default
+    methods: Methods = ""
+    positive_radius: PositiveRadius = radius_default
+
+    def chosen(self) -> tuple[str, ...] | None:
+        """The methods named in ``--methods`` (:func:`chosen_methods`), None when not given."""
+        return chosen_methods(self.methods)
+
+    def config(self, top_k: int = top_k_default) -> ProtocolConfig:
+        """The protocol configuration (the paper's methods where ``--methods`` is not given)."""
+        return ProtocolConfig(
+            trials=self.trials,
+            classes=self.classes,
+            prototypes=self.prototypes,
+            seed=self.seed,
+            methods=self.chosen() or DEFAULT_METHODS,
+            top_k=top_k,
+            positive_radius=self.positive_radius,
+        )

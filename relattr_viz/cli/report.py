@@ -1,7 +1,8 @@
 """How every command reports: one line per message, package errors as one line and an exit code.
 
 Library errors name the option they are about by its dataclass field (``max_gap_s``); the CLI
-turns that into its flag (``--max-gap``) here, for every command alike.
+shows it as its flag (``--max-gap-s``, :func:`relattr_viz.errors.option_flag`: every flag is the
+name of the field it fills), for every command alike.
 """
 
 from __future__ import annotations
@@ -12,14 +13,12 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TypeVar
 
 import typer
 
-from relattr_viz.errors import RelattrError, shown
-from relattr_viz.flags import flag  # re-exported: one spelling table for every command
+from relattr_viz.errors import RelattrError, option_flag, shown
 
-__all__ = ["EXIT_ERROR", "EXIT_FAILED", "EXIT_INTERRUPTED", "err", "one_of", "reported", "say", "warn"]
+__all__ = ["EXIT_ERROR", "EXIT_FAILED", "EXIT_INTERRUPTED", "err", "reported", "say", "warn"]
 
 EXIT_FAILED = 1  # a many-session run finished, but some sessions or pairs failed
 EXIT_ERROR = 2
@@ -27,8 +26,6 @@ EXIT_INTERRUPTED = 130
 #: SIGTERM (kill, systemd, schedulers) and SIGHUP (a closed terminal) are handled as Ctrl-C is; the
 #: exit status is the shell's 128 + signal number: 143 for SIGTERM, 129 for SIGHUP.
 _TERMINATING = (signal.SIGTERM, signal.SIGHUP)
-
-T = TypeVar("T")
 
 
 def say(text: str, err: bool = False) -> None:
@@ -48,15 +45,6 @@ def err(message: str) -> None:
 
 def warn(message: str) -> None:
     say(f"warning: {message}", err=True)
-
-
-def one_of(value: T | None, alias: T | None, name: str, old: str) -> T | None:
-    """The value of an option that also has an old, hidden name; both at once is a usage error."""
-    if alias is None:
-        return value
-    if value is not None and value != alias:
-        raise typer.BadParameter(f"old name of {name}: give only one", param_hint=f"'{old}'")
-    return alias
 
 
 class _Terminated(KeyboardInterrupt):
@@ -103,7 +91,7 @@ def reported(out: Path | None = None, interrupted: str | None = None) -> Iterato
         with _terminate_like_interrupt() as received:
             yield
     except RelattrError as exc:
-        err(exc.exact(flag))  # a file name that is not UTF-8 goes out as its bytes
+        err(exc.exact(option_flag))  # a file name that is not UTF-8 goes out as its bytes
         raise typer.Exit(EXIT_ERROR) from None
     except KeyboardInterrupt as exc:
         signum = exc.signum if isinstance(exc, _Terminated) else (received[-1] if received else None)

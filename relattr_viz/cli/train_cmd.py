@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -10,11 +9,11 @@ import typer
 from relattr_viz.attributes.settings import (
     DEFAULT_FEATURES,
     DEFAULT_RANKER,
-    DEFAULT_TRAIN_PER_CATEGORY,
     MAX_AUGMENT_COPIES,
     TrainSettings,
 )
-from relattr_viz.cli.app import app
+from relattr_viz.cli import options as o
+from relattr_viz.cli.app import command
 from relattr_viz.cli.defaults import default
 from relattr_viz.cli.progress import progress
 from relattr_viz.cli.report import reported, say
@@ -22,12 +21,10 @@ from relattr_viz.cli.report import reported, say
 __all__ = ["train_attributes"]
 
 
-@app.command("train-attributes")
+@command("train-attributes")
 def train_attributes(
-    osr: Annotated[
-        Path, typer.Option("--osr", help="OSR images: per-category folders or coast_*.jpg names.")
-    ],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Model file to write (.safetensors).")],
+    osr: o.Osr,
+    out: o.ModelOut,
     features: Annotated[
         str,
         typer.Option(
@@ -47,10 +44,8 @@ def train_attributes(
         ),
     ] = default(TrainSettings, "augment_copies"),
     seed: Annotated[int, typer.Option(help="Seed of every random choice.")] = 0,
-    train_per_category: Annotated[
-        int, typer.Option(help="Training images per OSR category.")
-    ] = DEFAULT_TRAIN_PER_CATEGORY,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing model file.")] = False,
+    train_per_category: o.TrainPerCategory = o.train_per_category_default,
+    force: o.ReplaceModel = False,
 ) -> None:
     """Train relative-attribute rankers on OSR; writes the model and its model card (JSON).
 
