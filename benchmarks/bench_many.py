@@ -250,9 +250,9 @@ def command_round(
     for db in mcaps:
         for q in mcaps:
             if db != q:
-                t += cli("localize", db, q, "--results", work / f"{db.stem}-{q.stem}.json", "--force")
+                t += cli("localize", db, q, "--out", work / f"{db.stem}-{q.stem}.json", "--force")
     times.setdefault("localize: 6 x `localize`", []).append(t)
-    t = cli("localize-many", work / "many", "--results", work / "matrix.json", "--force")
+    t = cli("localize-many", work / "many", "--out", work / "matrix.json", "--force")
     times.setdefault("localize: `localize-many` (local Ray)", []).append(t)
 
 

@@ -68,7 +68,7 @@ def test_localize_writes_table_results_and_recording(
         "4",
         "--prototypes",
         "4",
-        "--results",
+        "--out",
         str(res),
         "--rrd",
         str(rrd),
@@ -165,7 +165,7 @@ def test_convert_vpr_folders_and_their_one_line_errors(tmp_path: Path) -> None:
         (["--grid-cells", "3"], "COLSxROWS"),
         (["--grid-bounds", "0,1,2"], "four numbers"),
         (["--groundtruth", str(db)], "--groundtruth applies to NCLT"),
-        (["--format", "vpr", "--undistort", str(db)], "--undistort applies to NCLT"),
+        (["--format", "vpr", "--undistort-map", str(db)], "--undistort-map applies to NCLT"),
         (["--format", "mp4"], "--format"),
     ]:
         r = runner.invoke(

@@ -303,7 +303,7 @@ def test_localize_many_cli_matrix_json_and_recording(
 ) -> None:
     results, rrd = tmp_path / "matrix.json", tmp_path / "matrix.rrd"
     code, output = _cli(
-        "localize-many", converted.out, "--results", results, "--rrd", rrd, *PROTOCOL,
+        "localize-many", converted.out, "--out", results, "--rrd", rrd, *PROTOCOL,
         "--methods", "brs,rrs,chance", "--ray-address", ray_cluster.address,
     )  # fmt: skip
     assert code == 0, (output, ERRORS)
@@ -338,13 +338,13 @@ def test_localize_many_one_pair_is_the_single_pair_json(
     db, q = converted.out / "2012-01-08.mcap", converted.out / "2012-03-31.mcap"
     many, single = tmp_path / "many.json", tmp_path / "single.json"
     code, output = _cli(
-        "localize-many", db, q, "--pair", "2012-01-08:2012-03-31", "--results", many,
+        "localize-many", db, q, "--pair", "2012-01-08:2012-03-31", "--out", many,
         "--model", GIST, *PROTOCOL, "--ray-address", ray_cluster.address,
     )  # fmt: skip
     assert code == 0, (output, ERRORS)
     # localize-many runs the class protocol of every pair; the whole-database one is localize's
     code, output = _cli(
-        "localize", db, q, "--results", single, "--model", GIST, *PROTOCOL, "--no-whole-database"
+        "localize", db, q, "--out", single, "--model", GIST, *PROTOCOL, "--no-whole-database"
     )
     assert code == 0, (output, ERRORS)
     fresh = ("created", "wall_s", "command")  # when and how long each ran, and its command line
@@ -361,7 +361,7 @@ def test_localize_many_failed_pair_does_not_stop_the_others(
     results = tmp_path / "m.json"
     code, output = _cli(
         "localize-many", converted.out / "2012-01-08.mcap", converted.out / "2012-03-31.mcap", broken,
-        "--results", results, *PROTOCOL, "--methods", "brs", "--ray-address", ray_cluster.address,
+        "--out", results, *PROTOCOL, "--methods", "brs", "--ray-address", ray_cluster.address,
     )  # fmt: skip
     assert code == 1
     data = json.loads(results.read_text())

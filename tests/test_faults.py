@@ -217,7 +217,7 @@ def test_u2d_map_of_the_wrong_size_is_an_error(
     umap.write_text(_u2d_text(8, 6))
     before = snapshot(sess.root, umap)
     out = tmp_path / "u.mcap"
-    r = convert_cli(sess, out, "--undistort", umap)
+    r = convert_cli(sess, out, "--undistort-map", umap)
     one_line_error(r, "none of the 4 frames", "image is 160x120 but the undistortion map is 8x6")
     no_output(out)
     assert snapshot(sess.root, umap) == before
@@ -240,7 +240,7 @@ def test_bad_u2d_map_via_cli(
     umap = tmp_path / "U2D_Cam5_2X2.txt"
     umap.write_text(text)
     out = tmp_path / "u.mcap"
-    one_line_error(convert_cli(sess, out, "--undistort", umap), str(umap), needle)
+    one_line_error(convert_cli(sess, out, "--undistort-map", umap), str(umap), needle)
     no_output(out)
 
 
@@ -371,7 +371,7 @@ def test_missing_input_files(make_session: MakeSession, tmp_path: Path, what: st
         "groundtruth": [sess.root, "--groundtruth", gone],
         "images": ["--images", gone, "--groundtruth", sess.gt_path],
         "tarball": ["--tarball", gone, "--groundtruth", sess.gt_path],
-        "undistort": [sess.root, "--undistort", gone],
+        "undistort": [sess.root, "--undistort-map", gone],
         "root": [gone],
     }
     one_line_error(cli(*base, *args[what]), str(gone))
@@ -465,7 +465,7 @@ def test_truncated_mcap(converted_sample: ConvertedSample, tmp_path: Path, cut: 
         r.descriptors()
     assert str(bad) in str(ei.value)
     res = tmp_path / "res.json"
-    one_line_error(cli("localize", bad, converted_sample.queries, "--trials", 1, "--results", res), str(bad))
+    one_line_error(cli("localize", bad, converted_sample.queries, "--trials", 1, "--out", res), str(bad))
     assert not res.exists()
 
 
@@ -686,7 +686,7 @@ def test_bad_model_via_cli_convert_and_localize(
     no_output(out)
     res = tmp_path / "r.json"
     r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1,
-            "--model", p, "--results", res)  # fmt: skip
+            "--model", p, "--out", res)  # fmt: skip
     one_line_error(r, str(p))
     assert not res.exists()
     assert not marker.exists()
@@ -713,7 +713,7 @@ def test_unwritable_output_path(make_session: MakeSession, tmp_path: Path, where
     res = blocker / "r.json" if where == "under-a-file" else out.with_suffix(".json")
     if where == "a-folder":
         res = tmp_path
-    r = cli("localize", "nothing.mcap", "nothing.mcap", "--results", res)
+    r = cli("localize", "nothing.mcap", "nothing.mcap", "--out", res)
     one_line_error(r, str(res))  # refused before any input is read
 
 
@@ -736,7 +736,7 @@ def test_existing_outputs_are_refused_and_unchanged(
     os.utime(out, ns=(1_000_000_000, 1_000_000_000))
     before = snapshot(out, res)
     one_line_error(convert_cli(sess, out), str(out), "already exists", "--force")
-    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--results", res)
+    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--out", res)
     one_line_error(r, str(res), "already exists")
     assert snapshot(out, res) == before
     r = convert_cli(sess, out, "--force")
@@ -950,7 +950,7 @@ def test_non_utf8_undistort_map_path(
     umap.write_text(_u2d_text(160, 120))
     before = snapshot(umap)
     out = tmp_path / "u.mcap"
-    r = convert_cli(sess, out, "--undistort", umap)
+    r = convert_cli(sess, out, "--undistort-map", umap)
     assert r.exit_code == 0, r.output
     assert len(frames_of(out)[0]) == 3
     assert snapshot(umap) == before
@@ -982,7 +982,7 @@ def test_non_utf8_output_paths(converted_sample: ConvertedSample, tmp_path: Path
         converted_sample.queries,
         "--trials",
         2,
-        "--results",
+        "--out",
         res,
         "--rrd",
         rrd,
@@ -1028,7 +1028,7 @@ def test_convert_output_aliasing_an_input_is_refused(
         "tarball-via-symlink": (link, ["--no-descriptors"], "tarball"),
         "u2d-via-dotdot": (
             tmp_path / "maps" / ".." / "maps" / umap.name,
-            ["--undistort", umap, "--no-descriptors"],
+            ["--undistort-map", umap, "--no-descriptors"],
             "undistortion map",
         ),
     }[target]
@@ -1057,10 +1057,10 @@ def test_localize_output_aliasing_an_input_is_refused(
     link.symlink_to(db)
     res = tmp_path / "r.json"
     args: list[object] = {
-        "results-is-the-query": ["--results", q],
-        "results-is-the-recording": ["--results", tmp_path / "x.rrd", "--rrd", tmp_path / "x.rrd"],
-        "rrd-links-to-db": ["--results", res, "--rrd", link],
-        "results-is-the-model": ["--results", model, "--model", model],
+        "results-is-the-query": ["--out", q],
+        "results-is-the-recording": ["--out", tmp_path / "x.rrd", "--rrd", tmp_path / "x.rrd"],
+        "rrd-links-to-db": ["--out", res, "--rrd", link],
+        "results-is-the-model": ["--out", model, "--model", model],
     }[case]
     before = snapshot(db, q, model)
     r = cli("localize", db, q, "--trials", 1, "--force", *args)
@@ -1098,7 +1098,7 @@ def test_force_never_replaces_a_non_regular_file(
         converted_sample.queries,
         "--trials",
         1,
-        "--results",
+        "--out",
         target,
         "--force",
     )
@@ -1133,7 +1133,7 @@ def test_full_disk_for_localize_results(
     disk = small_disk(64)
     fill(disk)
     res = disk / "r.json"
-    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--results", res)
+    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--out", res)
     one_line_error(r, str(res), "disk is full")
     no_output(res)
 
@@ -1152,7 +1152,7 @@ def test_full_disk_for_the_u2d_cache_still_converts(
     umap = tmp_path / "U2D_Cam5_160X120.txt"
     umap.write_text(_u2d_text(160, 120))
     out = tmp_path / "o.mcap"
-    r = convert_cli(sess, out, "--undistort", umap)
+    r = convert_cli(sess, out, "--undistort-map", umap)
     assert r.exit_code == 0, r.output
     assert not list(disk.rglob("*.partial-*"))
 
@@ -1213,7 +1213,7 @@ def test_no_frame_written_is_an_error_naming_the_cause(
         needle = "nanoseconds?"
     else:  # frames off the ground-truth rows, which are 6.7 ms apart
         _shift_names(sess.images_dir / "Cam5", 1234)
-        extra, needle = ["--max-gap", 0.001], "gap longer than --max-gap 0.001 s"
+        extra, needle = ["--max-gap-s", 0.001], "gap longer than --max-gap-s 0.001 s"
     before = snapshot(sess.root)
     out = tmp_path / "e.mcap"
     r = cli("convert", *src, "-s", sess.date, "-o", out, "--workers", 1, "--no-descriptors", *extra)
@@ -1258,7 +1258,7 @@ def test_mcap_without_frames_given_to_localize(converted_sample: ConvertedSample
             stream=fh, grid=PlaceGrid(), camera=5, metadata={"session": "x"}, descriptors=info
         ).finish()
     res = tmp_path / "r.json"
-    one_line_error(cli("localize", empty, converted_sample.queries, "--trials", 1, "--results", res))
+    one_line_error(cli("localize", empty, converted_sample.queries, "--trials", 1, "--out", res))
     assert not res.exists()
 
 
@@ -1325,7 +1325,7 @@ def test_mcap_with_duplicate_times_is_refused_before_results(
             )
         w.finish()
     res, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
-    r = cli("localize", dup, converted_sample.queries, "--trials", 1, "--results", res, "--rrd", rrd)
+    r = cli("localize", dup, converted_sample.queries, "--trials", 1, "--out", res, "--rrd", rrd)
     one_line_error(r, str(dup), "share their time")
     assert not res.exists() and not rrd.exists()
 
@@ -1466,9 +1466,9 @@ def test_utimes_beyond_the_nanosecond_range(make_session: MakeSession, tmp_path:
 @pytest.mark.parametrize(
     ("option", "value"),
     [
-        ("--max-gap", "inf"),
-        ("--max-gap", "nan"),
-        ("--max-gap", "1e300"),
+        ("--max-gap-s", "inf"),
+        ("--max-gap-s", "nan"),
+        ("--max-gap-s", "1e300"),
         ("--min-distance", "nan"),
         ("--min-distance", "inf"),
     ],
@@ -1606,7 +1606,7 @@ def test_crafted_mcap_grid_is_refused_before_allocating(
     }
     bad = _mcap_with_grid(converted_sample.database, tmp_path / "g.mcap", full)
     res, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
-    r = cli("localize", bad, bad, "--trials", 1, "--results", res, "--rrd", rrd)
+    r = cli("localize", bad, bad, "--trials", 1, "--out", res, "--rrd", rrd)
     one_line_error(r, str(bad), needle)
     assert not res.exists() and not rrd.exists()
 
@@ -1744,7 +1744,7 @@ def test_terminated_localize_writes_no_results(converted_sample: ConvertedSample
         str(converted_sample.queries),
         "--trials",
         "100000",
-        "--results",
+        "--out",
         str(res),
         "--workers",
         "1",

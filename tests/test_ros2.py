@@ -281,7 +281,7 @@ def test_bad_bags_are_one_line_errors_and_nothing_is_written(
         r.frames()
     assert BAD_BAGS[case] in str(ei.value) and str(bag) in str(ei.value)
     results = tmp_path / "results.json"
-    one_line_error(cli("localize", bag, ros2_sample[1], "--trials", 1, "--results", results), str(bag))
+    one_line_error(cli("localize", bag, ros2_sample[1], "--trials", 1, "--out", results), str(bag))
     assert not results.exists()
     assert snapshot(bag) == before
 

@@ -1,6 +1,7 @@
-"""The command line's conventions (issue 15 part 4, issue 12): --version, -h, one name per concept
-with the old names as hidden aliases, defaults read from the options dataclasses, the demo's
-refusal to overwrite, localize's elapsed time and same-session warning, the wrong-session error."""
+"""The command line's conventions (issue 15 part 4, issue 12, issue 20): --version, -h, one name
+per concept (old names are refused: test_renamed.py), defaults read from the options dataclasses,
+the demo's refusal to overwrite, localize's elapsed time and same-session warning, the
+wrong-session error."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from relattr_viz import __version__
 from relattr_viz.cli import app
 from relattr_viz.cli.defaults import default
 from relattr_viz.conversion.options import ConvertOptions
-from relattr_viz.flags import flag
+from relattr_viz.errors import option_flag
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.stages.record import default_shown_method
 
@@ -79,28 +80,23 @@ def test_dash_h_is_help_everywhere(command: tuple[str, ...]) -> None:
 
 
 @pytest.mark.parametrize(
-    ("command", "visible", "hidden"),
+    ("command", "visible"),
     [
-        ("convert", ["--out", "-o"], []),
-        ("train-attributes", ["--out", "-o"], []),
-        ("convert-many", ["--out", "-o"], []),
-        ("localize", ["--out", "-o", "--rrd"], ["--results"]),
-        ("localize-many", ["--out", "-o", "--rrd"], ["--results"]),
-        ("demo", ["--out", "-o", "--rrd"], ["--recording"]),
+        ("convert", ["--out", "-o"]),
+        ("train-attributes", ["--out", "-o"]),
+        ("convert-many", ["--out", "-o"]),
+        ("localize", ["--out", "-o", "--rrd"]),
+        ("localize-many", ["--out", "-o", "--rrd"]),
+        ("demo", ["--out", "-o", "--rrd"]),
     ],
 )
-def test_the_same_names_on_every_command_and_old_names_hidden(
-    command: str, visible: list[str], hidden: list[str]
-) -> None:
+def test_the_same_names_on_every_command_and_no_hidden_ones(command: str, visible: list[str]) -> None:
     opts = _options(command)
-    for name in visible + hidden:
-        assert name in opts, (command, name)
     for name in visible:
+        assert name in opts, (command, name)
         assert not getattr(opts[name], "hidden", False), (command, name)
-    help_text = runner.invoke(app, [command, "-h"]).stdout
-    for name in hidden:
-        assert getattr(opts[name], "hidden", False), (command, name)
-        assert re.search(rf"{name}\b", help_text) is None, (command, name)
+    assert not [name for name, p in opts.items() if getattr(p, "hidden", False)], command
+    assert "--results" not in opts and "--recording" not in opts
 
 
 def test_methods_help_lists_every_method() -> None:
@@ -111,13 +107,6 @@ def test_methods_help_lists_every_method() -> None:
         assert "README" not in help_text
         for m in ALL_METHODS:
             assert m in help_text, (command, m)
-
-
-def test_an_old_name_and_its_new_name_together_are_a_usage_error(tmp_path: Path) -> None:
-    r = runner.invoke(app, ["demo", "--rrd", str(tmp_path / "a.rrd"), "--recording", str(tmp_path / "b.rrd")])
-    assert r.exit_code == 2
-    assert "'--recording': old name of --rrd: give only one" in r.output
-    assert not any(tmp_path.iterdir())
 
 
 def test_localize_many_wants_its_output(tmp_path: Path) -> None:
@@ -150,9 +139,9 @@ def test_protocol_defaults_are_the_configs(command: str) -> None:
 def test_convert_defaults_are_the_options(command: str) -> None:
     opts = ConvertOptions()
     params = {p.name: p.default for p in _command(command).params}
-    spelled = {"gray": "grayscale", "undistort": "undistort_map", "max_gap": "max_gap_s"}
-    for name in ("camera", "scale", "gray", "jpeg_quality", "undistort", "min_distance", "every", "max_gap"):
-        assert params[name] == getattr(opts, spelled.get(name, name)), (command, name)
+    for name in ("camera", "scale", "grayscale", "jpeg_quality", "undistort_map", "min_distance", "every"):
+        assert params[name] == getattr(opts, name), (command, name)
+    assert params["max_gap_s"] == opts.max_gap_s
 
 
 @pytest.mark.parametrize(
@@ -170,7 +159,7 @@ def test_every_option_an_error_can_name_is_a_flag_of_the_command(
     opts = _options(command)
     for f in dataclasses.fields(cls):
         if f.name not in skip:
-            assert flag(f.name) in opts, (command, f.name, flag(f.name))
+            assert option_flag(f.name) in opts, (command, f.name, option_flag(f.name))
 
 
 def test_option_errors_name_the_flag(tmp_path: Path) -> None:
@@ -215,8 +204,8 @@ def test_localize_methods_brs_with_a_recording(converted_sample: ConvertedSample
     assert rrd.stat().st_size > 1000 and res.is_file()
     assert re.fullmatch(r"done in \d+\.\d s", r.stdout.splitlines()[-1]), r.stdout
     assert "warning" not in r.stderr
-    # the hidden old name writes the same place, and refuses to replace it like the new one
-    again = runner.invoke(app, [*args, "--methods", "brs", "--results", str(res)])
+    # a second run refuses to replace the results
+    again = runner.invoke(app, [*args, "--methods", "brs", "-o", str(res)])
     _one_line_error(again, str(res), "already exists")
     # chance alone has nothing to show
     r = runner.invoke(app, [*args, "--methods", "chance", "--rrd", str(tmp_path / "c.rrd")])
@@ -280,14 +269,6 @@ def test_demo_refuses_existing_outputs_before_any_work(tmp_path: Path, existing:
     _one_line_error(r, str(target), "already exists", "--force")
     assert target.read_text() == "keep me"
     assert sorted(p.name for p in out.iterdir()) == [existing]  # no sample, no MCAP was made
-
-
-def test_demo_old_recording_name_is_checked_like_rrd(tmp_path: Path) -> None:
-    old = tmp_path / "old.rrd"
-    old.write_text("keep me")
-    r = runner.invoke(app, ["demo", "-o", str(tmp_path / "d"), "--recording", str(old), "--frames", "5"])
-    _one_line_error(r, str(old), "already exists")
-    assert old.read_text() == "keep me"
 
 
 # -- a wrong --session lists the sessions there are ----------------------------------------------
