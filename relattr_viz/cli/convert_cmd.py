@@ -24,6 +24,8 @@ __all__ = ["DEFAULT_OUT", "NcltFiles", "convert", "print_summary"]
 
 #: where ``convert`` writes without ``-o`` (profile ros2: the bag folder ``session``)
 DEFAULT_OUT = Path("session.mcap")
+#: the source's defaults
+_SOURCE = SourceOptions()
 
 Root = Annotated[
     Path | None,
@@ -41,9 +43,6 @@ Out = Annotated[
         "--out", "-o", help="Output MCAP file (profile ros2: the rosbag2 folder). [default: session.mcap]"
     ),
 ]
-
-
-_SOURCE = SourceOptions()
 
 
 @dataclass(frozen=True)
@@ -98,9 +97,14 @@ def convert(
         groundtruth=files.groundtruth,
         condition=condition,
     )
-    options = o.convert_options(frames, grid, profile, workers)
     request = ConvertRequest(
-        source, out, options, grid.spec(), descriptor.model, descriptor.descriptors, force=force
+        source,
+        out,
+        options=o.convert_options(frames, grid, profile, workers),
+        grid=grid.spec(),
+        model=descriptor.model,
+        descriptors=descriptor.descriptors,
+        force=force,
     )
     with reported(out), staged_progress() as progress:
         summary = run_convert(request, progress)
