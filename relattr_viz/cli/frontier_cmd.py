@@ -45,7 +45,6 @@ Prototypes = Annotated[
 WholeDatabase = Annotated[
     bool, typer.Option("--whole-database/--no-whole-database", help="Also score R@1 on the whole database.")
 ]
-Workers = Annotated[int | None, typer.Option(help="Threads that score (default: all cores).")]
 
 
 @dataclass(frozen=True)
@@ -98,7 +97,7 @@ def frontier(
     whole_database: WholeDatabase = True,
     extras: FrontierExtras = FrontierExtras(),
     model: o.DescriptorModel = None,
-    workers: Workers = None,
+    workers: o.ScoringThreads = None,
     force: o.ReplaceOutputs = False,
 ) -> None:
     """Accuracy against bytes per image: BRS and RRS over N, codes over size, references."""

@@ -64,13 +64,6 @@ SaveRankings = Annotated[
         help=f"Keep each query's first {SAVED_RANKS} matches per method in the results file (large).",
     ),
 ]
-Workers = Annotated[
-    int | None,
-    typer.Option(
-        help="Threads that score the trials, 1 to the number of cores (default: all cores; "
-        "more than one per core adds no speed)."
-    ),
-]
 
 
 @dataclass(frozen=True)
@@ -114,7 +107,7 @@ def localize(
     recording: RecordFlags = RecordFlags(),
     wide: o.Wide = False,
     save_rankings: SaveRankings = False,
-    workers: Workers = None,
+    workers: o.ScoringThreads = None,
     whole_database: po.WholeDatabase = True,
     draws: po.Draws = po.draws_default,
     force: o.ReplaceOutputs = False,

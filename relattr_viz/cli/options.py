@@ -35,6 +35,7 @@ __all__ = [
     "Reconvert",
     "ReplaceModel",
     "ReplaceOutputs",
+    "ScoringThreads",
     "Session",
     "Sessions",
     "SourceFormat",
@@ -61,6 +62,13 @@ Workers = Annotated[
     typer.Option(
         help="Worker processes, 1 to the number of cores (default: all cores). Capped there because a "
         "worker beyond one per core adds no speed, only its ~50 MB of frame buffers."
+    ),
+]
+ScoringThreads = Annotated[
+    int | None,
+    typer.Option(
+        help="Threads that score the trials, 1 to the number of cores (default: all cores; "
+        "more than one per core adds no speed)."
     ),
 ]
 DescriptorModel = Annotated[
