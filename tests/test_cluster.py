@@ -343,9 +343,7 @@ def test_localize_many_one_pair_is_the_single_pair_json(
     )  # fmt: skip
     assert code == 0, (output, ERRORS)
     # localize-many runs the class protocol of every pair; the whole-database one is localize's
-    code, output = _cli(
-        "localize", db, q, "--out", single, "--model", GIST, *PROTOCOL, "--no-whole-database"
-    )
+    code, output = _cli("localize", db, q, "--out", single, "--model", GIST, *PROTOCOL, "--no-whole-database")
     assert code == 0, (output, ERRORS)
     fresh = ("created", "wall_s", "command")  # when and how long each ran, and its command line
     a, b = json.loads(many.read_text()), json.loads(single.read_text())
