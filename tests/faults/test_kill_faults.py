@@ -127,7 +127,7 @@ def test_terminated_localize_writes_no_results(converted_sample: ConvertedSample
         str(converted_sample.queries),
         "--trials",
         "100000",
-        "--results",
+        "--out",
         str(res),
         "--workers",
         "1",

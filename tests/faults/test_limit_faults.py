@@ -17,9 +17,9 @@ pytestmark = pytest.mark.faults
 @pytest.mark.parametrize(
     ("option", "value"),
     [
-        ("--max-gap", "inf"),
-        ("--max-gap", "nan"),
-        ("--max-gap", "1e300"),
+        ("--max-gap-s", "inf"),
+        ("--max-gap-s", "nan"),
+        ("--max-gap-s", "1e300"),
         ("--min-distance", "nan"),
         ("--min-distance", "inf"),
     ],
@@ -83,7 +83,7 @@ def test_long_localize_prints_plain_progress_when_not_a_terminal(
 
 
 def test_plain_progress_spacing() -> None:
-    from relattr_viz.cli import _PlainProgress
+    from relattr_viz.cli.progress import _PlainProgress
 
     now = [0.0]
     p = _PlainProgress(10.0, clock=lambda: now[0])

@@ -37,7 +37,7 @@ def test_truncated_mcap(converted_sample: ConvertedSample, tmp_path: Path, cut: 
         r.descriptors()
     assert str(bad) in str(ei.value)
     res = tmp_path / "res.json"
-    sole_error_line(cli("localize", bad, converted_sample.queries, "--trials", 1, "--results", res), str(bad))
+    sole_error_line(cli("localize", bad, converted_sample.queries, "--trials", 1, "--out", res), str(bad))
     assert not res.exists()
 
 
@@ -173,7 +173,7 @@ def test_mcap_without_frames_given_to_localize(converted_sample: ConvertedSample
             stream=fh, grid=PlaceGrid(), camera=5, metadata={"session": "x"}, descriptors=info
         ).finish()
     res = tmp_path / "r.json"
-    sole_error_line(cli("localize", empty, converted_sample.queries, "--trials", 1, "--results", res))
+    sole_error_line(cli("localize", empty, converted_sample.queries, "--trials", 1, "--out", res))
     assert not res.exists()
 
 
@@ -206,7 +206,7 @@ def test_mcap_with_duplicate_times_is_refused_before_results(
             )
         w.finish()
     res, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
-    r = cli("localize", dup, converted_sample.queries, "--trials", 1, "--results", res, "--rrd", rrd)
+    r = cli("localize", dup, converted_sample.queries, "--trials", 1, "--out", res, "--rrd", rrd)
     sole_error_line(r, str(dup), "share their time")
     assert not res.exists() and not rrd.exists()
 
@@ -235,7 +235,7 @@ def test_crafted_mcap_grid_is_refused_before_allocating(
     }
     bad = mcap_with_grid(converted_sample.database, tmp_path / "g.mcap", full)
     res, rrd = tmp_path / "r.json", tmp_path / "r.rrd"
-    r = cli("localize", bad, bad, "--trials", 1, "--results", res, "--rrd", rrd)
+    r = cli("localize", bad, bad, "--trials", 1, "--out", res, "--rrd", rrd)
     sole_error_line(r, str(bad), needle)
     assert not res.exists() and not rrd.exists()
 

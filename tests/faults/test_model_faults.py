@@ -143,7 +143,7 @@ def test_bad_model_via_cli_convert_and_localize(
     no_output(out)
     res = tmp_path / "r.json"
     r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1,
-            "--model", p, "--results", res)  # fmt: skip
+            "--model", p, "--out", res)  # fmt: skip
     sole_error_line(r, str(p))
     assert not res.exists()
     assert not marker.exists()

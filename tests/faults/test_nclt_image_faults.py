@@ -150,7 +150,7 @@ def test_u2d_map_of_the_wrong_size_is_an_error(
     umap.write_text(u2d_text(8, 6))
     before = snapshot(sess.root, umap)
     out = tmp_path / "u.mcap"
-    r = convert_cli(sess, out, "--undistort", umap)
+    r = convert_cli(sess, out, "--undistort-map", umap)
     sole_error_line(r, "none of the 4 frames", "image is 160x120 but the undistortion map is 8x6")
     no_output(out)
     assert snapshot(sess.root, umap) == before
@@ -173,7 +173,7 @@ def test_bad_u2d_map_via_cli(
     umap = tmp_path / "U2D_Cam5_2X2.txt"
     umap.write_text(text)
     out = tmp_path / "u.mcap"
-    sole_error_line(convert_cli(sess, out, "--undistort", umap), str(umap), needle)
+    sole_error_line(convert_cli(sess, out, "--undistort-map", umap), str(umap), needle)
     no_output(out)
 
 
@@ -239,7 +239,7 @@ def test_non_utf8_undistort_map_path(
     umap.write_text(u2d_text(160, 120))
     before = snapshot(umap)
     out = tmp_path / "u.mcap"
-    r = convert_cli(sess, out, "--undistort", umap)
+    r = convert_cli(sess, out, "--undistort-map", umap)
     assert r.exit_code == 0, r.output
     assert len(frames_of(out)[0]) == 3
     assert snapshot(umap) == before

@@ -51,7 +51,7 @@ def test_unwritable_output_path(make_session: MakeSession, tmp_path: Path, where
     res = blocker / "r.json" if where == "under-a-file" else out.with_suffix(".json")
     if where == "a-folder":
         res = tmp_path
-    r = cli("localize", "nothing.mcap", "nothing.mcap", "--results", res)
+    r = cli("localize", "nothing.mcap", "nothing.mcap", "--out", res)
     sole_error_line(r, str(res))  # refused before any input is read
 
 
@@ -74,7 +74,7 @@ def test_existing_outputs_are_refused_and_unchanged(
     os.utime(out, ns=(1_000_000_000, 1_000_000_000))
     before = snapshot(out, res)
     sole_error_line(convert_cli(sess, out), str(out), "already exists", "--force")
-    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--results", res)
+    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--out", res)
     sole_error_line(r, str(res), "already exists")
     assert snapshot(out, res) == before
     r = convert_cli(sess, out, "--force")
@@ -113,7 +113,7 @@ def test_non_utf8_output_paths(converted_sample: ConvertedSample, tmp_path: Path
         converted_sample.queries,
         "--trials",
         2,
-        "--results",
+        "--out",
         res,
         "--rrd",
         rrd,
@@ -159,7 +159,7 @@ def test_convert_output_aliasing_an_input_is_refused(
         "tarball-via-symlink": (link, ["--no-descriptors"], "tarball"),
         "u2d-via-dotdot": (
             tmp_path / "maps" / ".." / "maps" / umap.name,
-            ["--undistort", umap, "--no-descriptors"],
+            ["--undistort-map", umap, "--no-descriptors"],
             "undistortion map",
         ),
     }[target]
@@ -188,10 +188,10 @@ def test_localize_output_aliasing_an_input_is_refused(
     link.symlink_to(db)
     res = tmp_path / "r.json"
     args: list[object] = {
-        "results-is-the-query": ["--results", q],
-        "results-is-the-recording": ["--results", tmp_path / "x.rrd", "--rrd", tmp_path / "x.rrd"],
-        "rrd-links-to-db": ["--results", res, "--rrd", link],
-        "results-is-the-model": ["--results", model, "--model", model],
+        "results-is-the-query": ["--out", q],
+        "results-is-the-recording": ["--out", tmp_path / "x.rrd", "--rrd", tmp_path / "x.rrd"],
+        "rrd-links-to-db": ["--out", res, "--rrd", link],
+        "results-is-the-model": ["--out", model, "--model", model],
     }[case]
     before = snapshot(db, q, model)
     r = cli("localize", db, q, "--trials", 1, "--force", *args)
@@ -229,7 +229,7 @@ def test_force_never_replaces_a_non_regular_file(
         converted_sample.queries,
         "--trials",
         1,
-        "--results",
+        "--out",
         target,
         "--force",
     )
@@ -264,7 +264,7 @@ def test_full_disk_for_localize_results(
     disk = small_disk(64)
     fill(disk)
     res = disk / "r.json"
-    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--results", res)
+    r = cli("localize", converted_sample.database, converted_sample.queries, "--trials", 1, "--out", res)
     sole_error_line(r, str(res), "disk is full")
     no_output(res)
 
@@ -283,6 +283,6 @@ def test_full_disk_for_the_u2d_cache_still_converts(
     umap = tmp_path / "U2D_Cam5_160X120.txt"
     umap.write_text(u2d_text(160, 120))
     out = tmp_path / "o.mcap"
-    r = convert_cli(sess, out, "--undistort", umap)
+    r = convert_cli(sess, out, "--undistort-map", umap)
     assert r.exit_code == 0, r.output
     assert not list(disk.rglob("*.partial-*"))
