@@ -10,10 +10,8 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
-import typer
 from typer.testing import CliRunner
 
 from relattr_viz import __version__
@@ -23,21 +21,11 @@ from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.errors import option_flag
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.stages.record import default_shown_method
+from tests.helpers.cli import COMMANDS, click_command, command_options
 
 from ..conftest import ConvertedSample
 
 runner = CliRunner()
-COMMANDS = ("convert", "localize", "demo", "train-attributes", "convert-many", "localize-many")
-
-
-def _command(name: str) -> Any:
-    """The click command behind a typer command (typer vendors its own click)."""
-    return typer.main.get_command(app).commands[name]  # type: ignore[attr-defined]
-
-
-def _options(name: str) -> dict[str, Any]:
-    """Every spelling of every option of a command, hidden ones included."""
-    return {decl: p for p in _command(name).params for decl in p.opts + p.secondary_opts}
 
 
 def _one_line_error(result, *needles: str) -> str:  # type: ignore[no-untyped-def]
@@ -91,7 +79,7 @@ def test_dash_h_is_help_everywhere(command: tuple[str, ...]) -> None:
     ],
 )
 def test_the_same_names_on_every_command_and_no_hidden_ones(command: str, visible: list[str]) -> None:
-    opts = _options(command)
+    opts = command_options(command)
     for name in visible:
         assert name in opts, (command, name)
         assert not getattr(opts[name], "hidden", False), (command, name)
@@ -103,7 +91,7 @@ def test_methods_help_lists_every_method() -> None:
     from relattr_viz.localization import ALL_METHODS
 
     for command in ("localize", "localize-many"):
-        help_text = _options(command)["--methods"].help or ""
+        help_text = command_options(command)["--methods"].help or ""
         assert "README" not in help_text
         for m in ALL_METHODS:
             assert m in help_text, (command, m)
@@ -128,7 +116,7 @@ def test_default_reads_a_dataclass_field_and_refuses_a_missing_one() -> None:
 @pytest.mark.parametrize("command", ["localize", "localize-many", "demo"])
 def test_protocol_defaults_are_the_configs(command: str) -> None:
     cfg = ProtocolConfig()
-    params = {p.name: p.default for p in _command(command).params}
+    params = {p.name: p.default for p in click_command(command).params}
     for name in ("trials", "classes", "prototypes", "seed", "top_k", "positive_radius"):
         if name in params:
             assert params[name] == getattr(cfg, name), (command, name)
@@ -138,7 +126,7 @@ def test_protocol_defaults_are_the_configs(command: str) -> None:
 @pytest.mark.parametrize("command", ["convert", "convert-many"])
 def test_convert_defaults_are_the_options(command: str) -> None:
     opts = ConvertOptions()
-    params = {p.name: p.default for p in _command(command).params}
+    params = {p.name: p.default for p in click_command(command).params}
     for name in ("camera", "scale", "grayscale", "jpeg_quality", "undistort_map", "min_distance", "every"):
         assert params[name] == getattr(opts, name), (command, name)
     assert params["max_gap_s"] == opts.max_gap_s
@@ -156,7 +144,7 @@ def test_every_option_an_error_can_name_is_a_flag_of_the_command(
 ) -> None:
     import dataclasses
 
-    opts = _options(command)
+    opts = command_options(command)
     for f in dataclasses.fields(cls):
         if f.name not in skip:
             assert option_flag(f.name) in opts, (command, f.name, option_flag(f.name))

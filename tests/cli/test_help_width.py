@@ -9,7 +9,7 @@ import re
 import pytest
 from typer.testing import CliRunner
 
-from .test_conventions import COMMANDS, _command
+from tests.helpers.cli import COMMANDS, click_command
 
 runner = CliRunner()
 
@@ -32,7 +32,7 @@ def test_help_at_80_columns_cuts_no_flag_name(command: str) -> None:
     lines = text.splitlines()
     assert all(len(line) <= 80 for line in lines), [ln for ln in lines if len(ln) > 80]
     assert "…" not in text  # nothing is truncated
-    for p in _command(command).params:
+    for p in click_command(command).params:
         if getattr(p, "hidden", False):
             continue
         for name in (*p.opts, *p.secondary_opts):

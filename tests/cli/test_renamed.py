@@ -10,8 +10,7 @@ from typer.testing import CliRunner
 
 from relattr_viz.cli import app
 from relattr_viz.cli.renamed import RENAMED, renamed_flag
-
-from .test_conventions import _options
+from tests.helpers.cli import command_options
 
 runner = CliRunner()
 
@@ -47,7 +46,7 @@ def test_an_old_spelling_is_one_line_naming_the_new_flag(
 
 def test_the_old_spellings_are_gone_and_the_new_ones_there() -> None:
     for command, renamed in RENAMED.items():
-        opts = _options(command)
+        opts = command_options(command)
         for old, new in renamed.items():
             assert old not in opts, (command, old)
             assert new in opts and not getattr(opts[new], "hidden", False), (command, new)

@@ -5,12 +5,28 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from typing import Any
 
+import typer
 from typer.testing import CliRunner, Result
 
 from relattr_viz.cli import app
 
 runner = CliRunner()
+
+
+#: the commands whose options the CLI tests walk
+COMMANDS = ("convert", "localize", "demo", "train-attributes", "convert-many", "localize-many")
+
+
+def click_command(name: str) -> Any:
+    """The click command behind a typer command (typer vendors its own click)."""
+    return typer.main.get_command(app).commands[name]  # type: ignore[attr-defined]
+
+
+def command_options(name: str) -> dict[str, Any]:
+    """Every spelling of every option of a command, hidden ones included."""
+    return {decl: p for p in click_command(name).params for decl in p.opts + p.secondary_opts}
 
 
 def cli(*args: object) -> Result:
