@@ -1,20 +1,31 @@
 """Check that a refactor changed no output: run a small job with a reference commit and with the
 working tree, and compare what each wrote.
 
-    python scripts/check_outputs.py                 # against the commit before issue 12
+    python scripts/check_outputs.py                 # against b2e5cec, the commit before issue 20
     python scripts/check_outputs.py --ref main --frames 40 --trials 4
 
 The job, run through the CLI both times: ``demo`` (sample, two converts, localize, results JSON,
-recording), ``convert`` of one sample session without descriptors, ``localize`` of the demo's two
-MCAPs with ``--results`` and ``--rrd``, ``train-attributes`` on a tiny synthetic OSR folder, and a
-fine-tuning run through the library. Compared: the printed lines (less the wall-clock ones), the
-results files less their ``created`` and ``wall_s``, the model files as header mapping and data
-(safetensors writes its metadata keys in hash-map order, different in each process), the model cards less
-``train_seconds`` and that file's ``sha256``, the MCAPs record by record with the metadata's
-``created_utc`` left out (the only time-dependent field; the file sizes
+recording), ``convert`` of one sample session without descriptors, ``convert-many`` of both sample
+sessions (with descriptors, every 4th frame) on a local Ray instance, ``localize`` of the demo's
+two MCAPs with ``-o`` and ``--rrd``, ``localize-many`` of the same two MCAPs (both ordered pairs)
+with ``-o`` and ``--rrd``, ``train-attributes`` on a tiny synthetic OSR folder, and a fine-tuning
+run through the library. ``frontier`` is left out (slow). Flags that issue 20 renames
+(``RENAMED``) are spelt the new way for a side whose CLI lists the new spelling, so the job runs
+both before and after the rename; the job uses ``--gray`` and ``--max-gap`` on purpose.
+
+Compared: the printed lines (stdout; stderr holds progress bars and Ray's log), less the wall-clock
+ones, and with convert-many's wall times (``in 1.0 s`` mid-line) masked, the rest of those lines
+kept; the results files less their ``created`` and ``wall_s``, the matrix JSON less its ``seconds``
+(wall time), and in every results file the package's own folder (the shipped model's path) read as
+``PKG``, since the two sides import the package from different folders; the model files as header
+mapping and data (safetensors writes its metadata keys in hash-map order, different in each
+process), the model cards less ``train_seconds`` and that file's ``sha256``, the MCAPs record by
+record with the metadata's ``created_utc`` left out (the only time-dependent field; the file sizes
 must agree too), and the recordings with ``rerun rrd compare`` after compaction, unordered, without
 the log clocks (a recording id, log times and the SDK's time-based chunking are fresh each run).
-Both runs write under the same path, since paths are stored in the outputs.
+Nothing else is left out: the matrix's ``command``, Ray's node/CPU/describer line and every number
+are compared as written (the local Ray instance is pinned to 2 CPUs so that line does not depend on
+the machine). Both runs write under the same path, since paths are stored in the outputs.
 """
 
 from __future__ import annotations
@@ -30,9 +41,17 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the last commit before the issue-12 refactor
-DEFAULT_REF = "b483862"
+#: the last commit before the issue-20 refactor
+DEFAULT_REF = "b2e5cec"
 _WALL_CLOCK = re.compile(r"( in [0-9.]+ s$|^done in [0-9]+ s$|elapsed)")
+#: a wall time inside a line that says more (convert-many's per-session and total lines)
+_WALL_FIGURE = re.compile(r"(?<= in )[0-9]+\.[0-9] s\b")
+#: flags issue 20 renames so that flag names equal option-field names: old -> new spelling
+RENAMED = {"--gray": "--grayscale", "--max-gap": "--max-gap-s", "--undistort": "--undistort-map"}
+#: the many-session commands start their own Ray instance: local-only (127.0.0.1), no usage stats
+_RAY_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
+#: the local Ray instance's CPUs, fixed so that the printed cluster line is the same on any machine
+_RAY_CPUS = 2
 
 
 def _export(ref: str, dest: Path) -> Path:
@@ -43,48 +62,95 @@ def _export(ref: str, dest: Path) -> Path:
     return dest / "src"
 
 
-def _cli(src: Path, command: str) -> list[str]:
-    """Run ``relattr-viz COMMAND`` (split on spaces: the paths here have none); its stdout lines."""
-    args = command.split()
-    env = dict(os.environ, PYTHONPATH=str(src), COLUMNS="160")
-    done = subprocess.run(
-        [sys.executable, "-m", "relattr_viz.cli", *args],
-        env=env,
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    if done.returncode != 0:
-        raise SystemExit(f"{src}: relattr-viz {' '.join(args)} failed:\n{done.stderr}")
-    return [line for line in done.stdout.splitlines() if not _WALL_CLOCK.search(line)]
+def _env(src: Path) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}  # no outside cluster or token
+    return dict(env, **_RAY_ENV, PYTHONPATH=str(src), COLUMNS="160")
+
+
+class _Cli:
+    """``relattr-viz`` with the package at ``src``, spelling each flag the way that CLI does."""
+
+    def __init__(self, src: Path) -> None:
+        self.src = src
+        self._help: dict[str, str] = {}
+        self.renamed: set[str] = set()
+
+    def _lists(self, command: str, flag: str) -> bool:
+        """Whether ``relattr-viz COMMAND -h`` lists ``flag`` (as a whole flag, not a prefix)."""
+        if command not in self._help:
+            done = subprocess.run(
+                [sys.executable, "-m", "relattr_viz.cli", command, "-h"],
+                env=dict(_env(self.src), COLUMNS="200"),
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            self._help[command] = done.stdout
+        return re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", self._help[command]) is not None
+
+    def spell(self, args: list[str]) -> list[str]:
+        """``args`` with each renamed flag in its new spelling where this CLI has it."""
+        out = []
+        for arg in args:
+            new = RENAMED.get(arg)
+            if new is not None and self._lists(args[0], new):
+                self.renamed.add(f"{arg} -> {new}")
+                arg = new
+            out.append(arg)
+        return out
+
+    def __call__(self, command: str) -> list[str]:
+        """Run ``relattr-viz COMMAND`` (split on spaces: the paths here have none); its stdout lines."""
+        args = self.spell(command.split())
+        done = subprocess.run(
+            [sys.executable, "-m", "relattr_viz.cli", *args],
+            env=_env(self.src),
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        if done.returncode != 0:
+            raise SystemExit(f"{self.src}: relattr-viz {' '.join(args)} failed:\n{done.stderr}")
+        return [
+            _WALL_FIGURE.sub("<t> s", line)
+            for line in done.stdout.splitlines()
+            if not _WALL_CLOCK.search(line)
+        ]
 
 
 def run_job(src: Path, out: Path, frames: int, trials: int) -> list[str]:
     """Run the job with the package at ``src``; returns the printed lines."""
+    cli = _Cli(src)
     demo = out / "demo"
     rrd = demo / "demo.rrd"
-    lines = _cli(src, f"demo --out {demo} --recording {rrd} --frames {frames} --trials {trials} --workers 2")
+    lines = cli(f"demo --out {demo} --rrd {rrd} --frames {frames} --trials {trials} --workers 2")
     db, q = sorted(demo.glob("*.mcap"))
     plain = out / "plain.mcap"
-    lines += _cli(
-        src,
+    lines += cli(
         f"convert {demo / 'sample'} --session {db.stem} --out {plain} "
         "--no-descriptors --gray --every 2 --workers 1",
     )
-    lines += _cli(
-        src,
-        f"localize {db} {q} --trials {trials} --classes 4 --prototypes 4 --results {out / 'loc.json'} "
+    lines += cli(
+        f"convert-many {demo / 'sample'} --all --out {out / 'many'} --every 4 --gray --max-gap 1.0 "
+        f"--workers 1 --num-cpus {_RAY_CPUS}",
+    )
+    lines += cli(
+        f"localize {db} {q} --trials {trials} --classes 4 --prototypes 4 -o {out / 'loc.json'} "
         f"--rrd {out / 'loc.rrd'} --show-method brs --show-trial 1 --workers 1",
     )
+    lines += cli(
+        f"localize-many {db} {q} --trials {trials} --classes 4 --prototypes 4 -o {out / 'matrix.json'} "
+        f"--rrd {out / 'matrix.rrd'} --num-cpus {_RAY_CPUS}",
+    )
     osr = _osr_folder(out / "osr")
-    lines += _cli(
-        src,
+    lines += cli(
         f"train-attributes --osr {osr} --out {out / 'm.safetensors'} --features gist --ranker linear "
         "--train-per-category 2 --augment-copies 1",
     )
-    env = dict(os.environ, PYTHONPATH=str(src))
     finetune = [sys.executable, "-c", _FINETUNE, str(osr), str(out / "ft.safetensors")]
-    subprocess.run(finetune, env=env, check=True)
+    subprocess.run(finetune, env=_env(src), check=True)
+    if cli.renamed:
+        print(f"{src}: spelt {', '.join(sorted(cli.renamed))}", file=sys.stderr)
     return [line.replace(str(out), "OUT") for line in lines]
 
 
@@ -159,14 +225,34 @@ def _card(path: Path) -> Any:
     return data
 
 
-def _results(path: Path) -> Any:
-    """A results file less what is fresh each run: when it ran and for how long (schema 2 on)."""
+#: the ``kind`` of localize-many's matrix JSON
+_MATRIX_KIND = "relattr-viz localize matrix"
+
+
+def _results(path: Path, package: Path) -> Any:
+    """A results file less what is fresh each run: when it ran and for how long (schema 2 on; the
+    matrix's ``seconds``), with ``package`` (where that side imported the package from, so where
+    its shipped model lies) read as ``PKG``."""
     import json
 
     data = json.loads(path.read_text())
     for key in ("created", "wall_s"):
         data.pop(key, None)
-    return data
+    if data.get("kind") == _MATRIX_KIND:
+        data.pop("seconds", None)
+    return _relocated(data, str(package))
+
+
+def _relocated(value: Any, package: str) -> Any:
+    """``value`` with every string that starts with ``package`` (a path into it) made to start
+    with ``PKG``."""
+    if isinstance(value, dict):
+        return {k: _relocated(v, package) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_relocated(v, package) for v in value]
+    if isinstance(value, str) and value.startswith(package + os.sep):
+        return "PKG" + value[len(package) :]
+    return value
 
 
 def _safetensors(path: Path) -> Any:
@@ -198,13 +284,14 @@ def _compare_recordings(rerun: Path, a: Path, b: Path) -> subprocess.CompletedPr
         text=True,
         check=False,
     )
-    for path in compacted:
-        Path(path).unlink()
+    for name in compacted:
+        Path(name).unlink()
     return done
 
 
-def compare(ref: Path, new: Path, rerun: Path) -> list[str]:
-    """What differs between the outputs under ``ref`` and under ``new``."""
+def compare(ref: Path, new: Path, rerun: Path, packages: tuple[Path, Path]) -> list[str]:
+    """What differs between the outputs under ``ref`` and under ``new``, written with the package
+    imported from ``packages`` (ref's, new's)."""
     problems: list[str] = []
     ref_files = sorted(p.relative_to(ref) for p in ref.rglob("*") if p.is_file())
     new_files = sorted(p.relative_to(new) for p in new.rglob("*") if p.is_file())
@@ -228,7 +315,7 @@ def compare(ref: Path, new: Path, rerun: Path) -> list[str]:
             if _card(a) != _card(b):
                 problems.append(f"{rel}: model cards differ")
         elif rel.suffix == ".json":
-            if _results(a) != _results(b):
+            if _results(a, packages[0]) != _results(b, packages[1]):
                 problems.append(f"{rel}: results files differ (beyond their run time)")
         elif a.read_bytes() != b.read_bytes():
             problems.append(f"{rel}: bytes differ")
@@ -253,7 +340,7 @@ def main() -> int:
         work.rename(base / "ref")
         new_lines = run_job(ROOT, work, args.frames, args.trials)
         work.rename(base / "new")
-        problems = compare(base / "ref", base / "new", rerun)
+        problems = compare(base / "ref", base / "new", rerun, (src, ROOT))
         if ref_lines != new_lines:
             import difflib
 
