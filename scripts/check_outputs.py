@@ -50,6 +50,9 @@ _WALL_FIGURE = re.compile(r"(?<= in )[0-9]+\.[0-9] s\b")
 RENAMED = {"--gray": "--grayscale", "--max-gap": "--max-gap-s", "--undistort": "--undistort-map"}
 #: the many-session commands start their own Ray instance: local-only (127.0.0.1), no usage stats
 _RAY_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
+#: the creation time every command writes (reproducible-builds convention), and the sample's
+#: file times before convert and convert-many read it (their outputs hold a digest of those)
+_EPOCH = 1_700_000_000
 #: the local Ray instance's CPUs, fixed so that the printed cluster line is the same on any machine
 _RAY_CPUS = 2
 
@@ -64,7 +67,15 @@ def _export(ref: str, dest: Path) -> Path:
 
 def _env(src: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}  # no outside cluster or token
-    return dict(env, **_RAY_ENV, PYTHONPATH=str(src), COLUMNS="160")
+    return dict(env, **_RAY_ENV, PYTHONPATH=str(src), SOURCE_DATE_EPOCH=str(_EPOCH), COLUMNS="160")
+
+
+def _run(src: Path, args: list[str], env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """``python ARGS`` with the package at ``src``, run in ``src``: ``python -m`` and ``-c`` put
+    the working folder first on ``sys.path``, so run anywhere else it could import another copy."""
+    return subprocess.run(
+        [sys.executable, *args], env=env or _env(src), cwd=src, capture_output=True, text=True, check=False
+    )
 
 
 class _Cli:
@@ -78,13 +89,11 @@ class _Cli:
     def _lists(self, command: str, flag: str) -> bool:
         """Whether ``relattr-viz COMMAND -h`` lists ``flag`` (as a whole flag, not a prefix)."""
         if command not in self._help:
-            done = subprocess.run(
-                [sys.executable, "-m", "relattr_viz.cli", command, "-h"],
-                env=dict(_env(self.src), COLUMNS="200"),
-                capture_output=True,
-                text=True,
-                check=True,
+            done = _run(
+                self.src, ["-m", "relattr_viz.cli", command, "-h"], dict(_env(self.src), COLUMNS="200")
             )
+            if done.returncode != 0:
+                raise SystemExit(f"{self.src}: relattr-viz {command} -h failed:\n{done.stderr}")
             self._help[command] = done.stdout
         return re.search(rf"(?<![\w-]){re.escape(flag)}(?![\w-])", self._help[command]) is not None
 
@@ -102,13 +111,7 @@ class _Cli:
     def __call__(self, command: str) -> list[str]:
         """Run ``relattr-viz COMMAND`` (split on spaces: the paths here have none); its stdout lines."""
         args = self.spell(command.split())
-        done = subprocess.run(
-            [sys.executable, "-m", "relattr_viz.cli", *args],
-            env=_env(self.src),
-            capture_output=True,
-            text=True,
-            check=False,
-        )
+        done = _run(self.src, ["-m", "relattr_viz.cli", *args])
         if done.returncode != 0:
             raise SystemExit(f"{self.src}: relattr-viz {' '.join(args)} failed:\n{done.stderr}")
         return [
@@ -125,6 +128,7 @@ def run_job(src: Path, out: Path, frames: int, trials: int) -> list[str]:
     rrd = demo / "demo.rrd"
     lines = cli(f"demo --out {demo} --rrd {rrd} --frames {frames} --trials {trials} --workers 2")
     db, q = sorted(demo.glob("*.mcap"))
+    _settle(demo / "sample")
     plain = out / "plain.mcap"
     lines += cli(
         f"convert {demo / 'sample'} --session {db.stem} --out {plain} "
@@ -147,11 +151,20 @@ def run_job(src: Path, out: Path, frames: int, trials: int) -> list[str]:
         f"train-attributes --osr {osr} --out {out / 'm.safetensors'} --features gist --ranker linear "
         "--train-per-category 2 --augment-copies 1",
     )
-    finetune = [sys.executable, "-c", _FINETUNE, str(osr), str(out / "ft.safetensors")]
-    subprocess.run(finetune, env=_env(src), check=True)
+    done = _run(src, ["-c", _FINETUNE, str(osr), str(out / "ft.safetensors")])
+    if done.returncode != 0:
+        raise SystemExit(f"{src}: fine-tuning failed:\n{done.stderr}")
     if cli.renamed:
         print(f"{src}: spelt {', '.join(sorted(cli.renamed))}", file=sys.stderr)
     return [line.replace(str(out), "OUT") for line in lines]
+
+
+def _settle(root: Path) -> None:
+    """Give every file under ``root`` the same modification time (``_EPOCH``), so that the inputs
+    digest a conversion stores (names, sizes, times) is the same on both sides."""
+    for path in root.rglob("*"):
+        if path.is_file():
+            os.utime(path, ns=(_EPOCH * 10**9, _EPOCH * 10**9))
 
 
 #: fine-tuning and the settings the CLI does not expose, through the library
@@ -181,7 +194,8 @@ def _osr_folder(root: Path) -> Path:
     return root
 
 
-def _mcap_records(path: Path) -> list[Any]:
+def _mcap_records(path: Path, fresh_inputs: bool) -> list[Any]:
+    """Every record of an MCAP; with ``fresh_inputs``, the inputs digest (over file times) masked."""
     import json
 
     from mcap.reader import make_reader
@@ -191,13 +205,13 @@ def _mcap_records(path: Path) -> list[Any]:
         out: list[Any] = [("header", reader.get_header().profile)]
         for record in reader.iter_metadata():
             meta = dict(record.metadata)
-            if "created_utc" in meta:
-                meta.pop("created_utc")
             for key, value in list(meta.items()):
                 if value.startswith("{"):
                     parsed = json.loads(value)
-                    if isinstance(parsed, dict):
-                        parsed.pop("created_utc", None)
+                    if fresh_inputs and isinstance(parsed, dict):
+                        digest = parsed if key == "inputs" else parsed.get("inputs")
+                        if isinstance(digest, dict) and "sha256" in digest:
+                            digest["sha256"] = "FILE TIMES"
                     meta[key] = json.dumps(parsed, sort_keys=True)
             out.append(("metadata", record.name, sorted(meta.items())))
         for schema, channel, message in reader.iter_messages(log_time_order=False):
@@ -229,10 +243,11 @@ def _card(path: Path) -> Any:
 _MATRIX_KIND = "relattr-viz localize matrix"
 
 
-def _results(path: Path, package: Path) -> Any:
+def _results(path: Path, package: Path, hashes: dict[str, str]) -> Any:
     """A results file less what is fresh each run: when it ran and for how long (schema 2 on; the
     matrix's ``seconds``), with ``package`` (where that side imported the package from, so where
-    its shipped model lies) read as ``PKG``."""
+    its shipped model lies) read as ``PKG`` and each of ``hashes`` (the SHA-256 of an output the
+    job wrote) read as which file it is the hash of."""
     import json
 
     data = json.loads(path.read_text())
@@ -240,19 +255,33 @@ def _results(path: Path, package: Path) -> Any:
         data.pop(key, None)
     if data.get("kind") == _MATRIX_KIND:
         data.pop("seconds", None)
-    return _relocated(data, str(package))
+    return _relocated(data, str(package), hashes)
 
 
-def _relocated(value: Any, package: str) -> Any:
+def _relocated(value: Any, package: str, hashes: dict[str, str]) -> Any:
     """``value`` with every string that starts with ``package`` (a path into it) made to start
-    with ``PKG``."""
+    with ``PKG``, and every string in ``hashes`` replaced by what it names."""
     if isinstance(value, dict):
-        return {k: _relocated(v, package) for k, v in value.items()}
+        return {k: _relocated(v, package, hashes) for k, v in value.items()}
     if isinstance(value, list):
-        return [_relocated(v, package) for v in value]
-    if isinstance(value, str) and value.startswith(package + os.sep):
-        return "PKG" + value[len(package) :]
+        return [_relocated(v, package, hashes) for v in value]
+    if isinstance(value, str):
+        if value.startswith(package + os.sep):
+            return "PKG" + value[len(package) :]
+        return hashes.get(value, value)
     return value
+
+
+def _hashes(root: Path) -> dict[str, str]:
+    """The SHA-256 of each MCAP under ``root`` -> ``sha256 of REL``. The demo's MCAPs hold a
+    digest of the sample's fresh file times, so their hashes, which the results files record,
+    differ on the two sides while their contents (compared record by record) agree."""
+    import hashlib
+
+    return {
+        hashlib.sha256(p.read_bytes()).hexdigest(): f"sha256 of {p.relative_to(root)}"
+        for p in sorted(root.rglob("*.mcap"))
+    }
 
 
 def _safetensors(path: Path) -> Any:
@@ -293,6 +322,7 @@ def compare(ref: Path, new: Path, rerun: Path, packages: tuple[Path, Path]) -> l
     """What differs between the outputs under ``ref`` and under ``new``, written with the package
     imported from ``packages`` (ref's, new's)."""
     problems: list[str] = []
+    hashes = _hashes(ref), _hashes(new)
     ref_files = sorted(p.relative_to(ref) for p in ref.rglob("*") if p.is_file())
     new_files = sorted(p.relative_to(new) for p in new.rglob("*") if p.is_file())
     if ref_files != new_files:
@@ -302,7 +332,8 @@ def compare(ref: Path, new: Path, rerun: Path, packages: tuple[Path, Path]) -> l
         if not b.exists():
             continue
         if rel.suffix == ".mcap":
-            if a.stat().st_size != b.stat().st_size or _mcap_records(a) != _mcap_records(b):
+            fresh = rel.parent == Path("demo")  # the demo converts the sample it has just written
+            if a.stat().st_size != b.stat().st_size or _mcap_records(a, fresh) != _mcap_records(b, fresh):
                 problems.append(f"{rel}: MCAP contents differ")
         elif rel.suffix == ".rrd":
             done = _compare_recordings(rerun, a, b)
@@ -315,7 +346,7 @@ def compare(ref: Path, new: Path, rerun: Path, packages: tuple[Path, Path]) -> l
             if _card(a) != _card(b):
                 problems.append(f"{rel}: model cards differ")
         elif rel.suffix == ".json":
-            if _results(a, packages[0]) != _results(b, packages[1]):
+            if _results(a, packages[0], hashes[0]) != _results(b, packages[1], hashes[1]):
                 problems.append(f"{rel}: results files differ (beyond their run time)")
         elif a.read_bytes() != b.read_bytes():
             problems.append(f"{rel}: bytes differ")
