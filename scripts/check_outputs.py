@@ -37,6 +37,7 @@ import subprocess
 import sys
 import tarfile
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -123,6 +124,7 @@ class _Cli:
 
 def run_job(src: Path, out: Path, frames: int, trials: int) -> list[str]:
     """Run the job with the package at ``src``; returns the printed lines."""
+    t0 = time.perf_counter()
     cli = _Cli(src)
     demo = out / "demo"
     rrd = demo / "demo.rrd"
@@ -154,8 +156,8 @@ def run_job(src: Path, out: Path, frames: int, trials: int) -> list[str]:
     done = _run(src, ["-c", _FINETUNE, str(osr), str(out / "ft.safetensors")])
     if done.returncode != 0:
         raise SystemExit(f"{src}: fine-tuning failed:\n{done.stderr}")
-    if cli.renamed:
-        print(f"{src}: spelt {', '.join(sorted(cli.renamed))}", file=sys.stderr)
+    spelt = f"; spelt {', '.join(sorted(cli.renamed))}" if cli.renamed else ""
+    print(f"{src}: job ran in {time.perf_counter() - t0:.0f} s{spelt}", file=sys.stderr)
     return [line.replace(str(out), "OUT") for line in lines]
 
 
