@@ -13,19 +13,29 @@ run through the library. ``frontier`` is left out (slow). Flags that issue 20 re
 (``RENAMED``) are spelt the new way for a side whose CLI lists the new spelling, so the job runs
 both before and after the rename; the job uses ``--gray`` and ``--max-gap`` on purpose.
 
+How each side runs: in its own package folder with ``PYTHONPATH`` there (``python -m`` puts the
+working folder first on ``sys.path``, so run elsewhere a side could import another copy), with a
+fixed ``SOURCE_DATE_EPOCH`` (so the MCAPs' ``created_utc`` is the same and is compared), no
+``RAY_*`` variables from outside, and Ray's local-only mode; before ``convert`` and
+``convert-many`` read the demo's sample, its files get one fixed modification time, so the inputs
+digest those MCAPs store (file names, sizes and times) is compared too. Both runs write under the
+same path, since paths are stored in the outputs.
+
 Compared: the printed lines (stdout; stderr holds progress bars and Ray's log), less the wall-clock
 ones, and with convert-many's wall times (``in 1.0 s`` mid-line) masked, the rest of those lines
 kept; the results files less their ``created`` and ``wall_s``, the matrix JSON less its ``seconds``
-(wall time), and in every results file the package's own folder (the shipped model's path) read as
-``PKG``, since the two sides import the package from different folders; the model files as header
-mapping and data (safetensors writes its metadata keys in hash-map order, different in each
-process), the model cards less ``train_seconds`` and that file's ``sha256``, the MCAPs record by
-record with the metadata's ``created_utc`` left out (the only time-dependent field; the file sizes
-must agree too), and the recordings with ``rerun rrd compare`` after compaction, unordered, without
-the log clocks (a recording id, log times and the SDK's time-based chunking are fresh each run).
-Nothing else is left out: the matrix's ``command``, Ray's node/CPU/describer line and every number
-are compared as written (the local Ray instance is pinned to 2 CPUs so that line does not depend on
-the machine). Both runs write under the same path, since paths are stored in the outputs.
+(wall time); in every results file the package's own folder (the shipped model's path) read as
+``PKG``, since the two sides import the package from different folders, and the SHA-256 of an MCAP
+the job wrote read as ``sha256 of REL`` (see the demo's MCAPs next); the MCAPs record by record
+(the file sizes must agree too), where the demo's own two MCAPs have their inputs digest masked:
+the demo converts the sample it has just written, so that digest holds fresh file times, and so
+does the MCAPs' hash; the model files as header mapping and data (safetensors writes its metadata
+keys in hash-map order, different in each process), the model cards less ``train_seconds`` and
+that file's ``sha256``, and the recordings with ``rerun rrd compare`` after compaction, unordered,
+without the log clocks (a recording id, log times and the SDK's time-based chunking are fresh each
+run). Every other byte and field is compared as written, the matrix's ``command`` and the printed
+Ray line (nodes, CPUs, describers and their torch threads) included: both sides run on the same
+machine, and the local Ray instance is pinned to 2 CPUs.
 """
 
 from __future__ import annotations
