@@ -90,7 +90,6 @@ if TYPE_CHECKING:
     )
     from relattr_viz.localization.run import explain_trial, run_protocol, trial_pr_curves
     from relattr_viz.localization.sampling import TrialSample, sample_trials
-    from relattr_viz.progress import Progress
 
 #: where each name lives; a name is imported on first use (PEP 562), so that the light modules
 #: (``methods``, ``config``) load without the scoring kernels (numba), e.g. for the CLI's defaults
@@ -106,7 +105,6 @@ _EXPORTS: dict[str, str] = {
     "METHODS": "methods",
     "MethodSpec": "methods",
     "MethodTrialMetrics": "results",
-    "Progress": "run",
     "ProtocolConfig": "config",
     "QueryDetail": "results",
     "RECALL_KS": "config",
@@ -144,7 +142,6 @@ __all__ = [
     "LocalizationResults",
     "MethodSpec",
     "MethodTrialMetrics",
-    "Progress",
     "ProtocolConfig",
     "QueryDetail",
     "TrialDetail",

@@ -36,8 +36,10 @@ __all__ = ["FeatureCache", "Trial"]
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
-#: which session a row set comes from
-DB, Q = "db", "q"
+#: which session a row set comes from: the database
+DB = "db"
+#: which session a row set comes from: the queries
+Q = "q"
 
 
 @dataclass(frozen=True)
