@@ -5,7 +5,7 @@ Run: ``nice -n 10 .venv/bin/python benchmarks/research_osr_features.py --out WOR
 
 ``train-attributes`` keeps these features in memory for one run; the research scripts fit many
 ranker variants on the same features, so this script runs the default recipe's first two steps
-exactly as :func:`relattr_viz.attributes.train.train_model` does (seed 0, the 100-per-category
+exactly as :func:`relattr_viz.attributes.train.train_attributes` does (seed 0, the 100-per-category
 ``train/`` split, K photometric copies of each training image, the ``efficientnet-lite0-bands``
 extractor) and writes the arrays to one ``.npz`` (no pickle): ``feats`` (every kept image),
 ``feats_aug`` (the copies, round after round), ``cats``, ``tr``, ``te``, ``table`` (the M x 8
@@ -24,7 +24,7 @@ import torch
 from relattr_viz.atomic import atomic_write
 from relattr_viz.attributes.osr import Orderings
 from relattr_viz.attributes.settings import DEFAULT_FEATURES, DEFAULT_TRAIN_PER_CATEGORY, TrainSettings
-from relattr_viz.attributes.train import _features, _read
+from relattr_viz.attributes.training_set import image_features, read_training_images
 from relattr_viz.features import get_extractor
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -43,9 +43,9 @@ def main() -> None:
     s = TrainSettings(augment_copies=args.copies)
     rng = np.random.default_rng(args.seed)
     torch.manual_seed(args.seed)
-    images = _read(args.osr, rng, DEFAULT_TRAIN_PER_CATEGORY, None, None)
+    images = read_training_images(args.osr, rng, DEFAULT_TRAIN_PER_CATEGORY, None, None)
     ext = get_extractor(DEFAULT_FEATURES, device="cpu")
-    feats, feats_aug = _features(ext, images, s, rng, None)
+    feats, feats_aug = image_features(ext, images, s, rng, None)
     orderings = Orderings.default()
     with atomic_write(args.out, force=True) as fh:
         np.savez(

@@ -291,7 +291,7 @@ def test_training_on_synthetic_flat_folder_counts_skipped(tmp_path: Path) -> Non
     (data / "coast_broken.jpg").write_bytes(b"\xff\xd8 broken")
     out = train_attributes(
         data, "gist", "linear", tmp_path / "m.safetensors", train_per_category=2, settings=TINY
-    )
+    ).model
     card = json.loads(card_path(out).read_text())
     assert card["data"]["skipped_unreadable"] == 1
     # the card names its folder and files, not where they lay on the training machine

@@ -4,8 +4,8 @@
 BRS's and RRS's sizes for its M attributes and the protocol's default N (3 and 27 bytes for
 M = 6, N = 8). :func:`osr_code_fits` fits them on features of OSR training images (no labels,
 no photometric copies). :func:`add_code_fits` writes a copy of a model file with them (every
-other tensor byte-identical) and its card; :func:`relattr_viz.attributes.train.train_model` fits
-them at training time on the same training images as the rankers.
+other tensor byte-identical) and its card; :func:`relattr_viz.attributes.train.train_attributes`
+fits them at training time on the same training images as the rankers.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.attributes.card import card_path
 from relattr_viz.attributes.model_file import read_model_file, save_model
 from relattr_viz.attributes.settings import DEFAULT_TRAIN_PER_CATEGORY
+from relattr_viz.attributes.training_set import training_images
 from relattr_viz.codes import CodeFits, Scheme, code_tensors, fit_code_set
 from relattr_viz.descriptors import bytes_per_code
 from relattr_viz.errors import ConfigError
@@ -65,7 +66,6 @@ def _training_features(
     model_path: Path, osr_dir: Path, seed: int, per_cat: int, progress: StageProgress | None
 ) -> tuple[NDArray[np.float32], str]:
     from relattr_viz.attributes.model import load_model
-    from relattr_viz.attributes.train import training_images
     from relattr_viz.features import extract_batches
     from relattr_viz.progress import for_stage
 

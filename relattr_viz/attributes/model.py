@@ -1,6 +1,7 @@
-"""The attribute-model bundle: a loaded, checked model file (its format and parsing are in
-:mod:`relattr_viz.attributes.model_file`) that turns gray images into per-image scores, scene
-probabilities and features, and sets of features into context scores.
+"""The attribute-model bundle: a loaded, checked model file (its format is in
+:mod:`relattr_viz.attributes.model_file`, its parsing in :mod:`relattr_viz.attributes.model_parts`)
+that turns gray images into per-image scores, scene probabilities and features, and sets of
+features into context scores.
 
 A model's identity is the sha256 of its file bytes (:attr:`AttributeModel.sha256`).
 """
@@ -16,11 +17,8 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from relattr_viz.attributes.model_file import (
-    ModelParts,
-    parse_model,
-    read_model_file,
-)
+from relattr_viz.attributes.model_file import read_model_file
+from relattr_viz.attributes.model_parts import ModelParts, parse_model
 from relattr_viz.batching import batch_slices
 from relattr_viz.errors import ModelError
 from relattr_viz.features import FeatureExtractor, get_extractor

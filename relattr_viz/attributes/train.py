@@ -1,11 +1,10 @@
 """Train relative-attribute models on OSR and write the model file plus its model card.
 
-``train_model(osr_dir, features, ranker, out)`` runs the steps in order and returns a
-:class:`~relattr_viz.attributes.card.TrainResult`; ``train_attributes`` is the same, returning
-the model's path. The steps, one module each:
+``train_attributes(osr_dir, features, ranker, out)`` runs the steps in order and returns a
+:class:`~relattr_viz.attributes.card.TrainResult`. The steps, one module each:
 
-1. split (:mod:`.split`): training and held-out images, chosen on file names so that only the
-   images used are read and featurised;
+1. split (:mod:`.split`, read by :mod:`.training_set`): training and held-out images, chosen on
+   file names so that only the images used are read and featurised;
 2. extract (here): optional backbone fine-tuning, photometric copies of the training images
    (:mod:`.augment`), features of every image, kept in memory for the run;
 3. fit (:mod:`.fit`): the per-image RankNet ranker (always: it gives the per-image scores), the
@@ -24,105 +23,39 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
 from relattr_viz.atomic import check_distinct, check_output_path
-from relattr_viz.attributes.augment import augmented_copies
-from relattr_viz.attributes.card import SplitSummary, TrainData, TrainResult, card_path, write_card
+from relattr_viz.attributes.card import TrainResult, card_path, write_card
 from relattr_viz.attributes.code_fit import code_fit_tensors, default_code_sizes, osr_code_fits
-from relattr_viz.attributes.evaluate import (
-    best_ranker,
-    evaluate_model,
-)
+from relattr_viz.attributes.evaluate import best_ranker, evaluate_model
 from relattr_viz.attributes.fit import finetune_backbone, fit_absolute, fit_context, fit_linear
 from relattr_viz.attributes.model import load_model
 from relattr_viz.attributes.model_file import save_model
-from relattr_viz.attributes.osr import (
-    OSR_CATEGORIES,
-    Orderings,
-    OsrDataset,
-    load_images,
-    load_orderings_csv,
-    read_osr,
-)
+from relattr_viz.attributes.osr import OSR_CATEGORIES, Orderings, OsrDataset, load_orderings_csv
 from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, LinearRanker
 from relattr_viz.attributes.settings import DEFAULT_TRAIN_PER_CATEGORY, TrainSettings
-from relattr_viz.attributes.split import check_orderable, split_images
+from relattr_viz.attributes.split import check_orderable
+from relattr_viz.attributes.training_set import (
+    TrainingImages,
+    image_features,
+    read_training_images,
+    split_summary,
+    train_data,
+)
+from relattr_viz.codes import CodeFits
 from relattr_viz.errors import ConfigError, DatasetError
-from relattr_viz.features import FeatureExtractor, extract_batches, get_extractor
+from relattr_viz.features import FeatureExtractor, get_extractor
 from relattr_viz.features.efficientnet import EfficientNetLite0Extractor
-from relattr_viz.progress import StageProgress, for_stage
+from relattr_viz.progress import StageProgress
 
-__all__ = ["train_attributes", "train_model", "training_images"]
+__all__ = ["RANKER_CHOICES", "train_attributes"]
 
 RANKER_CHOICES = ("linear", "context", "both")
-
-
-@dataclass
-class _Images:
-    """The images of a run: pixel arrays, categories, and which rows train or are held out."""
-
-    dataset: OsrDataset
-    arrays: list[NDArray[np.uint8]]
-    cats: NDArray[np.int64]
-    tr: NDArray[np.int64]
-    te: NDArray[np.int64]
-    used: int
-    skipped: list[Path]
-    split: str
-
-
-def _read(
-    osr_dir: Path,
-    rng: np.random.Generator,
-    per_cat: int,
-    test_per_cat: int | None,
-    progress: StageProgress | None,
-) -> _Images:
-    dataset = read_osr(Path(osr_dir))
-    all_idx = list(range(len(dataset.images)))
-    tr_all, te_all, split_desc = split_images(dataset, all_idx, rng, per_cat, test_per_cat)
-    use = np.concatenate([tr_all, te_all])
-    arrays, kept_local, skipped = load_images([dataset.images[i] for i in use], progress)
-    kept = use[np.array(kept_local, dtype=np.int64)] if kept_local else np.zeros(0, dtype=np.int64)
-    is_train = np.isin(kept, tr_all)
-    tr, te = np.nonzero(is_train)[0], np.nonzero(~is_train)[0]
-    if len(tr) < 2 or len(te) < 2:
-        raise DatasetError("too few readable images for a training and a held-out set", dataset.root)
-    cats = dataset.category_index()[kept]
-    return _Images(dataset, arrays, cats, tr, te, len(kept), list(skipped), split_desc)
-
-
-def training_images(
-    osr_dir: Path,
-    seed: int,
-    per_cat: int = DEFAULT_TRAIN_PER_CATEGORY,
-    progress: StageProgress | None = None,
-) -> tuple[list[NDArray[np.uint8]], str]:
-    """The training images of the split that :func:`train_model` with ``seed`` uses, and the
-    split's description (its first random choice is the split, as in training)."""
-    images = _read(Path(osr_dir), np.random.default_rng(seed), per_cat, None, progress)
-    return [images.arrays[i] for i in images.tr], images.split
-
-
-def _features(
-    ext: FeatureExtractor,
-    images: _Images,
-    s: TrainSettings,
-    rng: np.random.Generator,
-    progress: StageProgress | None,
-) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """Features of every image, and of the photometric copies of the training images."""
-    copies: list[NDArray[np.uint8]] = []
-    for round_ in augmented_copies([images.arrays[i] for i in images.tr], s.augment_copies, rng):
-        copies.extend(round_)
-
-    feats = extract_batches(ext, images.arrays, 64, for_stage(progress, "features"))
-    feats_aug = extract_batches(ext, copies, 64, for_stage(progress, "features-augmented"))
-    return feats, feats_aug
 
 
 def _half(sd: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
@@ -180,9 +113,24 @@ def _metadata(
     }
 
 
+@dataclass(frozen=True)
+class _Asked:
+    """A training request, checked: the files it writes and the choices it made."""
+
+    out: Path
+    card: Path
+    ranker: str
+    seed: int
+    train_per_category: int
+    test_per_category: int | None
+    settings: TrainSettings
+    force: bool
+
+
 def _check_request(
     osr_dir: Path, ranker: str, out: Path, per_cat: int, orderings_csv: Path | None, force: bool
 ) -> tuple[Path, Path]:
+    """The ranker and split size in range, and outputs that may be written and are no input."""
     if ranker not in RANKER_CHOICES:
         raise ConfigError(f"ranker must be one of {list(RANKER_CHOICES)}, got {ranker!r}")
     if per_cat < 2:
@@ -203,91 +151,6 @@ def _orderings(orderings_csv: Path | None) -> Orderings:
     return orderings
 
 
-def _train_data(images: _Images) -> TrainData:
-    d = images.dataset
-    return TrainData(d.root, d.layout, len(d.images), images.used, tuple(images.skipped))
-
-
-def _split_summary(images: _Images) -> SplitSummary:
-    cats_tr, cats_te = images.cats[images.tr], images.cats[images.te]
-    per_category = {
-        c: {"train": int((cats_tr == k).sum()), "test": int((cats_te == k).sum())}
-        for k, c in enumerate(images.dataset.categories)
-    }
-    return SplitSummary(images.split, len(images.tr), len(images.te), per_category)
-
-
-def train_model(
-    osr_dir: Path,
-    features: str,
-    ranker: str,
-    out: Path,
-    seed: int = 0,
-    train_per_category: int = DEFAULT_TRAIN_PER_CATEGORY,
-    test_per_category: int | None = None,
-    orderings_csv: Path | None = None,
-    settings: TrainSettings | None = None,
-    device: str | None = None,
-    extractor: FeatureExtractor | None = None,
-    progress: StageProgress | None = None,
-    force: bool = False,
-) -> TrainResult:
-    """Train on OSR, write ``out`` (safetensors) and ``<stem>.card.json``; returns what was done.
-
-    ``extractor`` lets a caller pass an already-built extractor (its ``name`` must be ``features``).
-    """
-    t0 = time.time()
-    s = settings or TrainSettings()
-    out, card = _check_request(osr_dir, ranker, out, train_per_category, orderings_csv, force)
-    ext = _extractor(extractor, features, device)
-    orderings = _orderings(orderings_csv)
-    table = orderings.table
-    rng = np.random.default_rng(seed)
-    torch.manual_seed(seed)
-    images = _read(osr_dir, rng, train_per_category, test_per_category, progress)
-    check_orderable(images.cats[images.tr], images.cats[images.te], table, orderings, images.dataset)
-    ext, backbone = _finetuned(ext, features, images, table, s, rng, progress, device)
-    feats, feats_aug = _features(ext, images, s, rng, progress)
-    images.arrays = []
-    heads = _fit_heads(feats, feats_aug, images, table, ranker, s, rng, progress)
-    rankers = ("linear",) + (("context",) if heads.context is not None else ())
-    kind = "fine-tuned" if backbone else "pretrained"
-    meta = _metadata(ext, orderings, images.dataset, list(rankers), s, kind, seed)
-    source = f"{len(images.tr)} training images of {images.dataset.root.name} ({images.split}; seed {seed})"
-    fits = osr_code_fits(feats[images.tr], default_code_sizes(len(orderings.attribute_names)), seed, source)
-    code_tensors, meta["codes"] = code_fit_tensors(fits)
-    sha = save_model(out, {**_tensors(heads, backbone), **code_tensors}, meta, force=force)
-    names = orderings.attribute_names
-    accuracy = evaluate_model(
-        load_model(out, device="cpu"), feats[images.te], images.cats[images.te], table, names, s, seed + 1
-    )
-    result = TrainResult(
-        model=out,
-        card=card,
-        sha256=sha,
-        feature_name=ext.name,
-        feature_fingerprint=ext.fingerprint,
-        rankers=rankers,
-        backbone=kind,
-        attribute_names=tuple(names),
-        scene_categories=tuple(images.dataset.categories),
-        orderings_source=orderings.source,
-        data=_train_data(images),
-        split=_split_summary(images),
-        settings=s,
-        ranker=ranker,
-        seed=seed,
-        train_per_category=train_per_category,
-        test_per_category=test_per_category,
-        accuracy=accuracy,
-        best_ranker=best_ranker(accuracy),
-        train_seconds=round(time.time() - t0, 1),
-        codes=fits.describe(),
-    )
-    write_card(result, force=force)
-    return result
-
-
 def train_attributes(
     osr_dir: Path,
     features: str,
@@ -302,29 +165,135 @@ def train_attributes(
     extractor: FeatureExtractor | None = None,
     progress: StageProgress | None = None,
     force: bool = False,
-) -> Path:
-    """:func:`train_model`, returning the path of the model written."""
-    return train_model(
-        osr_dir,
-        features,
-        ranker,
-        out,
-        seed=seed,
-        train_per_category=train_per_category,
-        test_per_category=test_per_category,
-        orderings_csv=orderings_csv,
-        settings=settings,
-        device=device,
-        extractor=extractor,
-        progress=progress,
-        force=force,
-    ).model
+) -> TrainResult:
+    """Train on OSR, write ``out`` (safetensors) and ``<stem>.card.json``; returns what was done
+    (the steps are the module doc's).
+
+    ``extractor`` lets a caller pass an already-built extractor (its ``name`` must be ``features``).
+    """
+    t0 = time.time()
+    s = settings or TrainSettings()
+    out, card = _check_request(osr_dir, ranker, out, train_per_category, orderings_csv, force)
+    asked = _Asked(out, card, ranker, seed, train_per_category, test_per_category, s, force)
+    ext = _extractor(extractor, features, device)
+    orderings = _orderings(orderings_csv)
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    images = read_training_images(osr_dir, rng, train_per_category, test_per_category, progress)
+    table = orderings.table
+    check_orderable(images.cats[images.tr], images.cats[images.te], table, orderings, images.dataset)
+    trained = _fit(ext, features, images, orderings, asked, rng, progress, device)
+    sha = _save(trained, images, orderings, asked)
+    names = orderings.attribute_names
+    accuracy = evaluate_model(
+        load_model(out, device="cpu"),
+        trained.feats[images.te],
+        images.cats[images.te],
+        table,
+        names,
+        s,
+        seed + 1,
+    )
+    result = _result(asked, trained, images, orderings, sha, accuracy, round(time.time() - t0, 1))
+    write_card(result, force=force)
+    return result
+
+
+@dataclass(frozen=True)
+class _Trained:
+    """What a run fit, before it is saved: the extractor the heads were fit on and its fine-tuned
+    backbone weights (none: pretrained), every image's features, the heads and the code fits."""
+
+    ext: FeatureExtractor
+    backbone: dict[str, torch.Tensor]
+    feats: NDArray[np.float32]
+    heads: _Heads
+    fits: CodeFits
+
+    @property
+    def kind(self) -> str:
+        """The model file's ``backbone``: ``fine-tuned`` or ``pretrained``."""
+        return "fine-tuned" if self.backbone else "pretrained"
+
+    @property
+    def rankers(self) -> tuple[str, ...]:
+        """The ranker kinds the file holds: ``linear``, and ``context`` where one was fit."""
+        return ("linear",) + (("context",) if self.heads.context is not None else ())
+
+
+def _fit(
+    ext: FeatureExtractor,
+    features: str,
+    images: TrainingImages,
+    orderings: Orderings,
+    asked: _Asked,
+    rng: np.random.Generator,
+    progress: StageProgress | None,
+    device: str | None,
+) -> _Trained:
+    """Fine-tune the backbone where asked, featurise every image and the photometric copies of
+    the training images, then fit the heads and the codes (``images`` lets go of its pixels)."""
+    s, table = asked.settings, orderings.table
+    ext, backbone = _finetuned(ext, features, images, table, s, rng, progress, device)
+    feats, feats_aug = image_features(ext, images, s, rng, progress)
+    images.arrays = []
+    heads = _fit_heads(feats, feats_aug, images, table, asked.ranker, s, rng, progress)
+    seed = asked.seed
+    source = f"{len(images.tr)} training images of {images.dataset.root.name} ({images.split}; seed {seed})"
+    fits = osr_code_fits(feats[images.tr], default_code_sizes(len(orderings.attribute_names)), seed, source)
+    return _Trained(ext, backbone, feats, heads, fits)
+
+
+def _save(trained: _Trained, images: TrainingImages, orderings: Orderings, asked: _Asked) -> str:
+    """Write the model file (heads, backbone, codes and metadata); returns its bytes' sha256."""
+    rankers = list(trained.rankers)
+    meta = _metadata(
+        trained.ext, orderings, images.dataset, rankers, asked.settings, trained.kind, asked.seed
+    )
+    code_tensors, meta["codes"] = code_fit_tensors(trained.fits)
+    tensors = {**_tensors(trained.heads, trained.backbone), **code_tensors}
+    return save_model(asked.out, tensors, meta, force=asked.force)
+
+
+def _result(
+    asked: _Asked,
+    trained: _Trained,
+    images: TrainingImages,
+    orderings: Orderings,
+    sha: str,
+    accuracy: dict[str, Any],
+    seconds: float,
+) -> TrainResult:
+    """The run's account, from which the card is written."""
+    return TrainResult(
+        model=asked.out,
+        card=asked.card,
+        sha256=sha,
+        feature_name=trained.ext.name,
+        feature_fingerprint=trained.ext.fingerprint,
+        rankers=trained.rankers,
+        backbone=trained.kind,
+        attribute_names=tuple(orderings.attribute_names),
+        scene_categories=tuple(images.dataset.categories),
+        orderings_source=orderings.source,
+        data=train_data(images),
+        split=split_summary(images),
+        settings=asked.settings,
+        ranker=asked.ranker,
+        seed=asked.seed,
+        train_per_category=asked.train_per_category,
+        test_per_category=asked.test_per_category,
+        accuracy=accuracy,
+        best_ranker=best_ranker(accuracy),
+        train_seconds=seconds,
+        codes=trained.fits.describe(),
+    )
 
 
 def _finetuned(
     ext: FeatureExtractor,
     features: str,
-    images: _Images,
+    images: TrainingImages,
     table: NDArray[np.int64],
     s: TrainSettings,
     rng: np.random.Generator,
@@ -356,7 +325,7 @@ class _Heads:
 def _fit_heads(
     feats: NDArray[np.float32],
     feats_aug: NDArray[np.float32],
-    images: _Images,
+    images: TrainingImages,
     table: NDArray[np.int64],
     ranker: str,
     s: TrainSettings,
