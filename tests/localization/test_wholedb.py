@@ -19,11 +19,11 @@ from relattr_viz.localization.metrics import metrics_for_block
 from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
 from relattr_viz.localization.wholedb import (
     draw_prototypes,
-    metric_recalls,
     positioned_rows,
     run_whole_database,
     whole_database_matches,
 )
+from relattr_viz.localization.wholedb_recall import metric_recalls
 from tests.localization.test_metric import _brute_force
 from tests.localization.test_protocol import context, make_set
 
