@@ -261,7 +261,7 @@ def bench_metric_cost(repeats: int) -> None:
     from relattr_viz.localization.config import RECALL_KS
     from relattr_viz.localization.methods import method_spec
     from relattr_viz.localization.metrics import metrics_for_block
-    from relattr_viz.localization.run import _Accumulator
+    from relattr_viz.localization.scan import Accumulator
     from relattr_viz.localization.trial import Trial
 
     print("\n== 4. metric-space figures: cost per trial (1 thread, ms, medians) ==")
@@ -284,7 +284,7 @@ def bench_metric_cost(repeats: int) -> None:
                 metrics_for_block(trial.distances(spec, b), rel, RECALL_KS)
 
         def with_metric(trial: Trial = trial, spec: Any = spec) -> None:
-            acc = _Accumulator()
+            acc = Accumulator()
             for b in blocks():
                 acc.add_block(trial, trial.distances(spec, b), b, 0)
             acc.metric()

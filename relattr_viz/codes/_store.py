@@ -33,7 +33,7 @@ from relattr_viz.codes._fit import (
     fit_pca,
     pca_dims,
 )
-from relattr_viz.errors import ConfigError, ModelError
+from relattr_viz.errors import ConfigError, ModelError, option_flag
 
 __all__ = ["PREFIX", "CodeFits", "code_tensors", "codes_from_tensors", "fit_code_set"]
 
@@ -62,14 +62,14 @@ class CodeFits:
         if not self.fits:
             raise ConfigError(
                 "holds no code fits of the OSR training images, which the *-osr methods need; "
-                "add them with: relattr-viz fit-codes --model FILE --osr DIR -o NEW (or leave the "
-                "*-osr methods out of --methods)",
+                f"add them with: relattr-viz fit-codes {option_flag('model')} FILE {option_flag('osr')} DIR "
+                f"-o NEW (or leave the *-osr methods out of {option_flag('methods')})",
                 self.path,
             )
         held = ", ".join(f"{s.value} {b} B" for s, b in self.fits)
         raise ConfigError(
             f"its code fits ({self.fit}) hold {held}, not a {nbytes}-byte {scheme.value} code; "
-            f"add it with: relattr-viz fit-codes --bytes {nbytes} ...",
+            f"add it with: relattr-viz fit-codes {option_flag('bytes')} {nbytes} ...",
             self.path,
         )
 

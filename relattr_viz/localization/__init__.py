@@ -8,7 +8,7 @@ the trial's score is the mean tie-aware AP over its queries (see :mod:`relattr_v
 
 Modules, in the order data flows: :mod:`.methods` (the method table), :mod:`.config`,
 :mod:`.inputs` (descriptor sets), :mod:`.sampling`, :mod:`.trial` (one trial's distances),
-:mod:`.results`, :mod:`.run` (running and explaining).
+:mod:`.results`, :mod:`.run` (running), :mod:`.explain` (one trial explained).
 
 Prototypes when ``prototypes != classes``: prototype slot ``i`` belongs to sampled cell
 ``i mod classes`` (round-robin), and each cell's prototypes are drawn from its database images
@@ -70,6 +70,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from relattr_viz.localization.config import RECALL_KS, ProtocolConfig, check_trial_index
+    from relattr_viz.localization.explain import explain_trial, trial_pr_curves
     from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
     from relattr_viz.localization.methods import (
         ALL_METHODS,
@@ -88,7 +89,7 @@ if TYPE_CHECKING:
         TrialDetail,
         TrialResult,
     )
-    from relattr_viz.localization.run import explain_trial, run_protocol, trial_pr_curves
+    from relattr_viz.localization.run import run_protocol
     from relattr_viz.localization.sampling import TrialSample, sample_trials
 
 #: where each name lives; a name is imported on first use (PEP 562), so that the light modules
@@ -112,11 +113,11 @@ _EXPORTS: dict[str, str] = {
     "TrialResult": "results",
     "TrialSample": "sampling",
     "check_trial_index": "config",
-    "explain_trial": "run",
+    "explain_trial": "explain",
     "method_spec": "methods",
     "run_protocol": "run",
     "sample_trials": "sampling",
-    "trial_pr_curves": "run",
+    "trial_pr_curves": "explain",
 }
 
 

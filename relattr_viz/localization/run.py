@@ -1,122 +1,43 @@
-"""Running the protocol: every trial, every method, on worker threads; and one trial explained."""
+"""Running the protocol: every trial, every method, on worker threads (one trial explained is
+:mod:`.explain`, one method's scan of a trial :mod:`.scan`)."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.errors import ConfigError
+from relattr_viz.errors import ConfigError, option_flag
 from relattr_viz.limits import MAX_SAVED_MATCHES, MAX_TOP_K, resolve_workers
 from relattr_viz.localization.codebook import CodeBook
-from relattr_viz.localization.config import METRIC_KS, RECALL_KS, ProtocolConfig, check_trial_index
+from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
-from relattr_viz.localization.methods import Family, MethodSpec, check_ranked, method_spec
-from relattr_viz.localization.metric_space import (
-    PrCurve,
-    TopMatches,
-    pr_curve,
-    squared_distances,
-    top_matches,
-)
-from relattr_viz.localization.metrics import (
-    chance_average_precision,
-    chance_recall_at_k,
-    metrics_for_block,
-    sort_order,
-)
+from relattr_viz.localization.methods import method_spec
+from relattr_viz.localization.metric_space import TopMatches, pr_curve, squared_distances
+from relattr_viz.localization.metrics import chance_average_precision, chance_recall_at_k
 from relattr_viz.localization.results import (
     LocalizationResults,
     MethodTrialMetrics,
     MetricTrialMetrics,
-    QueryDetail,
     Rankings,
-    TrialDetail,
     TrialResult,
     summarize,
 )
 from relattr_viz.localization.sampling import TrialSample, eligible_cells, sample_trials
+from relattr_viz.localization.scan import scan_method
 from relattr_viz.localization.trial import FeatureCache, Trial
 from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
     from relattr_viz.codes import CodeFits
 
-__all__ = ["explain_trial", "run_protocol", "trial_pr_curves"]
-
+__all__ = ["run_protocol"]
 
 F64 = npt.NDArray[np.float64]
-I64 = npt.NDArray[np.int64]
-
-
-@dataclass
-class _Accumulator:
-    """One method's per-block results in a trial, joined at the end."""
-
-    aps: list[F64] = field(default_factory=list)
-    hits: dict[int, list[F64]] = field(default_factory=lambda: {k: [] for k in RECALL_KS})
-    metric_hits: dict[int, list[F64]] = field(default_factory=lambda: {k: [] for k in METRIC_KS})
-    tops: list[TopMatches] = field(default_factory=list)
-    top_rows: list[I64] = field(default_factory=list)
-    top_dist: list[F64] = field(default_factory=list)
-
-    def add_block(self, trial: Trial, dist: npt.NDArray[Any], block: slice, keep: int) -> None:
-        rel = trial.q_cls[block][:, None] == trial.db_cls[None, :]
-        order = sort_order(dist)  # one sort of the block for both relevance matrices
-        ap, rec = metrics_for_block(dist, rel, RECALL_KS, order)
-        self.aps.append(ap)
-        for k in RECALL_KS:
-            self.hits[k].append(rec[k])
-        positive = trial.positives(block)
-        _, metric_rec = metrics_for_block(dist, positive, METRIC_KS, order)
-        for k in METRIC_KS:
-            self.metric_hits[k].append(metric_rec[k])
-        self.tops.append(top_matches(dist, positive, trial.xy("q")[block], trial.xy("db")))
-        if keep:
-            order = np.argsort(dist, axis=1, kind="stable")[:, :keep]
-            self.top_rows.append(trial.db_idx[order])
-            self.top_dist.append(np.take_along_axis(dist, order, axis=1).astype(np.float64))
-
-    def metric(self) -> MetricTrialMetrics:
-        return MetricTrialMetrics.from_blocks(self.metric_hits, self.tops)
-
-    def metrics(self, chance: float) -> MethodTrialMetrics:
-        return MethodTrialMetrics(
-            map=float(np.concatenate(self.aps).mean()),
-            chance=chance,
-            recall_at_1=float(np.concatenate(self.hits[1]).mean()),
-            recall_at_5=float(np.concatenate(self.hits[5]).mean()),
-            metric=self.metric(),
-        )
-
-    def rankings(self, trial: Trial) -> Rankings:
-        rows = np.concatenate(self.top_rows) if self.top_rows else np.zeros((0, 0), dtype=np.int64)
-        return Rankings(
-            query_utime=np.asarray(trial.queries.utime)[trial.q_idx].astype(np.int64),
-            top_utime=np.asarray(trial.database.utime)[rows].astype(np.int64),
-            top_distance=np.concatenate(self.top_dist) if self.top_dist else np.zeros((0, 0)),
-            query_name=tuple(trial.queries.name(int(r)) for r in trial.q_idx),
-            top_name=tuple(tuple(trial.database.name(int(r)) for r in row) for row in rows),
-        )
-
-
-def _scan_method(trial: Trial, spec: MethodSpec | None, config: ProtocolConfig, keep: int) -> _Accumulator:
-    """Every block of the trial's queries through one method (``None``: chance, all tied)."""
-    n_q = trial.q_idx.size
-    acc = _Accumulator()
-    for start in range(0, n_q, config.query_block):
-        block = slice(start, min(start + config.query_block, n_q))
-        if spec is None:  # a random ranking: one tie group, so every figure is its chance level
-            dist: npt.NDArray[Any] = np.zeros((block.stop - block.start, trial.db_idx.size), np.int64)
-        else:
-            dist = trial.distances(spec, block)
-        acc.add_block(trial, dist, block, keep)
-    return acc
 
 
 def _chance_metrics(trial: Trial, config: ProtocolConfig, chance: float) -> MethodTrialMetrics:
@@ -189,7 +110,7 @@ def _score_trial(
             continue
         key = (trial.resolved(spec.family), spec.kind, spec.code)
         if key not in done:
-            acc = _scan_method(trial, spec, config, keep)
+            acc = scan_method(trial, spec, config, keep)
             done[key] = (acc.metrics(chance_mean), acc.rankings(trial) if keep else None)
         out[method], ranked = done[key]
         if ranked is not None:
@@ -254,7 +175,8 @@ def _check_saved_matches(
         raise ConfigError(
             f"would keep {matches:,} matches ({len(samples)} trials x {len(config.methods)} methods x "
             f"their queries x {rankings}), about {matches * 40 / 1e6:,.0f} MB of JSON; at most "
-            f"{MAX_SAVED_MATCHES:,} are kept: lower --trials or name fewer --methods",
+            f"{MAX_SAVED_MATCHES:,} are kept: lower {option_flag('trials')} or name fewer "
+            f"{option_flag('methods')}",
             option="save_rankings",
         )
 
@@ -316,115 +238,4 @@ def run_protocol(
         context_aware=context_strengths is not None,
         codes=codes.describe(),
         codebook=codes,
-    )
-
-
-def _codebook(
-    fits: CodeFits | CodeBook | None, database: DescriptorSet, queries: DescriptorSet, config: ProtocolConfig
-) -> CodeBook:
-    """A run's code book (``LocalizationResults.codebook``, so that its fits are reused) or a new one."""
-    if isinstance(fits, CodeBook):
-        return fits
-    return CodeBook(database, queries, config.prototypes, config.seed, fits, config.methods)
-
-
-def trial_pr_curves(
-    database: DescriptorSet,
-    queries: DescriptorSet,
-    config: ProtocolConfig,
-    trial_index: int,
-    context_strengths: ContextStrengths | None = None,
-    code_fits: CodeFits | CodeBook | None = None,
-) -> dict[str, PrCurve]:
-    """The top-1 precision-recall curve of each ranked method of ``config`` in one trial (the
-    curves whose areas are the trial's ``auc_pr``; see :mod:`relattr_viz.localization.metric_space`)."""
-    check_trial_index(trial_index, config.trials)
-    check_inputs(database, queries, config.methods)
-    sample = sample_trials(database, queries, config, count=trial_index + 1)[trial_index]
-    codes = _codebook(code_fits, database, queries, config)
-    trial = Trial(database, queries, sample, config, context_strengths, codes=codes)
-    curves: dict[str, PrCurve] = {}
-    for method in config.methods:
-        spec = method_spec(method)
-        if spec.ranked:
-            curves[method] = pr_curve(TopMatches.concatenate(_scan_method(trial, spec, config, 0).tops))
-    return curves
-
-
-def _rows_distances(trial: Trial, spec: MethodSpec, rows: I64) -> npt.NDArray[Any]:
-    """``(len(rows), n_db)`` distances of the given query positions: one scan when they are
-    consecutive (the usual case), else one per position."""
-    if rows.size and np.all(np.diff(rows) == 1):
-        return np.asarray(trial.distances(spec, slice(int(rows[0]), int(rows[-1]) + 1)))
-    return np.concatenate([np.asarray(trial.distances(spec, slice(int(p), int(p) + 1))) for p in rows])
-
-
-def _query_details(
-    trial: Trial, spec: MethodSpec, positions: list[int], k: int, q_ranks: npt.NDArray[np.uint8]
-) -> list[QueryDetail]:
-    """The detail of each query position, scored a block of queries at a time."""
-    n_q = trial.q_idx.size
-    for pos in positions:
-        if not 0 <= pos < n_q:
-            raise ConfigError(f"query position {pos} is not in 0..{n_q - 1}")
-    out: list[QueryDetail] = []
-    step = trial.config.query_block
-    for start in range(0, len(positions), step):
-        chunk = np.asarray(positions[start : start + step], dtype=np.int64)
-        dist = _rows_distances(trial, spec, chunk)
-        rel = trial.q_cls[chunk][:, None] == trial.db_cls[None, :]
-        ap, _ = metrics_for_block(dist, rel, ())
-        order = np.argsort(dist, axis=1, kind="stable")[:, :k]
-        for i, pos in enumerate(chunk):
-            o = order[i]
-            out.append(
-                QueryDetail(
-                    query_index=int(trial.q_idx[pos]),
-                    query_class=int(trial.q_cls[pos]),
-                    top_indices=trial.db_idx[o].astype(np.int64),
-                    top_distances=dist[i, o].astype(np.float64),
-                    top_correct=rel[i, o],
-                    average_precision=float(ap[i]),
-                    rank_matrix=q_ranks[pos].copy(),
-                )
-            )
-    return out
-
-
-def explain_trial(
-    database: DescriptorSet,
-    queries: DescriptorSet,
-    config: ProtocolConfig,
-    trial_index: int,
-    method: str,
-    k: int | None = None,
-    context_strengths: ContextStrengths | None = None,
-    query_subset: Sequence[int] | None = None,
-    code_fits: CodeFits | CodeBook | None = None,
-) -> TrialDetail:
-    """Per-query detail of one trial for one method (for the visualisation stage).
-
-    The shown top-``k`` (default ``config.top_k``) list breaks ties by database row (stable
-    sort); the AP is the tie-aware one. The rank matrix is the method's own (relative or
-    absolute); ``nn-feature`` shows the relative-attribute one. ``query_subset`` restricts the
-    output to those positions among the trial's queries.
-    """
-    spec = check_ranked(method, "explain")
-    check_trial_index(trial_index, config.trials)
-    kk = config.top_k if k is None else k
-    if kk < 1:
-        raise ConfigError(f"k must be >= 1, got {kk}")
-    check_inputs(database, queries, (method,))
-    sample = sample_trials(database, queries, config, count=trial_index + 1)[trial_index]
-    codes = _codebook(code_fits, database, queries, config)
-    trial = Trial(database, queries, sample, config, context_strengths, codes=codes)
-    rank_family = Family.RELATIVE if spec.family is Family.FEATURE else spec.family
-    q_ranks = trial.ranks(rank_family, "q")
-    positions = range(trial.q_idx.size) if query_subset is None else list(query_subset)
-    return TrialDetail(
-        trial_index=trial_index,
-        method=method,
-        cells=sample.cells,
-        prototypes=sample.prototypes,
-        queries=tuple(_query_details(trial, spec, list(positions), kk, q_ranks)),
     )

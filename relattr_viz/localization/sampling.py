@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.errors import ConfigError
+from relattr_viz.errors import ConfigError, option_flag
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.inputs import DescriptorSet
 
@@ -43,12 +43,15 @@ def _too_few_cells(database: DescriptorSet, queries: DescriptorSet, eligible: in
     """Why too few cells hold both sessions' images, with the case that says what to do."""
     dc = np.asarray(database.classes)
     qc = np.asarray(queries.classes)
-    base = f"only {eligible} cells hold both database and query images; --classes {classes} needs that many"
+    base = (
+        f"only {eligible} cells hold both database and query images; {option_flag('classes')} {classes} "
+        "needs that many"
+    )
     if qc.size and not (qc >= 0).any():
         return (
             f"every one of the {qc.size} query images lies outside the place grid, so no cell holds "
             "both sessions' images: convert the queries with the database's grid "
-            "(convert --grid-from DATABASE.mcap)"
+            f"(convert {option_flag('grid_from')} DATABASE.mcap)"
         )
     if dc.size and not (dc >= 0).any():
         return f"every one of the {dc.size} database images lies outside the place grid; {base}"

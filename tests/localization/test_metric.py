@@ -187,14 +187,15 @@ def test_rankings_keep_the_first_frames_by_distance_then_row() -> None:
 
 
 def test_chance_closed_form_equals_scoring_an_all_tied_ranking() -> None:
-    from relattr_viz.localization.run import _chance_metric, _scan_method
+    from relattr_viz.localization.run import _chance_metric
+    from relattr_viz.localization.scan import scan_method
 
     db, q = _line_sets(5)
     cfg = ProtocolConfig(trials=2, classes=4, prototypes=4, seed=1, positive_radius=15.0, query_block=16)
     for sample in sample_trials(db, q, cfg):
         trial = Trial(db, q, sample, cfg, None)
         closed = _chance_metric(trial, cfg)
-        scanned = _scan_method(trial, None, cfg, 0).metric()  # every frame tied: the generic path
+        scanned = scan_method(trial, None, cfg, 0).metric()  # every frame tied: the generic path
         assert closed.recall_at == pytest.approx(scanned.recall_at)
         assert closed.error_median_m == pytest.approx(scanned.error_median_m)
         assert closed.error_p90_m == pytest.approx(scanned.error_p90_m)

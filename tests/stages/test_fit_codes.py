@@ -39,7 +39,7 @@ def test_run_fit_codes_adds_the_asked_sizes_to_a_copy_of_the_model(tmp_path: Pat
         TrainRequest(osr=osr, out=model, features="gist", augment_copies=0, train_per_category=2, seed=5)
     )
     out = tmp_path / "coded.safetensors"
-    fits = run_fit_codes(FitCodesRequest(model=model, osr=osr, out=out, bytes="2"))
+    fits = run_fit_codes(FitCodesRequest(model=model, osr=osr, out=out, bytes="2", train_per_category=2))
     assert set(fits.fits) == {(s, 2) for s in (Scheme.PCA_SIGN, Scheme.ITQ, Scheme.PQ)}
     assert fits.train_images == 16 and fits.seed == 5  # the model's seed picks its split again
     before, after = read_model_file(model), read_model_file(out)

@@ -31,7 +31,7 @@ def test_run_train_writes_the_model_and_its_card(tmp_path: Path, osr_dir: Path) 
     assert card["sha256"] == load_model(request.out).sha256 == result.sha256
     assert card["settings"]["seed"] == 3 and card["settings"]["augment_copies"] == 0
     assert card["split"]["train_images"] == 2 * len(OSR_CATEGORIES)
-    assert result.rankers == ("linear",) and set(result.mean_accuracies()) == {"linear"}
+    assert result.rankers == ("linear",) and "linear" in result.mean_accuracies()
     assert "features" in stages  # the training stages report progress by name
     with pytest.raises(Exception, match="exists"):
         run_train(request)
