@@ -48,6 +48,8 @@ from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
     from relattr_viz.codes import CodeFits
+    from relattr_viz.localization.results import LocalizationResults
+    from relattr_viz.localization.wholedb import WholeDatabaseResults
 
 __all__ = [
     "DEFAULT_CODE_BYTES",
@@ -208,11 +210,73 @@ def _series_of(method: str) -> str:
     )
 
 
-def _whole_r1(whole: Any, method: str) -> tuple[float | None, float | None]:
+def _whole_r1(whole: WholeDatabaseResults | None, method: str) -> tuple[float | None, float | None]:
     if whole is None:
         return None, None
     s = whole.summary[method]
     return float(s["mean"]["metric_recall_at_1"]), float(s["std"]["metric_recall_at_1"])
+
+
+@dataclass
+class _Sweep:
+    """The runs of a sweep on two sessions: each job's class-protocol run, then (unless the
+    config leaves it out) its whole-database run on the same code book, counted as they finish."""
+
+    database: DescriptorSet
+    queries: DescriptorSet
+    config: FrontierConfig
+    context_strengths: ContextStrengths | None
+    code_fits: CodeFits | None
+    workers: int | None
+    report: Callable[[int, int | None], None]
+    total: int
+    done: int = 0
+
+    def _finished(self) -> None:
+        self.done += 1
+        self.report(self.done, self.total)
+
+    def run(self, job: _Job) -> tuple[LocalizationResults, WholeDatabaseResults | None]:
+        proto = replace(self.config.protocol, prototypes=job.prototypes, methods=job.methods)
+        cls = run_protocol(
+            self.database,
+            self.queries,
+            proto,
+            context_strengths=self.context_strengths,
+            code_fits=self.code_fits,
+            workers=self.workers,
+        )
+        self._finished()
+        if self.config.whole is None:
+            return cls, None
+        whole = run_whole_database(
+            self.database,
+            self.queries,
+            proto,
+            self.config.whole,
+            context_strengths=self.context_strengths,
+            workers=self.workers,
+            codes=cls.codebook,
+        )
+        self._finished()
+        return cls, whole
+
+
+def _point(
+    job: _Job, method: str, summary: dict[str, Any], whole: WholeDatabaseResults | None
+) -> FrontierPoint:
+    """``method``'s point of ``job``: its bytes and both protocols' headline figures."""
+    r1, r1_std = _whole_r1(whole, method)
+    return FrontierPoint(
+        series=_series_of(method),
+        method=method,
+        prototypes=job.prototypes,
+        nbytes=int(summary[method]["bytes_per_descriptor"]),
+        class_map=float(summary[method]["map_mean"]),
+        class_map_std=float(summary[method]["map_std"]),
+        whole_r1=r1,
+        whole_r1_std=r1_std,
+    )
 
 
 def sweep_frontier(
@@ -234,58 +298,21 @@ def sweep_frontier(
     dim = int(np.asarray(database.features).shape[1])
     codes, skipped = _code_methods(config, dim, code_fits)
     jobs = _jobs(config, codes, database.absolute is not None and queries.absolute is not None)
-    per_job = 1 if config.whole is None else 2
-    total = per_job * len(jobs)
-    done = 0
     report: Callable[[int, int | None], None] = progress or (lambda _d, _t: None)
+    total = (1 if config.whole is None else 2) * len(jobs)
+    sweep = _Sweep(database, queries, config, context_strengths, code_fits, workers, report, total)
     report(0, total)
     points: list[FrontierPoint] = []
     chance_map, chance_r1 = math.nan, None
     code_info: dict[str, dict[str, Any]] = {}
     for job in jobs:
-        proto = replace(config.protocol, prototypes=job.prototypes, methods=job.methods)
-        cls = run_protocol(
-            database,
-            queries,
-            proto,
-            context_strengths=context_strengths,
-            code_fits=code_fits,
-            workers=workers,
-        )
-        done += 1
-        report(done, total)
-        whole = None
-        if config.whole is not None:
-            whole = run_whole_database(
-                database,
-                queries,
-                proto,
-                config.whole,
-                context_strengths=context_strengths,
-                workers=workers,
-                codes=cls.codebook,
-            )
-            done += 1
-            report(done, total)
-        summary = cls.summary
+        cls, whole = sweep.run(job)
         code_info.update({m: d for m, d in cls.codes.items() if m in job.methods})
         for m in job.methods:
-            r1, r1_std = _whole_r1(whole, m)
             if m == "chance":
-                chance_map, chance_r1 = float(summary[m]["map_mean"]), r1
-                continue
-            points.append(
-                FrontierPoint(
-                    series=_series_of(m),
-                    method=m,
-                    prototypes=job.prototypes,
-                    nbytes=int(summary[m]["bytes_per_descriptor"]),
-                    class_map=float(summary[m]["map_mean"]),
-                    class_map_std=float(summary[m]["map_std"]),
-                    whole_r1=r1,
-                    whole_r1_std=r1_std,
-                )
-            )
+                chance_map, chance_r1 = float(cls.summary[m]["map_mean"]), _whole_r1(whole, m)[0]
+            else:
+                points.append(_point(job, m, cls.summary, whole))
     return FrontierResults(
         config=config,
         points=tuple(points),
