@@ -183,7 +183,8 @@ def _settle(root: Path) -> None:
 _FINETUNE = """
 import sys
 from pathlib import Path
-from relattr_viz.attributes.train import TrainSettings, train_attributes
+from relattr_viz.attributes.settings import TrainSettings
+from relattr_viz.attributes.train import train_attributes
 settings = TrainSettings(finetune_epochs=1, finetune_batch=8, linear_steps=20, linear_hidden=0,
                          context_steps=30, eval_sets=20, augment_copies=0)
 train_attributes(Path(sys.argv[1]), "efficientnet-lite0", "context", Path(sys.argv[2]),

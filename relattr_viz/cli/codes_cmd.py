@@ -11,19 +11,9 @@ from relattr_viz.cli import options as o
 from relattr_viz.cli.app import command
 from relattr_viz.cli.progress import progress
 from relattr_viz.cli.report import reported, say
-from relattr_viz.errors import ConfigError
+from relattr_viz.stages.fit_codes import FitCodesRequest, code_sizes, run_fit_codes
 
 __all__ = ["fit_codes"]
-
-
-def _sizes(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(t) for t in text.split(",") if t.strip())
-    except ValueError:
-        raise ConfigError(f"must be comma-separated byte counts, got {text!r}", option="bytes") from None
-    if any(not 1 <= b <= 64 for b in sizes):
-        raise ConfigError(f"byte counts must be in 1..64, got {text!r}", option="bytes")
-    return sizes
 
 
 @command("fit-codes")
@@ -48,19 +38,17 @@ def fit_codes(
     """Fit PCA-sign, ITQ and PQ codes of the model's feature on the OSR training images (no labels)
     and write a copy of the model with them (the rankers' tensors unchanged) and its card."""
     with reported(out):
-        sizes = _sizes(bytes_)
-        from relattr_viz.attributes.code_fit import add_code_fits
-
+        request = FitCodesRequest(
+            model=model,
+            osr=osr,
+            out=out,
+            bytes=bytes_,
+            seed=seed,
+            train_per_category=train_per_category,
+            force=force,
+        )
+        code_sizes(request.bytes)  # checked before torch is imported and the bar is drawn
         with progress("fit-codes") as bar:
-            fits = add_code_fits(
-                model,
-                osr,
-                out,
-                sizes=sizes or None,
-                seed=seed,
-                train_per_category=train_per_category,
-                progress=lambda _stage, done, total: bar(done, total),
-                force=force,
-            )
+            fits = run_fit_codes(request, progress=lambda _stage, done, total: bar(done, total))
     held = ", ".join(f"{s.value} {b} B" for s, b in fits.fits)
     say(f"wrote {out}: {held}, fit on {fits.train_images} {fits.fit}")

@@ -17,6 +17,7 @@ from relattr_viz.cli.app import command
 from relattr_viz.cli.defaults import default
 from relattr_viz.cli.progress import progress
 from relattr_viz.cli.report import reported, say
+from relattr_viz.stages.train import TrainRequest, check_train, run_train
 
 __all__ = ["train_attributes"]
 
@@ -52,21 +53,19 @@ def train_attributes(
     The defaults reproduce the shipped default model (efficientnet-lite0-bands).
     """
     with reported(out):
-        settings = TrainSettings(augment_copies=augment_copies)  # checked before torch is imported
-        from relattr_viz.attributes.train import train_model
-
+        request = TrainRequest(
+            osr=osr,
+            out=out,
+            features=features,
+            ranker=ranker,
+            augment_copies=augment_copies,
+            seed=seed,
+            train_per_category=train_per_category,
+            force=force,
+        )
+        check_train(request)  # before torch is imported and the bar is drawn
         with progress("train") as bar:
-            result = train_model(
-                osr,
-                features,
-                ranker,
-                out,
-                seed=seed,
-                train_per_category=train_per_category,
-                settings=settings,
-                progress=lambda _stage, done, total: bar(done, total),
-                force=force,
-            )
+            result = run_train(request, progress=lambda _stage, done, total: bar(done, total))
     say(f"wrote {result.model} and {result.card}")
     for kind, acc in result.mean_accuracies().items():
         say(f"  held-out mean pairwise accuracy, {kind}: {acc:.4f}")
