@@ -8,7 +8,7 @@ the trial's score is the mean tie-aware AP over its queries (see :mod:`relattr_v
 
 Modules, in the order data flows: :mod:`.methods` (the method table), :mod:`.config`,
 :mod:`.inputs` (descriptor sets), :mod:`.sampling`, :mod:`.trial` (one trial's distances),
-:mod:`.results`, :mod:`.run` (running and explaining).
+:mod:`.results`, :mod:`.run` (running), :mod:`.explain` (one trial explained).
 
 Prototypes when ``prototypes != classes``: prototype slot ``i`` belongs to sampled cell
 ``i mod classes`` (round-robin), and each cell's prototypes are drawn from its database images
@@ -70,6 +70,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from relattr_viz.localization.config import RECALL_KS, ProtocolConfig, check_trial_index
+    from relattr_viz.localization.explain import explain_trial, trial_pr_curves
     from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
     from relattr_viz.localization.methods import (
         ALL_METHODS,
@@ -88,9 +89,8 @@ if TYPE_CHECKING:
         TrialDetail,
         TrialResult,
     )
-    from relattr_viz.localization.run import explain_trial, run_protocol, trial_pr_curves
+    from relattr_viz.localization.run import run_protocol
     from relattr_viz.localization.sampling import TrialSample, sample_trials
-    from relattr_viz.progress import Progress
 
 #: where each name lives; a name is imported on first use (PEP 562), so that the light modules
 #: (``methods``, ``config``) load without the scoring kernels (numba), e.g. for the CLI's defaults
@@ -106,7 +106,6 @@ _EXPORTS: dict[str, str] = {
     "METHODS": "methods",
     "MethodSpec": "methods",
     "MethodTrialMetrics": "results",
-    "Progress": "run",
     "ProtocolConfig": "config",
     "QueryDetail": "results",
     "RECALL_KS": "config",
@@ -114,11 +113,11 @@ _EXPORTS: dict[str, str] = {
     "TrialResult": "results",
     "TrialSample": "sampling",
     "check_trial_index": "config",
-    "explain_trial": "run",
+    "explain_trial": "explain",
     "method_spec": "methods",
     "run_protocol": "run",
     "sample_trials": "sampling",
-    "trial_pr_curves": "run",
+    "trial_pr_curves": "explain",
 }
 
 
@@ -144,7 +143,6 @@ __all__ = [
     "LocalizationResults",
     "MethodSpec",
     "MethodTrialMetrics",
-    "Progress",
     "ProtocolConfig",
     "QueryDetail",
     "TrialDetail",
