@@ -135,13 +135,13 @@ def in_process(
     """Stage loops in this process against the Ray runners on a started local instance."""
     from relattr_viz.cluster.engine import ray_cluster
     from relattr_viz.cluster.plan import plan_jobs
-    from relattr_viz.cluster.runner import convert_many
     from relattr_viz.conversion.describer import load_describer
     from relattr_viz.conversion.options import ConvertOptions
     from relattr_viz.conversion.pipeline import convert_session
     from relattr_viz.grid import GridSpec
     from relattr_viz.runs.matrix import collect_mcaps, read_entries, resolve_pairs
     from relattr_viz.sources.nclt.session import locate_session
+    from relattr_viz.stages.convert_many import convert_many
     from relattr_viz.stages.localize import LocalizeRequest, run_localize
     from relattr_viz.stages.localize_many import localize_many
 

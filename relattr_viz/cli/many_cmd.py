@@ -26,7 +26,8 @@ from relattr_viz.stages.convert import GridOptions
 from relattr_viz.stages.convert_many import ConvertManyRequest
 
 if TYPE_CHECKING:
-    from relattr_viz.cluster.runner import ManyResult, SessionProgress
+    from relattr_viz.cluster.runner import ManyResult
+    from relattr_viz.progress import SessionProgress
 
 __all__ = ["NumCpus", "RayAddress", "RayTimeout", "convert_many_command", "many_reported"]
 

@@ -3,7 +3,7 @@
 :class:`DescriberActor` loads the model once and describes batches of model inputs; on a cluster
 with GPUs there is one actor per GPU (``num_gpus=1``), otherwise one per node, pinned to it, that
 computes on all its cores with torch's intra-op threads. :class:`RemoteDescriber` is convert's
-:class:`~relattr_viz.conversion.pipeline.Describer` backed by the pool, so that the convert stage runs
+:class:`~relattr_viz.conversion.describer.Describer` backed by the pool, so that the convert stage runs
 unchanged inside a session task: each batch that a session's convert hands it goes to one actor,
 the actors taken in turn, and every actor serves the batches of every session.
 
@@ -52,6 +52,7 @@ Described = tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[
 class DescriberInfo:
     """What one actor loaded, and where."""
 
+    model_file: str  # the model file as the actor's node names it
     input_size: int
     input_fit: str
     channel: DescriptorChannelInfo
@@ -126,6 +127,7 @@ class DescriberActor:
         import ray
 
         return DescriberInfo(
+            model_file=str(self._describer.model.path),
             input_size=self._describer.input_size,
             input_fit=self._describer.input_fit,
             channel=self._describer.channel_info(),

@@ -31,21 +31,19 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import Any
 
-from relattr_viz.errors import ClusterError, ConfigError
-
-if TYPE_CHECKING:
-    pass
+from relattr_viz.errors import ClusterError, ConfigError, option_flag
 
 __all__ = [
     "DEFAULT_CONNECT_TIMEOUT_S",
     "ClusterInfo",
     "NodeInfo",
     "RayOptions",
+    "cancel_tasks",
     "check_reachable",
     "import_ray",
     "is_local",
@@ -151,7 +149,9 @@ def check_reachable(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) 
     except socket.gaierror as exc:
         raise ClusterError(f"{what}: the host is unknown ({exc.strerror or exc})") from None
     except TimeoutError:
-        raise ClusterError(f"{what}: no answer within {timeout_s:g} s (--ray-timeout)") from None
+        raise ClusterError(
+            f"{what}: no answer within {timeout_s:g} s ({option_flag('ray_timeout')})"
+        ) from None
     except OSError as exc:
         raise ClusterError(f"{what}: {exc.strerror or exc} (is Ray running there?)") from None
     import grpc  # type: ignore[import-untyped]  # Ray's own dependency
@@ -163,7 +163,7 @@ def check_reachable(address: str, timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S) 
     except grpc.FutureTimeoutError:
         raise ClusterError(
             f"{what}: something listens there, but no Ray answered within {timeout_s:g} s "
-            "(--ray-timeout); is it Ray's GCS port?"
+            f"({option_flag('ray_timeout')}); is it Ray's GCS port?"
         ) from None
     finally:
         channel.close()
@@ -202,13 +202,18 @@ def _cluster_info(ray: ModuleType, address: str | None) -> ClusterInfo:
     return ClusterInfo(address=address, nodes=tuple(nodes))
 
 
-def _checked(address: str | None, timeout_s: float) -> str | None:
-    """The address to join (None: a local instance), after checking ``timeout_s``."""
+def _checked(address: str | None, timeout_s: float, num_cpus: int | None) -> str | None:
+    """The address to join (None: a local instance), after checking ``timeout_s`` and ``num_cpus``."""
     if not 0 < timeout_s <= MAX_CONNECT_TIMEOUT_S:
         raise ConfigError(
             f"must be in (0, {MAX_CONNECT_TIMEOUT_S:g}] seconds, got {timeout_s}", option="ray_timeout"
         )
-    return None if is_local(address) else address
+    address = None if is_local(address) else address
+    if address is not None and num_cpus is not None:
+        raise ConfigError("applies to a local Ray instance, not to joining a cluster", option="num_cpus")
+    if num_cpus is not None and num_cpus < 1:
+        raise ConfigError(f"must be >= 1, got {num_cpus}", option="num_cpus")
+    return address
 
 
 @contextlib.contextmanager
@@ -227,59 +232,94 @@ def ray_cluster(
     initialised in this process (a caller that manages Ray itself), that connection is used as is.
     Joining ``address`` fails with a ClusterError when it does not answer within ``timeout_s``.
     """
-    address = _checked(address, timeout_s)
-    if address is not None and num_cpus is not None:
-        raise ConfigError("applies to a local Ray instance, not to joining a cluster", option="num_cpus")
-    if num_cpus is not None and num_cpus < 1:
-        raise ConfigError(f"must be >= 1, got {num_cpus}", option="num_cpus")
+    address = _checked(address, timeout_s, num_cpus)
     if "ray" in sys.modules and sys.modules["ray"].is_initialized():
         yield _cluster_info(sys.modules["ray"], address)
         return
     if address is not None:
         check_reachable(address, timeout_s)
     local = address is None or is_loopback(address)
+    with _ray_environment(local, token=address is None):
+        ray = import_ray()
+        _check_local_only(local)
+        with _session_dir(address is None) as temp_dir:
+            _init(ray, address, num_cpus, temp_dir)
+            try:
+                yield _cluster_info(ray, address)
+            finally:
+                with _own_signal_handlers():
+                    ray.shutdown()
+
+
+@contextlib.contextmanager
+def _ray_environment(local: bool, *, token: bool) -> Iterator[None]:
+    """For the block: ``RAY_USAGE_STATS_ENABLED=0``, the local-only mode when ``local``, and with
+    ``token`` a random ``RAY_AUTH_TOKEN`` when no token is set; the environment is restored after."""
     env = {"RAY_USAGE_STATS_ENABLED": "0"}
     if local:
         env[LOCAL_ONLY] = "0"
-    if address is None and not any(os.environ.get(k) for k in _TOKEN_VARS):
+    if token and not any(os.environ.get(k) for k in _TOKEN_VARS):
         env["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
-    temp_dir: str | None = None
     try:
-        ray = import_ray()
-        from ray._private import ray_constants
-
-        if local and ray_constants.ENABLE_RAY_CLUSTER:
-            raise ClusterError(
-                "Ray was imported in this process before its local-only mode could be set, so it "
-                f"would listen on the network; set {LOCAL_ONLY}=0 before Ray is first imported"
-            )
-        kwargs: dict[str, object] = {"log_to_driver": False, "logging_level": logging.WARNING}
-        if address is None:
-            temp_dir = tempfile.mkdtemp(prefix="rv-ray-", dir="/tmp")  # short: Ray's sockets live here
-            kwargs.update(address="local", num_cpus=num_cpus, include_dashboard=False, _temp_dir=temp_dir)
-        else:
-            kwargs.update(address=address)
-        try:
-            with _own_signal_handlers():
-                ray.init(**kwargs)
-        except (ConnectionError, RuntimeError, ValueError, TimeoutError, OSError) as exc:
-            what = "start a local Ray instance" if address is None else f"join the Ray cluster at {address}"
-            raise ClusterError(f"cannot {what} ({_first_line(exc)})") from exc
-        try:
-            yield _cluster_info(ray, address)
-        finally:
-            with _own_signal_handlers():
-                ray.shutdown()
+        yield
     finally:
-        if temp_dir is not None:
-            shutil.rmtree(temp_dir, ignore_errors=True)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def _check_local_only(local: bool) -> None:
+    """ClusterError when a local run would not be in the local-only mode: Ray reads it on import."""
+    from ray._private import ray_constants
+
+    if local and ray_constants.ENABLE_RAY_CLUSTER:
+        raise ClusterError(
+            "Ray was imported in this process before its local-only mode could be set, so it "
+            f"would listen on the network; set {LOCAL_ONLY}=0 before Ray is first imported"
+        )
+
+
+@contextlib.contextmanager
+def _session_dir(wanted: bool) -> Iterator[str | None]:
+    """A local instance's private session folder (short: Ray's sockets live there), removed after."""
+    if not wanted:
+        yield None
+        return
+    temp_dir = tempfile.mkdtemp(prefix="rv-ray-", dir="/tmp")
+    try:
+        yield temp_dir
+    finally:
+        shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+def _init(ray: ModuleType, address: str | None, num_cpus: int | None, temp_dir: str | None) -> None:
+    """``ray.init``: a local instance in ``temp_dir`` (``address`` None), else join ``address``;
+    a ClusterError when it cannot."""
+    kwargs: dict[str, object] = {"log_to_driver": False, "logging_level": logging.WARNING}
+    if address is None:
+        kwargs.update(address="local", num_cpus=num_cpus, include_dashboard=False, _temp_dir=temp_dir)
+    else:
+        kwargs.update(address=address)
+    try:
+        with _own_signal_handlers():
+            ray.init(**kwargs)
+    except (ConnectionError, RuntimeError, ValueError, TimeoutError, OSError) as exc:
+        what = "start a local Ray instance" if address is None else f"join the Ray cluster at {address}"
+        raise ClusterError(f"cannot {what} ({_first_line(exc)})") from exc
+
+
+def cancel_tasks(ray: ModuleType, refs: Sequence[Any], wait_s: float = 5.0) -> None:
+    """End the started tasks ``refs`` (an interrupted run), waiting up to ``wait_s`` seconds for
+    them to be gone, so that the driver's cleanup comes after theirs."""
+    for ref in refs:
+        with contextlib.suppress(Exception):
+            ray.cancel(ref, force=True)
+    with contextlib.suppress(Exception):
+        ray.wait(list(refs), num_returns=len(refs), timeout=wait_s)
 
 
 @contextlib.contextmanager

@@ -52,13 +52,6 @@ def plan_jobs(
     Each root is a VPR image folder (one session) or an NCLT dataset root, of which ``sessions``
     (dates) or, with ``all_sessions``, every session with images are converted.
     """
-    from relattr_viz.sources.vpr.folder import (
-        default_session_name,
-        find_session_folders,
-        looks_like_vpr_folder,
-    )
-    from relattr_viz.sources.vpr.layouts import GROUND_TRUTH_NAME
-
     if not roots:
         raise ConfigError("give an NCLT dataset root or one or more VPR image folders")
     if sessions and all_sessions:
@@ -67,42 +60,9 @@ def plan_jobs(
             option="session",
         )
     jobs: list[SessionJob] = []
-    expanded: list[Path] = []
-    for root in roots:  # a VPR dataset root stands for its session folders
-        root = Path(root)
-        subs = [] if fmt == "nclt" or looks_like_vpr_folder(root) else find_session_folders(root)
-        expanded += [p for p in subs if looks_like_vpr_folder(p)] or [root]
-    for root in expanded:
-        bench = (root.parent / GROUND_TRUTH_NAME).is_file() and root.name in ("ref", "query")
-        vpr = fmt == "vpr" or (fmt == "auto" and root.is_dir() and looks_like_vpr_folder(root))
-        if vpr or (bench and fmt == "auto"):
-            name = default_session_name(root)
-            jobs.append(
-                SessionJob(
-                    out=out_dir / output_name(name.replace("/", "_"), profile),
-                    root=root,
-                    fmt="vpr" if vpr else fmt,
-                )
-            )
-            continue
-        if not root.is_dir():
-            raise ConfigError(f"{printable(str(root))} is not a folder (an NCLT root or a VPR image folder)")
-        dates = list(sessions) if sessions else nclt_sessions(root) if all_sessions else []
-        if not dates:
-            if not all_sessions:
-                raise ConfigError(
-                    "is needed: the dates of the NCLT sessions to convert (or ask for every session)",
-                    root,
-                    option="session",
-                )
-            raise ConfigError(
-                f"{printable(str(root))}: no NCLT session images found (images/<date>_lb3.tar.gz "
-                "or images/<date>/lb3)"
-            )
-        for date in dict.fromkeys(dates):
-            jobs.append(
-                SessionJob(out=out_dir / output_name(date, profile), root=root, session=date, fmt="nclt")
-            )
+    for root in _expanded(roots, fmt):
+        vpr = _vpr_job(root, out_dir, fmt, profile)
+        jobs += [vpr] if vpr is not None else _nclt_jobs(root, sessions, all_sessions, out_dir, profile)
     outs: dict[Path, SessionJob] = {}
     for job in jobs:
         if job.out in outs:
@@ -111,6 +71,59 @@ def plan_jobs(
             )
         outs[job.out] = job
     return _paired(jobs)
+
+
+def _expanded(roots: Sequence[Path], fmt: str) -> list[Path]:
+    """The roots, a VPR dataset root replaced by its session folders."""
+    from relattr_viz.sources.vpr.folder import find_session_folders, looks_like_vpr_folder
+
+    expanded: list[Path] = []
+    for root in roots:
+        root = Path(root)
+        subs = [] if fmt == "nclt" or looks_like_vpr_folder(root) else find_session_folders(root)
+        expanded += [p for p in subs if looks_like_vpr_folder(p)] or [root]
+    return expanded
+
+
+def _vpr_job(root: Path, out_dir: Path, fmt: str, profile: str) -> SessionJob | None:
+    """The job of ``root`` when it is a VPR image folder (or a VPR-Bench ``ref``/``query``), else None."""
+    from relattr_viz.sources.vpr.folder import default_session_name, looks_like_vpr_folder
+    from relattr_viz.sources.vpr.layouts import GROUND_TRUTH_NAME
+
+    bench = (root.parent / GROUND_TRUTH_NAME).is_file() and root.name in ("ref", "query")
+    vpr = fmt == "vpr" or (fmt == "auto" and root.is_dir() and looks_like_vpr_folder(root))
+    if not (vpr or (bench and fmt == "auto")):
+        return None
+    name = default_session_name(root)
+    return SessionJob(
+        out=out_dir / output_name(name.replace("/", "_"), profile),
+        root=root,
+        fmt="vpr" if vpr else fmt,
+    )
+
+
+def _nclt_jobs(
+    root: Path, sessions: Sequence[str], all_sessions: bool, out_dir: Path, profile: str
+) -> list[SessionJob]:
+    """The jobs of NCLT dataset root ``root``: its sessions ``sessions``, or every one."""
+    if not root.is_dir():
+        raise ConfigError(f"{printable(str(root))} is not a folder (an NCLT root or a VPR image folder)")
+    dates = list(sessions) if sessions else nclt_sessions(root) if all_sessions else []
+    if not dates:
+        if not all_sessions:
+            raise ConfigError(
+                "is needed: the dates of the NCLT sessions to convert (or ask for every session)",
+                root,
+                option="session",
+            )
+        raise ConfigError(
+            f"{printable(str(root))}: no NCLT session images found (images/<date>_lb3.tar.gz "
+            "or images/<date>/lb3)"
+        )
+    return [
+        SessionJob(out=out_dir / output_name(date, profile), root=root, session=date, fmt="nclt")
+        for date in dict.fromkeys(dates)
+    ]
 
 
 #: a query folder's name -> the name of its database folder beside it

@@ -12,7 +12,7 @@ from relattr_viz.cluster.plan import SessionJob
 from relattr_viz.cluster.runner import SessionOutcome
 from relattr_viz.cluster.verify import check_output
 from relattr_viz.conversion.options import ConvertOptions
-from relattr_viz.errors import RelattrError, printable
+from relattr_viz.errors import RelattrError, option_flag, printable
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 
 __all__ = ["check_existing", "model_channel"]
@@ -48,6 +48,6 @@ def check_existing(
         if problem is None:
             done[i] = SessionOutcome(job=job, status="skipped", reason="output exists and verifies")
         else:
-            msg = f"{printable(str(job.out))}: exists but {problem}; use --force to replace it"
+            msg = f"{printable(str(job.out))}: exists but {problem}; use {option_flag('force')} to replace it"
             done[i] = SessionOutcome(job=job, status="failed", error=msg)
     return done

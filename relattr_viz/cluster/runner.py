@@ -1,38 +1,38 @@
-"""Many sessions converted at once on Ray (``relattr-viz convert-many``).
+"""The many-session convert's driver on Ray (``relattr-viz convert-many``): one Ray task per
+session, the describer actors (:mod:`relattr_viz.cluster.describer`) serving the batches of every
+session, the progress board (:mod:`relattr_viz.cluster.board`) polled for the display.
 
-Each session is one Ray task, since a gzip tarball is one sequential stream, and the task calls the
-convert stage itself, ``convert_session(open_source(...), ...)``, with a :class:`RemoteDescriber`
-in place of the in-process model, so there is no second copy of its logic. The describer actors
-(:mod:`relattr_viz.cluster.describer`) serve the batches of every session. Retries are Ray's: a
-session task whose worker process dies is run again from the start (``max_retries``; its half-written
-temporary file is removed by the next attempt), a describer actor is restarted and the call it was
-serving retried (``max_restarts``, ``max_task_retries``). A session that fails on its input (a
-corrupt tarball, a missing ground truth) fails alone, with its one-line error, and the others go on.
-A session whose output exists and passes :func:`~relattr_viz.cluster.verify.check_output` is skipped,
-so a rerun resumes an interrupted run.
+The task itself is the convert stage's (:func:`relattr_viz.stages.convert_many.convert_task`, which
+calls :func:`~relattr_viz.stages.convert.run_convert` with a :class:`RemoteDescriber` in place of the
+in-process model), given to :func:`run_sessions` as a parameter, so that every check of a single
+``convert`` applies on the cluster and there is no second copy of its logic. Retries are Ray's: a
+session task whose worker process dies is run again from the start (``max_retries``; its
+half-written temporary file is removed by the next attempt), a describer actor is restarted and the
+call it was serving retried (``max_restarts``, ``max_task_retries``). A session that fails on its
+input (a corrupt tarball, a missing ground truth) fails alone, with its one-line error, and the
+others go on. A session whose output exists and passes
+:func:`~relattr_viz.cluster.verify.check_output` is skipped, so a rerun resumes an interrupted run.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-from relattr_viz.cluster.describer import DescriberPool, RemoteDescriber, start_describers, stop_describers
-from relattr_viz.cluster.engine import ClusterInfo, import_ray
+from relattr_viz.cluster.board import ProgressBoard, SessionRows
+from relattr_viz.cluster.describer import DescriberPool, start_describers, stop_describers
+from relattr_viz.cluster.engine import ClusterInfo, cancel_tasks, import_ray
 from relattr_viz.cluster.plan import SessionJob
-from relattr_viz.cluster.verify import check_output
 from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
-from relattr_viz.conversion.pipeline import convert_session, creation_time
-from relattr_viz.errors import ConfigError, OutputError, RelattrError, printable
+from relattr_viz.conversion.pipeline import creation_time
+from relattr_viz.errors import ConfigError, printable
+from relattr_viz.progress import ManyProgress, SessionStatus
 
-__all__ = ["EngineOptions", "ManyResult", "SessionOutcome", "SessionProgress", "convert_many"]
-
-Status = Literal["waiting", "running", "converted", "skipped", "failed"]
+__all__ = ["EngineOptions", "ManyResult", "SessionOutcome", "SessionTask", "failure_line", "run_sessions"]
 
 
 @dataclass(frozen=True)
@@ -58,27 +58,12 @@ class EngineOptions:
             raise ConfigError(f"must be >= 0, got {self.max_retries}", option="max_retries")
 
 
-@dataclass(frozen=True)
-class SessionProgress:
-    """One session as the progress display sees it."""
-
-    name: str
-    status: Status
-    seen: int = 0
-    total: int | None = None
-    described: int = 0
-    written: int = 0
-    skipped: int = 0
-    unreadable: int = 0
-    error: str | None = None
-
-
 @dataclass
 class SessionOutcome:
     """How one session ended: converted (with convert's summary), skipped or failed (with why)."""
 
     job: SessionJob
-    status: Status
+    status: SessionStatus
     summary: ConvertSummary | None = None
     error: str | None = None
     reason: str | None = None  # why a session was skipped
@@ -97,94 +82,16 @@ class ManyResult:
         return [o for o in self.outcomes if o.status == "failed"]
 
 
-ProgressFn = Callable[[Sequence[SessionProgress]], None]
+#: one session's Ray task: ``task(index, job, options, pool, board, force, after)`` -> its outcome;
+#: ``pool`` is None without descriptors, ``board`` the progress board's handle, ``after`` the
+#: outcome of the database session whose grid it shares (``job.grid_from``), else None
+SessionTask = Callable[
+    [int, SessionJob, ConvertOptions, DescriberPool | None, Any, bool, SessionOutcome | None],
+    SessionOutcome,
+]
 
 
-# -- the session task (runs on a worker) ---------------------------------------------------------
-
-
-class ProgressBoard:
-    """Per-session counts, reported by the session tasks and read by the driver (a Ray actor)."""
-
-    def __init__(self) -> None:
-        self._rows: dict[int, tuple[int, int | None, int]] = {}
-
-    def report(self, index: int, seen: int, total: int | None, described: int) -> None:
-        self._rows[index] = (seen, total, described)
-
-    def snapshot(self) -> dict[int, tuple[int, int | None, int]]:
-        return dict(self._rows)
-
-
-@dataclass
-class _Reporter:
-    """convert's progress callback inside a task: sends the counts to the board, at most twice a
-    second (fire and forget: progress is for display only)."""
-
-    board: Any
-    index: int
-    describer: RemoteDescriber | None
-    interval_s: float = 0.5
-    _last: float = field(default=0.0, init=False)
-    _seen: int = field(default=0, init=False)
-    _total: int | None = field(default=None, init=False)
-
-    def __call__(self, seen: int, total: int | None) -> None:
-        self._seen, self._total = seen, total
-        now = time.monotonic()
-        if now - self._last >= self.interval_s:
-            self._last = now
-            self.send()
-
-    def send(self) -> None:
-        described = self.describer.frames if self.describer is not None else 0
-        self.board.report.remote(self.index, self._seen, self._total, described)
-
-
-def convert_task(
-    index: int,
-    job: SessionJob,
-    options: ConvertOptions,
-    pool: DescriberPool | None,
-    board: Any,
-    force: bool,
-    after: SessionOutcome | None = None,
-) -> SessionOutcome:
-    """Convert one session (a Ray task): the convert stage with the pool as its describer.
-
-    A package error (bad input, an output that exists and does not verify) is returned as the
-    session's failure; anything else is raised, and a dead worker makes Ray run it again.
-    ``after``: the outcome of the database session whose grid this one shares (``job.grid_from``).
-    """
-    from relattr_viz.sources.registry import open_source
-
-    if after is not None and after.status == "failed":
-        return SessionOutcome(
-            job=job, status="failed", error=f"not converted: its database {after.job.name} failed"
-        )
-    if job.grid_from is not None:
-        options = replace(options, grid_from=job.grid_from)
-    try:
-        source = open_source(job.root, job.fmt, session=job.session)
-        channel = pool.info.channel if pool is not None else None
-        if job.out.exists() and not force:
-            problem = check_output(job.out, source, options, channel)
-            if problem is None:
-                return SessionOutcome(job=job, status="skipped", reason="output exists and verifies")
-            raise OutputError(f"exists but {problem}; use --force to replace it", job.out)
-        describer = RemoteDescriber(pool, start=index) if pool is not None else None
-        reporter = _Reporter(board, index, describer)
-        summary = convert_session(source, job.out, options, model=describer, force=force, progress=reporter)
-        reporter.send()
-        return SessionOutcome(job=job, status="converted", summary=summary)
-    except RelattrError as exc:
-        return SessionOutcome(job=job, status="failed", error=printable(str(exc)))
-
-
-# -- the driver ------------------------------------------------------------------------------------
-
-
-def _failure_line(exc: BaseException) -> str:
+def failure_line(exc: BaseException) -> str:
     """One line for an exception that came back from Ray (a task's own error, or a lost worker)."""
     cause = getattr(exc, "cause", None)
     shown = cause if isinstance(cause, BaseException) else exc
@@ -193,7 +100,8 @@ def _failure_line(exc: BaseException) -> str:
     return printable(f"{type(shown).__name__}: {text}".strip())
 
 
-def convert_many(
+def run_sessions(
+    task: SessionTask,
     jobs: Sequence[SessionJob],
     cluster: ClusterInfo,
     options: ConvertOptions | None = None,
@@ -202,62 +110,41 @@ def convert_many(
     model: Path | None = None,
     force: bool = False,
     engine: EngineOptions | None = None,
-    progress: ProgressFn | None = None,
+    progress: ManyProgress | None = None,
     poll_s: float = 0.5,
 ) -> ManyResult:
-    """Convert every job on the connected cluster (see :func:`~relattr_viz.cluster.engine.ray_cluster`).
+    """Run ``task`` for every job on the connected cluster (see
+    :func:`~relattr_viz.cluster.engine.ray_cluster`), with the describer actors of ``model`` when
+    ``descriptors``, and wait for them all.
 
-    Every output is the file a single ``convert`` with ``options`` writes. ``created_utc`` is
-    taken once for the whole run (``options.created_utc``, else ``SOURCE_DATE_EPOCH``, else now).
-    ``progress`` gets every session's state about every ``poll_s`` seconds.
+    ``created_utc`` is taken once for the whole run (``options.created_utc``, else
+    ``SOURCE_DATE_EPOCH``, else now). ``progress`` gets every session's state about every
+    ``poll_s`` seconds. An interrupted run (Ctrl-C, a lost cluster) ends every task it started.
     """
     ray = import_ray()
     t0 = time.perf_counter()
     engine = engine or EngineOptions()
     options = _run_options(options or ConvertOptions(), engine, jobs)
-    created = options.created_utc
-    assert created is not None
-    board_rows = _Rows(jobs, progress)
-    pool = (
-        start_describers(
-            cluster,
-            model,
-            count=engine.describers,
-            threads=engine.describer_threads,
-            leave_cpus=engine.session_cpus,
-        )
-        if descriptors
-        else None
-    )
+    rows = SessionRows(jobs, progress)
+    pool = _describers(cluster, model, engine) if descriptors else None
     board = ray.remote(ProgressBoard).options(num_cpus=0, max_restarts=-1).remote()
-    task = ray.remote(convert_task).options(
-        num_cpus=engine.session_cpus, max_retries=engine.max_retries, retry_exceptions=False
-    )
-    refs: dict[Any, int] = {}
-    by_out: dict[Path, Any] = {}
-    for i, job in enumerate(jobs):  # a query session waits for its database (plan_jobs orders them)
-        after = by_out.get(job.grid_from) if job.grid_from is not None else None
-        ref = task.remote(i, job, options, pool, board, force, after)
-        refs[ref] = i
-        by_out[job.out] = ref
     try:
-        outcomes = _collect(ray, refs, jobs, board, board_rows, described=pool is not None, poll_s=poll_s)
-    except BaseException:
-        for ref in refs:
-            with contextlib.suppress(Exception):
-                ray.cancel(ref, force=True)
-        with contextlib.suppress(Exception):  # the killed tasks end before their files are swept
-            ray.wait(list(refs), num_returns=len(refs), timeout=5.0)
-        raise
+        refs = _submit(ray.remote(task), jobs, options, pool, board, force, engine)
+        try:
+            outcomes = _collect(ray, refs, jobs, board, rows, described=pool is not None, poll_s=poll_s)
+        except BaseException:
+            cancel_tasks(ray, list(refs))  # the killed tasks end before their files are swept
+            raise
     finally:
         stop_describers(pool)
         ray.kill(board)
+    assert options.created_utc is not None
     return ManyResult(
         outcomes=[outcomes[i] for i in range(len(jobs))],
         seconds=time.perf_counter() - t0,
         cluster=cluster,
         describers=pool.describe() if pool is not None else None,
-        created_utc=created,
+        created_utc=options.created_utc,
     )
 
 
@@ -277,17 +164,37 @@ def _run_options(
     return options
 
 
-class _Rows:
-    """Every session's progress row, shown to ``progress`` (when given) on each :meth:`show`."""
+def _describers(cluster: ClusterInfo, model: Path | None, engine: EngineOptions) -> DescriberPool:
+    """The describer actors of ``model``, leaving a session task's CPUs free."""
+    return start_describers(
+        cluster,
+        model,
+        count=engine.describers,
+        threads=engine.describer_threads,
+        leave_cpus=engine.session_cpus,
+    )
 
-    def __init__(self, jobs: Sequence[SessionJob], progress: ProgressFn | None) -> None:
-        self.rows = {i: SessionProgress(j.name, "waiting") for i, j in enumerate(jobs)}
-        self.progress = progress
-        self.show()
 
-    def show(self) -> None:
-        if self.progress is not None:
-            self.progress([self.rows[i] for i in range(len(self.rows))])
+def _submit(
+    task: Any,
+    jobs: Sequence[SessionJob],
+    options: ConvertOptions,
+    pool: DescriberPool | None,
+    board: Any,
+    force: bool,
+    engine: EngineOptions,
+) -> dict[Any, int]:
+    """Start one ``task`` (a Ray remote function) per job; returns each task's job index. A query
+    session's task is given its database's (``plan_jobs`` puts databases first), and waits for it."""
+    task = task.options(num_cpus=engine.session_cpus, max_retries=engine.max_retries, retry_exceptions=False)
+    refs: dict[Any, int] = {}
+    by_out: dict[Path, Any] = {}
+    for i, job in enumerate(jobs):
+        after = by_out.get(job.grid_from) if job.grid_from is not None else None
+        ref = task.remote(i, job, options, pool, board, force, after)
+        refs[ref] = i
+        by_out[job.out] = ref
+    return refs
 
 
 def _collect(
@@ -295,7 +202,7 @@ def _collect(
     refs: dict[Any, int],
     jobs: Sequence[SessionJob],
     board: Any,
-    rows: _Rows,
+    rows: SessionRows,
     *,
     described: bool,
     poll_s: float,
@@ -311,37 +218,14 @@ def _collect(
             try:
                 outcome: SessionOutcome = ray.get(ref)
             except ray.exceptions.RayError as exc:
-                outcome = SessionOutcome(job=jobs[i], status="failed", error=_failure_line(exc))
+                outcome = SessionOutcome(job=jobs[i], status="failed", error=failure_line(exc))
             outcomes[i] = outcome
         try:
             counts = ray.get(board.snapshot.remote(), timeout=max(5.0, 10 * poll_s))
         except ray.exceptions.RayError:
             counts = {}
-        for i, (seen, total, described_now) in counts.items():
-            if i not in outcomes:
-                rows.rows[i] = replace(
-                    rows.rows[i], status="running", seen=seen, total=total, described=described_now
-                )
+        rows.running(counts, list(outcomes))
         for i, o in outcomes.items():
-            rows.rows[i] = _final_row(rows.rows[i], o, described=described)
+            rows.ended(i, o.status, o.summary, o.error, described=described)
         rows.show()
     return outcomes
-
-
-def _final_row(row: SessionProgress, outcome: SessionOutcome, described: bool) -> SessionProgress:
-    s = outcome.summary
-    if s is None:
-        return replace(row, status=outcome.status, error=outcome.error)
-    from relattr_viz.sources.types import SKIP_UNREADABLE
-
-    unreadable = s.skipped.get(SKIP_UNREADABLE, 0)
-    return replace(
-        row,
-        status=outcome.status,
-        seen=s.frames_seen,
-        total=s.frames_seen,
-        described=s.frames_written if described else 0,
-        written=s.frames_written,
-        skipped=sum(s.skipped.values()) - unreadable,
-        unreadable=unreadable,
-    )

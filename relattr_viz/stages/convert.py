@@ -17,8 +17,8 @@ from relattr_viz.progress import StageProgress, for_stage
 from relattr_viz.sources.registry import open_source
 from relattr_viz.sources.types import FrameSource
 
-if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
-    pass
+if TYPE_CHECKING:  # imported where used: convert without descriptors needs no torch
+    from relattr_viz.conversion.describer import Describer
 
 __all__ = ["ConvertRequest", "GridOptions", "SourceOptions", "run_convert"]
 
@@ -75,30 +75,43 @@ class ConvertRequest:
     force: bool = False
 
 
-def run_convert(request: ConvertRequest, progress: StageProgress | None = None) -> ConvertSummary:
+def run_convert(
+    request: ConvertRequest,
+    progress: StageProgress | None = None,
+    *,
+    describer: Describer | None = None,
+) -> ConvertSummary:
     """Convert one session to ``request.out``; returns what was written and skipped.
 
-    Progress is reported as stage ``convert <session>``.
+    ``describer`` describes the frames in place of the model loaded from ``request.model`` (a
+    many-session run gives each session task its pool of Ray actors); ``request.model`` then names
+    the file the describer holds, for the checks. Progress is reported as stage ``convert <session>``.
     """
     resolve_workers(request.options.workers)
     source = request.source.open() if isinstance(request.source, SourceOptions) else request.source
     grid = request.grid.spec()
     options = request.options if grid is None else replace(request.options, grid=grid)
     options.validate()  # before loading the model
-    model_file = describer = None
+    model_file = None
     if request.descriptors:  # torch is imported only for descriptors
-        from relattr_viz.attributes.model import default_model_path
+        model_file = request.model if request.model is not None else _default_model()
+    check_convert_paths(source, request.out, options, model_file, force=request.force)
+    if request.descriptors and describer is None:
         from relattr_viz.conversion.describer import load_describer
 
-        model_file = request.model if request.model is not None else default_model_path()
-    check_convert_paths(source, request.out, options, model_file, force=request.force)
-    if request.descriptors:
         describer = load_describer(request.model)
     return convert_session(
         source,
         request.out,
         options,
-        model=describer,
+        model=describer if request.descriptors else None,
         force=request.force,
         progress=for_stage(progress, f"convert {source.session}"),
     )
+
+
+def _default_model() -> Path:
+    """The shipped model file (this imports torch)."""
+    from relattr_viz.attributes.model import default_model_path
+
+    return default_model_path()

@@ -98,14 +98,8 @@ def run_demo(
         workers=workers or 1,
         progress=progress,
     )
-    options = ConvertOptions(scale=1.0, workers=workers)
-    summaries = []
     mcaps = [out_dir / f"{sess.date}.mcap" for sess in sample.sessions]
-    for sess, mcap in zip(sample.sessions, mcaps, strict=True):
-        source = locate_session(sample.root, sess.date)
-        summaries.append(
-            run_convert(ConvertRequest(source, mcap, options, model=model, force=force), progress)
-        )
+    summaries = _convert_sample(sample, mcaps, workers=workers, model=model, force=force, progress=progress)
     request = LocalizeRequest(
         mcaps[0],
         mcaps[1],
@@ -121,9 +115,29 @@ def run_demo(
     assert outcome.results is not None
     return DemoResult(
         sample=sample,
-        converted=tuple(summaries),
+        converted=summaries,
         run=outcome.run,
         results_path=outcome.results,
         recording=outcome.recording,
         seconds=time.perf_counter() - t0,
     )
+
+
+def _convert_sample(
+    sample: SampleInfo,
+    mcaps: list[Path],
+    *,
+    workers: int | None,
+    model: Path | None,
+    force: bool,
+    progress: StageProgress | None,
+) -> tuple[ConvertSummary, ...]:
+    """Convert each sample session to its MCAP with the convert stage, as a real session is."""
+    options = ConvertOptions(scale=1.0, workers=workers)
+    summaries = []
+    for sess, mcap in zip(sample.sessions, mcaps, strict=True):
+        source = locate_session(sample.root, sess.date)
+        summaries.append(
+            run_convert(ConvertRequest(source, mcap, options, model=model, force=force), progress)
+        )
+    return tuple(summaries)

@@ -10,13 +10,13 @@ from typing import TYPE_CHECKING
 
 from relattr_viz.atomic import check_distinct, check_output_path
 from relattr_viz.limits import resolve_workers
-from relattr_viz.localization.config import WholeDatabaseConfig
+from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
 from relattr_viz.progress import StageProgress, for_stage
 from relattr_viz.stages.record import RecordOptions, check_record, run_record
 
-if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
-    from relattr_viz.localization import ProtocolConfig
+if TYPE_CHECKING:  # imported where used: the CLI starts without the localization kernels
     from relattr_viz.runs.localize import LocalizeRun
+    from relattr_viz.runs.sessions import LoadedSession
 
 __all__ = ["SAVED_RANKS", "LocalizeOutcome", "LocalizeRequest", "run_localize"]
 
@@ -27,10 +27,11 @@ SAVED_RANKS = 20
 
 @dataclass(frozen=True)
 class LocalizeRequest:
-    """Two converted sessions, the protocol, and what to write of the run."""
+    """Two converted sessions (MCAP paths, or sessions already loaded), the protocol, and what to
+    write of the run."""
 
-    database: Path
-    queries: Path
+    database: Path | LoadedSession
+    queries: Path | LoadedSession
     config: ProtocolConfig | None = None  # None: the paper's settings
     model: Path | None = None  # None: the shipped model that made the descriptors
     results: Path | None = None
@@ -52,7 +53,10 @@ class LocalizeOutcome:
 
 def _check_localize_paths(request: LocalizeRequest) -> None:
     """No output of localize may be one of its inputs, or the other output."""
-    inputs = [("database MCAP", request.database), ("query MCAP", request.queries)]
+    inputs = [
+        (what, side if isinstance(side, Path) else side.path)
+        for what, side in (("database MCAP", request.database), ("query MCAP", request.queries))
+    ]
     if request.model is not None:
         inputs.append(("model file", request.model))
     rrd = request.recording.rrd if request.recording is not None else None
@@ -73,7 +77,6 @@ def run_localize(
     prints the table there, so that it is shown even when a write fails). Progress is reported
     as stage ``localize``.
     """
-    from relattr_viz.localization import ProtocolConfig
     from relattr_viz.runs.localize import localize, write_results
 
     config = request.config or ProtocolConfig()

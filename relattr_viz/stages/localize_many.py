@@ -1,28 +1,29 @@
 """The localize-many stage: converted sessions -> the matrix JSON of every pair and optionally
 its recording, on Ray (:class:`LocalizeManyRequest` -> :class:`LocalizeManyOutcome`).
 
-Every check that can fail runs before Ray starts."""
+Every check that can fail runs before Ray starts. Each session is loaded once by a Ray task
+(:func:`load_task`), and each pair is the localize stage (:func:`pair_task` runs
+:func:`~relattr_viz.stages.localize.run_localize`, every check of a single ``localize`` included);
+the Ray side (submitting and collecting the tasks) is :mod:`relattr_viz.cluster.matrix`'s."""
 
 from __future__ import annotations
 
-import contextlib
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import check_output_path
-from relattr_viz.cluster.engine import RayOptions, import_ray
+from relattr_viz.cluster.engine import RayOptions
 from relattr_viz.cluster.runner import EngineOptions
-from relattr_viz.errors import ConfigError, OutputError, RelattrError, printable
-from relattr_viz.localization import ProtocolConfig
+from relattr_viz.errors import OutputError, RelattrError, printable
+from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.progress import Progress
-from relattr_viz.runs.matrix import Cell, SessionEntry
+from relattr_viz.runs.matrix import MatrixRun, SessionEntry
+from relattr_viz.stages.localize import LocalizeRequest, run_localize
 
 if TYPE_CHECKING:
-    from relattr_viz.localization import ProtocolConfig
-    from relattr_viz.runs.matrix import MatrixRun
+    from relattr_viz.runs.sessions import LoadedSession
 
 __all__ = [
     "LocalizeManyOutcome",
@@ -77,7 +78,6 @@ def run_localize_many(
     the matrix there, so that it is shown even when a write fails).
     """
     from relattr_viz.cluster.engine import ray_cluster
-    from relattr_viz.localization import ProtocolConfig
     from relattr_viz.runs.matrix import collect_mcaps, read_entries, resolve_pairs, write_matrix
 
     ray = ray or RayOptions()
@@ -100,8 +100,8 @@ def run_localize_many(
     return LocalizeManyOutcome(run=run, results=results, recording=recording)
 
 
-def load_task(path: str) -> Any:
-    """A converted session as arrays (LoadedSession), or its error as a string (a Ray task)."""
+def load_task(path: str) -> LoadedSession | str:
+    """A converted session as arrays, or its error as a string (a Ray task)."""
     from relattr_viz.runs.sessions import load_session
 
     try:
@@ -110,15 +110,25 @@ def load_task(path: str) -> Any:
         return printable(str(exc))
 
 
-def pair_task(database: Any, queries: Any, config: ProtocolConfig, model: str | None) -> dict[str, Any] | str:
-    """``localize`` on one pair of loaded sessions (a Ray task): its results dict, or its error."""
-    from relattr_viz.runs.localize import localize
-
-    for side in (database, queries):
-        if isinstance(side, str):
-            return side
+def pair_task(
+    database: LoadedSession | str, queries: LoadedSession | str, config: ProtocolConfig, model: str | None
+) -> dict[str, Any] | str:
+    """The localize stage on one pair of loaded sessions (a Ray task): its results dict, or its
+    error (a side that could not be loaded gives its own)."""
+    if isinstance(database, str):
+        return database
+    if isinstance(queries, str):
+        return queries
+    request = LocalizeRequest(
+        database,
+        queries,
+        config,
+        model=None if model is None else Path(model),
+        workers=1,
+        whole_database=None,
+    )
     try:
-        run = localize(database, queries, config, model=None if model is None else Path(model), workers=1)
+        run = run_localize(request).run
     except RelattrError as exc:
         return printable(str(exc))
     return run.to_dict()
@@ -134,53 +144,18 @@ def localize_many(
     max_retries: int = 3,
     poll_s: float = 0.5,
 ) -> MatrixRun:
-    """Run every pair on the connected cluster; a failed pair fails alone (its ``error``)."""
-    ray = import_ray()
-    t0 = time.perf_counter()
-    config = config or ProtocolConfig()
-    if not pairs:
-        raise ConfigError("no session pairs to localize")
-    model_arg = None if model is None else str(Path(model).resolve())
-    used = sorted({i for p in pairs for i in p})
-    load = ray.remote(load_task).options(num_cpus=1, max_retries=max_retries)
-    loaded = {i: load.remote(str(entries[i].path)) for i in used if entries[i].error is None}
-    task = ray.remote(pair_task).options(num_cpus=1, max_retries=max_retries, retry_exceptions=False)
-    refs: dict[Any, tuple[int, int]] = {}
-    cells: dict[tuple[int, int], Cell] = {}
-    for db, q in pairs:
-        bad = entries[db].error or entries[q].error
-        if bad is not None:
-            cells[(db, q)] = Cell(db, q, error=bad)
-        else:
-            refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
-    if progress is not None:
-        progress(len(cells), len(pairs))
-    try:
-        pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=len(pending), timeout=poll_s)
-            for ref in done:
-                db, q = refs[ref]
-                try:
-                    out = ray.get(ref)
-                except ray.exceptions.RayError as exc:
-                    cause = getattr(exc, "cause", None) or exc
-                    lines = [ln for ln in str(cause).splitlines() if ln.strip()]
-                    out = printable(f"{type(cause).__name__}: {lines[-1] if lines else ''}")
-                cells[(db, q)] = Cell(db, q, error=out) if isinstance(out, str) else Cell(db, q, result=out)
-            if progress is not None and done:
-                progress(len(cells), len(pairs))
-    except BaseException:
-        started = [*refs, *loaded.values()]
-        for ref in started:
-            with contextlib.suppress(Exception):
-                ray.cancel(ref, force=True)
-        with contextlib.suppress(Exception):  # the killed tasks end before the driver does
-            ray.wait(started, num_returns=len(started), timeout=5.0)
-        raise
-    return MatrixRun(
-        sessions=tuple(entries),
-        cells=tuple(cells[p] for p in pairs),
-        config=config,
-        seconds=time.perf_counter() - t0,
+    """Run every pair on the connected cluster, one :func:`pair_task` each (see
+    :func:`~relattr_viz.cluster.matrix.run_pairs`); a failed pair fails alone (its ``error``)."""
+    from relattr_viz.cluster.matrix import run_pairs
+
+    return run_pairs(
+        load_task,
+        pair_task,
+        entries,
+        pairs,
+        config or ProtocolConfig(),
+        model=model,
+        progress=progress,
+        max_retries=max_retries,
+        poll_s=poll_s,
     )

@@ -1,0 +1,101 @@
+"""The many-session localize's driver on Ray (``relattr-viz localize-many``): one Ray task loads
+each session once, one Ray task per (database, query) pair localizes it.
+
+The tasks are the localize stage's (:func:`relattr_viz.stages.localize_many.load_task` and
+:func:`~relattr_viz.stages.localize_many.pair_task`, which runs
+:func:`~relattr_viz.stages.localize.run_localize`), given to :func:`run_pairs` as parameters, so
+that every check of a single ``localize`` applies to each pair. A pair that fails (its error, a
+worker lost past its retries) fails alone, as its cell's ``error``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from relattr_viz.cluster.engine import cancel_tasks, import_ray
+from relattr_viz.errors import ConfigError, printable
+from relattr_viz.localization.config import ProtocolConfig
+from relattr_viz.progress import Progress
+from relattr_viz.runs.matrix import Cell, MatrixRun, SessionEntry
+
+__all__ = ["LoadTask", "PairTask", "run_pairs"]
+
+#: ``load(path)``: a converted session as arrays (whatever the pair task takes), or its error
+LoadTask = Callable[[str], Any]
+#: ``pair(database, queries, config, model)``: one pair's results dict, or its error
+PairTask = Callable[[Any, Any, ProtocolConfig, str | None], dict[str, Any] | str]
+
+
+def run_pairs(
+    load: LoadTask,
+    pair: PairTask,
+    entries: Sequence[SessionEntry],
+    pairs: Sequence[tuple[int, int]],
+    config: ProtocolConfig,
+    *,
+    model: Path | None = None,
+    progress: Progress | None = None,
+    max_retries: int = 3,
+    poll_s: float = 0.5,
+) -> MatrixRun:
+    """Run ``pair`` on every pair of sessions (``entries`` indices) on the connected cluster, each
+    session loaded once by ``load``; ``progress(done, total)`` counts the pairs. A session that
+    could not be read (its entry's ``error``) fails its pairs without a task."""
+    ray = import_ray()
+    t0 = time.perf_counter()
+    if not pairs:
+        raise ConfigError("no session pairs to localize")
+    model_arg = None if model is None else str(Path(model).resolve())
+    used = sorted({i for p in pairs for i in p})
+    load_remote = ray.remote(load).options(num_cpus=1, max_retries=max_retries)
+    loaded = {i: load_remote.remote(str(entries[i].path)) for i in used if entries[i].error is None}
+    task = ray.remote(pair).options(num_cpus=1, max_retries=max_retries, retry_exceptions=False)
+    refs: dict[Any, tuple[int, int]] = {}
+    cells: dict[tuple[int, int], Cell] = {}
+    for db, q in pairs:
+        bad = entries[db].error or entries[q].error
+        if bad is not None:
+            cells[(db, q)] = Cell(db, q, error=bad)
+        else:
+            refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
+    if progress is not None:
+        progress(len(cells), len(pairs))
+    try:
+        _collect(ray, refs, cells, len(pairs), progress, poll_s)
+    except BaseException:
+        cancel_tasks(ray, [*refs, *loaded.values()])  # they end before the driver does
+        raise
+    return MatrixRun(
+        sessions=tuple(entries),
+        cells=tuple(cells[p] for p in pairs),
+        config=config,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def _collect(
+    ray: Any,
+    refs: dict[Any, tuple[int, int]],
+    cells: dict[tuple[int, int], Cell],
+    total: int,
+    progress: Progress | None,
+    poll_s: float,
+) -> None:
+    """Wait for every pair task, filling in its cell (a task lost past its retries is an error)."""
+    pending = list(refs)
+    while pending:
+        done, pending = ray.wait(pending, num_returns=len(pending), timeout=poll_s)
+        for ref in done:
+            db, q = refs[ref]
+            try:
+                out = ray.get(ref)
+            except ray.exceptions.RayError as exc:
+                cause = getattr(exc, "cause", None) or exc
+                lines = [ln for ln in str(cause).splitlines() if ln.strip()]
+                out = printable(f"{type(cause).__name__}: {lines[-1] if lines else ''}")
+            cells[(db, q)] = Cell(db, q, error=out) if isinstance(out, str) else Cell(db, q, result=out)
+        if progress is not None and done:
+            progress(len(cells), total)
