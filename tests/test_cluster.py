@@ -23,6 +23,7 @@ import pytest
 from typer.testing import CliRunner
 
 from relattr_viz.cli import app
+from relattr_viz.stages.convert import GridOptions
 from tests.conftest import RayTestCluster, stored_frame
 
 MODELS = Path(__file__).resolve().parents[1] / "relattr_viz" / "models"
@@ -30,6 +31,7 @@ GIST = MODELS / "gist.safetensors"
 LITE0 = MODELS / "efficientnet-lite0.safetensors"
 EPOCH = "1767225600"  # SOURCE_DATE_EPOCH of every conversion here: 2026-01-01
 GRID = ["--grid-cells", "6x1", "--grid-bounds", "-700,-694,15,25"]
+STAGE_GRID = GridOptions(cells="6x1", bounds="-700,-694,15,25")  # GRID, as the stages take it
 PROTOCOL = ["--trials", "10", "--classes", "3", "--prototypes", "2"]
 DAY_US = 86_400_000_000
 
@@ -264,6 +266,79 @@ def test_killed_workers_are_recovered_and_the_file_is_identical(
     assert "1 converted, 0 skipped, 0 failed" in output
     assert (out / f"{date}.mcap").read_bytes() == (converted.out / f"{date}.mcap").read_bytes()
     assert not list(out.glob(f".{date}.mcap.partial-{killed[0]}"))
+
+
+# -- one code path: the Ray tasks are the single-session stages ----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def stage_mcaps(dataset: Dataset, tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Two of the sessions converted in this process by the convert stage, with the GIST model."""
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.stages.convert import ConvertRequest, SourceOptions, run_convert
+
+    out = tmp_path_factory.mktemp("stage")
+    mcaps = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SOURCE_DATE_EPOCH", EPOCH)
+        for date in dataset.good[::2]:
+            source = SourceOptions(dataset.root, session=date)
+            mcaps.append(out / f"{date}.mcap")
+            run_convert(ConvertRequest(source, mcaps[-1], ConvertOptions(workers=1), STAGE_GRID, model=GIST))
+    return mcaps
+
+
+@pytest.mark.slow
+def test_convert_stage_with_an_injected_describer_writes_the_loaded_models_file(
+    dataset: Dataset, stage_mcaps: list[Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The describer a session task injects (the actors' in a many-session run) stands in for the
+    model the stage would load: the same file, and the stage's checks still apply (here: the
+    output may not replace the model file the describer came from)."""
+    from relattr_viz.conversion.describer import load_describer
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.errors import OutputError
+    from relattr_viz.stages.convert import ConvertRequest, SourceOptions, run_convert
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", EPOCH)
+    source, options = SourceOptions(dataset.root, session=dataset.good[0]), ConvertOptions(workers=1)
+    describer = load_describer(GIST)
+    injected = tmp_path / "injected.mcap"
+    run_convert(ConvertRequest(source, injected, options, STAGE_GRID, model=GIST), describer=describer)
+    assert injected.read_bytes() == stage_mcaps[0].read_bytes()
+    model_copy = tmp_path / "gist.mcap"  # the describer's model file, by the name of an MCAP
+    model_copy.write_bytes(GIST.read_bytes())
+    request = ConvertRequest(source, model_copy, options, STAGE_GRID, model=model_copy, force=True)
+    with pytest.raises(OutputError, match="is the model file"):
+        run_convert(request, describer=describer)
+    assert model_copy.read_bytes() == GIST.read_bytes()
+
+
+@pytest.mark.slow
+def test_pair_task_is_the_localize_stage(stage_mcaps: list[Path], tmp_path: Path) -> None:
+    """A pair task (run in process here) returns the localize stage's results of the two loaded
+    sessions, and a side that could not be loaded, or an error of the stage, as one line."""
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.stages.localize import LocalizeRequest, run_localize
+    from relattr_viz.stages.localize_many import load_task, pair_task
+
+    config = ProtocolConfig(trials=4, classes=3, prototypes=2, seed=1, methods=("brs", "rrs"))
+    db, q = load_task(str(stage_mcaps[0])), load_task(str(stage_mcaps[1]))
+    assert not isinstance(db, str) and not isinstance(q, str)
+    cell = pair_task(db, q, config, str(GIST))
+    assert isinstance(cell, dict)
+    single = run_localize(
+        LocalizeRequest(stage_mcaps[0], stage_mcaps[1], config, model=GIST, workers=1, whole_database=None)
+    )
+    fresh = ("created", "wall_s")  # when the run happened, and how long it took
+    assert {k: v for k, v in cell.items() if k not in fresh} == {
+        k: v for k, v in single.run.to_dict().items() if k not in fresh
+    }
+    unreadable = load_task(str(tmp_path / "missing.mcap"))
+    assert isinstance(unreadable, str) and "missing.mcap" in unreadable
+    assert pair_task(db, unreadable, config, None) == unreadable
+    error = pair_task(db, q, config, str(LITE0))  # not the model that made the descriptors
+    assert isinstance(error, str) and error and "\n" not in error
 
 
 # -- localize-many ------------------------------------------------------------------------------------
