@@ -13,8 +13,8 @@ import pytest
 
 from relattr_viz import atomic
 from relattr_viz.atomic import partial_path
-from relattr_viz.stages import convert_many as stages
 from relattr_viz.cluster.plan import SessionJob
+from relattr_viz.stages import convert_many as stages
 
 pytestmark = pytest.mark.faults
 
