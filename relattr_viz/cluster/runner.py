@@ -32,7 +32,7 @@ from relattr_viz.conversion.pipeline import creation_time
 from relattr_viz.errors import ConfigError, printable
 from relattr_viz.progress import ManyProgress, SessionStatus
 
-__all__ = ["EngineOptions", "ManyResult", "SessionOutcome", "SessionTask", "failure_line", "run_sessions"]
+__all__ = ["EngineOptions", "ManyResult", "SessionOutcome", "SessionTask", "run_sessions"]
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,7 @@ SessionTask = Callable[
 ]
 
 
-def failure_line(exc: BaseException) -> str:
+def _failure_line(exc: BaseException) -> str:
     """One line for an exception that came back from Ray (a task's own error, or a lost worker)."""
     cause = getattr(exc, "cause", None)
     shown = cause if isinstance(cause, BaseException) else exc
@@ -218,7 +218,7 @@ def _collect(
             try:
                 outcome: SessionOutcome = ray.get(ref)
             except ray.exceptions.RayError as exc:
-                outcome = SessionOutcome(job=jobs[i], status="failed", error=failure_line(exc))
+                outcome = SessionOutcome(job=jobs[i], status="failed", error=_failure_line(exc))
             outcomes[i] = outcome
         try:
             counts = ray.get(board.snapshot.remote(), timeout=max(5.0, 10 * poll_s))
