@@ -337,8 +337,8 @@ def test_pair_task_is_the_localize_stage(stage_mcaps: list[Path], tmp_path: Path
     unreadable = load_task(str(tmp_path / "missing.mcap"))
     assert isinstance(unreadable, str) and "missing.mcap" in unreadable
     assert pair_task(db, unreadable, config, None) == unreadable
-    error = pair_task(db, q, config, str(LITE0))  # not the model that made the descriptors
-    assert isinstance(error, str) and error and "\n" not in error
+    error = pair_task(db, q, config, str(tmp_path / "no-model.safetensors"))  # the stage's model check
+    assert isinstance(error, str) and "no-model.safetensors" in error and "\n" not in error
 
 
 # -- localize-many ------------------------------------------------------------------------------------
