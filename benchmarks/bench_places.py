@@ -48,7 +48,7 @@ from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localization.methods import METHOD_GROUPS
 from relattr_viz.localization.wholedb import WholeDatabaseResults
 from relattr_viz.sources.registry import open_source
-from relattr_viz.sources.types import FrameSource
+from relattr_viz.sources.types import FrameSource, ReadOptions
 from relattr_viz.sources.vpr.names import format_name
 from relattr_viz.stages.convert import ConvertRequest, run_convert
 from relattr_viz.stages.localize import LocalizeRequest, run_localize
@@ -134,7 +134,7 @@ def _convert_pair(ps: PlaceSet, model: Path, work: Path) -> tuple[Path, Path]:
     db_src = open_source(ps.database, "vpr")
     grid = None
     if ps.one_cell_per_place:
-        e0, e1, n0, n1 = db_src.open(ConvertOptions()).default_bounds
+        e0, e1, n0, n1 = db_src.open(ReadOptions()).default_bounds
         half = SPACING / 2
         grid = GridSpec(bounds=(e0 - half, e1 + half, n0 - half, n1 + half), cell_size=SPACING)
     _convert(db_src, db_out, ConvertOptions(grid=grid), model)

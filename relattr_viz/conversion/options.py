@@ -1,5 +1,6 @@
-"""What a conversion is asked to do (:class:`ConvertOptions`) and what it reports
-(:class:`ConvertSummary`, whose ``skipped`` counts frames by the reasons named here)."""
+"""What a conversion is asked to do (:class:`ConvertOptions`, of which the reader gets its
+:class:`~relattr_viz.sources.types.ReadOptions`) and what it reports (:class:`ConvertSummary`,
+whose ``skipped`` counts frames by the reasons of :mod:`relattr_viz.sources.types`)."""
 
 from __future__ import annotations
 
@@ -11,15 +12,18 @@ from pathlib import Path
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.grid import GridSpec, PlaceGrid
-from relattr_viz.limits import MAX_GAP_S, MAX_MIN_DISTANCE_M, resolve_workers
+from relattr_viz.limits import MAX_MIN_DISTANCE_M, resolve_workers
 from relattr_viz.mcapio.encoding import FOXGLOVE, check_profile
+from relattr_viz.sources.types import ReadOptions, check_camera, check_max_gap_s
 
 __all__ = ["ConvertOptions", "ConvertSummary"]
 
 
 @dataclass(frozen=True)
 class ConvertOptions:
-    """How a session is converted. ``camera``, ``undistort_map`` and ``max_gap_s`` apply to NCLT.
+    """How a session is converted. ``camera``, ``undistort_map`` and ``max_gap_s`` are the
+    reader's (:meth:`read_options`; they apply to NCLT) and keep their names here: the metadata
+    record stores every field under its name.
 
     ``scale`` None is the source's default (NCLT 0.5, VPR 1). ``grid`` None is the source's
     default grid (NCLT: the paper's; VPR: 10 x 10 over the folder's extent), a :class:`GridSpec`
@@ -27,14 +31,14 @@ class ConvertOptions:
     session whose grid and local frame this one shares (a query session and its database).
     """
 
-    camera: int = 5
+    camera: int = ReadOptions.camera
     scale: float | None = None
     grayscale: bool = False
     jpeg_quality: int = 90
-    undistort_map: Path | None = None
+    undistort_map: Path | None = ReadOptions.undistort_map
     min_distance: float = 0.0
     every: int = 1
-    max_gap_s: float = 1.0
+    max_gap_s: float = ReadOptions.max_gap_s
     grid: PlaceGrid | GridSpec | None = None
     workers: int | None = None
     batch_size: int = 32
@@ -42,9 +46,14 @@ class ConvertOptions:
     created_utc: str | None = None  # the record's creation time; None: see creation_time()
     profile: str = FOXGLOVE  # "foxglove": one MCAP file; "ros2": a rosbag2 folder (mcapio.output)
 
+    def read_options(self) -> ReadOptions:
+        """The part of these options that the reader reads by."""
+        return ReadOptions(camera=self.camera, undistort_map=self.undistort_map, max_gap_s=self.max_gap_s)
+
     def validate(self) -> None:
-        if self.camera not in range(6):
-            raise ConfigError(f"must be 0..5, got {self.camera}", option="camera")
+        """ConfigError (naming the field) for the first value that cannot be used; the reader's
+        fields by the reader's own rules (:mod:`relattr_viz.sources.types`)."""
+        check_camera(self.camera)
         if self.scale is not None and not 0.01 <= self.scale <= 4.0:
             raise ConfigError(f"must be in [0.01, 4], got {self.scale}", option="scale")
         if not 1 <= self.jpeg_quality <= 100:
@@ -56,10 +65,7 @@ class ConvertOptions:
             )
         if self.every < 1:
             raise ConfigError(f"must be >= 1, got {self.every}", option="every")
-        if not (math.isfinite(self.max_gap_s) and 0 < self.max_gap_s <= MAX_GAP_S):
-            raise ConfigError(
-                f"must be in (0, {MAX_GAP_S:g}] seconds, got {self.max_gap_s}", option="max_gap_s"
-            )
+        check_max_gap_s(self.max_gap_s)
         resolve_workers(self.workers)
         check_profile(self.profile)
         if self.grid_from is not None and self.grid is not None:

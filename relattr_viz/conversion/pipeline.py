@@ -169,7 +169,7 @@ def convert_session(
     out = check_convert_paths(source, Path(out), options, model_path, force=force)
     t0 = time.perf_counter()
     reference = read_reference(options.grid_from) if options.grid_from is not None else None
-    opened = source.open(options, reference)
+    opened = source.open(options.read_options(), reference)
     grid = _grid(options, opened, reference)
     options = replace(options, scale=opened.default_scale if options.scale is None else options.scale)
     summary = ConvertSummary(output=out, groundtruth_rows=opened.groundtruth_rows)

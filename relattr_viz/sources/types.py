@@ -1,9 +1,11 @@
-"""What every dataset reader gives: one :class:`PosedFrame` per stored image (its
-:class:`RawFrame` and pose, or the reason it has none), in an :class:`OpenedSession`; the
-:class:`FrameSource` protocol readers implement; and the skip reasons a summary counts."""
+"""What every dataset reader is asked and gives: the options it reads by (:class:`ReadOptions`),
+one :class:`PosedFrame` per stored image (its :class:`RawFrame` and pose, or the reason it has
+none) in an :class:`OpenedSession`, the :class:`FrameSource` protocol readers implement, and the
+skip reasons a summary counts."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,15 +14,12 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.errors import McapFormatError
+from relattr_viz.errors import ConfigError, McapFormatError
 from relattr_viz.geo import GeoReference
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.limits import MAX_FRAME_BYTES
+from relattr_viz.limits import MAX_FRAME_BYTES, MAX_GAP_S
 
 if TYPE_CHECKING:
-    from relattr_viz.conversion.options import ConvertOptions
-if TYPE_CHECKING:
-    from relattr_viz.conversion.options import ConvertOptions
     from relattr_viz.mcapio.encoding import CameraIntrinsics
 
 __all__ = [
@@ -30,14 +29,50 @@ __all__ = [
     "SKIP_SUBSAMPLED",
     "SKIP_TOO_LARGE",
     "SKIP_UNREADABLE",
+    "UNUSED_BY_IMAGE_FOLDERS",
     "FrameSource",
     "OpenedSession",
     "PosedFrame",
     "RawFrame",
+    "ReadOptions",
     "SessionReference",
+    "check_camera",
+    "check_max_gap_s",
     "check_reference_format",
     "read_reference",
 ]
+
+
+def check_camera(camera: int) -> None:
+    """The Ladybug3 camera is one of its six, 0..5 (ConfigError naming ``camera``)."""
+    if camera not in range(6):
+        raise ConfigError(f"must be 0..5, got {camera}", option="camera")
+
+
+def check_max_gap_s(max_gap_s: float) -> None:
+    """The ground-truth gap tolerance is finite, positive and at most ``MAX_GAP_S`` seconds."""
+    if not (math.isfinite(max_gap_s) and 0 < max_gap_s <= MAX_GAP_S):
+        raise ConfigError(f"must be in (0, {MAX_GAP_S:g}] seconds, got {max_gap_s}", option="max_gap_s")
+
+
+@dataclass(frozen=True)
+class ReadOptions:
+    """How a reader reads a session; all three apply to NCLT only. ``camera``: which Ladybug3
+    camera's frames; ``undistort_map``: the NCLT ``U2D_Cam<k>`` map to undistort them with (None:
+    left distorted); ``max_gap_s``: the longest ground-truth gap a frame is posed across."""
+
+    camera: int = 5
+    undistort_map: Path | None = None
+    max_gap_s: float = 1.0
+
+    def validate(self) -> None:
+        """ConfigError (naming the field) for a value no reader can use."""
+        check_camera(self.camera)
+        check_max_gap_s(self.max_gap_s)
+
+
+#: the reader options that an image folder (VPR names or a place layout) has no use for
+UNUSED_BY_IMAGE_FOLDERS: frozenset[str] = frozenset({"camera", "undistort_map", "max_gap_s"})
 
 
 @dataclass(frozen=True)
@@ -64,7 +99,7 @@ class OpenedSession:
     rotate_clockwise: bool = False  # NCLT frames are stored on their side
     default_scale: float = 1.0
     metadata: dict[str, Any] = field(default_factory=dict)  # the source's entries of the record
-    unused_options: frozenset[str] = frozenset()  # convert options that do not apply to it
+    unused_options: frozenset[str] = frozenset()  # options (field names) that do not apply to it
     notes: list[str] = field(default_factory=list)  # lines for the closing summary
     groundtruth_rows: int = 0
     #: the pinhole model of the written images (``/camera/camera_info``), where the source knows it
@@ -91,7 +126,7 @@ class FrameSource(Protocol):
         """Where the images are (for messages)."""
         ...
 
-    def open(self, options: ConvertOptions, reference: SessionReference | None = None) -> OpenedSession:
+    def open(self, options: ReadOptions, reference: SessionReference | None = None) -> OpenedSession:
         """Frames and metadata; ``reference`` (``--grid-from``) is the session whose local frame
         this one must share. Fails early (DatasetError) on bad input."""
         ...

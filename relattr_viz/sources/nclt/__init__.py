@@ -9,7 +9,8 @@ from relattr_viz.sources.nclt.frames import (
 )
 from relattr_viz.sources.nclt.groundtruth import GroundTruth, PoseLookup, PoseStatus, load_groundtruth
 from relattr_viz.sources.nclt.images import iter_folder, iter_tarball
-from relattr_viz.sources.nclt.session import SessionSource, locate_session
+from relattr_viz.sources.nclt.session import locate_session
+from relattr_viz.sources.nclt.source import SessionSource
 from relattr_viz.sources.types import RawFrame
 
 __all__ = [

@@ -11,53 +11,17 @@ The top-level variants ``<root>/<date>/lb3``, ``<root>/<date>_lb3.tar.gz`` and
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from relattr_viz.errors import DatasetError
+from relattr_viz.sources.nclt.source import SessionSource
 
-if TYPE_CHECKING:
-    from relattr_viz.conversion.options import ConvertOptions
-    from relattr_viz.sources.types import OpenedSession, SessionReference
-
-__all__ = ["SessionSource", "locate_session", "nclt_sessions"]
+__all__ = ["locate_session", "nclt_sessions"]
 
 _DATE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
 _SESSION_ENTRY = re.compile(r"^(\d{4}-\d{2}-\d{2})(?:_lb3\.tar\.gz)?$")
 #: the most session dates an error message lists
 _LISTED = 8
-
-
-@dataclass(frozen=True)
-class SessionSource:
-    """The files of one session: images (a folder or a tarball) and the ground truth."""
-
-    session: str
-    groundtruth: Path
-    images_dir: Path | None = None
-    tarball: Path | None = None
-
-    @property
-    def images(self) -> Path:
-        p = self.images_dir if self.images_dir is not None else self.tarball
-        assert p is not None  # guaranteed by locate_session
-        return p
-
-    def open(self, options: ConvertOptions, reference: SessionReference | None = None) -> OpenedSession:
-        """The session's frames posed by its ground truth (:func:`.source.open_nclt`)."""
-        from relattr_viz.sources.nclt.source import open_nclt
-
-        return open_nclt(self, options, reference)
-
-    def inputs(self) -> list[tuple[str, Path]]:
-        """The ground truth and the images (folder or tarball), for the output-path checks."""
-        found: list[tuple[str, Path]] = [("ground-truth file", self.groundtruth)]
-        if self.images_dir is not None:
-            found.append(("images folder", self.images_dir))
-        if self.tarball is not None:
-            found.append(("tarball", self.tarball))
-        return found
 
 
 def nclt_sessions(root: Path) -> list[str]:
@@ -122,49 +86,59 @@ def locate_session(
         raise DatasetError("give either an images folder or a tarball, not both")
     if root is not None and not Path(root).is_dir():
         raise DatasetError("dataset root is not a folder", root)
+    images_dir, tar = _locate_images(root, session, images, tarball)
+    gt = _locate_groundtruth(root, session, groundtruth)
+    return SessionSource(session=session, groundtruth=gt, images_dir=images_dir, tarball=tar)
 
-    images_dir: Path | None = None
-    tar: Path | None = None
+
+def _locate_images(
+    root: Path | None, session: str, images: Path | None, tarball: Path | None
+) -> tuple[Path | None, Path | None]:
+    """``(images folder, tarball)`` of ``session``, one of them None: the given folder (or its
+    ``<session>`` subfolder) or tarball, else the first of the layout's places under ``root``."""
     if images is not None:
         if not Path(images).is_dir():
             raise DatasetError("images folder not found", images)
-        images_dir = _session_folder(Path(images), session)
-    elif tarball is not None:
+        return _session_folder(Path(images), session), None
+    if tarball is not None:
         if not Path(tarball).is_file():
             raise DatasetError("tarball not found", tarball)
-        tar = Path(tarball)
-    else:
-        if root is None:
-            raise DatasetError("give a dataset root, an images folder or a tarball")
-        root = Path(root)
-        dirs = [root / "images" / session / "lb3", root / session / "lb3"]
-        tars = [root / "images" / f"{session}_lb3.tar.gz", root / f"{session}_lb3.tar.gz"]
-        images_dir = next((d for d in dirs if d.is_dir()), None)
-        if images_dir is None:
-            tar = next((t for t in tars if t.is_file()), None)
-        if images_dir is None and tar is None:
-            looked = ", ".join(str(p) for p in (*dirs, *tars))
-            raise DatasetError(
-                f"no images for session {session}; {_sessions_found(root)} (looked for {looked})", root
-            )
+        return None, Path(tarball)
+    if root is None:
+        raise DatasetError("give a dataset root, an images folder or a tarball")
+    root = Path(root)
+    dirs = [root / "images" / session / "lb3", root / session / "lb3"]
+    tars = [root / "images" / f"{session}_lb3.tar.gz", root / f"{session}_lb3.tar.gz"]
+    images_dir = next((d for d in dirs if d.is_dir()), None)
+    if images_dir is not None:
+        return images_dir, None
+    tar = next((t for t in tars if t.is_file()), None)
+    if tar is None:
+        looked = ", ".join(str(p) for p in (*dirs, *tars))
+        raise DatasetError(
+            f"no images for session {session}; {_sessions_found(root)} (looked for {looked})", root
+        )
+    return None, tar
 
+
+def _locate_groundtruth(root: Path | None, session: str, groundtruth: Path | None) -> Path:
+    """The ground-truth file of ``session``: the given one, else the layout's under ``root``."""
     if groundtruth is not None:
         gt = Path(groundtruth)
         if not gt.is_file():
             raise DatasetError("ground-truth file not found", gt)
-    else:
-        if root is None:
-            raise DatasetError(
-                "is needed when no dataset root is given (the ground-truth file)", option="groundtruth"
-            )
-        root = Path(root)
-        gts = [
-            root / "ground_truth" / f"groundtruth_{session}.csv",
-            root / f"groundtruth_{session}.csv",
-        ]
-        found = next((g for g in gts if g.is_file()), None)
-        if found is None:
-            looked = ", ".join(str(p) for p in gts)
-            raise DatasetError(f"no ground truth for session {session} (looked for {looked})", root)
-        gt = found
-    return SessionSource(session=session, groundtruth=gt, images_dir=images_dir, tarball=tar)
+        return gt
+    if root is None:
+        raise DatasetError(
+            "is needed when no dataset root is given (the ground-truth file)", option="groundtruth"
+        )
+    root = Path(root)
+    gts = [
+        root / "ground_truth" / f"groundtruth_{session}.csv",
+        root / f"groundtruth_{session}.csv",
+    ]
+    found = next((g for g in gts if g.is_file()), None)
+    if found is None:
+        looked = ", ".join(str(p) for p in gts)
+        raise DatasetError(f"no ground truth for session {session} (looked for {looked})", root)
+    return found

@@ -1,4 +1,6 @@
-"""An NCLT session opened for convert: each Ladybug3 frame posed by the ground truth.
+"""An NCLT session as a reader (:class:`SessionSource`: its files, found by
+:func:`~relattr_viz.sources.nclt.session.locate_session`), opened for convert: each Ladybug3
+frame posed by the ground truth.
 
 Each image gets a pose by linear interpolation of position and slerp of rotation between the two
 neighbouring ground-truth rows (:meth:`GroundTruth.lookup`); an image outside the ground truth's
@@ -13,9 +15,10 @@ from __future__ import annotations
 
 import datetime as _dt
 from collections.abc import Iterator, Mapping
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from pathlib import Path
 
-from relattr_viz.errors import printable
+from relattr_viz.errors import option_flag, printable
 from relattr_viz.geo import NCLT_GEO
 from relattr_viz.grid import PAPER_BOUNDS
 from relattr_viz.sources.nclt.frames import load_u2d
@@ -27,15 +30,41 @@ from relattr_viz.sources.types import (
     OpenedSession,
     PosedFrame,
     RawFrame,
+    ReadOptions,
     SessionReference,
     check_reference_format,
 )
 
-if TYPE_CHECKING:
-    from relattr_viz.conversion.options import ConvertOptions
-    from relattr_viz.sources.nclt.session import SessionSource
+__all__ = ["SessionSource", "open_nclt"]
 
-__all__ = ["open_nclt"]
+
+@dataclass(frozen=True)
+class SessionSource:
+    """The files of one session: images (a folder or a tarball) and the ground truth."""
+
+    session: str
+    groundtruth: Path
+    images_dir: Path | None = None
+    tarball: Path | None = None
+
+    @property
+    def images(self) -> Path:
+        p = self.images_dir if self.images_dir is not None else self.tarball
+        assert p is not None  # guaranteed by locate_session
+        return p
+
+    def open(self, options: ReadOptions, reference: SessionReference | None = None) -> OpenedSession:
+        """The session's frames posed by its ground truth (:func:`open_nclt`)."""
+        return open_nclt(self, options, reference)
+
+    def inputs(self) -> list[tuple[str, Path]]:
+        """The ground truth and the images (folder or tarball), for the output-path checks."""
+        found: list[tuple[str, Path]] = [("ground-truth file", self.groundtruth)]
+        if self.images_dir is not None:
+            found.append(("images folder", self.images_dir))
+        if self.tarball is not None:
+            found.append(("tarball", self.tarball))
+        return found
 
 
 def _frames(source: SessionSource, camera: int) -> tuple[Iterator[RawFrame], int | None]:
@@ -88,12 +117,15 @@ def _why_empty(
     reasons = "; ".join(f"{r}: {n}" for r, n in sorted(skipped.items()) if n)
     msg = f"none of the {seen} Cam{camera} frames could be written ({reasons})"
     if skipped.get(SKIP_GAP, 0):
-        msg += f"; a frame in a ground-truth gap longer than --max-gap {max_gap_s:g} s gets no pose"
+        msg += (
+            f"; a frame in a ground-truth gap longer than {option_flag('max_gap_s')} {max_gap_s:g} s "
+            "gets no pose"
+        )
     return msg
 
 
 def open_nclt(
-    source: SessionSource, options: ConvertOptions, reference: SessionReference | None = None
+    source: SessionSource, options: ReadOptions, reference: SessionReference | None = None
 ) -> OpenedSession:
     """The frames of ``source`` with their poses (see :class:`~relattr_viz.sources.types.FrameSource`)."""
     if reference is not None:

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -28,24 +28,22 @@ from relattr_viz.grid import extent_bounds
 from relattr_viz.limits import MAX_ABS_POSITION_M, MAX_FRAME_BYTES
 from relattr_viz.sources.types import (
     SKIP_TOO_LARGE,
+    UNUSED_BY_IMAGE_FOLDERS,
     OpenedSession,
     PosedFrame,
     RawFrame,
+    ReadOptions,
     SessionReference,
     check_reference_format,
 )
 from relattr_viz.sources.vpr.folder import default_session_name, list_images
 from relattr_viz.sources.vpr.names import VprName, is_vpr_name
 
-if TYPE_CHECKING:
-    from relattr_viz.conversion.options import ConvertOptions
-
 __all__ = ["SYNTHETIC_STEP_US", "VprSource", "open_vpr_folder"]
 
 SYNTHETIC_STEP_US = 1_000_000
 #: GPS fixes from the names further than this from their UTM coordinates are reported
 GPS_DISAGREEMENT_NOTE_M = 10.0
-_NCLT_ONLY = frozenset({"camera", "undistort_map", "max_gap_s"})
 
 
 @dataclass(frozen=True)
@@ -144,7 +142,7 @@ class VprSource:
         """The image folder (an output may neither be one of its images nor lie inside it)."""
         return [("VPR image folder", self.folder)]
 
-    def open(self, options: ConvertOptions, reference: SessionReference | None = None) -> OpenedSession:
+    def open(self, options: ReadOptions, reference: SessionReference | None = None) -> OpenedSession:
         """Poses, fixes and times of every image (see the module docstring)."""
         if options.undistort_map is not None:
             raise ConfigError("applies to NCLT sessions only, not to a VPR folder", option="undistort_map")
@@ -189,7 +187,7 @@ class VprSource:
             rotate_clockwise=False,
             default_scale=1.0,
             metadata=metadata,
-            unused_options=_NCLT_ONLY,
+            unused_options=UNUSED_BY_IMAGE_FOLDERS,
             notes=notes,
         )
 
