@@ -16,8 +16,8 @@ from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import DatasetError, McapFormatError, OutputError
 from relattr_viz.grid import PlaceGrid
-from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio import schemas as S
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.nclt.frames import FrameOptions, process_image
 from relattr_viz.sources.nclt.session import locate_session
 from relattr_viz.sources.types import SKIP_GAP, SKIP_OUTSIDE, SKIP_UNREADABLE

@@ -41,8 +41,8 @@ from relattr_viz.cli import app
 from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import DatasetError, McapFormatError, ModelError
-from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio import schemas as S
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.nclt.session import locate_session
 from relattr_viz.sources.types import SKIP_UNREADABLE
 from tests.faults.conftest import snapshot

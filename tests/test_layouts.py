@@ -13,7 +13,7 @@ from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.grid import GridSpec
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.registry import open_source
 from relattr_viz.sources.vpr.layouts import GROUND_TRUTH_NAME, LAYOUTS, SKIP_NO_MATCH, PlaceLayoutSource
 

@@ -17,7 +17,7 @@ from relattr_viz.errors import ConfigError, McapFormatError, ModelError
 from relattr_viz.features.preprocess import preprocess
 from relattr_viz.localization import ProtocolConfig
 from relattr_viz.localization.results import METRIC_KEYS
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.runs.localize import localize, write_results
 from relattr_viz.runs.sessions import load_session
 from relattr_viz.sources.nclt.frames import FrameOptions, process_image

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from relattr_viz.cli import app
 from relattr_viz.cluster.plan import plan_jobs
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from tests.conftest import RayTestCluster
 
 from .test_vpr import GIST, grid_places, write_folder

@@ -13,7 +13,7 @@ from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet, ProtocolConfig, run_protocol
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
 from relattr_viz.sources.nclt.session import locate_session
 from relattr_viz.sources.registry import open_source

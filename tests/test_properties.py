@@ -27,8 +27,8 @@ from relattr_viz.localization.metrics import (
     metrics_for_block,
     recall_at_k,
 )
-from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
 from relattr_viz.sources.nclt.frames import parse_u2d
 from relattr_viz.sources.nclt.groundtruth import GroundTruth, parse_groundtruth

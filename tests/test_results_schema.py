@@ -69,7 +69,7 @@ def test_file_says_what_ran_on_what(written: dict[str, Any], converted_sample: C
 
 
 def test_prototypes_are_database_frames_and_rankings_are_per_query(written: dict[str, Any]) -> None:
-    from relattr_viz.mcapio import SessionReader
+    from relattr_viz.mcapio.reader import SessionReader
 
     path = Path(written["inputs"]["database"]["path"])
     with SessionReader(path) as reader:

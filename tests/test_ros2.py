@@ -15,7 +15,7 @@ from relattr_viz.conversion.describer import load_describer
 from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import McapFormatError, OutputError
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES, TF_STATIC_TOPIC
 from relattr_viz.mcapio.ros2.frames import camera_transform, enu_to_ned, ned_to_enu
 from relattr_viz.mcapio.ros2.msgdefs import MSG_DIR, schema_text

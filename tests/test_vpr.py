@@ -16,7 +16,7 @@ from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import ConfigError, DatasetError, McapFormatError
 from relattr_viz.geo import NCLT_GEO, UtmFrame, geo_from_dict, latlon_to_utm, utm_to_latlon, utm_zone_of
 from relattr_viz.grid import GridSpec, PlaceGrid, extent_bounds
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.nclt.source import SessionSource
 from relattr_viz.sources.registry import open_source
 from relattr_viz.sources.types import SKIP_UNREADABLE

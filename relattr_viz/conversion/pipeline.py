@@ -5,7 +5,7 @@ Data flows one way: a reader (:class:`~relattr_viz.sources.types.FrameSource`: a
 each image with its pose; convert subsamples, gives each kept image a place class, processes it
 in worker processes (decode, undistort, rotate, resize, JPEG), optionally describes it with the
 attribute model, and
-writes it with :class:`~relattr_viz.mcapio.SessionWriter`. The output is written atomically: an
+writes it with :class:`~relattr_viz.mcapio.writer.SessionWriter`. The output is written atomically: an
 error or Ctrl-C leaves nothing at the output path.
 """
 

@@ -7,17 +7,16 @@ one (Foxglove protobuf messages in one file) and ``ros2`` (ROS 2 messages in CDR
 ``mcap_ros2`` from the definitions in the file), given as the rosbag2 folder, whose metadata.yaml
 must agree with the .mcap, or as the .mcap in it. Poses come back in NCLT's axes either way.
 Every problem is a :class:`~relattr_viz.errors.McapFormatError` that names the file and says what
-is missing and how to make it.
+is missing and how to make it. Opening the file safely is :mod:`.mcap_file`'s, decoding the
+messages of either profile :mod:`.decoding`'s.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import stat
 import struct
-import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -25,19 +24,17 @@ from typing import Any, BinaryIO
 import numpy as np
 import numpy.typing as npt
 from mcap.exceptions import McapError
-from mcap.reader import SeekingReader, make_reader
 
-from relattr_viz.errors import ConfigError, McapFormatError, printable
+from relattr_viz.errors import ConfigError, McapFormatError, option_flag, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference, geo_from_dict
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
+from relattr_viz.mcapio.decoding import message_decoder, pose_values
 from relattr_viz.mcapio.encoding import FOXGLOVE, ROS2
+from relattr_viz.mcapio.mcap_file import open_mcap, read_summary, unreadable
 
-__all__ = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader", "open_mcap"]
-
-
-__all__ = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader", "session_file"]
+__all = ["DescriptorArrays", "FrameTable", "GpsFixes", "SessionInfo", "SessionReader", "session_file"]
 
 _REQUIRED = (S.IMAGE_TOPIC, S.POSE_TOPIC, S.PLACE_CLASS_TOPIC)
 
@@ -90,56 +87,6 @@ class DescriptorArrays:
     features: npt.NDArray[np.float16]
 
 
-def _wrap(path: Path, exc: Exception) -> McapFormatError:
-    return McapFormatError(f"unreadable MCAP ({type(exc).__name__}: {exc})", path)
-
-
-_FOOTER = struct.Struct("<BQQQI")  # opcode, record length, summary start, summary offset start, CRC
-
-
-def _check_summary_crc(fh: BinaryIO, path: Path) -> None:
-    """Check the footer's CRC of the summary section (channels, statistics, chunk indexes).
-
-    The mcap library validates chunk CRCs but not this one, so a flipped byte in a channel's
-    metadata (the model's name and sha256) would otherwise be read as if it were true.
-    """
-    fh.seek(0, 2)
-    size = fh.tell()
-    footer_at = size - 8 - _FOOTER.size
-    if footer_at < 8:
-        return
-    fh.seek(footer_at)
-    opcode, _length, summary_start, _offsets, crc = _FOOTER.unpack(fh.read(_FOOTER.size))
-    if opcode != 0x02 or crc == 0 or not 8 <= summary_start <= footer_at:
-        return
-    fh.seek(summary_start)
-    covered = fh.read(footer_at + _FOOTER.size - 4 - summary_start)
-    if zlib.crc32(covered) != crc:
-        raise McapFormatError("summary section fails its CRC check: the file is corrupt", path)
-
-
-def open_mcap(path: Path) -> BinaryIO:
-    """``path`` opened for reading; McapFormatError when it is missing, unreadable or not a
-    regular file (a FIFO would block the open until something writes to it, a device never ends)."""
-    path = Path(path)
-    try:
-        st = path.stat()
-    except FileNotFoundError as exc:
-        raise McapFormatError("MCAP file not found", path) from exc
-    except OSError as exc:
-        raise McapFormatError(f"cannot open: {exc.strerror or exc}", path) from exc
-    if stat.S_ISDIR(st.st_mode):
-        raise McapFormatError("cannot open: it is a folder, not an MCAP file", path)
-    if not stat.S_ISREG(st.st_mode):
-        raise McapFormatError(
-            "cannot open: not a regular file (a FIFO, socket or device), so not an MCAP file", path
-        )
-    try:
-        return path.open("rb")
-    except OSError as exc:
-        raise McapFormatError(f"cannot open: {exc.strerror or exc}", path) from exc
-
-
 def session_file(path: Path) -> Path:
     """The MCAP file of a converted session: ``path`` itself, or the .mcap that a rosbag2
     folder's metadata.yaml names."""
@@ -174,32 +121,13 @@ class SessionReader:
         else:
             self._fh = open_mcap(self.path)
         try:
-            # Chunks are stored uncompressed: only their CRC catches flipped bytes inside one.
-            self._reader = make_reader(self._fh, validate_crcs=True)
-            if not isinstance(self._reader, SeekingReader):
-                raise McapFormatError("not a seekable file", self.path)
-            summary = self._reader.get_summary()
-        except McapFormatError:
-            self.close()
-            raise
-        except (McapError, ValueError, EOFError, OSError, KeyError, AssertionError, struct.error) as exc:
-            self.close()
-            raise McapFormatError(
-                f"not a complete MCAP file ({type(exc).__name__}: {exc}); it may be truncated", self.path
-            ) from exc
-        if summary is None:
-            self.close()
-            raise McapFormatError(
-                "MCAP file has no summary section; it is truncated or unfinished", self.path
-            )
-        try:
-            _check_summary_crc(self._fh, self.path)
+            self._reader, summary = read_summary(self._fh, self.path)
         except McapFormatError:
             self.close()
             raise
         self._summary = summary
         self._topic_channel = {ch.topic: ch for ch in summary.channels.values()}
-        self._decoders: dict[str, Any] = {}
+        self._decoders: dict[str, Callable[[bytes], Any]] = {}
         try:
             self.profile = self._read_profile()
             if bag is not None:
@@ -226,7 +154,7 @@ class SessionReader:
         try:
             profile = self._reader.get_header().profile
         except (McapError, ValueError, EOFError, OSError, struct.error) as exc:
-            raise _wrap(self.path, exc) from exc
+            raise unreadable(self.path, exc) from exc
         if profile == S.PROFILE:
             return FOXGLOVE
         if profile == ROS2:
@@ -267,7 +195,7 @@ class SessionReader:
                 if rec.name == S.METADATA_NAME:
                     md = json.loads(rec.metadata["json"])
         except (McapError, ValueError, KeyError, EOFError, OSError, struct.error, RecursionError) as exc:
-            raise _wrap(self.path, exc) from exc
+            raise unreadable(self.path, exc) from exc
         if md is not None and not isinstance(md, dict):
             raise McapFormatError(
                 f"malformed '{S.METADATA_NAME}' metadata record (not a JSON object)", self.path
@@ -280,7 +208,8 @@ class SessionReader:
                 what.append(f"the '{S.METADATA_NAME}' metadata record")
             raise McapFormatError(
                 f"lacks {' and '.join(what)}: not a file made by 'relattr-viz convert' "
-                "(make one with: relattr-viz convert ROOT --session DATE --out FILE.mcap)",
+                f"(make one with: relattr-viz convert ROOT {option_flag('session')} DATE "
+                f"{option_flag('out')} FILE.mcap)",
                 self.path,
             )
         try:
@@ -317,50 +246,14 @@ class SessionReader:
         return int(stats.channel_message_counts.get(ch.id, 0))
 
     # -- messages ----------------------------------------------------------------------------
-    def _expected(self, topic: str) -> tuple[str, str]:
-        """(schema name, message encoding) of ``topic`` in this file's profile."""
-        if self.profile == ROS2:
-            from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES
-
-            return MESSAGE_TYPES[topic], "cdr"
-        return S.MESSAGE_TYPES[topic].DESCRIPTOR.full_name, "protobuf"
-
-    def _decoder(self, topic: str) -> Any:
+    def _decoder(self, topic: str) -> Callable[[bytes], Any]:
         """A function from a message's bytes to the decoded message, checked once per topic."""
         dec = self._decoders.get(topic)
-        if dec is not None:
-            return dec
-        name, encoding = self._expected(topic)
-        ch = self._topic_channel.get(topic)
-        if ch is None:
-            raise McapFormatError(f"has no {topic} channel", self.path)
-        schema = self._summary.schemas.get(ch.schema_id)
-        if schema is None or schema.name != name or ch.message_encoding != encoding:
-            found = schema.name if schema is not None else "none"
-            raise McapFormatError(
-                f"channel {topic} has schema {found} ({ch.message_encoding}), expected {name} ({encoding})",
-                self.path,
-            )
-        if self.profile == ROS2:
-            from mcap_ros2.decoder import DecoderFactory
-
-            try:
-                dec = DecoderFactory().decoder_for(ch.message_encoding, schema)
-            except Exception as exc:  # a definition that does not parse
-                raise McapFormatError(
-                    f"channel {topic}: its message definition is unreadable ({exc})", self.path
-                ) from exc
-            if dec is None:
-                raise McapFormatError(f"channel {topic}: its schema is not a ros2msg definition", self.path)
-        else:
-            cls = S.MESSAGE_TYPES[topic]
-
-            def dec(data: bytes) -> Any:
-                msg = cls()
-                msg.ParseFromString(data)
-                return msg
-
-        self._decoders[topic] = dec
+        if dec is None:
+            ch = self._topic_channel.get(topic)
+            schema = self._summary.schemas.get(ch.schema_id) if ch is not None else None
+            dec = message_decoder(self.profile, topic, ch, schema, self.path)
+            self._decoders[topic] = dec
         return dec
 
     def _iter(self, topic: str, start_ns: int | None = None, end_ns: int | None = None) -> Iterator[Any]:
@@ -373,17 +266,7 @@ class SessionReader:
         except McapFormatError:
             raise
         except Exception as exc:  # the mcap, protobuf and CDR decoders raise many kinds on bad bytes
-            raise _wrap(self.path, exc) from exc
-
-    def _pose(self, m: Any) -> tuple[float, ...]:
-        """x, y, z and the quaternion of a pose message, in NCLT's axes."""
-        p, o = m.pose.position, m.pose.orientation
-        if self.profile != ROS2:
-            return (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
-        from relattr_viz.mcapio.ros2.frames import enu_to_ned
-
-        xyz, q = enu_to_ned((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
-        return (*xyz, *q)
+            raise unreadable(self.path, exc) from exc
 
     def frames(self) -> FrameTable:
         """Times, poses and place classes of every frame, sorted by time."""
@@ -391,7 +274,7 @@ class SessionReader:
         xyzq: list[tuple[float, ...]] = []
         for t, m in self._iter(S.POSE_TOPIC):
             pose_t.append(t // 1000)
-            xyzq.append(self._pose(m))
+            xyzq.append(pose_values(self.profile, m))
         cls_t: list[int] = []
         cls_id: list[int] = []
         names: list[str] = []
@@ -431,8 +314,8 @@ class SessionReader:
         info = self.descriptor_info()
         if info is None:
             raise McapFormatError(
-                f"has no {S.DESCRIPTOR_TOPIC} channel (convert again without --no-descriptors "
-                "to compute descriptors)",
+                f"has no {S.DESCRIPTOR_TOPIC} channel (convert again without "
+                f"--no-{option_flag('descriptors').removeprefix('--')} to compute descriptors)",
                 self.path,
             )
         ts: list[int] = []

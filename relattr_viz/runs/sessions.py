@@ -18,9 +18,9 @@ from relattr_viz.errors import McapFormatError, ModelError, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet
-from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
-from relattr_viz.mcapio.reader import open_mcap, session_file
+from relattr_viz.mcapio.mcap_file import open_mcap
+from relattr_viz.mcapio.reader import SessionReader, session_file
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel

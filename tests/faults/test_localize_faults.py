@@ -18,7 +18,7 @@ from relattr_viz import limits
 from relattr_viz.errors import ConfigError, McapFormatError
 from relattr_viz.localization import DescriptorSet, ProtocolConfig
 from relattr_viz.localization.sampling import sample_trials
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.runs.sessions import load_session
 
 from ..conftest import ConvertedSample

@@ -16,7 +16,7 @@ from relattr_viz import limits
 from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import DatasetError
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.vpr import open_vpr_folder, parse_name
 
 from .conftest import E0, N0, cli, no_partials, one_line_error, run_cli, snapshot, vpr_folder, vpr_name

@@ -1,0 +1,74 @@
+"""Decoding a converted session's messages in either profile: Foxglove protobuf messages (the
+default) or ROS 2 messages in CDR (``ros2``, decoded by ``mcap_ros2`` from the definitions in the
+file), each channel checked against the schema its topic must have; poses in NCLT's axes."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from mcap.records import Channel, Schema
+
+from relattr_viz.errors import McapFormatError
+from relattr_viz.mcapio import schemas as S
+from relattr_viz.mcapio.encoding import ROS2
+
+__all__ = ["message_decoder", "pose_values"]
+
+
+def _expected(profile: str, topic: str) -> tuple[str, str]:
+    """(schema name, message encoding) of ``topic`` in ``profile``."""
+    if profile == ROS2:
+        from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES
+
+        return MESSAGE_TYPES[topic], "cdr"
+    return S.MESSAGE_TYPES[topic].DESCRIPTOR.full_name, "protobuf"
+
+
+def message_decoder(
+    profile: str, topic: str, channel: Channel | None, schema: Schema | None, path: Path
+) -> Callable[[bytes], Any]:
+    """A function from a message's bytes on ``topic`` (its ``channel`` and ``schema`` in the file
+    ``path``) to the decoded message; McapFormatError when the channel is missing or has another
+    schema or encoding than ``profile`` gives the topic."""
+    name, encoding = _expected(profile, topic)
+    if channel is None:
+        raise McapFormatError(f"has no {topic} channel", path)
+    if schema is None or schema.name != name or channel.message_encoding != encoding:
+        found = schema.name if schema is not None else "none"
+        raise McapFormatError(
+            f"channel {topic} has schema {found} ({channel.message_encoding}), expected {name} ({encoding})",
+            path,
+        )
+    if profile == ROS2:
+        from mcap_ros2.decoder import DecoderFactory
+
+        try:
+            dec = DecoderFactory().decoder_for(channel.message_encoding, schema)
+        except Exception as exc:  # a definition that does not parse
+            raise McapFormatError(
+                f"channel {topic}: its message definition is unreadable ({exc})", path
+            ) from exc
+        if dec is None:
+            raise McapFormatError(f"channel {topic}: its schema is not a ros2msg definition", path)
+        return dec
+    cls = S.MESSAGE_TYPES[topic]
+
+    def decode(data: bytes) -> Any:
+        msg = cls()
+        msg.ParseFromString(data)
+        return msg
+
+    return decode
+
+
+def pose_values(profile: str, m: Any) -> tuple[float, ...]:
+    """x, y, z and the quaternion (x, y, z, w) of a decoded pose message, in NCLT's axes."""
+    p, o = m.pose.position, m.pose.orientation
+    if profile != ROS2:
+        return (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+    from relattr_viz.mcapio.ros2.frames import enu_to_ned
+
+    xyz, q = enu_to_ned((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
+    return (*xyz, *q)
