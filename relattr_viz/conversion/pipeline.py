@@ -25,7 +25,7 @@ from relattr_viz.conversion.digest import inputs_digest
 from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
 from relattr_viz.conversion.selection import FrameSelection
 from relattr_viz.conversion.worker import FrameWorker, processed_frames
-from relattr_viz.errors import ConfigError, DatasetError, printable
+from relattr_viz.errors import ConfigError, DatasetError, option_flag, printable
 from relattr_viz.grid import GridSpec, PlaceGrid
 from relattr_viz.limits import resolve_workers
 from relattr_viz.mcapio.output import check_session_output, session_output
@@ -95,7 +95,7 @@ def _digested_inputs(source: FrameSource, options: ConvertOptions) -> list[tuple
     if options.undistort_map is not None:
         inputs.append(("undistortion map", options.undistort_map))
     if options.grid_from is not None:
-        inputs.append(("--grid-from session", options.grid_from))
+        inputs.append((f"{option_flag('grid_from')} session", options.grid_from))
     return inputs
 
 
@@ -135,7 +135,7 @@ def check_convert_paths(
     if options.undistort_map is not None:
         inputs.append(("undistortion map", options.undistort_map))
     if options.grid_from is not None:
-        inputs.append(("--grid-from session", options.grid_from))
+        inputs.append((f"{option_flag('grid_from')} session", options.grid_from))
     if model is not None:
         inputs.append(("model file", model))
     check_distinct([("output", out)], inputs)
@@ -240,13 +240,13 @@ def grid_warnings(grid: PlaceGrid, summary: ConvertSummary) -> list[str]:
         out.append(
             f"{merged} labelled places share {len(shared)} cells (up to {shared[worst]} in "
             f"{grid.label(worst)}): their images get one place class; give a finer grid "
-            "(--grid-cells) or leave the default, one cell per place"
+            f"({option_flag('grid_cells')}) or leave the default, one cell per place"
         )
     de, dn = grid.cell_size
     if max(de, dn) > 20 * min(de, dn) and summary.occupied_cells > 1:
         out.append(
             f"the grid's cells are {de:.3g} x {dn:.3g} m (east x north): places along the short side "
-            "share a class; give --grid-cell-size or --grid-bounds"
+            f"share a class; give {option_flag('grid_cell_size')} or {option_flag('grid_bounds')}"
         )
     return out
 

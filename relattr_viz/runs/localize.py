@@ -25,7 +25,9 @@ from relattr_viz.runs.sessions import LoadedSession, open_pair
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel
+    from relattr_viz.localization.codebook import CodeBook
     from relattr_viz.localization.config import WholeDatabaseConfig
+    from relattr_viz.localization.inputs import ContextStrengths
     from relattr_viz.localization.wholedb import WholeDatabaseResults
 
 __all__ = ["LocalizeRun", "localize", "run_inputs", "write_results"]
@@ -112,17 +114,8 @@ def localize(
     )
     whole = None
     if whole_database is not None:
-        from relattr_viz.localization.wholedb import run_whole_database
-
-        whole = run_whole_database(
-            db.descriptors,
-            q.descriptors,
-            config,
-            whole_database,
-            context_strengths=context,
-            progress=whole_database_progress,
-            workers=workers,
-            codes=results.codebook,
+        whole = _whole_database(
+            db, q, config, whole_database, context, results.codebook, whole_database_progress, workers
         )
     return LocalizeRun(
         database=db,
@@ -133,6 +126,33 @@ def localize(
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
         whole_database=whole,
+    )
+
+
+def _whole_database(
+    db: LoadedSession,
+    q: LoadedSession,
+    config: ProtocolConfig,
+    whole_database: WholeDatabaseConfig,
+    context: ContextStrengths | None,
+    codes: CodeBook | None,
+    progress: Progress | None,
+    workers: int | None,
+) -> WholeDatabaseResults:
+    """The VPR whole-database protocol on the same sessions as the paper's (``config``'s
+    prototypes, seed and methods, the same context strengths), reusing the codes the paper's
+    protocol fit (``codes``: its results' codebook)."""
+    from relattr_viz.localization.wholedb import run_whole_database
+
+    return run_whole_database(
+        db.descriptors,
+        q.descriptors,
+        config,
+        whole_database,
+        context_strengths=context,
+        progress=progress,
+        workers=workers,
+        codes=codes,
     )
 
 

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, BinaryIO
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.errors import McapFormatError, ModelError, printable
+from relattr_viz.errors import McapFormatError, ModelError, option_flag, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import DescriptorSet
@@ -144,7 +144,8 @@ def _load(path: Path, held: BinaryIO) -> LoadedSession:
         if reader.descriptor_info() is None:
             raise McapFormatError(
                 "has no /descriptors channel; localize needs it. Convert the session again "
-                "with descriptors on (the default): relattr-viz convert ROOT --session DATE --out FILE",
+                f"with descriptors on (the default): relattr-viz convert ROOT {option_flag('session')} DATE "
+                f"{option_flag('out')} FILE",
                 path,
             )
         frames = reader.frames()
@@ -211,8 +212,8 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
         if loaded.sha256 != channel.model_sha256:
             raise ModelError(
                 f"is not the model that made the descriptors: they were made by {_short(channel)}, "
-                f"this file is sha256 {loaded.sha256[:12]}; convert again with --model {model}, "
-                "or pass the model that made them",
+                f"this file is sha256 {loaded.sha256[:12]}; convert again with {option_flag('model')} "
+                f"{model}, or pass the model that made them",
                 model,
             )
         return loaded
@@ -226,7 +227,7 @@ def resolve_model(channel: DescriptorChannelInfo, model: Path | None) -> Attribu
             return load_model(path)
     raise ModelError(
         f"the descriptors were made by {_short(channel)}, which is not a shipped model; "
-        "pass it with --model FILE"
+        f"pass it with {option_flag('model')} FILE"
     )
 
 
@@ -240,18 +241,19 @@ def open_pair(
     if db.channel.model_sha256 != q.channel.model_sha256:
         raise ModelError(
             f"descriptor channels come from different models: {db.path} has {_short(db.channel)}, "
-            f"{q.path} has {_short(q.channel)}; convert both with the same --model"
+            f"{q.path} has {_short(q.channel)}; convert both with the same {option_flag('model')}"
         )
     if db.grid != q.grid:
         raise McapFormatError(
             f"the two sessions use different place-class grids ({db.grid.to_dict()} vs {q.grid.to_dict()}); "
-            f"convert the queries with --grid-from {db.path}",
+            f"convert the queries with {option_flag('grid_from')} {db.path}",
             q.path,
         )
     if db.geo != q.geo:
         raise McapFormatError(
             f"the two sessions use different local frames ({db.geo.describe()} vs {q.geo.describe()}), "
-            f"so their positions are not comparable; convert the queries with --grid-from {db.path}",
+            f"so their positions are not comparable; convert the queries with {option_flag('grid_from')} "
+            f"{db.path}",
             q.path,
         )
     attr_model = resolve_model(db.channel, model)

@@ -11,7 +11,7 @@ from typing import Any
 
 import yaml
 
-from relattr_viz.errors import McapFormatError
+from relattr_viz.errors import McapFormatError, option_flag
 from relattr_viz.mcapio.encoding import ChannelSpec
 
 __all__ = [
@@ -161,7 +161,7 @@ def read_bag_metadata(folder: Path) -> BagMetadata:
     except FileNotFoundError as exc:
         raise McapFormatError(
             f"cannot open: a folder without {METADATA_FILE}, so not a rosbag2 (a session in the ros2 "
-            "profile is the folder that 'relattr-viz convert --profile ros2' makes)",
+            f"profile is the folder that 'relattr-viz convert {option_flag('profile')} ros2' makes)",
             folder,
         ) from exc
     except (OSError, UnicodeDecodeError) as exc:
