@@ -1213,7 +1213,7 @@ def test_no_frame_written_is_an_error_naming_the_cause(
         needle = "nanoseconds?"
     else:  # frames off the ground-truth rows, which are 6.7 ms apart
         _shift_names(sess.images_dir / "Cam5", 1234)
-        extra, needle = ["--max-gap", 0.001], "gap longer than --max-gap 0.001 s"
+        extra, needle = ["--max-gap", 0.001], "gap longer than --max-gap-s 0.001 s"
     before = snapshot(sess.root)
     out = tmp_path / "e.mcap"
     r = cli("convert", *src, "-s", sess.date, "-o", out, "--workers", 1, "--no-descriptors", *extra)

@@ -1,5 +1,5 @@
-"""The common layouts without positions (relattr_viz/vpr/layouts.py): each read as sessions with
-one made-up cell per place, each refused with a message that says what to convert instead."""
+"""The common layouts without positions (relattr_viz/sources/vpr/layouts/): each read as sessions
+with one made-up cell per place, each refused with a message that says what to convert instead."""
 
 from __future__ import annotations
 

@@ -1,16 +1,14 @@
 """Which reader reads a path: :func:`open_source` picks the NCLT reader, the VPR folder reader or
-one of the layouts of :mod:`relattr_viz.sources.vpr.layouts` (``fmt="auto"``) or the one named."""
+one of the layouts of :mod:`relattr_viz.sources.vpr.layouts` (``fmt="auto"``) or the one named.
+The readers are imported when a path is opened, one way: no reader imports the registry."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.sources.types import FrameSource
-
-if TYPE_CHECKING:
-    pass
 
 __all__ = ["FORMATS", "Format", "open_source"]
 

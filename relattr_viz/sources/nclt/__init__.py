@@ -1,4 +1,6 @@
-"""The NCLT dataset reader: sessions, ground truth, and Ladybug3 frames."""
+"""The NCLT dataset reader: finding a session's files (:mod:`.session`), its ground truth
+(:mod:`.groundtruth`), its Ladybug3 images in a folder or tarball (:mod:`.images`), the session
+opened as posed frames (:mod:`.source`) and the per-frame processing (:mod:`.frames`)."""
 
 from relattr_viz.sources.nclt.frames import (
     FrameOptions,
@@ -9,9 +11,8 @@ from relattr_viz.sources.nclt.frames import (
 )
 from relattr_viz.sources.nclt.groundtruth import GroundTruth, PoseLookup, PoseStatus, load_groundtruth
 from relattr_viz.sources.nclt.images import iter_folder, iter_tarball
-from relattr_viz.sources.nclt.session import locate_session
-from relattr_viz.sources.nclt.source import SessionSource
-from relattr_viz.sources.types import RawFrame
+from relattr_viz.sources.nclt.session import locate_session, nclt_sessions
+from relattr_viz.sources.nclt.source import SessionSource, open_nclt
 
 __all__ = [
     "FrameOptions",
@@ -19,7 +20,6 @@ __all__ = [
     "PoseLookup",
     "PoseStatus",
     "ProcessedFrame",
-    "RawFrame",
     "SessionSource",
     "UndistortMap",
     "iter_folder",
@@ -27,5 +27,7 @@ __all__ = [
     "load_groundtruth",
     "load_u2d",
     "locate_session",
+    "nclt_sessions",
+    "open_nclt",
     "process_image",
 ]
