@@ -82,7 +82,7 @@ def test_localize_rrd_with_the_database_replaced_meanwhile_uses_the_file_it_read
 ) -> None:
     """The whole command: the database is swapped for the query session right after loading; the
     results name the sha256 of the file that was read, and the recording is written from it."""
-    import relattr_viz.localize as loc
+    import relattr_viz.runs.sessions as loc
 
     db = _copy(converted_sample.database, tmp_path / "db.mcap")
     old_sha = hashlib.sha256(db.read_bytes()).hexdigest()
