@@ -22,7 +22,8 @@ from relattr_viz.errors import shown
 from relattr_viz.stages.convert_many import ConvertManyRequest
 
 if TYPE_CHECKING:
-    from relattr_viz.cluster.runner import ManyResult, SessionProgress
+    from relattr_viz.cluster.runner import ManyResult
+    from relattr_viz.progress import SessionProgress
 
 __all__ = ["convert_many", "many_reported"]
 
