@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from relattr_viz.errors import McapFormatError
-from relattr_viz.mcapio import SessionReader
 from relattr_viz.mcapio import schemas as S
+from relattr_viz.mcapio.reader import SessionReader
 from tests.conftest import ConvertedSample
 from tests.helpers.cli import cli, sole_error_line
 from tests.helpers.faults import mcap_with_grid, snapshot

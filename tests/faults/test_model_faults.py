@@ -20,7 +20,7 @@ import torch
 from relattr_viz.attributes.model import load_model
 from relattr_viz.attributes.model_file import tensors_digest
 from relattr_viz.errors import ModelError
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from tests.conftest import ConvertedSample
 from tests.helpers.cli import cli, sole_error_line
 from tests.helpers.faults import GIST, MakeSession, no_output, non_utf8, snapshot

@@ -18,7 +18,7 @@ import pytest
 
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import DatasetError
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.nclt.session import locate_session
 from relattr_viz.sources.types import SKIP_UNREADABLE
 from tests.helpers.cli import cli, sole_error_line

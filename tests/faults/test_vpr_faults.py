@@ -16,7 +16,7 @@ from relattr_viz import limits
 from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import DatasetError
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.vpr import open_vpr_folder, parse_name
 from tests.helpers.cli import cli, one_line_error, run_cli
 from tests.helpers.faults import no_partials, snapshot, vpr_folder, vpr_name

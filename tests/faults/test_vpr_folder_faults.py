@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 from typer.testing import Result
 
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from tests.helpers.cli import cli, sole_error_line
 from tests.helpers.faults import frames_of, no_output, non_utf8, snapshot
 

@@ -20,7 +20,7 @@ from typer.testing import Result
 from relattr_viz.attributes.model import default_model_path
 from relattr_viz.attributes.osr import OSR_CATEGORIES
 from relattr_viz.conversion.options import ConvertOptions
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.vpr import format_name
 from tests.conftest import FakeSession
 from tests.helpers.cli import cli

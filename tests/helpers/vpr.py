@@ -13,7 +13,7 @@ import numpy as np
 from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
 from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.geo import utm_to_latlon
-from relattr_viz.mcapio import SessionReader
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.sources.vpr import format_name, open_vpr_folder
 from relattr_viz.sources.vpr.names import FIELDS
 from tests.helpers.paths import REPO

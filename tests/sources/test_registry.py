@@ -12,7 +12,7 @@ from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.geo import NCLT_GEO
 from relattr_viz.grid import GridSpec, PlaceGrid
-from relattr_viz.sources.nclt.session import SessionSource
+from relattr_viz.sources.nclt.source import SessionSource
 from relattr_viz.sources.registry import open_source
 from relattr_viz.sources.vpr import VprSource
 from tests.helpers.vpr import E0, N0, Place, info_and_frames, write_folder

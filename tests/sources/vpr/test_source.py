@@ -15,7 +15,7 @@ from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.errors import ConfigError, DatasetError, McapFormatError
 from relattr_viz.geo import UtmFrame, utm_to_latlon
 from relattr_viz.grid import GridSpec, PlaceGrid
-from relattr_viz.sources.nclt.session import SessionSource
+from relattr_viz.sources.nclt.source import SessionSource
 from relattr_viz.sources.registry import open_source
 from relattr_viz.sources.types import SKIP_UNREADABLE
 from relattr_viz.sources.vpr import format_name, parse_timestamp
