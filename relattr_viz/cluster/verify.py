@@ -95,7 +95,7 @@ def check_output(
         return f"holds {have}, this run writes {want}"
     try:
         reference = read_reference(options.grid_from) if options.grid_from is not None else None
-        opened = source.open(options, reference)
+        opened = source.open(options.read_options(), reference)
         expected = output_metadata(source, options, opened, reference)
         grid = resolve_grid(options, opened, reference)
     except RelattrError as exc:
