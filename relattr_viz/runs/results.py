@@ -1,5 +1,6 @@
-"""The results file of a localize run: what it holds (``schemas/results.schema.json``), the
-notes that explain it, the inputs and library versions it records, and its atomic write."""
+"""What the results file of a localize run records beside its figures: its schema version
+(``schemas/localize-results.schema.json``), the notes that explain it, the inputs and the library
+versions. The run writes the file (:func:`relattr_viz.runs.localize.write_results`)."""
 
 from __future__ import annotations
 
