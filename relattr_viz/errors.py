@@ -27,12 +27,12 @@ __all__ = [
 _CONTROLS = {c: f"\\x{c:02x}" for c in (*range(0x20), 0x7F, *range(0x80, 0xA0))}
 
 
-def option_flag(field: str) -> str:
+def option_flag(field: str, *, negated: bool = False) -> str:
     """How the command line spells the option that is field ``field`` of an options dataclass:
-    ``max_gap_s`` -> ``--max-gap-s``. The one spelling rule: every flag is its field's name with
-    dashes, so a message that points at another option names its field through this function and
-    never spells a flag of its own."""
-    return "--" + field.replace("_", "-")
+    ``max_gap_s`` -> ``--max-gap-s`` (``negated``: the off switch of a boolean, ``--no-figure``).
+    The one spelling rule: every flag is its field's name with dashes, so a message that points at
+    another option names its field through this function and never spells a flag of its own."""
+    return ("--no-" if negated else "--") + field.replace("_", "-")
 
 
 def shown(text: str) -> str:

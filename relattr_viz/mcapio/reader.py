@@ -315,7 +315,7 @@ class SessionReader:
         if info is None:
             raise McapFormatError(
                 f"has no {S.DESCRIPTOR_TOPIC} channel (convert again without "
-                f"--no-{option_flag('descriptors').removeprefix('--')} to compute descriptors)",
+                f"{option_flag('descriptors', negated=True)} to compute descriptors)",
                 self.path,
             )
         ts: list[int] = []

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import atomic_write
-from relattr_viz.errors import ConfigError
+from relattr_viz.errors import ConfigError, option_flag
 
 if TYPE_CHECKING:
     from relattr_viz.localization.frontier import FrontierResults
@@ -55,7 +55,7 @@ def _pyplot() -> Any:
     except ImportError as exc:  # pragma: no cover - the extra is installed with [dev]
         raise ConfigError(
             "the frontier figure needs matplotlib: pip install 'relattr-viz[plot]' "
-            "(or leave the figure out with --no-figure)"
+            f"(or leave the figure out with {option_flag('figure', negated=True)})"
         ) from exc
     return plt
 

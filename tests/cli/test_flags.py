@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +79,21 @@ def test_every_option_a_library_error_names_is_a_flag() -> None:
 
 def test_an_error_names_its_option_as_the_flag() -> None:
     assert option_flag("grid_cells") == "--grid-cells" and option_flag("max_gap_s") == "--max-gap-s"
+    assert option_flag("figure", negated=True) == "--no-figure"
     err = ConfigError("must be >= 1, got 0", option="describers")
     assert str(err) == "describers must be >= 1, got 0"
     assert err.exact(option_flag) == "--describers must be >= 1, got 0"
+
+
+def test_every_negated_flag_named_in_a_library_message_is_a_switch_of_a_command() -> None:
+    """A message that tells the user to turn something off names a ``--no-`` switch that exists."""
+    pattern = re.compile(r"option_flag\(\s*['\"](\w+)['\"],\s*negated=True\)")
+    named = {
+        field
+        for path in PACKAGE.rglob("*.py")
+        if "cli" not in path.parts
+        for field in pattern.findall(path.read_text())
+    }
+    switches = {o for command in _commands().values() for p in command.params for o in p.secondary_opts}
+    assert named >= {"descriptors", "figure"}
+    assert {option_flag(n, negated=True) for n in named} <= switches
