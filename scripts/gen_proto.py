@@ -7,7 +7,7 @@ users need no protobuf compiler. Needs the dev extra (grpcio-tools). Usage:
 
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
 from grpc_tools import protoc  # type: ignore[import-untyped]
@@ -15,7 +15,9 @@ from grpc_tools import protoc  # type: ignore[import-untyped]
 
 def main() -> int:
     root = Path(__file__).resolve().parents[1]
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else root / "relattr_viz" / "mcapio" / "_pb"
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out", nargs="?", type=Path, default=root / "relattr_viz" / "mcapio" / "_pb")
+    out = parser.parse_args().out
     out.mkdir(parents=True, exist_ok=True)
     include = Path(protoc.__file__).parent / "_proto"
     protos = sorted((root / "schemas" / "relattr_viz").glob("*.proto"))
