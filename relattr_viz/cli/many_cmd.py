@@ -1,9 +1,9 @@
 """``relattr-viz convert-many``: many sessions at once on Ray.
 
-Like the rest of the CLI it parses, calls one stage (:func:`~relattr_viz.cluster.runner.convert_many`)
-and reports. Ray is imported only when it runs. Exit status: 0 when everything succeeded, 1 when
-the run finished but some sessions failed (each is listed with its error), 2 for an error that
-stopped the run, 130 on Ctrl-C.
+Like the rest of the CLI it parses, calls one stage
+(:func:`~relattr_viz.stages.convert_many.run_convert_many`) and reports. Ray is imported only
+when it runs. Exit status: 0 when everything succeeded, 1 when the run finished but some sessions
+failed (each is listed with its error), 2 for an error that stopped the run, 130 on Ctrl-C.
 """
 
 from __future__ import annotations
