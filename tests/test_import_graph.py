@@ -126,19 +126,20 @@ def test_no_module_imports_a_layer_above_its_own() -> None:
     assert bad == []
 
 
-def test_no_import_forms_a_circle() -> None:
-    graph = {m: _edges(m) for m in MODULES}
+def circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every import circle of ``graph`` (module -> the modules it imports): its strongly connected
+    components of more than one module (Tarjan's algorithm), each sorted."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
     on_stack: set[str] = set()
-    circles: list[list[str]] = []
+    found: list[list[str]] = []
 
-    def visit(v: str) -> None:  # Tarjan's strongly connected components
+    def visit(v: str) -> None:
         index[v] = low[v] = len(index)
         stack.append(v)
         on_stack.add(v)
-        for w in graph[v]:
+        for w in graph.get(v, ()):
             if w not in index:
                 visit(w)
                 low[v] = min(low[v], low[w])
@@ -153,12 +154,16 @@ def test_no_import_forms_a_circle() -> None:
                 if w == v:
                     break
             if len(component) > 1:
-                circles.append(sorted(component))
+                found.append(sorted(component))
 
     for module in graph:
         if module not in index:
             visit(module)
-    assert circles == []
+    return found
+
+
+def test_no_import_forms_a_circle() -> None:
+    assert circles({m: _edges(m) for m in MODULES}) == []
 
 
 def _defined(path: Path) -> set[str]:
@@ -240,11 +245,14 @@ def test_the_localization_package_names_every_export_lazily() -> None:
         )
 
 
-def test_the_layer_test_sees_a_violation_and_a_circle(tmp_path: Path) -> None:
-    """The checks above can fail: a reader importing a stage is above its layer."""
+def test_the_layer_test_sees_a_violation_and_a_circle() -> None:
+    """The checks above can fail: a reader importing a stage is above its layer, and a circle
+    through three modules is found while a chain is not."""
     assert _layer("relattr_viz.sources.nclt.session") < _layer("relattr_viz.stages.convert")
     assert _layer("relattr_viz.viz.recording") > _layer("relattr_viz.runs.localize")
     assert _layer("relattr_viz.unknown_thing") == -1
+    assert circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert circles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
 
 
 def test_the_cli_starts_without_the_heavy_libraries() -> None:
