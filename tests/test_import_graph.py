@@ -27,6 +27,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "relattr_viz.limits",
             "relattr_viz.atomic",
             "relattr_viz.progress",
+            "relattr_viz.signals",
             "relattr_viz.geo",
             "relattr_viz.grid",
             "relattr_viz.imagesize",

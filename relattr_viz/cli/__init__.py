@@ -33,10 +33,11 @@ from relattr_viz.cli import (  # noqa: F401  (each registers its command on the 
 )
 from relattr_viz.cli.app import app
 from relattr_viz.cli.progress import PROGRESS_SECONDS_ENV
-from relattr_viz.cli.report import EXIT_ERROR, EXIT_INTERRUPTED
+from relattr_viz.cli.report import EXIT_ERROR, EXIT_INTERRUPTED, exit_on_signals
 
 __all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "PROGRESS_SECONDS_ENV", "app", "main"]
 
 
 def main() -> None:
+    exit_on_signals()  # a signal before a command's work begins: one line, 130/143/129
     app()

@@ -57,9 +57,9 @@ class _Terminated(KeyboardInterrupt):
 
 @contextmanager
 def _terminate_like_interrupt() -> Iterator[list[int]]:
-    """SIGTERM and SIGHUP raise :class:`_Terminated` for the block; the signals received are
-    listed in what it yields (Ray's C++ code turns an exception raised while it waits into a plain
-    KeyboardInterrupt, so the list says which signal it was)."""
+    """SIGTERM and SIGHUP raise :class:`_Terminated` for the block, SIGINT KeyboardInterrupt; the
+    terminating signals received are listed in what it yields (Ray's C++ code turns an exception
+    raised while it waits into a plain KeyboardInterrupt, so the list says which signal it was)."""
     received: list[int] = []
     if threading.current_thread() is not threading.main_thread():
         yield received
@@ -69,12 +69,39 @@ def _terminate_like_interrupt() -> Iterator[list[int]]:
         received.append(signum)
         raise _Terminated(signum)
 
-    previous = {sig: signal.signal(sig, terminated) for sig in _TERMINATING}
+    # Ctrl-C raises KeyboardInterrupt; a signal the process was told to ignore (nohup's SIGHUP, a
+    # background job's SIGINT) stays ignored
+    wanted = {signal.SIGINT: signal.default_int_handler, **dict.fromkeys(_TERMINATING, terminated)}
+    previous = {
+        sig: signal.signal(sig, handler)
+        for sig, handler in wanted.items()
+        if signal.getsignal(sig) is not signal.SIG_IGN
+    }
     try:
         yield received
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def _exit_now(signum: int, _frame: object) -> None:
+    """Before a command starts its work (and after it ended) a signal has nothing to unwind."""
+    if signum == signal.SIGINT:
+        err("interrupted")
+        raise SystemExit(EXIT_INTERRUPTED)
+    err(f"terminated by {signal.Signals(signum).name}")
+    raise SystemExit(128 + signum)
+
+
+def exit_on_signals() -> None:
+    """From here on SIGINT, SIGTERM and SIGHUP end the process with one line and 130, 143 or 129
+    (``main`` calls it first; each command's :func:`reported` block handles them inside). Those
+    the process was told to ignore (``nohup``, a background job's SIGINT) stay ignored."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for sig in (signal.SIGINT, *_TERMINATING):
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, _exit_now)
 
 
 @contextmanager

@@ -12,9 +12,17 @@ embedded local instance, as no address is.
 Joining is bounded in time: before ``ray.init`` the address must answer a gRPC handshake within
 ``timeout_s`` (:data:`DEFAULT_CONNECT_TIMEOUT_S`), else a ClusterError names it, so that an address
 where no Ray listens (a closed port, an unresolvable host, a web server) fails in seconds instead of
-retrying forever. Ray's own SIGTERM/SIGHUP handlers (a crash dump and exit 1) are replaced, for the
-block, by the ones in place before it (the CLI's, which unwind and exit 143/129). A local instance
-keeps its session files in a private folder (mode 0700) that is removed when it ends.
+retrying forever. A local instance keeps its session files in a private folder (mode 0700) that is
+removed when it ends.
+
+Signals (issue 33). Ray installs handlers of its own in ``ray.init`` (a Python SIGTERM handler that
+exits 15, and absl's C++ failure handler, which prints a crash dump and exits 1) and leaves SIGTERM
+at its default action after ``ray.shutdown``. So that the caller's handlers (the CLI's, which
+unwind and exit 143/130/129) are the only ones that ever act: Ray is imported with
+``RAY_DISABLE_FAILURE_SIGNAL_HANDLER=1`` for this process only (its child processes keep their
+crash dumps), and starting, joining and stopping run under a :class:`~relattr_viz.signals.SignalHold`,
+which records a signal that lands there and delivers it once Ray is up (so the block's cleanup
+stops it) or down.
 """
 
 from __future__ import annotations
@@ -25,11 +33,9 @@ import logging
 import os
 import secrets
 import shutil
-import signal
 import socket
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -37,6 +43,7 @@ from types import ModuleType
 from typing import Any
 
 from relattr_viz.errors import ClusterError, ConfigError, option_flag
+from relattr_viz.signals import SignalHold
 
 __all__ = [
     "DEFAULT_CONNECT_TIMEOUT_S",
@@ -57,8 +64,8 @@ _TOKEN_VARS = ("RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH")
 #: how long joining a cluster may take before the address counts as not answering (seconds)
 DEFAULT_CONNECT_TIMEOUT_S = 30.0
 MAX_CONNECT_TIMEOUT_S = 3600.0
-#: Ray replaces these handlers in ``ray.init``; the block restores the caller's
-_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+#: read once, when Ray is imported: absl's crash-dump handler stays out of this (the driver) process
+_NO_FAILURE_HANDLER = "RAY_DISABLE_FAILURE_SIGNAL_HANDLER"
 
 
 @dataclass(frozen=True)
@@ -240,15 +247,23 @@ def ray_cluster(
         check_reachable(address, timeout_s)
     local = address is None or is_loopback(address)
     with _ray_environment(local, token=address is None):
-        ray = import_ray()
+        ray = _import_driver_ray()
         _check_local_only(local)
-        with _session_dir(address is None) as temp_dir:
+        hold = SignalHold()  # Ray starts and stops with the caller's signals held
+        temp_dir: str | None = None
+        try:
+            temp_dir = _session_dir() if address is None else None
             _init(ray, address, num_cpus, temp_dir)
+            hold.release()  # a signal that came while Ray started is raised here, inside the try
+            yield _cluster_info(ray, address)
+        finally:
+            hold.hold()
             try:
-                yield _cluster_info(ray, address)
+                ray.shutdown()
+                if temp_dir is not None:
+                    shutil.rmtree(temp_dir, ignore_errors=True)
             finally:
-                with _own_signal_handlers():
-                    ray.shutdown()
+                hold.release()
 
 
 @contextlib.contextmanager
@@ -283,17 +298,24 @@ def _check_local_only(local: bool) -> None:
         )
 
 
-@contextlib.contextmanager
-def _session_dir(wanted: bool) -> Iterator[str | None]:
-    """A local instance's private session folder (short: Ray's sockets live there), removed after."""
-    if not wanted:
-        yield None
-        return
-    temp_dir = tempfile.mkdtemp(prefix="rv-ray-", dir="/tmp")
+def _import_driver_ray() -> ModuleType:
+    """``ray``, imported with absl's failure-signal handler off in this process: the variable is
+    set for the import only, so the processes Ray starts later keep their crash dumps. When Ray was
+    imported before, its choice stands (the hold still keeps the caller's handlers in place)."""
+    saved = os.environ.get(_NO_FAILURE_HANDLER)
+    os.environ[_NO_FAILURE_HANDLER] = "1"
     try:
-        yield temp_dir
+        return import_ray()
     finally:
-        shutil.rmtree(temp_dir, ignore_errors=True)
+        if saved is None:
+            os.environ.pop(_NO_FAILURE_HANDLER, None)
+        else:
+            os.environ[_NO_FAILURE_HANDLER] = saved
+
+
+def _session_dir() -> str:
+    """A local instance's private session folder (short: Ray's sockets live there)."""
+    return tempfile.mkdtemp(prefix="rv-ray-", dir="/tmp")
 
 
 def _init(ray: ModuleType, address: str | None, num_cpus: int | None, temp_dir: str | None) -> None:
@@ -305,37 +327,36 @@ def _init(ray: ModuleType, address: str | None, num_cpus: int | None, temp_dir: 
     else:
         kwargs.update(address=address)
     try:
-        with _own_signal_handlers():
-            ray.init(**kwargs)
+        ray.init(**kwargs)
     except (ConnectionError, RuntimeError, ValueError, TimeoutError, OSError) as exc:
         what = "start a local Ray instance" if address is None else f"join the Ray cluster at {address}"
         raise ClusterError(f"cannot {what} ({_first_line(exc)})") from exc
 
 
-def cancel_tasks(ray: ModuleType, refs: Sequence[Any], wait_s: float = 5.0) -> None:
-    """End the started tasks ``refs`` (an interrupted run), waiting up to ``wait_s`` seconds for
-    them to be gone, so that the driver's cleanup comes after theirs."""
+def cancel_tasks(ray: ModuleType, refs: Sequence[Any], wait_s: float = 5.0, *, force: bool = True) -> None:
+    """End the started tasks ``refs`` (an interrupted run), so that the driver's cleanup comes
+    after theirs.
+
+    Each is first cancelled gently (a KeyboardInterrupt inside the task, which unwinds and removes
+    its own partial file), and given ``wait_s`` seconds to end. With ``force``, a task still running
+    then is killed. Forcing first is what used to end one interrupted run in ten with exit 1: Ray
+    2.61's driver aborts ("Check failed: ... Tried to complete task that was not pending") when a
+    force-cancelled task's reply still comes back (issue 33). A local instance passes
+    ``force=False``: ``ray.shutdown`` ends whatever is left."""
+    refs = list(refs)
     for ref in refs:
+        with contextlib.suppress(Exception):
+            ray.cancel(ref, force=False)
+    pending: list[Any] = refs
+    with contextlib.suppress(Exception):
+        _, pending = ray.wait(refs, num_returns=len(refs), timeout=wait_s)
+    if not (force and pending):
+        return
+    for ref in pending:
         with contextlib.suppress(Exception):
             ray.cancel(ref, force=True)
     with contextlib.suppress(Exception):
-        ray.wait(list(refs), num_returns=len(refs), timeout=wait_s)
-
-
-@contextlib.contextmanager
-def _own_signal_handlers() -> Iterator[None]:
-    """Keep this process's SIGTERM and SIGHUP handlers over a block that lets Ray install its own
-    (``ray.init`` makes SIGTERM print a crash dump and exit 1, skipping every cleanup)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    before = {sig: signal.getsignal(sig) for sig in _SIGNALS}
-    try:
-        yield
-    finally:
-        for sig, handler in before.items():
-            if handler is not None:
-                signal.signal(sig, handler)
+        ray.wait(pending, num_returns=len(pending), timeout=wait_s)
 
 
 @dataclass(frozen=True)
