@@ -20,6 +20,7 @@ from relattr_viz.errors import ConfigError, printable
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.progress import Progress
 from relattr_viz.runs.matrix import Cell, MatrixRun, SessionEntry
+from relattr_viz.signals import SignalHold
 
 __all__ = ["LoadTask", "PairTask", "run_pairs"]
 
@@ -40,10 +41,12 @@ def run_pairs(
     progress: Progress | None = None,
     max_retries: int = 3,
     poll_s: float = 0.5,
+    force_cancel: bool = True,
 ) -> MatrixRun:
     """Run ``pair`` on every pair of sessions (``entries`` indices) on the connected cluster, each
     session loaded once by ``load``; ``progress(done, total)`` counts the pairs. A session that
-    could not be read (its entry's ``error``) fails its pairs without a task."""
+    could not be read (its entry's ``error``) fails its pairs without a task. An interrupted run
+    ends its tasks (:func:`~relattr_viz.cluster.engine.cancel_tasks`, with ``force_cancel``)."""
     ray = import_ray()
     t0 = time.perf_counter()
     if not pairs:
@@ -51,22 +54,29 @@ def run_pairs(
     model_arg = None if model is None else str(Path(model).resolve())
     used = sorted({i for p in pairs for i in p})
     load_remote = ray.remote(load).options(num_cpus=1, max_retries=max_retries)
-    loaded = {i: load_remote.remote(str(entries[i].path)) for i in used if entries[i].error is None}
     task = ray.remote(pair).options(num_cpus=1, max_retries=max_retries, retry_exceptions=False)
+    loaded: dict[int, Any] = {}
     refs: dict[Any, tuple[int, int]] = {}
     cells: dict[tuple[int, int], Cell] = {}
-    for db, q in pairs:
-        bad = entries[db].error or entries[q].error
-        if bad is not None:
-            cells[(db, q)] = Cell(db, q, error=bad)
-        else:
-            refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
-    if progress is not None:
-        progress(len(cells), len(pairs))
     try:
+        hold = SignalHold()  # a signal while submitting ends every task, also the ones after it
+        try:
+            for i in used:
+                if entries[i].error is None:
+                    loaded[i] = load_remote.remote(str(entries[i].path))
+            for db, q in pairs:
+                bad = entries[db].error or entries[q].error
+                if bad is not None:
+                    cells[(db, q)] = Cell(db, q, error=bad)
+                else:
+                    refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
+        finally:
+            hold.release()
+        if progress is not None:
+            progress(len(cells), len(pairs))
         _collect(ray, refs, cells, len(pairs), progress, poll_s)
     except BaseException:
-        cancel_tasks(ray, [*refs, *loaded.values()])  # they end before the driver does
+        cancel_tasks(ray, [*refs, *loaded.values()], force=force_cancel)  # they end before the driver does
         raise
     return MatrixRun(
         sessions=tuple(entries),

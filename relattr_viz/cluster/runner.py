@@ -31,6 +31,7 @@ from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
 from relattr_viz.conversion.pipeline import creation_time
 from relattr_viz.errors import ConfigError, printable
 from relattr_viz.progress import ManyProgress, SessionStatus
+from relattr_viz.signals import SignalHold
 
 __all__ = ["EngineOptions", "ManyResult", "SessionOutcome", "SessionTask", "run_sessions"]
 
@@ -128,12 +129,18 @@ def run_sessions(
     rows = SessionRows(jobs, progress)
     pool = _describers(cluster, model, engine) if descriptors else None
     board = ray.remote(ProgressBoard).options(num_cpus=0, max_restarts=-1).remote()
+    refs: dict[Any, int] = {}
     try:
-        refs = _submit(ray.remote(task), jobs, options, pool, board, force, engine)
         try:
+            hold = SignalHold()  # a signal while submitting ends every task, also the ones after it
+            try:
+                _submit(ray.remote(task), jobs, options, pool, board, force, engine, refs)
+            finally:
+                hold.release()
             outcomes = _collect(ray, refs, jobs, board, rows, described=pool is not None, poll_s=poll_s)
         except BaseException:
-            cancel_tasks(ray, list(refs))  # the killed tasks end before their files are swept
+            # the tasks end before their files are swept; a local instance's stragglers end with it
+            cancel_tasks(ray, list(refs), force=cluster.address is not None)
             raise
     finally:
         stop_describers(pool)
@@ -183,18 +190,18 @@ def _submit(
     board: Any,
     force: bool,
     engine: EngineOptions,
-) -> dict[Any, int]:
-    """Start one ``task`` (a Ray remote function) per job; returns each task's job index. A query
-    session's task is given its database's (``plan_jobs`` puts databases first), and waits for it."""
+    refs: dict[Any, int],
+) -> None:
+    """Start one ``task`` (a Ray remote function) per job, each entered in ``refs`` with its job
+    index. A query session's task is given its database's (``plan_jobs`` puts databases first), and
+    waits for it."""
     task = task.options(num_cpus=engine.session_cpus, max_retries=engine.max_retries, retry_exceptions=False)
-    refs: dict[Any, int] = {}
     by_out: dict[Path, Any] = {}
     for i, job in enumerate(jobs):
         after = by_out.get(job.grid_from) if job.grid_from is not None else None
         ref = task.remote(i, job, options, pool, board, force, after)
         refs[ref] = i
         by_out[job.out] = ref
-    return refs
 
 
 def _collect(
