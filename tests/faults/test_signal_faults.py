@@ -1,7 +1,12 @@
 """Signals to many-session runs: every path ends the Ray work the run started, removes the
 partial files, and exits 130/143 with one ``error:`` line and no Ray crash dump (issue 21 #2, #3
-and the smaller SIGINT item). Each case runs the command in its own process and signals it once a
-session's temporary file exists; the joined cases use the suite's shared loopback cluster."""
+and the smaller SIGINT item; issue 33).
+
+Where the signal lands is chosen, never left to a sleep: a local run raises it itself at a named
+point (``tests/helpers/signal_points.py``: before Ray, inside ``ray.init``, after submitting,
+after collecting, inside ``ray.shutdown``); the mid-task cases send it from outside once a
+session's temporary file exists (an event). The joined cases use the suite's loopback cluster.
+``scripts/repeat_faults.py`` runs this file many times, alone or beside a CPU hog."""
 
 from __future__ import annotations
 
@@ -34,6 +39,13 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> Folders:
     for name in ("a", "b"):
         vpr_folder(base / name, FRAMES, size=(180, 240))
     return Folders(base / "a", base / "b")
+
+
+@pytest.fixture(scope="module")
+def small_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("signal-small") / "s"
+    vpr_folder(folder, 12)
+    return folder
 
 
 def _ppid(pid: int) -> int:
@@ -144,33 +156,113 @@ def test_signal_to_convert_many_on_a_cluster_ends_its_tasks_and_partials(
     assert not _tasks_of(ray_cluster, b"ray::convert_task")
 
 
-def test_sigterm_to_a_local_instance_ends_every_ray_process_and_saves_no_token(
-    folders: Folders, tmp_path: Path
-) -> None:
-    """issue 21 #2 and #3 with ``RAY_ADDRESS=local``: the run's Ray processes end with it, no
-    partial is left, nothing is saved under ~/.ray, and its session folder is removed."""
+def _session_alive(sid: int) -> list[str]:
+    """The live processes of session ``sid`` (the CLI's and every Ray process it started)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+            if int(fields[3]) == sid and fields[0] not in ("Z", "X"):
+                found.append(f"{proc.name} {(proc / 'comm').read_text().strip()}")
+        except (OSError, ValueError, IndexError):
+            continue
+    return found
+
+
+@dataclass(frozen=True)
+class LocalRun:
+    rc: int
+    stdout: str
+    stderr: str
+    out: Path
+    home: Path
+
+
+def _local_run(
+    folder: Path, tmp_path: Path, sig: int, point: str | None = None, watch: list[int] | None = None
+) -> LocalRun:
+    """``convert-many`` of ``folder`` on a local instance, signalled at ``point`` (by the process
+    itself), or with ``point`` None from outside once a partial file exists; every process of the
+    run is gone when this returns (or the test fails)."""
     home = tmp_path / "home"
     home.mkdir()
-    before = {p.name for p in Path("/tmp").glob("rv-ray-*")}
     out = tmp_path / "out"
     env = {"HOME": str(home), "RAY_ADDRESS": "local", "RAY_USAGE_STATS_ENABLED": "0"}
-    env_clean = {k: v for k, v in os.environ.items() if k.startswith("RAY_AUTH")}
-    for k in env_clean:
-        env[k] = ""
-    proc = _start(
-        ["convert-many", str(folders.a), "-o", str(out), "--no-descriptors", "--num-cpus", "1"], env
-    )
-    watched: list[int] = []
-    rc, so, se = _signal_when_writing(proc, out, signal.SIGTERM, watched)
-    assert rc == 143, (rc, so, se)
-    _one_error_line(se, "terminated by SIGTERM")
-    assert not no_partials(out)
-    assert watched, "the run started no process"
+    env.update({k: "" for k in os.environ if k.startswith("RAY_AUTH")})
+    args = ["convert-many", str(folder), "-o", str(out), "--no-descriptors", "--num-cpus", "1"]
+    mark = tmp_path / "mark"
+    if point is None:
+        proc = _start(args, env)
+        rc, so, se = _signal_when_writing(proc, out, sig, watch)
+    else:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tests.helpers.signal_points", point, signal.Signals(sig).name,
+             str(mark), *args],
+            env={**os.environ, **env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True,
+        )  # fmt: skip
+        so, se = proc.communicate(timeout=180)
+        rc = proc.returncode
+        assert mark.read_text() == point, (rc, so, se)  # the point was reached, and signalled there
     deadline = time.monotonic() + 30
-    while any(_alive(p) for p in watched) and time.monotonic() < deadline:
+    while _session_alive(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.2)
+    assert not _session_alive(proc.pid), (_session_alive(proc.pid), se)
+    return LocalRun(rc, so, se, out, home)
+
+
+_EXIT = {signal.SIGTERM: (143, "terminated by SIGTERM"), signal.SIGINT: (130, "interrupted")}
+
+
+@pytest.mark.parametrize(
+    ("point", "sig"),
+    [
+        ("before-ray", signal.SIGTERM),
+        ("ray-init", signal.SIGTERM),
+        ("submit", signal.SIGTERM),
+        ("collected", signal.SIGTERM),
+        ("ray-shutdown", signal.SIGTERM),
+        ("ray-init", signal.SIGINT),
+        ("ray-shutdown", signal.SIGINT),
+    ],
+)
+def test_a_signal_at_each_point_of_a_local_run_ends_it_in_one_line(
+    small_folder: Path, tmp_path: Path, point: str, sig: int
+) -> None:
+    """issue 33: a SIGTERM inside ``ray.init`` met Ray's handler (exit 15, or absl's crash dump and
+    exit 1), one inside ``ray.shutdown`` met the default action (killed, no line). Wherever it
+    lands: 143/130, one line, no partial, no process left, nothing under ~/.ray or /tmp/rv-ray-*."""
+    before = {p.name for p in Path("/tmp").glob("rv-ray-*")}
+    run = _local_run(small_folder, tmp_path, sig, point)
+    code, needle = _EXIT[signal.Signals(sig)]
+    assert run.rc == code, (run.rc, run.stdout, run.stderr)
+    _one_error_line(run.stderr, needle)
+    assert not no_partials(run.out)
+    finished = sorted(run.out.glob("*.mcap")) if run.out.exists() else []
+    # the session had ended at the late points, and is kept whole; at the early ones none started
+    assert bool(finished) == (point in ("collected", "ray-shutdown")), finished
+    assert not (run.home / ".ray").exists(), list((run.home / ".ray").rglob("*"))
+    assert {p.name for p in Path("/tmp").glob("rv-ray-*")} <= before
+
+
+def test_sigterm_mid_task_to_a_local_instance_ends_every_ray_process_and_saves_no_token(
+    folders: Folders, tmp_path: Path
+) -> None:
+    """issue 21 #2 and #3 with ``RAY_ADDRESS=local``, signalled from outside while a session is
+    written: the run's Ray processes end with it, no partial is left, nothing is saved under
+    ~/.ray, and its session folder is removed. Issue 33: a force-cancelled task made Ray's driver
+    abort ("Tried to complete task that was not pending", exit 1) in about one run in ten."""
+    before = {p.name for p in Path("/tmp").glob("rv-ray-*")}
+    watched: list[int] = []
+    run = _local_run(folders.a, tmp_path, signal.SIGTERM, watch=watched)
+    assert run.rc == 143, (run.rc, run.stdout, run.stderr)
+    _one_error_line(run.stderr, "terminated by SIGTERM")
+    assert not no_partials(run.out)
+    assert watched, "the run started no process"
     assert not [p for p in watched if _alive(p)]
-    assert not (home / ".ray").exists(), list((home / ".ray").rglob("*"))
+    assert not (run.home / ".ray").exists(), list((run.home / ".ray").rglob("*"))
     assert {p.name for p in Path("/tmp").glob("rv-ray-*")} <= before
 
 
