@@ -53,11 +53,8 @@ def attribute_shares(query: npt.ArrayLike, match: npt.ArrayLike, kind: Kind) -> 
     m = np.asarray(match, dtype=np.int64)
     if q.shape != m.shape or q.ndim != 2 or q.shape[1] < 1:
         raise ConfigError(f"rank matrices of shapes {q.shape} and {m.shape} cannot be compared")
-    out: npt.NDArray[np.int64]
     if kind is Kind.BRS:
-        out = np.abs(q[:, 0] - m[:, 0])
-        return out
+        return np.asarray(np.abs(q[:, 0] - m[:, 0]), dtype=np.int64)
     if kind is Kind.RRS:
-        out = np.abs(q - m).sum(axis=1)
-        return out
+        return np.asarray(np.abs(q - m).sum(axis=1), dtype=np.int64)
     raise ConfigError(f"attribute shares are defined for BRS and RRS, not {kind.value}")

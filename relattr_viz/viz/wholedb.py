@@ -178,7 +178,7 @@ def log_whole_database_static(
 
 def _circle(center: npt.NDArray[np.float32], radius: float) -> npt.NDArray[np.float32]:
     t = np.linspace(0.0, 2.0 * np.pi, 49)
-    return (center[None, :] + radius * np.stack([np.cos(t), np.sin(t)], axis=1)).astype(np.float32)
+    return np.asarray(center[None, :] + radius * np.stack([np.cos(t), np.sin(t)], axis=1), dtype=np.float32)
 
 
 def _query_markdown(
