@@ -4,7 +4,8 @@ The dev extras pull in more than a user's install does (grpcio came with grpcio-
 import that only the dev tools satisfy passed every test and failed for users: ``[cluster]`` could
 not join a cluster (``No module named 'grpc'``). Here each module's third-party imports (function-
 local ones included) are mapped to the distributions that provide them in this environment, and
-those must be declared in ``pyproject.toml``: in ``dependencies``, or in the extra the module needs
+those must be declared in ``pyproject.toml`` (read from the installed package's metadata, which
+``pip install -e`` builds from it): in ``dependencies``, or in the extra the module needs
 (a module that imports ``ray`` is ``[cluster]``'s, one that imports ``matplotlib`` is ``[plot]``'s).
 ``.ci/extras`` installs each extra alone in a fresh venv and runs a command that uses it.
 """
@@ -15,7 +16,6 @@ import ast
 import importlib.metadata
 import re
 import sys
-import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,14 +28,22 @@ def _norm(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
+_EXTRA = re.compile(r"""extra\s*==\s*["']([^"']+)["']""")
+
+
 def _declared() -> tuple[set[str], dict[str, set[str]]]:
-    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-
-    def names(reqs: list[str]) -> set[str]:
-        return {_norm(re.split(r"[\s<>=!~;\[]", r, maxsplit=1)[0]) for r in reqs}
-
-    extras = {k: names(v) for k, v in project["optional-dependencies"].items()}
-    return names(project["dependencies"]), extras
+    """The core requirements and each extra's, as the installed metadata states them
+    (``Requires-Dist: grpcio>=1.60; extra == "cluster"``)."""
+    core: set[str] = set()
+    extras: dict[str, set[str]] = {}
+    for req in importlib.metadata.requires("relattr-viz") or []:
+        name = _norm(re.split(r"[\s<>=!~;\[(]", req, maxsplit=1)[0])
+        extra = _EXTRA.search(req)
+        if extra is None:
+            core.add(name)
+        else:
+            extras.setdefault(extra.group(1), set()).add(name)
+    return core, extras
 
 
 def _imports(path: Path) -> set[str]:
@@ -78,10 +86,12 @@ def test_every_import_is_declared_by_the_extra_its_module_needs() -> None:
 def test_the_check_sees_an_import_the_extra_does_not_declare() -> None:
     """The check itself: grpc in a module that needs ray, with grpcio declared nowhere a user
     installs it, is reported (as it was before grpcio joined ``[cluster]``)."""
-    core, extras = _declared()
+    _core, extras = _declared()
     assert "ray" in extras["cluster"] and "matplotlib" in extras["plot"]
     assert _undeclared({"m.py": {"ray", "numpy"}}) == []
     assert _undeclared({"m.py": {"matplotlib"}}) == []
-    assert _undeclared({"m.py": {"no_such_module_here"}}) == ["m.py: imports no_such_module_here (not installed)"]
+    assert _undeclared({"m.py": {"no_such_module_here"}}) == [
+        "m.py: imports no_such_module_here (not installed)"
+    ]
     # grpcio is installed here (by the dev tools) but must be declared where a user gets it
     assert _undeclared({"m.py": {"grpc"}}) == ["m.py: imports grpc (grpcio)"]
