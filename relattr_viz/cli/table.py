@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 
     from relattr_viz.runs.localize import LocalizeRun
 
-__all__ = ["print_results", "results_tables", "table_notes"]
+__all__ = ["paired_notes", "print_results", "results_tables", "table_notes"]
 
 _NO_VALUE = "-"
 
@@ -114,7 +114,25 @@ def table_notes(run: LocalizeRun) -> list[str]:
         )
     if run.whole_database is not None:
         notes += whole_database_notes(run.whole_database, twins.folded(cfg.methods, res.context_aware))
-    return notes
+    return notes + paired_notes(run)
+
+
+def paired_notes(run: LocalizeRun) -> list[str]:
+    """The paper's methods against the codes at their sizes and against chance, paired on mAP over
+    the trials: the mean difference, its 95 % bootstrap interval, the share of trials the first
+    method won, and which is larger (or noise). The codes against chance are in the results file."""
+    pairs = [c for c in run.paired if c.metric == "map" and c.first in ("brs", "rrs")]
+    if not pairs:
+        return []
+    lines = [f"paired, mAP over the {pairs[0].n} trials (first - second, 95 % bootstrap interval):"]
+    width = max(len(c.first) + len(c.second) for c in pairs) + 3
+    for c in pairs:
+        lo, hi = c.ci95
+        name = f"{c.first} - {c.second}".ljust(width)
+        lines.append(
+            f"  {name} {c.mean_difference:+.3f} [{lo:+.3f}, {hi:+.3f}] won {c.won:4.0%}  {c.verdict}"
+        )
+    return lines
 
 
 def print_results(run: LocalizeRun, wide: bool = False, console: Console | None = None) -> None:

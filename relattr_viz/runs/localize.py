@@ -8,11 +8,13 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
+from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_protocol, twins
+from relattr_viz.localization.paired import PairedComparison, class_protocol_pairs
 from relattr_viz.progress import Progress
 from relattr_viz.runs.results import (
     RESULTS_NOTES,
@@ -50,6 +52,12 @@ class LocalizeRun:
         db, q = self.database, self.queries
         return db.path.resolve() == q.path.resolve() or (bool(db.session) and db.session == q.session)
 
+    @cached_property
+    def paired(self) -> list[PairedComparison]:
+        """The headline pairs compared trial by trial in the class protocol
+        (:func:`~relattr_viz.localization.paired.class_protocol_pairs`)."""
+        return class_protocol_pairs(self.results)
+
     def to_dict(self) -> dict[str, Any]:
         """The whole results file: what ran, on what, with what, and every figure (JSON-ready)."""
         out: dict[str, Any] = {
@@ -66,6 +74,7 @@ class LocalizeRun:
         fold = twins.folded(res.config.methods, res.context_aware)
         out["folded"] = fold  # one summary row per distinct method
         out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
+        out["paired"] = {"class_protocol": [c.to_dict() for c in self.paired]}
         out["whole_database"] = None if self.whole_database is None else self.whole_database.to_dict()
         if out["whole_database"] is not None:  # the same folding in the whole-database summary
             whole = out["whole_database"]

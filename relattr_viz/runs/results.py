@@ -25,7 +25,7 @@ __all__ = [
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 4
+RESULTS_SCHEMA_VERSION = 5
 
 
 #: the distributions whose versions a results file records
@@ -57,6 +57,14 @@ RESULTS_NOTES = {
         "queries without one are left out (queries_left_out). Prototype-dependent methods are scored "
         "on each of `draws` seeded draws of N database frames (summary: mean and sample std over "
         "draws); the others once (std 0). null when the run was made without it."
+    ),
+    "paired": (
+        "paired: the headline pairs (brs against each code at BRS's size, rrs against each code at "
+        "RRS's size, each against chance) compared unit by unit (class protocol: trials) on the "
+        "same sample: mean_difference = mean(first - second); ci95: the 2.5 and 97.5 percentiles of "
+        "that mean over 10,000 seeded bootstrap resamples of the units; won/tied/lost: the share of "
+        "units where first scores more / the same (|d| <= 1e-12) / less; verdict: which is larger "
+        "where ci95 excludes 0, else 'within noise'"
     ),
     "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
     "rankings": (

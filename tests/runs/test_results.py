@@ -160,3 +160,22 @@ def test_both_protocols_are_in_the_file(
     off = copy.deepcopy(written)
     off["whole_database"] = None  # a run without it
     validator.validate(off)
+
+
+def test_the_headline_pairs_are_compared_trial_by_trial(written: dict[str, Any]) -> None:
+    """brs against the code at its size, rrs against the code at its size, each against chance:
+    the mean difference is the trials' own, and the interval lies around it."""
+    paired = written["paired"]["class_protocol"]
+    got = {(c["first"], c["second"], c["metric"]) for c in paired}
+    for metric in ("map", "recall_at_1"):
+        assert {("brs", "itq-brs-osr", metric), ("rrs", "pq-rrs-map", metric)} <= got
+        assert {(m, "chance", metric) for m in ("brs", "rrs", "itq-brs-osr", "pq-rrs-map")} <= got
+    assert not any(c["second"] == "nn-feature" or c["first"] == "nn-feature" for c in paired)
+    trials = written["trials"]
+    for c in paired:
+        d = [t["methods"][c["first"]][c["metric"]] - t["methods"][c["second"]][c["metric"]] for t in trials]
+        assert c["n"] == len(trials)
+        assert c["mean_difference"] == pytest.approx(sum(d) / len(d))
+        lo, hi = c["ci95"]
+        assert min(d) - 1e-12 <= lo <= c["mean_difference"] <= hi <= max(d) + 1e-12
+        assert c["won"] == pytest.approx(sum(x > 1e-12 for x in d) / len(d))
