@@ -124,14 +124,16 @@ def paired_notes(run: LocalizeRun) -> list[str]:
     pairs = [c for c in run.paired if c.metric == "map" and c.first in ("brs", "rrs")]
     if not pairs:
         return []
-    lines = [f"paired, mAP over the {pairs[0].n} trials (first - second, 95 % bootstrap interval):"]
+    lines = [
+        f"paired, mAP over the {pairs[0].n} trials: first - second [95 % bootstrap interval],",
+        "  the share of trials first won; first is higher, lower or within noise:",
+    ]
     width = max(len(c.first) + len(c.second) for c in pairs) + 3
     for c in pairs:
         lo, hi = c.ci95
         name = f"{c.first} - {c.second}".ljust(width)
-        lines.append(
-            f"  {name} {c.mean_difference:+.3f} [{lo:+.3f}, {hi:+.3f}] won {c.won:4.0%}  {c.verdict}"
-        )
+        verdict = "higher" if lo > 0 else "lower" if hi < 0 else "within noise"
+        lines.append(f"  {name} {c.mean_difference:+.3f} [{lo:+.3f}, {hi:+.3f}] won {c.won:4.0%} {verdict}")
     return lines
 
 
