@@ -21,7 +21,7 @@ from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import ConfigError, option_flag
 
 if TYPE_CHECKING:
-    from relattr_viz.localization.frontier import FrontierResults
+    from relattr_viz.localization.frontier import FrontierPoint, FrontierResults
 
 __all__ = ["FIGURE_SUFFIXES", "SERIES_COLOURS", "check_plotting", "write_frontier_figure"]
 
@@ -65,23 +65,69 @@ def check_plotting() -> None:
     _pyplot()
 
 
+def _values(p: FrontierPoint, which: str) -> tuple[float, float] | None:
+    """A point's mean and std in one panel (None where that protocol did not score it)."""
+    if which == "class":
+        return p.class_map, p.class_map_std
+    if p.whole_r1 is None:
+        return None
+    return p.whole_r1, p.whole_r1_std or 0.0
+
+
+def _label_prototypes(ax: Any, pts: list[FrontierPoint], which: str, colour: str) -> None:
+    """BRS/RRS: label the points of the smallest and largest N and the best one with their N (at
+    BRS's one size, every N is a dot in one column; the labels say which is which)."""
+    scored = [(p, v) for p in pts if (v := _values(p, which)) is not None]
+    if len(scored) < 2:
+        return
+    chosen = {min(scored, key=lambda t: t[0].prototypes), max(scored, key=lambda t: t[0].prototypes)}
+    chosen.add(max(scored, key=lambda t: (t[1][0], -t[0].prototypes)))
+    for p, (mean, _std) in sorted(chosen, key=lambda t: t[0].prototypes):
+        ax.annotate(
+            f"N={p.prototypes}",
+            (p.nbytes, mean),
+            xytext=(5, 0),
+            textcoords="offset points",
+            fontsize=6,
+            color=colour,
+            va="center",
+        )
+
+
 def _panel(ax: Any, results: FrontierResults, which: str, title: str) -> None:
     for i, (name, pts) in enumerate(results.series()):
         colour, marker = SERIES_COLOURS[i % len(SERIES_COLOURS)], _MARKERS[i % len(_MARKERS)]
-        xy = [
-            (p.nbytes, v) for p in pts if (v := p.class_map if which == "class" else p.whole_r1) is not None
-        ]
-        if not xy:
+        scored = [(p.nbytes, v) for p in pts if (v := _values(p, which)) is not None]
+        if not scored:
             continue
-        xs, ys = zip(*xy, strict=True)
-        style = "-" if len(xs) > 1 else ""
-        ax.plot(xs, ys, style, color=colour, marker=marker, markersize=4, linewidth=1.2, label=name)
+        xs = [x for x, _v in scored]
+        ys = [v[0] for _x, v in scored]
+        err = [v[1] for _x, v in scored]
+        style = "-" if len(set(xs)) > 1 else ""
+        ax.errorbar(
+            xs,
+            ys,
+            yerr=err if any(e > 0 for e in err) else None,
+            fmt=style,
+            color=colour,
+            marker=marker,
+            markersize=4,
+            linewidth=1.2,
+            elinewidth=0.6,
+            capsize=2,
+            alpha=0.9,
+            label=name,
+        )
+        if any(p.method in ("brs", "rrs") for p in pts):
+            _label_prototypes(ax, pts, which, colour)
     chance = results.chance_map if which == "class" else results.chance_r1
     if chance is not None:
         ax.axhline(chance, color="#777777", linestyle="--", linewidth=1.0, label="chance (0 B)")
     ax.set_xscale("log", base=2)
     ax.set_xlabel("bytes per image (log scale)")
-    ax.set_ylabel("mAP (class protocol)" if which == "class" else "Recall@1 (whole database)")
+    ylabel = "mAP (class protocol)" if which == "class" else "Recall@1 (whole database)"
+    spread = "trials" if which == "class" else "prototype draws"
+    ax.set_ylabel(f"{ylabel}, bars: \u00b1 std over {spread}", fontsize=8)
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", linewidth=0.3, alpha=0.6)
     ax.set_ylim(bottom=0.0)

@@ -128,6 +128,33 @@ def test_files_are_whole_and_read_back(frontier, tmp_path: Path) -> None:  # typ
     jsonschema.validate(data, part)
 
 
+def test_the_figure_has_error_bars_and_names_brs_and_rrs_prototype_counts(frontier) -> None:  # type: ignore[no-untyped-def]
+    from relattr_viz.viz import frontier_plot
+
+    plt = frontier_plot._pyplot()
+    fig, ax = plt.subplots()
+    try:
+        frontier_plot._panel(ax, frontier, "class", "t")
+        bars = [c for c in ax.containers if c.has_yerr]
+        assert bars, "no error bars drawn"
+        stds = sorted({p.class_map_std for p in frontier.points if p.class_map_std > 0})
+        drawn = sorted(
+            {
+                round(float(abs(seg[1][1] - seg[0][1])) / 2, 9)
+                for c in bars
+                for lc in c.lines[2]
+                for seg in lc.get_segments()
+            }
+        )
+        assert drawn == [round(s, 9) for s in stds]  # each bar is its point's std over trials
+        labels = {t.get_text() for t in ax.texts}
+        ns = [n for n in CONFIG.prototype_range]
+        assert {f"N={min(ns)}", f"N={max(ns)}"} <= labels  # the ends of the BRS/RRS series
+        assert "std over trials" in ax.get_ylabel()
+    finally:
+        plt.close(fig)
+
+
 @pytest.mark.slow
 def test_the_command_writes_every_file(converted_sample, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     jsonschema = pytest.importorskip("jsonschema")
