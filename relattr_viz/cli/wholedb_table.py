@@ -1,15 +1,17 @@
 """The whole-database (VPR) protocol's table and its notes, printed after the class-protocol table.
 
 Within 80 columns: R@1 carries its std over prototype draws (``mean±std``); the other columns are
-means over draws. Methods that do not depend on prototypes are scored once (std 0).
+means over draws. Methods that do not depend on prototypes are scored once: ``exact`` where
+nothing varies (nn-feature, chance), ``1 fit`` for a code (one seeded fit).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from relattr_viz.cli.columns import METRIC_COLUMNS
+from relattr_viz.localization.methods import Kind, method_spec
 
 if TYPE_CHECKING:
     from rich.table import Table
@@ -29,6 +31,19 @@ def _fmt(fmt: str, value: float) -> str:
     if fmt == "{:.1f}" and abs(value) >= 1000:  # metres: at most 5 characters up to 99999 m
         return f"{value:.0f}"
     return fmt.format(value)
+
+
+def _r1_cell(method: str, s: Mapping[str, Any]) -> str:
+    """R@1 with what varies: ``±`` its std over prototype draws; ``exact`` where nothing does (the
+    full feature, chance in closed form); ``1 fit`` for a code scored on its one seeded fit (its
+    spread over fit seeds is not measured)."""
+    r1 = s["mean"]["metric_recall_at_1"]
+    if r1 != r1:
+        return "-"
+    if s["per_draw"]:
+        return f"{r1:.3f}±{s['std']['metric_recall_at_1']:.3f}"
+    kind = method_spec(method).kind
+    return f"{r1:.3f} {'1 fit' if kind is Kind.CODE else 'exact'}"
 
 
 def whole_database_table(
@@ -55,10 +70,10 @@ def whole_database_table(
         label = labels.get(name, name)
         if label is None:
             continue
-        mean, std = s["mean"], s["std"]
-        r1 = mean["metric_recall_at_1"]
-        first = "-" if r1 != r1 else f"{r1:.3f}±{std['metric_recall_at_1']:.3f}"
-        table.add_row(label, first, *(_fmt(fmt, mean[key]) for key, _h, fmt in WHOLE_DATABASE_COLUMNS))
+        mean = s["mean"]
+        table.add_row(
+            label, _r1_cell(name, s), *(_fmt(fmt, mean[key]) for key, _h, fmt in WHOLE_DATABASE_COLUMNS)
+        )
     return table
 
 
@@ -72,6 +87,7 @@ def whole_database_notes(whole: WholeDatabaseResults, folded: Mapping[str, str] 
         f"whole database: {whole.draws} draws of N = {cfg.prototypes} prototypes from all its frames "
         f"(seed {cfg.seed})",
         "whole database ± : the standard deviation of R@1 over the draws",
+        "whole database R@1 exact: nothing varies; 1 fit: a code's one seeded fit",
     ]
     line = "whole database, scored once (no prototypes):"
     for i, m in enumerate(once):  # as many lines of at most 80 columns as the names need

@@ -149,6 +149,9 @@ def test_the_whole_database_table_follows_with_its_draws_and_left_out_queries(ru
     row = next(ln for ln in lines[at:] if ln.split() and ln.split()[0] == "brs")
     assert row.split()[1] == f"{s['mean']['metric_recall_at_1']:.3f}±{s['std']['metric_recall_at_1']:.3f}"
     assert row.split()[-1] == f"{s['mean']['recall_at_100_precision']:.3f}"
+    nn = next(ln for ln in lines[at:] if ln.split() and ln.split()[0] == "nn-feature")
+    r1 = whole.summary["nn-feature"]["mean"]["metric_recall_at_1"]
+    assert nn.split()[1:3] == [f"{r1:.3f}", "exact"]  # nothing varies: no "± 0.000"
     notes = table_notes(run)
     assert any(f"{whole.n_left_out} left out" in n for n in notes)
     once = "\n".join(notes[next(i for i, n in enumerate(notes) if "scored once" in n) :])
