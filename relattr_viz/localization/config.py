@@ -9,12 +9,24 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES, MAX_TOP_K, MAX_TRIALS
 from relattr_viz.localization.methods import ALL_METHODS, DEFAULT_METHODS, is_method
 
-__all__ = ["METRIC_KS", "RECALL_KS", "ProtocolConfig", "WholeDatabaseConfig", "check_trial_index"]
+__all__ = [
+    "METRIC_KS",
+    "PR_RECALL_LEVELS",
+    "RECALL_CURVE_KS",
+    "RECALL_KS",
+    "ProtocolConfig",
+    "WholeDatabaseConfig",
+    "check_trial_index",
+]
 
 #: Recall@K of the class protocol (a hit: a database frame of the query's place class)
 RECALL_KS: tuple[int, int] = (1, 5)
 #: Recall@K in metric space (a hit: a database frame within ``positive_radius`` metres)
 METRIC_KS: tuple[int, ...] = (1, 5, 10, 20)
+#: the whole-database protocol's Recall@N curve (the VPR figure: N = 1..100)
+RECALL_CURVE_KS: tuple[int, ...] = tuple(range(1, 101))
+#: the recall levels 0, 0.01, ..., 1 of the whole-database PR curve's interpolated precision
+PR_RECALL_LEVELS: tuple[float, ...] = tuple(i / 100 for i in range(101))
 #: the VPR convention for a correct match, in metres
 DEFAULT_POSITIVE_RADIUS = 25.0
 #: the longest radius accepted (metres); beyond it every frame of a campus is "correct"

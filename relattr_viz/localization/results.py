@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
-from relattr_viz.localization.metric_space import TopMatches, pr_curve, weighted_quantile
+from relattr_viz.localization.config import METRIC_KS, PR_RECALL_LEVELS, RECALL_CURVE_KS, ProtocolConfig
+from relattr_viz.localization.metric_space import PrCurve, TopMatches, pr_curve, weighted_quantile
 from relattr_viz.localization.sampling import TrialSample
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "Rankings",
     "TrialDetail",
     "TrialResult",
+    "interpolated_precision",
     "summarize",
 ]
 
@@ -36,6 +37,19 @@ METRIC_KEYS: tuple[str, ...] = (
 )
 
 
+def interpolated_precision(curve: PrCurve) -> tuple[float, ...]:
+    """The PR curve at ``PR_RECALL_LEVELS``: at each level the largest precision reached at a
+    recall at or above it (the interpolation of VOC and TREC), 0 above the largest recall; NaN
+    when the curve is empty (no query with a positive)."""
+    if curve.recall.size == 0:
+        return tuple(float("nan") for _ in PR_RECALL_LEVELS)
+    # the best precision at or after each point, from the end; (recall 0, precision 1) as point 0
+    rec = np.r_[0.0, curve.recall]
+    best = np.maximum.accumulate(np.r_[1.0, curve.precision][::-1])[::-1]
+    at = np.searchsorted(rec, np.asarray(PR_RECALL_LEVELS) - 1e-12, side="left")
+    return tuple(float(best[i]) if i < rec.size else 0.0 for i in at)
+
+
 @dataclass(frozen=True)
 class MetricTrialMetrics:
     """One method's metric-space figures in one trial (see :mod:`relattr_viz.localization.metric_space`)."""
@@ -45,6 +59,10 @@ class MetricTrialMetrics:
     error_p90_m: float
     auc_pr: float
     recall_at_100_precision: float
+    #: Recall@N for N in ``RECALL_CURVE_KS`` where the blocks were scored at every N, else empty
+    recall_curve: tuple[float, ...] = ()
+    #: interpolated precision (the most precision at a recall >= the level) at ``PR_RECALL_LEVELS``
+    pr_precision: tuple[float, ...] = ()
 
     @classmethod
     def from_blocks(
@@ -55,16 +73,20 @@ class MetricTrialMetrics:
         are left out of the recalls (NaN when none has one)."""
         top = TopMatches.concatenate(tops)
         keep = top.has_positive
+
+        def recall(k: int) -> float:
+            return float(np.concatenate(hits[k])[keep].mean()) if keep.any() else float("nan")
+
         curve = pr_curve(top)
+        full = all(k in hits for k in RECALL_CURVE_KS)
         return cls(
-            recall_at={
-                k: float(np.concatenate(hits[k])[keep].mean()) if keep.any() else float("nan")
-                for k in METRIC_KS
-            },
+            recall_at={k: recall(k) for k in METRIC_KS},
             error_median_m=weighted_quantile(top.errors, top.weights, 0.5),
             error_p90_m=weighted_quantile(top.errors, top.weights, 0.9),
             auc_pr=curve.auc,
             recall_at_100_precision=curve.recall_at_full_precision,
+            recall_curve=tuple(recall(k) for k in RECALL_CURVE_KS) if full else (),
+            pr_precision=interpolated_precision(curve) if full else (),
         )
 
     def to_dict(self) -> dict[str, float]:

@@ -38,7 +38,13 @@ import numpy.typing as npt
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.limits import MAX_TOP_K, resolve_workers
 from relattr_viz.localization.codebook import CodeBook
-from relattr_viz.localization.config import METRIC_KS, ProtocolConfig, WholeDatabaseConfig
+from relattr_viz.localization.config import (
+    METRIC_KS,
+    PR_RECALL_LEVELS,
+    RECALL_CURVE_KS,
+    ProtocolConfig,
+    WholeDatabaseConfig,
+)
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import check_ranked, method_spec
 from relattr_viz.localization.metric_space import squared_distances
@@ -66,6 +72,15 @@ __all__ = [
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
+
+
+def _nan_mean_rows(rows: list[tuple[float, ...]]) -> F64:
+    """The column means of ``rows``, NaN left out (NaN where a column has no value)."""
+    a = np.array(rows, dtype=np.float64)
+    ok = ~np.isnan(a)
+    n = ok.sum(axis=0)
+    out: F64 = np.where(n > 0, np.where(ok, a, 0.0).sum(axis=0) / np.maximum(n, 1), np.nan)
+    return out
 
 
 @dataclass(frozen=True)
@@ -134,6 +149,23 @@ class WholeDatabaseResults:
             }
         return out
 
+    def curves(self) -> dict[str, Any]:
+        """Per method, the mean over draws of its Recall@N curve (N = 1..100) and its
+        interpolated PR curve (precision at recall 0, 0.01, ..., 1): the field's two figures."""
+        methods: dict[str, Any] = {}
+        for m in self.config.methods:
+            runs = [self.once[m]] if m in self.once else [d.metrics[m] for d in self.per_draw]
+            if not runs or not all(r.recall_curve and r.pr_precision for r in runs):
+                continue
+            rec = _nan_mean_rows([r.recall_curve for r in runs])
+            pre = _nan_mean_rows([r.pr_precision for r in runs])
+            methods[m] = {"recall_at_n": rec.tolist(), "precision": pre.tolist()}
+        return {
+            "recall_n": list(RECALL_CURVE_KS),
+            "recall_levels": list(PR_RECALL_LEVELS),
+            "methods": methods,
+        }
+
     def to_dict(self) -> dict[str, Any]:
         """The results file's ``whole_database`` section (JSON-ready but for NaN)."""
         cfg = self.config
@@ -154,6 +186,7 @@ class WholeDatabaseResults:
             "draws": [d.to_dict() for d in self.per_draw],
             "once": {m: v.to_dict() for m, v in self.once.items()},
             "summary": self.summary,
+            "curves": self.curves(),
         }
 
 

@@ -14,11 +14,11 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz._jit import kernel
-from relattr_viz.localization.config import METRIC_KS
+from relattr_viz.localization.config import METRIC_KS, RECALL_CURVE_KS
 from relattr_viz.localization.inputs import DescriptorSet
 from relattr_viz.localization.metric_space import TopMatches, pr_curve
 from relattr_viz.localization.metrics import chance_recall_at_k
-from relattr_viz.localization.results import MetricTrialMetrics
+from relattr_viz.localization.results import MetricTrialMetrics, interpolated_precision
 
 __all__ = [
     "QUANTILE_BINS",
@@ -139,7 +139,7 @@ def chance_metrics(
     total = np.full(num_pos.size, n_db)
     recall = {
         k: float(chance_recall_at_k(num_pos, total, k).mean()) if num_pos.size else float("nan")
-        for k in METRIC_KS
+        for k in RECALL_CURVE_KS
     }
     median, p90 = pairs.quantiles(counts, (0.5, 0.9), blocks)
     top = TopMatches(
@@ -150,4 +150,12 @@ def chance_metrics(
         weights=np.zeros(0),
     )
     curve = pr_curve(top)
-    return MetricTrialMetrics(recall, median, p90, curve.auc, curve.recall_at_full_precision)
+    return MetricTrialMetrics(
+        {k: recall[k] for k in METRIC_KS},
+        median,
+        p90,
+        curve.auc,
+        curve.recall_at_full_precision,
+        recall_curve=tuple(recall[k] for k in RECALL_CURVE_KS),
+        pr_precision=interpolated_precision(curve),
+    )

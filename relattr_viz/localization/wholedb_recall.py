@@ -81,8 +81,10 @@ def _first_frames(
                 k += 1
 
 
-def metric_recalls(distances: npt.NDArray[Any], positive: npt.NDArray[np.bool_]) -> dict[int, F64]:
-    """Each query's expected Recall@K (K in ``METRIC_KS``) under random tie-breaking, as
+def metric_recalls(
+    distances: npt.NDArray[Any], positive: npt.NDArray[np.bool_], ks: tuple[int, ...] = METRIC_KS
+) -> dict[int, F64]:
+    """Each query's expected Recall@K (K in ``ks``) under random tie-breaking, as
     :func:`~relattr_viz.localization.metrics.metrics_for_block` gives it, without sorting whole rows.
 
     Only the frames at or below a row's ``max(K)``-th smallest distance can enter its first
@@ -90,9 +92,9 @@ def metric_recalls(distances: npt.NDArray[Any], positive: npt.NDArray[np.bool_])
     with +inf, never positive) before they are scored; integer distances are counted as they are.
     """
     d = np.asarray(distances)
-    kmax = max(METRIC_KS)
+    kmax = max(ks)
     if np.issubdtype(d.dtype, np.integer) or d.ndim != 2 or d.shape[1] <= 2 * kmax:
-        _, rec = metrics_for_block(d, positive, METRIC_KS, sort_order(d))
+        _, rec = metrics_for_block(d, positive, ks, sort_order(d))
         return rec
     d = np.ascontiguousarray(d)
     thr = np.empty(d.shape[0], dtype=np.float64)
@@ -102,5 +104,5 @@ def metric_recalls(distances: npt.NDArray[Any], positive: npt.NDArray[np.bool_])
     short = np.full((d.shape[0], width), np.inf, dtype=np.float64)
     short_pos = np.zeros((d.shape[0], width), dtype=bool)
     _first_frames(d, np.ascontiguousarray(positive, dtype=bool), thr, short, short_pos)
-    _, rec = metrics_for_block(short, short_pos, METRIC_KS)
+    _, rec = metrics_for_block(short, short_pos, ks)
     return rec

@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.localization.codebook import CodeBook
-from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
+from relattr_viz.localization.config import RECALL_CURVE_KS, ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import MethodSpec, method_spec
 from relattr_viz.localization.metric_space import TopMatches, top_matches
@@ -124,7 +124,7 @@ class BlockScorer:
         res = BlockResult({}, {}, positive.sum(axis=1), bins if self.with_chance else None)
         for u in self.units:
             dist = u.trial.distances(u.spec, b)
-            res.hits[u.key] = metric_recalls(dist, positive)
+            res.hits[u.key] = metric_recalls(dist, positive, RECALL_CURVE_KS)
             res.tops[u.key] = top_matches(dist, positive, self.qxy[b], self.dxy)
         return res
 
@@ -136,7 +136,7 @@ def gather_metrics(
     distances that several methods share is joined once)."""
 
     def metrics_of(key: Key) -> MetricTrialMetrics:
-        hits = {k: [r.hits[key][k] for r in scored] for k in METRIC_KS}
+        hits = {k: [r.hits[key][k] for r in scored] for k in RECALL_CURVE_KS}
         return MetricTrialMetrics.from_blocks(hits, [r.tops[key] for r in scored])
 
     cache: dict[Key, MetricTrialMetrics] = {}

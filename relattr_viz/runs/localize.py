@@ -79,6 +79,8 @@ class LocalizeRun:
         if out["whole_database"] is not None:  # the same folding in the whole-database summary
             whole = out["whole_database"]
             whole["summary"] = {m: s for m, s in whole["summary"].items() if m not in fold}
+            curves = whole["curves"]["methods"]
+            whole["curves"]["methods"] = {m: c for m, c in curves.items() if m not in fold}
         return json_ready(out)  # type: ignore[no-any-return]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 from pathlib import Path
 from typing import Any
@@ -157,6 +158,15 @@ def test_both_protocols_are_in_the_file(
         written["folded"]
     )  # one row per distinct method
     assert whole["summary"]["brs"]["draws"] == 2 and whole["summary"]["chance"]["draws"] == 1
+    curves = whole["curves"]
+    assert curves["recall_n"] == list(range(1, 101)) and len(curves["recall_levels"]) == 101
+    assert set(curves["methods"]) == {m for m in whole["summary"]}
+    for m, c in curves["methods"].items():
+        rec, pre = c["recall_at_n"], c["precision"]
+        for k in (1, 5, 10, 20):  # the curve holds the table's recalls
+            assert rec[k - 1] == pytest.approx(whole["summary"][m]["mean"][f"metric_recall_at_{k}"])
+        assert all(a <= b + 1e-12 for a, b in itertools.pairwise(rec)), m  # more N, more recall
+        assert all(a >= b - 1e-12 for a, b in itertools.pairwise(pre)), m  # interpolated: falls
     off = copy.deepcopy(written)
     off["whole_database"] = None  # a run without it
     validator.validate(off)
