@@ -11,6 +11,7 @@ import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.localization.methods import Family, Kind, method_spec
+from relattr_viz.localization.positives import PlaceSets
 
 __all__ = ["ContextStrengths", "DescriptorSet", "check_inputs"]
 
@@ -25,7 +26,9 @@ class DescriptorSet:
     ``classes`` is the place class (``-1`` = outside the grid: dropped, with a count).
     ``absolute`` and ``features`` may be ``None``; methods that need them then raise.
     ``names`` (optional, one per row) says where each image came from (a VPR file name,
-    ``Cam5/<utime>.tiff``); rankings name their frames with it.
+    ``Cam5/<utime>.tiff``); rankings name their frames with it. ``places`` (optional, one set
+    per row): the place ids that define the whole-database positives where the dataset gives
+    them (:mod:`relattr_viz.localization.positives`).
     """
 
     utime: npt.NDArray[np.int64]
@@ -36,6 +39,7 @@ class DescriptorSet:
     absolute: npt.NDArray[np.float32] | None = None
     features: npt.NDArray[np.float16] | None = None
     names: tuple[str, ...] | None = None
+    places: PlaceSets | None = None
 
     def __post_init__(self) -> None:
         n = int(np.asarray(self.classes).shape[0]) if np.asarray(self.classes).ndim == 1 else -1
@@ -54,6 +58,8 @@ class DescriptorSet:
                 raise DatasetError(f"{name} has shape {arr.shape}, expected ({n}, k) like classes")
         if self.names is not None and len(self.names) != n:
             raise DatasetError(f"names has {len(self.names)} entries, expected {n} like classes")
+        if self.places is not None and len(self.places) != n:
+            raise DatasetError(f"places has {len(self.places)} rows, expected {n} like classes")
 
     def name(self, row: int) -> str:
         """Where image ``row`` came from (its utime as text when the set has no names)."""

@@ -1,8 +1,11 @@
 """The VPR-standard whole-database protocol, beside the paper's class protocol, on the same sessions.
 
 Every query ranks the *whole* database (every database frame with a finite position, in the grid
-or not); a database frame is a positive when it lies within ``positive_radius`` metres of the
-query (VPR-methods-evaluation, VPR-Bench: 25 m). A query without any positive cannot be scored;
+or not). Its positives are as the sessions define them (``positives``,
+:mod:`relattr_viz.localization.positives`): with real positions, the database frames within
+``positive_radius`` metres of the query (VPR-methods-evaluation, VPR-Bench: 25 m); otherwise the
+frames of the same place, or of the query's ground-truth list, and the errors in metres are not
+defined (NaN: the positions are made up). A query without any positive cannot be scored;
 it is left out of every figure and counted (``queries_left_out``). The figures are those of the
 class protocol's metric view (:mod:`relattr_viz.localization.metric_space`, the same code): Recall@1/5/
 10/20, the median and p90 error in metres of the top match, AUC-PR and recall at 100 % precision
@@ -15,7 +18,8 @@ position by one ``numpy.random.Generator(seed)``, draw after draw (so draw ``i``
 on how many draws follow). They report the mean and the sample std (``ddof = 1``; 0 for one draw)
 over draws. Methods that do not depend on prototypes (``nn-feature``, ``chance``, codes of the
 feature) are scored once; their std is 0. ``chance`` is in closed form: its top match is any
-database frame with equal probability.
+database frame with equal probability, so its expected Recall@1 is the mean over scored queries
+of (positives of the query) / (database frames).
 
 Scale: queries are scored ``query_block`` at a time on worker threads; each block computes its
 positives once and every method's distances through :meth:`Trial.distances
@@ -29,7 +33,8 @@ closed form) :mod:`.wholedb_geometry`, the cut Recall@K :mod:`.wholedb_recall`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -42,6 +47,15 @@ from relattr_viz.localization.config import METRIC_KS, ProtocolConfig, WholeData
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import check_ranked, method_spec
 from relattr_viz.localization.metric_space import squared_distances
+from relattr_viz.localization.positives import (
+    RADIUS,
+    PlaceIndex,
+    PlaceSets,
+    check_positives_kind,
+    kept_by_place,
+    metric_positions,
+    place_index,
+)
 from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
 from relattr_viz.localization.trial import Trial
 from relattr_viz.localization.wholedb_geometry import kept_queries, query_blocks, xy
@@ -99,6 +113,12 @@ class WholeDatabaseResults:
     per_draw: tuple[WholeDatabaseDraw, ...]
     once: dict[str, MetricTrialMetrics]
     bytes_per: dict[str, int]
+    positives: str = RADIUS  # how positives were defined (relattr_viz.localization.positives)
+
+    @property
+    def metric(self) -> bool:
+        """Whether positions are real: the radius and the errors in metres mean something."""
+        return metric_positions(self.positives)
 
     @property
     def n_left_out(self) -> int:
@@ -144,7 +164,8 @@ class WholeDatabaseResults:
                 "seed": cfg.seed,
                 "methods": list(cfg.methods),
                 "metric_recall_ks": list(METRIC_KS),
-                "positive_radius_m": cfg.positive_radius,
+                "positives": self.positives,
+                "positive_radius_m": cfg.positive_radius if self.metric else None,
             },
             "database_frames": self.n_database,
             "queries": self.n_queries,
@@ -185,24 +206,21 @@ def run_whole_database(
     progress: Progress | None = None,
     workers: int | None = None,
     codes: CodeBook | None = None,
+    positives: str = RADIUS,
 ) -> WholeDatabaseResults:
     """Score every method of ``config.methods`` with the whole-database protocol (module doc).
 
     ``config`` gives the prototypes N, seed, methods, positive radius and query block; ``options``
     the number of draws. Blocks of queries are scored on ``workers`` threads (default: one per
     core); the results do not depend on ``workers`` or on the block size. ``progress(done,
-    total)`` is called after each block. ``codes`` is the run's code book
-    (``LocalizationResults.codebook``: the equal-bytes codes fit once, shared with the class
-    protocol); by default one is made here (``*-map`` codes fit on the database session).
-    """
+    total)`` is called after each block. ``codes`` is the run's code book (the equal-bytes codes
+    fit once, shared with the class protocol; by default ``*-map`` codes fit here on the database).
+    ``positives``: ``radius``, or ``place``/``list`` by both sets' ``places`` (module doc)."""
     options = options or WholeDatabaseConfig()
     n_workers = resolve_workers(workers)
     check_inputs(database, queries, config.methods)
-    db_rows, q_all = positioned_rows(database), positioned_rows(queries)
-    if db_rows.size == 0:
-        raise DatasetError("no database frame has a position: the whole-database protocol needs positions")
+    db_rows, q_all, q_rows, places = _scored_rows(database, queries, config, positives)
     dxy = xy(database, db_rows)
-    q_rows = q_all[kept_queries(xy(queries, q_all), dxy, config.positive_radius, config.query_block)]
     need_protos = any(method_spec(m).uses_prototypes for m in config.methods)
     protos = draw_prototypes(db_rows, config.prototypes, config.seed, options.draws) if need_protos else []
     if codes is None:
@@ -212,13 +230,16 @@ def run_whole_database(
     )
     for u in units if q_rows.size else ():  # the lazy caches are filled here, not by racing threads
         u.trial.distances(u.spec, slice(0, 1))
-    with_chance = "chance" in config.methods
-    scorer = BlockScorer(units, xy(queries, q_rows), dxy, config.positive_radius**2, with_chance)
+    scorer = BlockScorer(
+        units, xy(queries, q_rows), dxy, config.positive_radius**2, "chance" in config.methods, places
+    )
     blocks = query_blocks(q_rows.size, config.query_block)
     scored = map_blocks(scorer.score, blocks, min(n_workers, max(len(blocks), 1)), progress)
     fixed, per_draw = gather_metrics(scored, which, len(protos))
-    if with_chance:
+    if scorer.with_chance:
         fixed["chance"] = chance_from_blocks(scored, int(db_rows.size), scorer.pairs, blocks)
+    if not metric_positions(positives):  # made-up positions: no error in metres means anything
+        fixed, per_draw = _without_errors(fixed), [_without_errors(d) for d in per_draw]
     utime = np.asarray(database.utime)
     bytes_of = {m: trials[0] if trials and method_spec(m).uses_prototypes else once for m in config.methods}
     return WholeDatabaseResults(
@@ -234,7 +255,31 @@ def run_whole_database(
         ),
         once={m: fixed[m] for m in config.methods if m in fixed},
         bytes_per={m: t.bytes_per_descriptor(m) for m, t in bytes_of.items()},
+        positives=positives,
     )
+
+
+def _scored_rows(
+    database: DescriptorSet, queries: DescriptorSet, config: ProtocolConfig, positives: str
+) -> tuple[I64, I64, I64, tuple[PlaceIndex, PlaceSets] | None]:
+    """The database rows ranked, the query rows with a position, those of them with a positive
+    (the scored ones) and, for place positives, the database's index and the scored queries' sets."""
+    check_positives_kind(positives)
+    db_rows, q_all = positioned_rows(database), positioned_rows(queries)
+    if db_rows.size == 0:
+        raise DatasetError("no database frame has a position: the whole-database protocol needs positions")
+    if positives == RADIUS:
+        qxy, dxy = xy(queries, q_all), xy(database, db_rows)
+        return db_rows, q_all, q_all[kept_queries(qxy, dxy, config.positive_radius, config.query_block)], None
+    index, sets = place_index(database.places, queries.places, db_rows, q_all)
+    kept = kept_by_place(index, sets, config.query_block)
+    return db_rows, q_all, q_all[kept], (index, sets.take(np.flatnonzero(kept)))
+
+
+def _without_errors(metrics: dict[str, MetricTrialMetrics]) -> dict[str, MetricTrialMetrics]:
+    """``metrics`` with their errors in metres undefined (NaN)."""
+    nan = float("nan")
+    return {m: replace(v, error_median_m=nan, error_p90_m=nan) for m, v in metrics.items()}
 
 
 @dataclass(frozen=True)
@@ -256,9 +301,11 @@ def whole_database_matches(
     k: int,
     draw: int = 0,
     context_strengths: ContextStrengths | None = None,
+    positives: str = RADIUS,
 ) -> WholeDatabaseMatches:
     """The first ``k`` whole-database matches of ``query_rows`` for ``method`` on prototype draw
-    ``draw`` (the same draws as :func:`run_whole_database`), a block of queries at a time."""
+    ``draw`` (the same draws as :func:`run_whole_database`), a block of queries at a time;
+    ``positives`` as there."""
     spec = check_ranked(method)
     if not 1 <= k <= MAX_TOP_K:
         raise ConfigError(f"k must be in 1..{MAX_TOP_K}, got {k}")
@@ -276,17 +323,14 @@ def whole_database_matches(
     )
     trial = Trial.from_rows(database, queries, db_rows, rows, protos, config, context_strengths)
     kk = min(k, db_rows.size)
-    dxy = xy(database, db_rows)
-    qxy = xy(queries, rows)
+    positive = _positive_of(database, queries, db_rows, rows, config, positives)
     top_r, top_d, top_p = [], [], []
     for b in query_blocks(rows.size, config.query_block):
         dist = np.asarray(trial.distances(spec, b))
         order = np.argsort(dist, axis=1, kind="stable")[:, :kk]
-        q = qxy[b]
-        sq = squared_distances(q[:, 0], q[:, 1], dxy[:, 0], dxy[:, 1])
         top_r.append(db_rows[order])
         top_d.append(np.take_along_axis(dist, order, axis=1).astype(np.float64))
-        top_p.append(np.take_along_axis(sq, order, axis=1) <= config.positive_radius**2)
+        top_p.append(np.take_along_axis(positive(b), order, axis=1))
     empty = (0, kk)
     return WholeDatabaseMatches(
         query_rows=rows,
@@ -294,3 +338,31 @@ def whole_database_matches(
         top_distances=np.concatenate(top_d) if top_d else np.zeros(empty),
         top_positive=np.concatenate(top_p) if top_p else np.zeros(empty, bool),
     )
+
+
+def _positive_of(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    db_rows: I64,
+    rows: I64,
+    config: ProtocolConfig,
+    positives: str,
+) -> Callable[[slice], npt.NDArray[np.bool_]]:
+    """A block of ``rows``' positives among ``db_rows``: within the radius, or by place id."""
+    check_positives_kind(positives)
+    if positives != RADIUS:
+        index, sets = place_index(database.places, queries.places, db_rows, rows)
+
+        def by_place(b: slice) -> npt.NDArray[np.bool_]:
+            return index.positives(sets.take(np.arange(b.start, b.stop)))
+
+        return by_place
+    dxy, qxy = xy(database, db_rows), xy(queries, rows)
+
+    def within(b: slice) -> npt.NDArray[np.bool_]:
+        q = qxy[b]
+        sq = squared_distances(q[:, 0], q[:, 1], dxy[:, 0], dxy[:, 1])
+        out: npt.NDArray[np.bool_] = sq <= config.positive_radius**2
+        return out
+
+    return within

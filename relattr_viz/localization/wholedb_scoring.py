@@ -23,6 +23,7 @@ from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import MethodSpec, method_spec
 from relattr_viz.localization.metric_space import TopMatches, top_matches
+from relattr_viz.localization.positives import PlaceIndex, PlaceSets
 from relattr_viz.localization.results import MetricTrialMetrics
 from relattr_viz.localization.trial import FeatureCache, Trial
 from relattr_viz.localization.wholedb_geometry import QUANTILE_BINS, PairQuantiles, chance_metrics, geometry
@@ -105,23 +106,32 @@ def scoring_units(
 @dataclass
 class BlockScorer:
     """Scores a block of queries: their positives and (for chance) the histogram of their pair
-    distances in one pass, then every unit's distances. Blocks are scored on worker threads."""
+    distances in one pass, then every unit's distances. Blocks are scored on worker threads.
+    ``places`` (the database's place index and the scored queries' place sets): positives by place
+    id, not by radius; no pair distances are then kept (positions are made up)."""
 
     units: list[ScoringUnit]
     qxy: F64
     dxy: F64
     r2: float
     with_chance: bool
+    places: tuple[PlaceIndex, PlaceSets] | None = None
 
     def __post_init__(self) -> None:
         self.pairs = PairQuantiles(self.qxy, self.dxy)
 
     def score(self, b: slice) -> BlockResult:
-        positive = np.empty((b.stop - b.start, self.dxy.shape[0]), dtype=bool)
-        bins = np.zeros(QUANTILE_BINS if self.with_chance else 0, dtype=np.int64)
-        qxy = np.ascontiguousarray(self.qxy[b])
-        geometry(qxy, self.dxy, self.r2, self.pairs.scale, QUANTILE_BINS, positive, bins)
-        res = BlockResult({}, {}, positive.sum(axis=1), bins if self.with_chance else None)
+        if self.places is not None:
+            index, sets = self.places
+            positive = index.positives(sets.take(np.arange(b.start, b.stop)))
+            bins = None
+        else:
+            positive = np.empty((b.stop - b.start, self.dxy.shape[0]), dtype=bool)
+            hist = np.zeros(QUANTILE_BINS if self.with_chance else 0, dtype=np.int64)
+            qxy = np.ascontiguousarray(self.qxy[b])
+            geometry(qxy, self.dxy, self.r2, self.pairs.scale, QUANTILE_BINS, positive, hist)
+            bins = hist if self.with_chance else None
+        res = BlockResult({}, {}, positive.sum(axis=1), bins)
         for u in self.units:
             dist = u.trial.distances(u.spec, b)
             res.hits[u.key] = metric_recalls(dist, positive)
@@ -157,7 +167,8 @@ def chance_from_blocks(
 ) -> MetricTrialMetrics:
     """Chance's figures from the blocks' positive counts and pair-distance histograms."""
     num_pos = np.concatenate([r.num_pos for r in scored]) if scored else np.zeros(0, np.int64)
-    counts = np.sum([r.bins for r in scored if r.bins is not None], axis=0) if scored else np.zeros(1)
+    hists = [r.bins for r in scored if r.bins is not None]
+    counts = np.sum(hists, axis=0) if hists else np.zeros(1, np.int64)  # none: no pair distances
     return chance_metrics(num_pos, n_db, pairs, np.asarray(counts), blocks)
 
 
