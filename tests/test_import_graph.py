@@ -30,6 +30,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "relattr_viz.signals",
             "relattr_viz.geo",
             "relattr_viz.grid",
+            "relattr_viz.positive_kinds",
             "relattr_viz.imagesize",
             "relattr_viz.batching",
             "relattr_viz._jit",

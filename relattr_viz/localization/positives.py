@@ -1,18 +1,9 @@
-"""Which database frames are a query's positives in the whole-database protocol, as the dataset
-defines them (``positives`` of a converted session):
+"""Place positives of the whole-database protocol, for sessions whose positives are ``place`` or
+``list`` (:mod:`relattr_viz.positive_kinds`; ``radius`` positives are :mod:`.wholedb_geometry`'s).
 
-- ``radius``: real positions (NCLT, ``@UTM@`` folders): every database frame within the positive
-  radius of the query (:mod:`.wholedb_geometry`);
-- ``place``: place identity (place = subfolder, same file name = same place): every database frame
-  of the query's place;
-- ``list``: a ground-truth list (VPR-Bench's ``.npy``): every database frame the query's list names.
-
-``place`` and ``list`` are one computation: each frame holds a set of place ids
+Both are one computation: each frame holds a set of place ids
 (:class:`PlaceSets`; a database frame its own place, a query its place or every correct reference
-of its list), and a database frame is a positive of a query when their sets share an id. Positions
-are made up for both, so errors in metres and the radius mean nothing there
-(:func:`metric_positions`).
-"""
+of its list), and a database frame is a positive of a query when their sets share an id."""
 
 from __future__ import annotations
 
@@ -23,57 +14,22 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError
+from relattr_viz.positive_kinds import LIST, PLACE, RADIUS
 
-__all__ = [
-    "LIST",
-    "PLACE",
-    "POSITIVE_KINDS",
-    "RADIUS",
-    "PlaceIndex",
-    "PlaceSets",
-    "check_positives_kind",
-    "describe_positives",
-    "kept_by_place",
-    "metric_positions",
-    "place_index",
-]
+__all__ = ["PlaceIndex", "PlaceSets", "kept_by_place", "place_index", "positives_of"]
 
 I64 = npt.NDArray[np.int64]
-
-RADIUS = "radius"
-PLACE = "place"
-LIST = "list"
-#: the ways a converted session defines its positives
-POSITIVE_KINDS = (RADIUS, PLACE, LIST)
-
-
-def check_positives_kind(kind: str) -> None:
-    """ConfigError unless ``kind`` is one of :data:`POSITIVE_KINDS`."""
-    if kind not in POSITIVE_KINDS:
-        raise ConfigError(f"positives must be one of {', '.join(POSITIVE_KINDS)}, got {kind!r}")
-
-
-def metric_positions(kind: str) -> bool:
-    """Whether positions are real under ``kind`` (errors in metres and the radius mean something)."""
-    return kind == RADIUS
-
-
-def describe_positives(kind: str, radius: float) -> str:
-    """What a positive is, in a few words (tables, notes, recordings)."""
-    if kind == PLACE:
-        return "positives: the same place (the dataset's place ids)"
-    if kind == LIST:
-        return "positives: the dataset's ground-truth list (every correct reference)"
-    return f"positives within {radius:g} m"
 
 
 @dataclass(frozen=True)
 class PlaceSets:
     """Each row's set of place ids, in compressed rows: row ``i`` holds
-    ``ids[offsets[i]:offsets[i + 1]]`` (sorted, distinct, each >= 0)."""
+    ``ids[offsets[i]:offsets[i + 1]]`` (sorted, distinct, each >= 0); ``kind``: what the ids are
+    (``place``: each frame's place; ``list``: a query's ground-truth list)."""
 
     offsets: I64
     ids: I64
+    kind: str = PLACE
 
     def __post_init__(self) -> None:
         off, ids = np.asarray(self.offsets), np.asarray(self.ids)
@@ -81,15 +37,17 @@ class PlaceSets:
             raise ConfigError("place sets: offsets must rise from 0 to the number of ids")
         if ids.size and ids.min() < 0:
             raise ConfigError("place sets: place ids must be >= 0")
+        if self.kind not in (PLACE, LIST):
+            raise ConfigError(f"place sets: kind must be {PLACE} or {LIST}, got {self.kind!r}")
 
     @classmethod
-    def from_lists(cls, lists: Sequence[Sequence[int]]) -> PlaceSets:
+    def from_lists(cls, lists: Sequence[Sequence[int]], kind: str = PLACE) -> PlaceSets:
         """From one sequence of place ids per row (duplicates dropped, sorted)."""
         rows = [np.unique(np.asarray(r, dtype=np.int64)) for r in lists]
         counts = np.array([r.size for r in rows], dtype=np.int64)
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         ids = np.concatenate(rows).astype(np.int64) if rows else np.zeros(0, np.int64)
-        return cls(offsets, ids)
+        return cls(offsets, ids, kind)
 
     def __len__(self) -> int:
         return int(self.offsets.size - 1)
@@ -112,7 +70,7 @@ class PlaceSets:
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         starts = np.repeat(self.offsets[r], counts)
         within = np.arange(int(offsets[-1]), dtype=np.int64) - np.repeat(offsets[:-1], counts)
-        return PlaceSets(offsets, self.ids[starts + within].astype(np.int64))
+        return PlaceSets(offsets, self.ids[starts + within].astype(np.int64), self.kind)
 
 
 class PlaceIndex:
@@ -143,6 +101,15 @@ class PlaceIndex:
             within = np.arange(total, dtype=np.int64) - np.repeat(ends - n, n)
             out[np.repeat(qi, n), self.cols[np.repeat(lo, n) + within]] = True
         return out
+
+
+def positives_of(database: PlaceSets | None, queries: PlaceSets | None) -> str:
+    """The positives two sets define: by their place ids when both have them, else by radius."""
+    if database is None or queries is None:
+        return RADIUS
+    if database.kind != queries.kind:
+        raise ConfigError(f"the database's place ids are a {database.kind}, the queries' a {queries.kind}")
+    return database.kind
 
 
 def place_index(

@@ -68,8 +68,8 @@ def _chance_metric(trial: Trial, config: ProtocolConfig) -> MetricTrialMetrics:
         k: float(chance_recall_at_k(num_pos, total, k)[keep].mean()) if keep.any() else float("nan")
         for k in METRIC_KS
     }
-    every = np.concatenate(squared) if squared else np.zeros(0)
-    median, p90 = _equal_weight_quantiles(every, (0.5, 0.9))
+    every = np.concatenate(squared) if squared and trial.metric_positions else np.zeros(0)
+    median, p90 = _equal_weight_quantiles(every, (0.5, 0.9))  # NaN without real positions
     # one tie group per query at the same "distance": a single threshold accepts every query
     top = TopMatches(
         distance=np.zeros(n_q),

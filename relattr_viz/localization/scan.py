@@ -4,7 +4,7 @@ top matches) and, where asked, each query's first matches."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -33,6 +33,7 @@ class Accumulator:
     tops: list[TopMatches] = field(default_factory=list)
     top_rows: list[I64] = field(default_factory=list)
     top_dist: list[F64] = field(default_factory=list)
+    metres: bool = True  # whether positions are real (else the errors in metres are undefined)
 
     def add_block(self, trial: Trial, dist: npt.NDArray[Any], block: slice, keep: int) -> None:
         rel = trial.q_cls[block][:, None] == trial.db_cls[None, :]
@@ -42,6 +43,7 @@ class Accumulator:
         for k in RECALL_KS:
             self.hits[k].append(rec[k])
         positive = trial.positives(block)
+        self.metres = trial.metric_positions
         _, metric_rec = metrics_for_block(dist, positive, METRIC_KS, order)
         for k in METRIC_KS:
             self.metric_hits[k].append(metric_rec[k])
@@ -52,7 +54,8 @@ class Accumulator:
             self.top_dist.append(np.take_along_axis(dist, order, axis=1).astype(np.float64))
 
     def metric(self) -> MetricTrialMetrics:
-        return MetricTrialMetrics.from_blocks(self.metric_hits, self.tops)
+        out = MetricTrialMetrics.from_blocks(self.metric_hits, self.tops)
+        return out if self.metres else replace(out, error_median_m=float("nan"), error_p90_m=float("nan"))
 
     def metrics(self, chance: float) -> MethodTrialMetrics:
         return MethodTrialMetrics(

@@ -29,6 +29,7 @@ from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import Family, Kind, MethodSpec, method_spec
 from relattr_viz.localization.metric_space import squared_distances
+from relattr_viz.localization.positives import PlaceIndex
 from relattr_viz.localization.sampling import TrialSample
 from relattr_viz.packed_scan import PackedDatabase, scan_packed
 
@@ -101,6 +102,13 @@ class Trial:
         self._cache: dict[tuple[Any, ...], npt.NDArray[Any]] = {}
         self._packed_db: dict[tuple[Family, Kind], PackedDatabase] = {}
         self._code_views: dict[str, DatabaseView] = {}
+        self._places: PlaceIndex | None = None
+
+    @property
+    def metric_positions(self) -> bool:
+        """Whether positives are by radius (real positions): False where both sets carry place
+        ids (made-up positions: positives by place, errors in metres undefined)."""
+        return self.database.places is None or self.queries.places is None
 
     @classmethod
     def from_rows(
@@ -134,9 +142,15 @@ class Trial:
         return self._cache[key]
 
     def positives(self, block: slice) -> npt.NDArray[np.bool_]:
-        """``(b, n_db)``: which database frames lie within the positive radius of query rows ``block``
-        (made once per block and shared by every method: ``Q x n_db`` bytes for the trial)."""
+        """``(b, n_db)``: which database frames lie within the positive radius of query rows ``block``,
+        or share a place id with them where both sets carry place ids (made once per block and
+        shared by every method: ``Q x n_db`` bytes for the trial)."""
         key = ("positives", block.start, block.stop)
+        db_places, q_places = self.database.places, self.queries.places
+        if key not in self._cache and db_places is not None and q_places is not None:
+            if self._places is None:
+                self._places = PlaceIndex(db_places, self.db_idx)
+            self._cache[key] = self._places.positives(q_places.take(self.q_idx[block]))
         if key not in self._cache:
             q, d = self.xy(Q)[block], self.xy(DB)
             sq = squared_distances(q[:, 0], q[:, 1], d[:, 0], d[:, 1])

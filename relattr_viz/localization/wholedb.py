@@ -47,15 +47,7 @@ from relattr_viz.localization.config import METRIC_KS, ProtocolConfig, WholeData
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import check_ranked, method_spec
 from relattr_viz.localization.metric_space import squared_distances
-from relattr_viz.localization.positives import (
-    RADIUS,
-    PlaceIndex,
-    PlaceSets,
-    check_positives_kind,
-    kept_by_place,
-    metric_positions,
-    place_index,
-)
+from relattr_viz.localization.positives import PlaceIndex, PlaceSets, kept_by_place, place_index, positives_of
 from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
 from relattr_viz.localization.trial import Trial
 from relattr_viz.localization.wholedb_geometry import kept_queries, query_blocks, xy
@@ -66,6 +58,7 @@ from relattr_viz.localization.wholedb_scoring import (
     map_blocks,
     scoring_units,
 )
+from relattr_viz.positive_kinds import RADIUS, check_positives_kind, metric_positions
 from relattr_viz.progress import Progress
 
 __all__ = [
@@ -206,7 +199,7 @@ def run_whole_database(
     progress: Progress | None = None,
     workers: int | None = None,
     codes: CodeBook | None = None,
-    positives: str = RADIUS,
+    positives: str | None = None,
 ) -> WholeDatabaseResults:
     """Score every method of ``config.methods`` with the whole-database protocol (module doc).
 
@@ -215,12 +208,11 @@ def run_whole_database(
     core); the results do not depend on ``workers`` or on the block size. ``progress(done,
     total)`` is called after each block. ``codes`` is the run's code book (the equal-bytes codes
     fit once, shared with the class protocol; by default ``*-map`` codes fit here on the database).
-    ``positives``: ``radius``, or ``place``/``list`` by both sets' ``places`` (module doc)."""
+    ``positives``: ``radius``, ``place`` or ``list`` (module doc; None: as the sets' places say)."""
     options = options or WholeDatabaseConfig()
     n_workers = resolve_workers(workers)
     check_inputs(database, queries, config.methods)
-    db_rows, q_all, q_rows, places = _scored_rows(database, queries, config, positives)
-    dxy = xy(database, db_rows)
+    positives, (db_rows, q_all, q_rows), places = _scored_rows(database, queries, config, positives)
     need_protos = any(method_spec(m).uses_prototypes for m in config.methods)
     protos = draw_prototypes(db_rows, config.prototypes, config.seed, options.draws) if need_protos else []
     if codes is None:
@@ -230,9 +222,8 @@ def run_whole_database(
     )
     for u in units if q_rows.size else ():  # the lazy caches are filled here, not by racing threads
         u.trial.distances(u.spec, slice(0, 1))
-    scorer = BlockScorer(
-        units, xy(queries, q_rows), dxy, config.positive_radius**2, "chance" in config.methods, places
-    )
+    where = (xy(queries, q_rows), xy(database, db_rows))
+    scorer = BlockScorer(units, *where, config.positive_radius**2, "chance" in config.methods, places)
     blocks = query_blocks(q_rows.size, config.query_block)
     scored = map_blocks(scorer.score, blocks, min(n_workers, max(len(blocks), 1)), progress)
     fixed, per_draw = gather_metrics(scored, which, len(protos))
@@ -260,20 +251,23 @@ def run_whole_database(
 
 
 def _scored_rows(
-    database: DescriptorSet, queries: DescriptorSet, config: ProtocolConfig, positives: str
-) -> tuple[I64, I64, I64, tuple[PlaceIndex, PlaceSets] | None]:
-    """The database rows ranked, the query rows with a position, those of them with a positive
-    (the scored ones) and, for place positives, the database's index and the scored queries' sets."""
-    check_positives_kind(positives)
+    database: DescriptorSet, queries: DescriptorSet, config: ProtocolConfig, positives: str | None
+) -> tuple[str, tuple[I64, I64, I64], tuple[PlaceIndex, PlaceSets] | None]:
+    """The positives (``positives``, or those the sets' places define); the database rows ranked,
+    the query rows with a position and those of them with a positive (the scored ones); for place
+    positives, the database's index and the scored queries' sets."""
+    kind = positives_of(database.places, queries.places) if positives is None else positives
+    check_positives_kind(kind)
     db_rows, q_all = positioned_rows(database), positioned_rows(queries)
     if db_rows.size == 0:
         raise DatasetError("no database frame has a position: the whole-database protocol needs positions")
-    if positives == RADIUS:
+    if kind == RADIUS:
         qxy, dxy = xy(queries, q_all), xy(database, db_rows)
-        return db_rows, q_all, q_all[kept_queries(qxy, dxy, config.positive_radius, config.query_block)], None
+        kept = kept_queries(qxy, dxy, config.positive_radius, config.query_block)
+        return kind, (db_rows, q_all, q_all[kept]), None
     index, sets = place_index(database.places, queries.places, db_rows, q_all)
     kept = kept_by_place(index, sets, config.query_block)
-    return db_rows, q_all, q_all[kept], (index, sets.take(np.flatnonzero(kept)))
+    return kind, (db_rows, q_all, q_all[kept]), (index, sets.take(np.flatnonzero(kept)))
 
 
 def _without_errors(metrics: dict[str, MetricTrialMetrics]) -> dict[str, MetricTrialMetrics]:
@@ -301,7 +295,7 @@ def whole_database_matches(
     k: int,
     draw: int = 0,
     context_strengths: ContextStrengths | None = None,
-    positives: str = RADIUS,
+    positives: str | None = None,
 ) -> WholeDatabaseMatches:
     """The first ``k`` whole-database matches of ``query_rows`` for ``method`` on prototype draw
     ``draw`` (the same draws as :func:`run_whole_database`), a block of queries at a time;
@@ -323,7 +317,8 @@ def whole_database_matches(
     )
     trial = Trial.from_rows(database, queries, db_rows, rows, protos, config, context_strengths)
     kk = min(k, db_rows.size)
-    positive = _positive_of(database, queries, db_rows, rows, config, positives)
+    kind = positives_of(database.places, queries.places) if positives is None else positives
+    positive = _positive_of(database, queries, db_rows, rows, config, kind)
     top_r, top_d, top_p = [], [], []
     for b in query_blocks(rows.size, config.query_block):
         dist = np.asarray(trial.distances(spec, b))

@@ -12,8 +12,9 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.localization import DescriptorSet, ProtocolConfig
 from relattr_viz.localization.config import METRIC_KS, WholeDatabaseConfig
 from relattr_viz.localization.metrics import metrics_for_block
-from relattr_viz.localization.positives import LIST, PLACE, RADIUS, PlaceIndex, PlaceSets
+from relattr_viz.localization.positives import PlaceIndex, PlaceSets
 from relattr_viz.localization.wholedb import run_whole_database, whole_database_matches
+from relattr_viz.positive_kinds import LIST, PLACE, RADIUS
 
 
 def _random_sets(rng: np.random.Generator, n: int, places: int, most: int) -> list[list[int]]:
@@ -93,10 +94,15 @@ def test_chance_r_at_1_is_positives_over_database_size(kind: str) -> None:
 def test_radius_is_the_default_and_place_positives_need_place_ids() -> None:
     db, q = _sets(4, 20, 10, 5)
     cfg = ProtocolConfig(methods=("chance",), positive_radius=25.0)
-    res = run_whole_database(db, q, cfg, WholeDatabaseConfig(draws=1), workers=1)
+    bare = dataclasses.replace(q, places=None)
+    res = run_whole_database(db, bare, cfg, WholeDatabaseConfig(draws=1), workers=1)
     assert res.positives == RADIUS and res.once["chance"].recall_at[1] == pytest.approx(1.0)
     assert res.to_dict()["protocol"]["positive_radius_m"] == 25.0
-    bare = dataclasses.replace(q, places=None)
+    assert run_whole_database(db, q, cfg, WholeDatabaseConfig(draws=1), workers=1).positives == PLACE
+    assert q.places is not None
+    listed = dataclasses.replace(q, places=dataclasses.replace(q.places, kind=LIST))
+    with pytest.raises(ConfigError, match="a place, the queries' a list"):
+        run_whole_database(db, listed, cfg, WholeDatabaseConfig(draws=1), workers=1)
     with pytest.raises(ConfigError, match="query set has none"):
         run_whole_database(db, bare, cfg, WholeDatabaseConfig(draws=1), workers=1, positives=PLACE)
     with pytest.raises(ConfigError, match="one of radius, place, list"):
