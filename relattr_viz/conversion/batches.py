@@ -78,6 +78,7 @@ def _flush(
                 feature=None if feats is None else feats[j],
                 latlon=m.latlon,
                 name=m.name,
+                places=m.places,
             )
         )
     pending.clear()

@@ -30,6 +30,7 @@ from relattr_viz.grid import GridSpec, PlaceGrid
 from relattr_viz.limits import resolve_workers
 from relattr_viz.mcapio.output import check_session_output, session_output
 from relattr_viz.mcapio.writer import SessionWriter
+from relattr_viz.positive_kinds import metric_positions
 from relattr_viz.progress import Progress
 from relattr_viz.sources.nclt.frames import FrameOptions
 from relattr_viz.sources.types import (
@@ -76,6 +77,7 @@ def output_metadata(
         "session": printable(source.session),
         "tool_version": _version(),
         "created_utc": options.created_utc or creation_time(os.environ.get("SOURCE_DATE_EPOCH")),
+        "positives": opened.positives,
         **opened.metadata,
         "options": {
             k: (printable(str(v)) if isinstance(v, Path) else v)
@@ -190,6 +192,7 @@ def convert_session(
             geo=opened.geo,
             encoder=output.encoder,
             intrinsics=opened.intrinsics,
+            positives=not metric_positions(opened.positives),
         )
         with processed_frames(worker, selection.frames(), workers) as results:
             write_frames(

@@ -34,6 +34,7 @@ class FrameMeta:
     class_id: int
     latlon: tuple[float, float] | None
     name: str = ""  # the frame's source name (RawFrame.name)
+    places: tuple[int, ...] = ()  # the place ids of its positives (PosedFrame.places)
 
 
 class FrameSelection:
@@ -105,5 +106,5 @@ class FrameSelection:
         cid = int(self.grid.classify(xyz[0], xyz[1]))
         if self.opened.place_labels:
             summary.places_per_cell.setdefault(cid, set()).add((float(xyz[0]), float(xyz[1])))
-        self.meta[i] = FrameMeta(raw.utime, xyz, posed.quat_xyzw, cid, posed.latlon, raw.name)
+        self.meta[i] = FrameMeta(raw.utime, xyz, posed.quat_xyzw, cid, posed.latlon, raw.name, posed.places)
         return True

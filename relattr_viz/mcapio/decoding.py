@@ -23,7 +23,12 @@ def _expected(profile: str, topic: str) -> tuple[str, str]:
         from relattr_viz.mcapio.ros2.encoder import MESSAGE_TYPES
 
         return MESSAGE_TYPES[topic], "cdr"
-    return S.MESSAGE_TYPES[topic].DESCRIPTOR.full_name, "protobuf"
+    return _protobuf_type(topic).DESCRIPTOR.full_name, "protobuf"
+
+
+def _protobuf_type(topic: str) -> Any:
+    """The message class of ``topic`` in the default profile (optional channels included)."""
+    return S.MESSAGE_TYPES.get(topic) or S.OPTIONAL_TYPES[topic]
 
 
 def message_decoder(
@@ -53,7 +58,7 @@ def message_decoder(
         if dec is None:
             raise McapFormatError(f"channel {topic}: its schema is not a ros2msg definition", path)
         return dec
-    cls = S.MESSAGE_TYPES[topic]
+    cls = _protobuf_type(topic)
 
     def decode(data: bytes) -> Any:
         msg = cls()

@@ -111,6 +111,7 @@ class FrameFacts:
     descriptor: DescriptorFacts | None
     source: str = ""  # where the image came from (a VPR file name, an NCLT Cam<k>/<utime>.tiff)
     intrinsics: CameraIntrinsics | None = None
+    places: tuple[int, ...] | None = None  # place ids defining positives (``/positives``), where written
 
     @property
     def stamp(self) -> tuple[int, int]:

@@ -82,6 +82,9 @@ class ProtobufEncoder:
             source=frame.source,
         )
         out.append((S.PLACE_CLASS_TOPIC, _stamp(pc, frame)))
+        if frame.places is not None:
+            ids = S.PlacePositives(place_ids=frame.places)
+            out.append((S.POSITIVES_TOPIC, _stamp(ids, frame)))
         d = frame.descriptor
         if d is not None:
             msg = S.FrameDescriptor(

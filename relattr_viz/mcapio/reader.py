@@ -79,6 +79,15 @@ class FrameTable:
 
 
 @dataclass(frozen=True)
+class PlaceIds:
+    """The ``/positives`` channel: each frame's place ids (indices into the metadata record's
+    ``places``), sorted by time."""
+
+    utime: npt.NDArray[np.int64]
+    ids: tuple[tuple[int, ...], ...]
+
+
+@dataclass(frozen=True)
 class DescriptorArrays:
     info: DescriptorChannelInfo
     utime: npt.NDArray[np.int64]
@@ -293,6 +302,18 @@ class SessionReader:
             class_id=np.asarray(cls_id, dtype=np.int32),
             names=tuple(names),
         )
+
+    def place_ids(self) -> PlaceIds | None:
+        """Each frame's place ids (``/positives``), sorted by time; None in a file without them
+        (positives by radius, or written before they were stored)."""
+        if S.POSITIVES_TOPIC not in self._topic_channel:
+            return None
+        ts: list[int] = []
+        ids: list[tuple[int, ...]] = []
+        for t, m in self._iter(S.POSITIVES_TOPIC):
+            ts.append(t // 1000)
+            ids.append(tuple(int(v) for v in m.place_ids))
+        return PlaceIds(np.asarray(ts, dtype=np.int64), tuple(ids))
 
     def gps(self) -> GpsFixes:
         """Time, latitude and longitude of every GPS fix."""

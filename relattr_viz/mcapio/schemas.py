@@ -1,7 +1,9 @@
 """The message schemas of the project's MCAP files.
 
 Images, poses, transforms and GPS use Foxglove's well-known protobuf schemas, which Foxglove and
-Rerun decode natively. The place class and the descriptor use the project's own protobuf messages,
+Rerun decode natively. The place class, the place ids that define positives (``/positives``,
+written only for sessions whose positives are by place) and the descriptor use the project's own
+protobuf messages,
 whose source is ``schemas/relattr_viz/*.proto`` at the top of the repository; the modules in
 ``_pb/`` are generated from those files by ``scripts/gen_proto.py`` (a test checks that they agree).
 Each schema is written into the file as a serialized ``FileDescriptorSet`` with its dependencies.
@@ -20,6 +22,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from relattr_viz.mcapio._pb.relattr_viz.FrameDescriptor_pb2 import FrameDescriptor
 from relattr_viz.mcapio._pb.relattr_viz.PlaceClass_pb2 import PlaceClass
+from relattr_viz.mcapio._pb.relattr_viz.PlacePositives_pb2 import PlacePositives
 
 __all__ = [
     "CAMERA_INFO_TOPIC",
@@ -31,6 +34,7 @@ __all__ = [
     "OPTIONAL_TYPES",
     "PLACE_CLASS_TOPIC",
     "POSE_TOPIC",
+    "POSITIVES_TOPIC",
     "PROFILE",
     "TF_TOPIC",
     "CameraCalibration",
@@ -39,6 +43,7 @@ __all__ = [
     "FrameTransform",
     "LocationFix",
     "PlaceClass",
+    "PlacePositives",
     "PoseInFrame",
     "schema_data",
 ]
@@ -52,6 +57,8 @@ TF_TOPIC = "/tf"
 GPS_TOPIC = "/gps/fix"
 PLACE_CLASS_TOPIC = "/place_class"
 DESCRIPTOR_TOPIC = "/descriptors"
+#: each frame's place ids, where positives are by place (the metadata record's ``positives``)
+POSITIVES_TOPIC = "/positives"
 
 WORLD_FRAME = "nclt_local"
 BODY_FRAME = "base_link"
@@ -67,7 +74,7 @@ MESSAGE_TYPES: dict[str, Any] = {
     DESCRIPTOR_TOPIC: FrameDescriptor,
 }
 #: topic -> message class of the channels written only where the source knows what they need
-OPTIONAL_TYPES: dict[str, Any] = {CAMERA_INFO_TOPIC: CameraCalibration}
+OPTIONAL_TYPES: dict[str, Any] = {CAMERA_INFO_TOPIC: CameraCalibration, POSITIVES_TOPIC: PlacePositives}
 
 
 def schema_data(message_class: Any) -> bytes:

@@ -46,6 +46,7 @@ class FrameRecord:
     feature: npt.NDArray[np.float16] | None = None
     latlon: tuple[float, float] | None = None  # a fix of its own; None: from the writer's geo reference
     name: str = ""  # where the image came from (PlaceClass.source): file name, or Cam<k>/<utime>.tiff
+    places: tuple[int, ...] = ()  # place ids that define its positives (``/positives``, where written)
 
 
 @dataclass
@@ -74,6 +75,7 @@ class SessionWriter:
     geo: GeoReference = NCLT_GEO
     encoder: MessageEncoder = field(default_factory=ProtobufEncoder)
     intrinsics: CameraIntrinsics | None = None  # the camera's model, where the source knows it
+    positives: bool = False  # write each frame's place ids (``/positives``: positives by place)
     _writer: Writer = field(init=False)
     _channels: dict[str, int] = field(init=False, default_factory=dict)
     _specs: dict[str, ChannelSpec] = field(init=False, default_factory=dict)
@@ -87,6 +89,8 @@ class SessionWriter:
 
         self._writer.start(profile=self.encoder.mcap_profile, library=f"relattr-viz {__version__}")
         topics = [S.IMAGE_TOPIC, S.POSE_TOPIC, S.TF_TOPIC, S.GPS_TOPIC, S.PLACE_CLASS_TOPIC]
+        if self.positives:
+            topics.append(S.POSITIVES_TOPIC)
         if self.intrinsics is not None:
             topics.insert(1, S.CAMERA_INFO_TOPIC)
         if self.descriptors is not None:
@@ -157,6 +161,7 @@ class SessionWriter:
             source=printable(frame.name),
             descriptor=self._descriptor(frame) if self.descriptors is not None else None,
             intrinsics=self.intrinsics,
+            places=tuple(sorted({int(p) for p in frame.places})) if self.positives else None,
         )
 
     def _fix(

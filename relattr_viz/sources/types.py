@@ -18,6 +18,7 @@ from relattr_viz.errors import ConfigError, McapFormatError
 from relattr_viz.geo import GeoReference
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.limits import MAX_FRAME_BYTES, MAX_GAP_S
+from relattr_viz.positive_kinds import RADIUS
 
 if TYPE_CHECKING:
     from relattr_viz.mcapio.encoding import CameraIntrinsics
@@ -85,6 +86,9 @@ class PosedFrame:
     quat_xyzw: npt.NDArray[np.float64] | None = None
     latlon: tuple[float, float] | None = None  # a GPS fix of its own; None: from the geo reference
     skip: str | None = None
+    #: the place ids that define its positives (indices into the metadata's ``places``), where the
+    #: session's ``positives`` are by place: its own place, or every correct reference of a query
+    places: tuple[int, ...] = ()
 
 
 @dataclass
@@ -113,6 +117,9 @@ class OpenedSession:
     #: whether each position is a labelled place (made-up positions): convert then warns when
     #: the grid puts several places in one cell
     place_labels: bool = False
+    #: how the whole-database positives are defined (:mod:`relattr_viz.positive_kinds`): by radius
+    #: (real positions), or by each frame's ``places`` ("place", "list")
+    positives: str = RADIUS
 
 
 class FrameSource(Protocol):

@@ -1,5 +1,6 @@
 # relattr_viz_msgs: build in a ROS 2 workspace (copy or link this folder into src/, then
-# colcon build --packages-select relattr_viz_msgs) to echo /place_class and /descriptors.
+# colcon build --packages-select relattr_viz_msgs) to echo /place_class, /positives and
+# /descriptors.
 cmake_minimum_required(VERSION 3.8)
 project(relattr_viz_msgs)
 
@@ -10,6 +11,7 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FrameDescriptor.msg"
   "msg/PlaceClass.msg"
+  "msg/PlacePositives.msg"
   DEPENDENCIES std_msgs
 )
 

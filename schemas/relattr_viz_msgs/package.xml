@@ -3,7 +3,7 @@
 <package format="3">
   <name>relattr_viz_msgs</name>
   <version>0.1.0</version>
-  <description>Messages of relattr-viz's ros2 profile: a frame's place class and its descriptor.</description>
+  <description>Messages of relattr-viz's ros2 profile: a frame's place class, its place ids (positives) and its descriptor.</description>
   <maintainer email="maintainer@example.com">relattr-viz</maintainer>
   <license>MIT</license>
 

@@ -11,6 +11,7 @@ topic                       type                                frame
 ``/tf_static``              ``tf2_msgs/msg/TFMessage``          ``base_link`` -> the camera
 ``/gps/fix``                ``sensor_msgs/msg/NavSatFix``       ``base_link``
 ``/place_class``            ``relattr_viz_msgs/msg/PlaceClass`` ``base_link``
+``/positives``              ``relattr_viz_msgs/msg/PlacePositives`` ``base_link`` (place positives)
 ``/descriptors``            ``relattr_viz_msgs/msg/FrameDescriptor`` the camera
 =========================== =================================== ==============================
 
@@ -42,6 +43,7 @@ MESSAGE_TYPES: dict[str, str] = {
     TF_STATIC_TOPIC: "tf2_msgs/msg/TFMessage",
     S.GPS_TOPIC: "sensor_msgs/msg/NavSatFix",
     S.PLACE_CLASS_TOPIC: f"{OWN_PACKAGE}/msg/PlaceClass",
+    S.POSITIVES_TOPIC: f"{OWN_PACKAGE}/msg/PlacePositives",
     S.DESCRIPTOR_TOPIC: f"{OWN_PACKAGE}/msg/FrameDescriptor",
 }
 
@@ -138,6 +140,11 @@ class Ros2Encoder:
         pc = _header(CdrWriter(), frame, S.BODY_FRAME).int32(frame.class_id).int32(frame.row).int32(frame.col)
         pc.string(frame.label).float64(frame.xyz[0]).float64(frame.xyz[1]).string(frame.source)
         out.append((S.PLACE_CLASS_TOPIC, pc.data()))
+        if frame.places is not None:
+            ids = _header(CdrWriter(), frame, S.BODY_FRAME).sequence_length(len(frame.places))
+            for p in frame.places:
+                ids.int32(p)
+            out.append((S.POSITIVES_TOPIC, ids.data()))
         d = frame.descriptor
         if d is not None:
             c = _header(CdrWriter(), frame, frame.frame_id)

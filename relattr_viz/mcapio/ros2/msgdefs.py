@@ -4,7 +4,7 @@ A schema's data is the type's own ``.msg`` text followed by each type it uses, e
 line of 80 ``=`` and a line ``MSG: pkg/Type`` (the ``ros2msg`` schema encoding), so that any reader
 can decode the messages without the package. The standard types are ROS 2's own definitions
 (common_interfaces, unchanged from Humble to Jazzy in their fields); the project's own types,
-``relattr_viz_msgs/msg/PlaceClass`` and ``FrameDescriptor``, are the ``.msg`` files in
+``relattr_viz_msgs/msg/PlaceClass``, ``PlacePositives`` and ``FrameDescriptor``, are the ``.msg`` files in
 ``schemas/relattr_viz_msgs/msg/`` at the top of the repository, of which ``msg/`` beside this
 module is the copy that ships in the package (a test checks that they agree).
 """
@@ -68,6 +68,7 @@ _USES: dict[str, tuple[str, ...]] = {
     "geometry_msgs/msg/TransformStamped": ("std_msgs/msg/Header", "geometry_msgs/msg/Transform"),
     "tf2_msgs/msg/TFMessage": ("geometry_msgs/msg/TransformStamped",),
     f"{OWN_PACKAGE}/msg/PlaceClass": ("std_msgs/msg/Header",),
+    f"{OWN_PACKAGE}/msg/PlacePositives": ("std_msgs/msg/Header",),
     f"{OWN_PACKAGE}/msg/FrameDescriptor": ("std_msgs/msg/Header",),
 }
 

@@ -64,7 +64,8 @@ def test_rosbags_lists_and_decodes_every_message(
         desc = ref.descriptors()
         jpegs = dict(ref.images())
     n = len(frames)
-    written = {t: v for t, v in MESSAGE_TYPES.items() if t != "/camera/camera_info"}  # no intrinsics known
+    # no intrinsics known; positives by radius (real positions): no /positives
+    written = {t: v for t, v in MESSAGE_TYPES.items() if t not in ("/camera/camera_info", "/positives")}
     expected_counts = {t: n for t in written} | {TF_STATIC_TOPIC: 1, "/gps/fix": len(gps.utime)}
     with Reader(bag) as reader:
         listed = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}

@@ -20,6 +20,7 @@ def test_message_definitions_ship_with_the_package_and_parse_in_rosbags() -> Non
     store = get_typestore(Stores.ROS2_HUMBLE)
     for msgtype in set(MESSAGE_TYPES.values()) - {
         "relattr_viz_msgs/msg/PlaceClass",
+        "relattr_viz_msgs/msg/PlacePositives",
         "relattr_viz_msgs/msg/FrameDescriptor",
     }:
         first = schema_text(msgtype).split("=" * 80)[0]

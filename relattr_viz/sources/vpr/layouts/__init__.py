@@ -12,13 +12,16 @@ line), one module each:
   condition folders beside it.
 - ``vpr-bench`` (:mod:`.vpr_bench`): VPR-Bench's dataset folders, ``<root>/ref/``, ``<root>/query/``
   and ``<root>/ground_truth_new.npy``; a session is ``ref/`` or ``query/``. Each reference image is
-  a place; a query's place is its first (lowest-index) matching reference. Indices count the images
+  a place; a query's place (where its made-up position goes) is its first (lowest-index) matching
+  reference, and its positives are every matching reference (``positives: list``). Indices count the images
   of each folder sorted by file name. The ground truth is read with ``allow_pickle=False`` only:
   VPR-Bench writes it as a pickled object array, which is refused (unpickling can run code); a
   plain integer array is accepted: ``(queries,)``, each query's reference index, or ``(pairs, 2)``,
   rows of (query index, reference index).
 
-None of these gives positions: each place gets its own cell of a made-up grid (place ``k`` of the
+The place layouts' positives are the same place (``positives: place``); each frame's place ids
+(indices into ``places``) are written on ``/positives``. None of these gives positions: each place
+gets its own cell of a made-up grid (place ``k`` of the
 dataset's sorted places at the centre of cell ``k``, cells of :data:`~.session.CELL_M` metres) and
 its own made-up position there; times are synthetic, one second apart. The summary and the metadata
 (``positions: made-up``, ``places``) say so. A session converted with ``--grid-from`` takes its

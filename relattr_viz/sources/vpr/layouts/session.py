@@ -15,6 +15,7 @@ from relattr_viz.errors import ConfigError, DatasetError, printable
 from relattr_viz.geo import UtmFrame
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.limits import MAX_FRAME_BYTES
+from relattr_viz.positive_kinds import LIST, PLACE
 from relattr_viz.sources.types import (
     SKIP_TOO_LARGE,
     UNUSED_BY_IMAGE_FOLDERS,
@@ -34,13 +35,25 @@ CELL_M = 10.0
 STEP_US = 1_000_000
 
 
+#: what a session's positives are, for its summary
+_POSITIVES = {PLACE: "the same place", LIST: "every reference of the ground-truth list"}
+
+
 @dataclass(frozen=True)
 class PlaceImage:
-    """One image of a session and the index of its place among the dataset's places."""
+    """One image of a session and the index of its place among the dataset's places;
+    ``references``: every place that is correct for it (a VPR-Bench query's ground-truth list),
+    empty when that is its own place only."""
 
     path: Path
     place: int
     name: str  # relative to the session folder (or root), as stored in the MCAP
+    references: tuple[int, ...] = ()
+
+    @property
+    def positive_places(self) -> tuple[int, ...]:
+        """The places (dataset indices) that define its positives."""
+        return self.references or (self.place,)
 
 
 def made_up_grid(places: int) -> PlaceGrid:
@@ -79,6 +92,8 @@ class PlaceLayoutSource:
     places: tuple[str, ...]
     notes: tuple[str, ...] = ()
     skipped: tuple[tuple[Path, str], ...] = ()  # images that are seen but not kept, with the reason
+    positives: str = PLACE  # LIST: a ground-truth list gives each query its correct places
+    side: str = ""  # of a ground-truth list's dataset: "references" or "queries"
 
     @property
     def images(self) -> Path:
@@ -99,6 +114,7 @@ class PlaceLayoutSource:
             f"positions: made up, the layout has none: each place its own {CELL_M:g} m cell and a "
             f"position at its centre, in the order of {placing.origin}",
             "time: synthetic, one second apart",
+            f"positives (whole database): {_POSITIVES[self.positives]}, each frame's place ids on /positives",
             *self.notes,
         ]
         metadata: dict[str, Any] = {
@@ -112,9 +128,11 @@ class PlaceLayoutSource:
             "gps_source": "none",
             "local_origin_from": "this session" if reference is None else printable(str(reference.path)),
         }
+        if self.side:
+            metadata["positives_side"] = self.side
         grid = placing.grid
         return OpenedSession(
-            frames=self._frames(own, grid),
+            frames=self._frames(own, grid, placing),
             total=len(self.files) + len(self.skipped),
             geo=UtmFrame(0.0, 0.0, None, True),
             default_bounds=(grid.east_min, grid.east_max, grid.north_min, grid.north_max),
@@ -123,6 +141,7 @@ class PlaceLayoutSource:
             unused_options=UNUSED_BY_IMAGE_FOLDERS,
             notes=notes,
             place_labels=True,
+            positives=self.positives,
         )
 
     def _placing(self, reference: SessionReference | None) -> _Placing:
@@ -140,7 +159,8 @@ class PlaceLayoutSource:
                 self.folder,
             )
         theirs_index = {str(n): k for k, n in enumerate(theirs)}
-        missing = [p for p in {self.places[f.place] for f in self.files} if p not in theirs_index]
+        mine = {self.places[k] for f in self.files for k in f.positive_places}
+        missing = [p for p in mine if p not in theirs_index]
         if missing:
             raise DatasetError(
                 f"{len(missing)} place(s) are not among the {len(theirs)} places of "
@@ -152,8 +172,9 @@ class PlaceLayoutSource:
             theirs_index, places, reference.grid, f"the places of {printable(str(reference.path))}"
         )
 
-    def _frames(self, own: Sequence[int], grid: PlaceGrid) -> Iterator[PosedFrame]:
-        """Each kept image at its place's made-up position, then each skipped one with its reason."""
+    def _frames(self, own: Sequence[int], grid: PlaceGrid, placing: _Placing) -> Iterator[PosedFrame]:
+        """Each kept image at its place's made-up position with the place ids of its positives
+        (indices into ``placing.places``), then each skipped one with its reason."""
         quat = np.array([0.0, 0.0, 0.0, 1.0], dtype=np.float64)
         k = 0
         for f, place in zip(self.files, own, strict=True):
@@ -162,7 +183,8 @@ class PlaceLayoutSource:
             raw = RawFrame(utime=k * STEP_US, source=printable(str(f.path)), path=f.path, name=f.name)
             if _too_large(f.path):
                 raw = RawFrame(utime=k * STEP_US, source=raw.source, problem=SKIP_TOO_LARGE, name=f.name)
-            yield PosedFrame(raw=raw, xyz=np.array([x, y, 0.0], dtype=np.float64), quat_xyzw=quat)
+            ids = tuple(sorted(placing.index[self.places[p]] for p in f.positive_places))
+            yield PosedFrame(raw=raw, xyz=np.array([x, y, 0.0], dtype=np.float64), quat_xyzw=quat, places=ids)
         for path, why in self.skipped:
             k += 1
             raw = RawFrame(utime=k * STEP_US, source=printable(str(path)), path=path, name=path.name)

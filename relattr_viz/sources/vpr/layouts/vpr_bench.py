@@ -1,15 +1,16 @@
 """The ``vpr-bench`` layout: VPR-Bench's ``<root>/ref/``, ``<root>/query/`` and
 ``<root>/ground_truth_new.npy``; a session is ``ref/`` or ``query/``, each reference image a place,
-a query's place its lowest matching reference (see :mod:`relattr_viz.sources.vpr.layouts`)."""
+a query's place (its made-up position) its lowest matching reference, and its positives every
+matching reference (``list`` positives; see :mod:`relattr_viz.sources.vpr.layouts`)."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from relattr_viz.errors import DatasetError, printable
+from relattr_viz.positive_kinds import LIST
 from relattr_viz.sources.vpr.layouts.scan import scan, stem
 from relattr_viz.sources.vpr.layouts.session import PlaceImage, PlaceLayoutSource
 
@@ -46,23 +47,27 @@ def vpr_bench_session(folder: Path) -> PlaceLayoutSource:
     places = tuple(stem(n) for n in refs)
     if folder.name == "ref":
         files = tuple(PlaceImage(folder / n, k, n) for k, n in enumerate(refs))
+        session = printable(f"{root.resolve().name}/ref")
         return PlaceLayoutSource(
-            folder, folder, printable(f"{root.resolve().name}/ref"), "vpr-bench", files, places
+            folder, folder, session, "vpr-bench", files, places, positives=LIST, side="references"
         )
     queries, _ = scan(folder)
     if not queries:
         raise DatasetError("VPR-Bench query/ folder holds no images", folder)
     match = read_ground_truth(root / GROUND_TRUTH_NAME, len(queries), len(refs))
-    files = tuple(PlaceImage(folder / n, int(match[i]), n) for i, n in enumerate(queries) if match[i] >= 0)
-    skipped = tuple((folder / n, SKIP_NO_MATCH) for i, n in enumerate(queries) if match[i] < 0)
+    files = tuple(PlaceImage(folder / n, match[i][0], n, match[i]) for i, n in enumerate(queries) if match[i])
+    skipped = tuple((folder / n, SKIP_NO_MATCH) for i, n in enumerate(queries) if not match[i])
+    several = sum(len(m) > 1 for m in match)
+    notes = (f"{several} queries have several correct references, all positives",) if several else ()
+    session = printable(f"{root.resolve().name}/query")
     return PlaceLayoutSource(
-        folder, folder, printable(f"{root.resolve().name}/query"), "vpr-bench", files, places, (), skipped
+        folder, folder, session, "vpr-bench", files, places, notes, skipped, positives=LIST, side="queries"
     )
 
 
-def read_ground_truth(path: Path, n_queries: int, n_refs: int) -> np.ndarray[Any, np.dtype[np.int64]]:
-    """Each query's place (its lowest matching reference index, -1: none) from a VPR-Bench
-    ground truth in a form that loads without unpickling (see the module docstring)."""
+def read_ground_truth(path: Path, n_queries: int, n_refs: int) -> list[tuple[int, ...]]:
+    """Each query's matching reference indices (ascending; empty: none) from a VPR-Bench ground
+    truth in a form that loads without unpickling (see the module docstring)."""
     try:
         arr = np.load(path, allow_pickle=False)
     except ValueError as exc:
@@ -79,7 +84,6 @@ def read_ground_truth(path: Path, n_queries: int, n_refs: int) -> np.ndarray[Any
     if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "iu":
         kind = getattr(arr, "dtype", type(arr))
         raise DatasetError(f"holds {kind}, expected integer reference indices", path)
-    match = np.full(n_queries, -1, dtype=np.int64)
     if arr.ndim == 1:
         if arr.shape[0] != n_queries:
             raise DatasetError(
@@ -101,7 +105,7 @@ def read_ground_truth(path: Path, n_queries: int, n_refs: int) -> np.ndarray[Any
             f"{n_queries} queries and {n_refs} references",
             path,
         )
+    found: list[set[int]] = [set() for _ in range(n_queries)]
     for q, r in pairs:
-        if match[q] < 0 or r < match[q]:
-            match[q] = r
-    return match
+        found[int(q)].add(int(r))
+    return [tuple(sorted(f)) for f in found]
