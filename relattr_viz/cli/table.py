@@ -12,8 +12,9 @@ from typing import TYPE_CHECKING
 
 from relattr_viz.cli.columns import METRIC_COLUMNS
 from relattr_viz.cli.report import say
-from relattr_viz.cli.wholedb_table import whole_database_notes, whole_database_table
+from relattr_viz.cli.wholedb_table import NOT_METRES, whole_database_notes, whole_database_table
 from relattr_viz.localization import twins
+from relattr_viz.positive_kinds import describe_positives, metric_positions
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -64,8 +65,13 @@ def _metric_table(run: LocalizeRun) -> Table | None:
     if not columns:
         return None
     radius = run.results.config.positive_radius
+    metres = metric_positions(run.database.positives)
+    what = (
+        f"a match lies within {radius:g} m" if metres else describe_positives(run.database.positives, radius)
+    )
+    errors = "the top match's error" if metres else f"{NOT_METRES} (made-up positions)"
     table = Table(
-        title=f"metric space: a match lies within {radius:g} m; med, p90: the top match's error",
+        title=f"metric space: {what}; med, p90: {errors}",
         box=None,
         padding=(0, 0, 0, 1),  # one space between columns, so that it fits 80 columns as well
         pad_edge=False,
@@ -74,7 +80,14 @@ def _metric_table(run: LocalizeRun) -> Table | None:
     for _key, header, _fmt in columns:
         table.add_column(header, justify="right", no_wrap=True)
     for name, s in rows:
-        cells = [fmt.format(s[key]) if key in s else _NO_VALUE for key, _header, fmt in columns]
+        cells = [
+            _NO_VALUE
+            if key not in s
+            else NOT_METRES
+            if not metres and key.endswith("_m")
+            else fmt.format(s[key])
+            for key, _header, fmt in columns
+        ]
         table.add_row(_label(run, name), *cells)
     return table
 

@@ -10,6 +10,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 from relattr_viz.cli.columns import METRIC_COLUMNS
+from relattr_viz.positive_kinds import describe_positives
 
 if TYPE_CHECKING:
     from rich.table import Table
@@ -23,7 +24,13 @@ __all__ = ["WHOLE_DATABASE_COLUMNS", "whole_database_notes", "whole_database_tab
 WHOLE_DATABASE_COLUMNS: tuple[tuple[str, str, str], ...] = METRIC_COLUMNS[1:]
 
 
-def _fmt(fmt: str, value: float) -> str:
+#: what a column in metres shows where positions are made up (place or list positives)
+NOT_METRES = "n/a"
+
+
+def _fmt(fmt: str, value: float, metric: bool = True) -> str:
+    if not metric and fmt == "{:.1f}":  # metres of made-up positions
+        return NOT_METRES
     if value != value:  # NaN: not defined
         return "-"
     if fmt == "{:.1f}" and abs(value) >= 1000:  # metres: at most 5 characters up to 99999 m
@@ -38,10 +45,9 @@ def whole_database_table(
     names a method's row (None: the row is left out, as a folded ``-pointwise`` twin is)."""
     from rich.table import Table
 
-    radius = whole.config.positive_radius
+    what = describe_positives(whole.positives, whole.config.positive_radius)
     table = Table(
-        title=f"whole database (VPR): each query ranks all {whole.n_database} frames; positives "
-        f"within {radius:g} m",
+        title=f"whole database (VPR): each query ranks all {whole.n_database} frames; {what}",
         box=None,
         padding=(0, 0, 0, 1),
         pad_edge=False,
@@ -58,7 +64,8 @@ def whole_database_table(
         mean, std = s["mean"], s["std"]
         r1 = mean["metric_recall_at_1"]
         first = "-" if r1 != r1 else f"{r1:.3f}±{std['metric_recall_at_1']:.3f}"
-        table.add_row(label, first, *(_fmt(fmt, mean[key]) for key, _h, fmt in WHOLE_DATABASE_COLUMNS))
+        cells = (_fmt(fmt, mean[key], whole.metric) for key, _h, fmt in WHOLE_DATABASE_COLUMNS)
+        table.add_row(label, first, *cells)
     return table
 
 
@@ -82,10 +89,13 @@ def whole_database_notes(whole: WholeDatabaseResults, folded: Mapping[str, str] 
         line += word
     if once:
         notes.append(line)
+    none = f"none within {cfg.positive_radius:g} m" if whole.metric else "no positive"
     notes.append(
         f"whole database: {whole.n_kept} of {whole.n_queries} queries scored, {whole.n_left_out} left "
-        f"out (none within {cfg.positive_radius:g} m)"
+        f"out ({none})"
     )
+    if not whole.metric:
+        notes.append(f"whole database: the positions are made up, so med m and p90 m are {NOT_METRES}")
     db_none, q_none = whole.no_position
     if db_none or q_none:
         notes.append(

@@ -153,6 +153,7 @@ def _whole_database(
         progress=progress,
         workers=workers,
         codes=codes,
+        positives=db.positives,  # as open_pair checked them (the sets' places say the same)
     )
 
 

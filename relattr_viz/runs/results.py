@@ -25,7 +25,7 @@ __all__ = [
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 4
+RESULTS_SCHEMA_VERSION = 5
 
 
 #: the distributions whose versions a results file records
@@ -53,7 +53,10 @@ RESULTS_NOTES = {
     ),
     "whole_database": (
         "whole_database: the VPR protocol on the same sessions. Every query ranks every database "
-        "frame with a position (in the grid or not); positives lie within positive_radius_m metres; "
+        "frame with a position (in the grid or not); positives are as the sessions define them "
+        "(protocol.positives: radius, within positive_radius_m metres; place, the same place; list, "
+        "the dataset's ground-truth list; under place and list the positions are made up, so "
+        "positive_radius_m and the errors in metres are null); "
         "queries without one are left out (queries_left_out). Prototype-dependent methods are scored "
         "on each of `draws` seeded draws of N database frames (summary: mean and sample std over "
         "draws); the others once (std 0). null when the run was made without it."

@@ -1,5 +1,5 @@
-"""Converted sessions as localize reads them: an MCAP's descriptors, poses and place classes
-(:class:`LoadedSession`), held open and read once, and the attribute model that made them."""
+"""Converted sessions as localize reads them: an MCAP's descriptors, poses, place classes and
+positives (:class:`LoadedSession`), held open and read once, and the attribute model that made them."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import hashlib
 import json
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO
 
@@ -21,6 +21,8 @@ from relattr_viz.localization import DescriptorSet
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.mcap_file import open_mcap
 from relattr_viz.mcapio.reader import SessionReader, session_file
+from relattr_viz.positive_kinds import RADIUS
+from relattr_viz.runs.positives import pair_positives, session_positives
 
 if TYPE_CHECKING:
     from relattr_viz.attributes.model import AttributeModel
@@ -42,6 +44,9 @@ class LoadedSession:
     sha256: str = ""  # of the MCAP file as read
     #: (device, inode, size, mtime) of the file as read: a later read by path must find the same file
     identity: tuple[int, int, int, int] | None = None
+    #: how its whole-database positives are defined (:mod:`relattr_viz.positive_kinds`; "": cannot be)
+    positives: str = RADIUS
+    metadata: dict[str, Any] = field(default_factory=dict)  # the file's metadata record
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickled (sent to or from a Ray worker) without the open file, which stays here."""
@@ -150,6 +155,7 @@ def _load(path: Path, held: BinaryIO) -> LoadedSession:
             )
         frames = reader.frames()
         desc = reader.descriptors()
+        kind, places = session_positives(info.metadata, frames, reader.place_ids(), Path(path))
     if not np.array_equal(frames.utime, desc.utime):
         raise McapFormatError("descriptor and pose channels do not hold the same frames", path)
     _check_unique_times(frames.utime, Path(path))
@@ -162,6 +168,7 @@ def _load(path: Path, held: BinaryIO) -> LoadedSession:
         absolute=desc.absolute if desc.absolute.shape[1] else None,
         features=desc.features,
         names=frames.names,
+        places=places,
     )
     return LoadedSession(
         path=Path(path),
@@ -173,6 +180,8 @@ def _load(path: Path, held: BinaryIO) -> LoadedSession:
         geo=info.geo,
         sha256=_digest(held),
         identity=_identity(held),
+        positives=kind,
+        metadata=dict(info.metadata),
     )
 
 
@@ -235,7 +244,8 @@ def open_pair(
     database: Path | LoadedSession, queries: Path | LoadedSession, model: Path | None = None
 ) -> tuple[LoadedSession, LoadedSession, AttributeModel]:
     """The two sessions (paths, or sessions already loaded) and the model that made their
-    descriptors, once checked to be comparable: one model, one grid, one local frame."""
+    descriptors, once checked to be comparable: one model, one grid, one local frame, positives
+    defined alike (:func:`~relattr_viz.runs.positives.pair_positives`)."""
     db = database if isinstance(database, LoadedSession) else load_session(database)
     q = queries if isinstance(queries, LoadedSession) else load_session(queries)
     if db.channel.model_sha256 != q.channel.model_sha256:
@@ -243,6 +253,10 @@ def open_pair(
             f"descriptor channels come from different models: {db.path} has {_short(db.channel)}, "
             f"{q.path} has {_short(q.channel)}; convert both with the same {option_flag('model')}"
         )
+    pair_positives(
+        (db.path, db.positives, db.metadata, db.descriptors.places),
+        (q.path, q.positives, q.metadata, q.descriptors.places),
+    )
     if db.grid != q.grid:
         raise McapFormatError(
             f"the two sessions use different place-class grids ({db.grid.to_dict()} vs {q.grid.to_dict()}); "

@@ -6,9 +6,10 @@
                                     of +- std on R@1), a legend and axes                  static
     /whole_database/map/database    every database frame ranked, grey                     static
     /whole_database/map/radius      a circle of the positive radius around the query      per query
+                                    (none where positives are by place: made-up positions)
     /whole_database/map/query       the current query                                     per query
     /whole_database/map/matches     lines to its first k matches in the whole database
-                                    (green: within the radius, red: not)                  per query
+                                    (green: a positive, red: not)                         per query
     /whole_database/map/match_points the matches' positions, labelled by rank             per query
     /whole_database/info            markdown: the whole-database table and the query's
                                     matches                                               per query
@@ -30,6 +31,7 @@ import rerun as rr
 from relattr_viz.errors import ConfigError
 from relattr_viz.localization.config import METRIC_KS
 from relattr_viz.localization.wholedb import WholeDatabaseMatches, WholeDatabaseResults
+from relattr_viz.positive_kinds import describe_positives
 from relattr_viz.viz import paths
 from relattr_viz.viz.charts import log_chart_axes
 from relattr_viz.viz.columns import GREEN, RED, BatchTimes
@@ -139,7 +141,7 @@ def summary_markdown(results: WholeDatabaseResults) -> str:
     cfg = results.config
     lines = [
         f"**Whole database (VPR protocol)**: each of {results.n_kept} queries ranks all "
-        f"{results.n_database} database frames; a positive lies within {cfg.positive_radius:g} m. "
+        f"{results.n_database} database frames; {_positives_line(results)}. "
         f"{results.n_left_out} queries without one are left out. Prototype methods: mean ± std over "
         f"{results.draws} draws of N = {cfg.prototypes} (seed {cfg.seed}).",
         "",
@@ -150,10 +152,16 @@ def summary_markdown(results: WholeDatabaseResults) -> str:
         mean, std = s["mean"], s["std"]
         r1 = f"{mean['metric_recall_at_1']:.3f} ± {std['metric_recall_at_1']:.3f}"
         rest = [f"{mean[f'metric_recall_at_{k}']:.3f}" for k in METRIC_KS[1:]]
-        lines.append(
-            f"| {m} | {r1} | {' | '.join(rest)} | {mean['error_median_m']:.1f} | {mean['auc_pr']:.3f} |"
-        )
+        med = f"{mean['error_median_m']:.1f}" if results.metric else "n/a"
+        lines.append(f"| {m} | {r1} | {' | '.join(rest)} | {med} | {mean['auc_pr']:.3f} |")
+    if not results.metric:
+        lines += ["", "med m: n/a, the positions are made up; the positives are the dataset's own."]
     return "\n".join(lines)
+
+
+def _positives_line(results: WholeDatabaseResults) -> str:
+    """What a positive is, as the table's text says it."""
+    return describe_positives(results.positives, results.config.positive_radius)
 
 
 def log_whole_database_static(
@@ -221,9 +229,10 @@ def log_whole_database_queries(
     lengths = np.full(n, k, dtype=np.int64)
     owner = np.repeat(np.arange(n), k)
     rec.send_columns(f"{MAP}/query", times(), rr.Points2D.columns(positions=q_xy))
-    radius = view.results.config.positive_radius
-    rings = np.stack([_circle(c, radius) for c in q_xy])
-    rec.send_columns(f"{MAP}/radius", times(), rr.LineStrips2D.columns(strips=rings))
+    if view.results.metric:  # a radius in made-up metres would mean nothing
+        radius = view.results.config.positive_radius
+        rings = np.stack([_circle(c, radius) for c in q_xy])
+        rec.send_columns(f"{MAP}/radius", times(), rr.LineStrips2D.columns(strips=rings))
     strips = np.stack([q_xy[owner], m_xy], axis=1)
     rec.send_columns(
         f"{MAP}/matches", times(), rr.LineStrips2D.columns(strips=strips, colors=colors).partition(lengths)
