@@ -20,6 +20,7 @@ from relattr_viz.errors import McapFormatError, RelattrError
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.reader import SessionReader, session_file
+from relattr_viz.positive_kinds import RADIUS, metric_positions
 from relattr_viz.sources.types import FrameSource, read_reference
 
 __all__ = ["check_output"]
@@ -113,7 +114,10 @@ def check_output(
     frames = info.metadata.get("frames")
     if not isinstance(frames, int):
         return "has no frame count in its metadata"
-    for topic in (*_EVERY_FRAME, S.DESCRIPTOR_TOPIC) if channel is not None else _EVERY_FRAME:
+    topics: tuple[str, ...] = (*_EVERY_FRAME, S.DESCRIPTOR_TOPIC) if channel is not None else _EVERY_FRAME
+    if not metric_positions(str(expected.get("positives", RADIUS))):  # each frame's place ids too
+        topics = (*topics, S.POSITIVES_TOPIC)
+    for topic in topics:
         if counts[topic] != frames:
             return f"holds {counts[topic]} messages on {topic}, but its metadata says {frames} frames"
     if counts[S.GPS_TOPIC] > frames:

@@ -221,3 +221,20 @@ def test_pairs_whose_positives_disagree_are_refused(tmp_path: Path, describer: M
         assert r.info.metadata["positives"] == RADIUS and r.place_ids() is None
     with pytest.raises(ConfigError, match=r"utm\.mcap and .*cams\.mcap disagree.*by radius.*by place"):
         localize(utm, cams, CFG, model=GIST, workers=1)
+
+
+def test_resume_checks_every_frame_has_its_place_ids(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from relattr_viz.cluster.verify import check_output
+    from relattr_viz.conversion import pipeline
+
+    root = tmp_path / "cams"
+    for p in range(3):
+        _img(root / f"cam{p}" / "a.jpg", p)
+    whole, bare = tmp_path / "whole.mcap", tmp_path / "bare.mcap"
+    convert_session(open_source(root), whole, OPTS)
+    assert check_output(whole, open_source(root), OPTS, None) is None
+    monkeypatch.setattr(pipeline, "metric_positions", lambda kind: True)  # as if /positives were not written
+    convert_session(open_source(root), bare, OPTS)
+    assert check_output(bare, open_source(root), OPTS, None) == (
+        "holds 0 messages on /positives, but its metadata says 3 frames"
+    )
