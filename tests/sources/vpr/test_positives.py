@@ -193,7 +193,7 @@ def _check_report(run: LocalizeRun) -> None:
     title = " ".join(text[at : text.index("method", at)].split())  # the title wraps at 80 columns
     assert title.endswith("positives: the same place") and "within" not in title
     row = next(ln.split() for ln in text[at:].splitlines() if ln.split()[:1] == ["nn-feature"])
-    assert row[5:7] == [NOT_METRES, NOT_METRES]  # med m, p90 m
+    assert row[6:8] == [NOT_METRES, NOT_METRES]  # med m, p90 m (after "R@1 exact", R@5, R@10, R@20)
     assert "made-up positions" in text[:at]  # the class protocol's metric table too
     notes = table_notes(run)
     assert any("positions are made up, so med m and p90 m are n/a" in n for n in notes) and all(
