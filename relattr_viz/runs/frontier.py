@@ -79,8 +79,10 @@ class FrontierRun:
                 "bytes": "bytes per image of each method's descriptor, from the code itself",
                 "class_map": "the paper's class protocol: mAP mean and std over trials",
                 "whole_recall_at_1": (
-                    "the whole-database protocol: Recall@1 within positive_radius_m, mean and std over "
-                    "prototype draws (0 for methods without prototypes); null when it was not run"
+                    "the whole-database protocol: Recall@1 with the sessions' own positives (within "
+                    "positive_radius_m where positions are real, the same place or the ground-truth "
+                    "lists where they are made up: inputs says which), mean and std over prototype "
+                    "draws (0 for methods without prototypes); null when it was not run"
                 ),
                 "prototypes": "the N a point was scored at (codes and nn-feature do not use prototypes)",
             },

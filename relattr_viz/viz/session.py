@@ -11,6 +11,7 @@ import numpy.typing as npt
 
 from relattr_viz.errors import DatasetError
 from relattr_viz.geo import NCLT_GEO, GeoReference
+from relattr_viz.positive_kinds import RADIUS
 
 if TYPE_CHECKING:
     from relattr_viz.runs.sessions import LoadedSession
@@ -49,6 +50,8 @@ class SessionView:
     geo: GeoReference = NCLT_GEO
     latlon: npt.NDArray[np.float64] | None = None
     names: tuple[str, ...] | None = None
+    #: how the session defines its positives (:mod:`relattr_viz.positive_kinds`)
+    positives: str = RADIUS
 
     def __post_init__(self) -> None:
         n = int(np.asarray(self.utime).shape[0]) if np.asarray(self.utime).ndim == 1 else -1
@@ -112,4 +115,5 @@ def session_view(loaded: LoadedSession, role: str) -> SessionView:
         geo=loaded.geo,
         latlon=loaded.latlon(),
         names=ds.names,
+        positives=loaded.positives,
     )

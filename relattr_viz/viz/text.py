@@ -16,6 +16,7 @@ import rerun as rr
 
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.localization import LocalizationResults, QueryDetail, TrialDetail, twins
+from relattr_viz.positive_kinds import describe_positives, metric_positions
 from relattr_viz.viz import paths
 from relattr_viz.viz.compare import MethodPick
 from relattr_viz.viz.session import SessionView
@@ -72,7 +73,7 @@ def summary_markdown(
     lines += ["", f"*{note[0]} {note[1]}*"] if note else []
     short = [f"{t} = {m}" for m, t in (titles or {}).items() if t != m]
     lines += ["", f"Views' short titles: {', '.join(short)}"] if short else []
-    lines += _metric_table(results, detail.method, set(fold))
+    lines += _metric_table(results, detail.method, set(fold), database.positives)
     lines += ["", HELP, ""]
     lines += _run_markdown(results, detail, database, queries, grid)
     return "\n".join(lines)
@@ -139,15 +140,22 @@ def _fmt(value: float, spec: str) -> str:
     return "-" if value != value else format(value, spec)  # NaN: not defined in any trial
 
 
-def _metric_table(results: LocalizationResults, shown: str, folded: set[str]) -> list[str]:
-    """The metric-space figures per method (means over trials), when the run has them."""
+def _metric_table(results: LocalizationResults, shown: str, folded: set[str], positives: str) -> list[str]:
+    """The metric-space figures per method (means over trials), when the run has them; no metres
+    where the positions are made up (``positives`` other than ``radius``)."""
     rows = [(m, s) for m, s in results.summary.items() if "metric_recall_at_1" in s and m not in folded]
     if not rows:
         return []
     radius = results.config.positive_radius
+    metres = metric_positions(positives)
+    what = (
+        f"correct within {radius:g} m of the query; errors in metres"
+        if metres
+        else f"{describe_positives(positives, radius)}; the positions are made up, so no errors in metres"
+    )
     lines = [
         "",
-        f"**Metric space** (correct within {radius:g} m of the query; errors in metres):",
+        f"**Metric space** ({what}):",
         "",
         "| method | R@1 | R@5 | R@10 | R@20 | median error | p90 error | AUC-PR | R@100%P |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
@@ -155,7 +163,9 @@ def _metric_table(results: LocalizationResults, shown: str, folded: set[str]) ->
     for m, s in rows:
         name = f"**{m}** ◀" if m == shown else m
         cells = [_fmt(s[f"metric_recall_at_{k}"], ".3f") for k in (1, 5, 10, 20)]
-        cells += [_fmt(s["error_median_m"], ".1f"), _fmt(s["error_p90_m"], ".1f")]
+        cells += (
+            [_fmt(s["error_median_m"], ".1f"), _fmt(s["error_p90_m"], ".1f")] if metres else ["n/a", "n/a"]
+        )
         cells += [_fmt(s["auc_pr"], ".3f"), _fmt(s["recall_at_100_precision"], ".3f")]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines
