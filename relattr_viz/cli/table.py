@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from rich.console import Console
     from rich.table import Table
 
+    from relattr_viz.localization.paired import PairedComparison
     from relattr_viz.runs.localize import LocalizeRun
 
 __all__ = ["paired_notes", "print_results", "results_tables", "table_notes"]
@@ -130,16 +131,12 @@ def table_notes(run: LocalizeRun) -> list[str]:
     return notes + paired_notes(run)
 
 
-def paired_notes(run: LocalizeRun) -> list[str]:
-    """The paper's methods against the codes at their sizes and against chance, paired on mAP over
-    the trials: the mean difference, its 95 % bootstrap interval, the share of trials the first
-    method won, and which is larger (or noise). The codes against chance are in the results file."""
-    pairs = [c for c in run.paired if c.metric == "map" and c.first in ("brs", "rrs")]
+def _paired_block(pairs: list[PairedComparison], head: str, unit: str) -> list[str]:
     if not pairs:
         return []
     lines = [
-        f"paired, mAP over the {pairs[0].n} trials: first - second [95 % bootstrap interval],",
-        "  the share of trials first won; first is higher, lower or within noise:",
+        f"paired, {head} over {pairs[0].n} {unit}: first - second,",
+        f"  [95 % bootstrap interval], share of {unit} won by first, verdict:",
     ]
     width = max(len(c.first) + len(c.second) for c in pairs) + 3
     for c in pairs:
@@ -148,6 +145,17 @@ def paired_notes(run: LocalizeRun) -> list[str]:
         verdict = "higher" if lo > 0 else "lower" if hi < 0 else "within noise"
         lines.append(f"  {name} {c.mean_difference:+.3f} [{lo:+.3f}, {hi:+.3f}] won {c.won:4.0%} {verdict}")
     return lines
+
+
+def paired_notes(run: LocalizeRun) -> list[str]:
+    """The paper's methods against the codes at their sizes and against chance, paired on mAP over
+    the trials and (where it ran) on whole-database R@1 over the queries: the mean difference,
+    its 95 % bootstrap interval, the share of units the first method won, and which is larger (or
+    noise). The codes against chance are in the results file."""
+    paper = ("brs", "rrs")
+    lines = _paired_block([c for c in run.paired if c.metric == "map" and c.first in paper], "mAP", "trials")
+    whole = [c for c in run.whole_paired if c.first in paper]
+    return lines + _paired_block(whole, "whole-database R@1", "queries")
 
 
 def print_results(run: LocalizeRun, wide: bool = False, console: Console | None = None) -> None:

@@ -29,11 +29,21 @@ from relattr_viz.localization.methods import Kind, method_spec
 
 if TYPE_CHECKING:
     from relattr_viz.localization.results import LocalizationResults
+    from relattr_viz.localization.wholedb import WholeDatabaseResults
 
-__all__ = ["PairedComparison", "class_protocol_pairs", "compare_pairs", "headline_pairs", "paired_comparison"]
+__all__ = [
+    "PairedComparison",
+    "class_protocol_pairs",
+    "compare_pairs",
+    "headline_pairs",
+    "paired_comparison",
+    "whole_database_pairs",
+]
 
-#: bootstrap resamples of a paired comparison
+#: bootstrap resamples of a paired comparison over trials (at most 100,000 x a few hundred draws)
 RESAMPLES = 10_000
+#: over queries (30,000 on an NCLT session: 1,000 resamples keep a pair under a second)
+QUERY_RESAMPLES = 1_000
 #: a difference at most this large is a tie
 TIE = 1e-12
 _CHUNK_CELLS = 4_000_000  # resamples x units drawn at once (32 MB of indices)
@@ -207,3 +217,18 @@ def class_protocol_pairs(results: LocalizationResults, resamples: int = RESAMPLE
             per_trial, pairs, metric=metric, unit="trials", seed=results.config.seed, resamples=resamples
         )
     return out
+
+
+def whole_database_pairs(
+    whole: WholeDatabaseResults, resamples: int = QUERY_RESAMPLES
+) -> list[PairedComparison]:
+    """The headline pairs of a whole-database run, compared query by query on each scored query's
+    expected Recall@1 (a prototype method's mean over its draws), seeded by the run's seed."""
+    return compare_pairs(
+        whole.query_recall_at_1,
+        headline_pairs(whole.config.methods),
+        metric="metric_recall_at_1",
+        unit="queries",
+        seed=whole.config.seed,
+        resamples=resamples,
+    )

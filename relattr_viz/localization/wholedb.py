@@ -34,7 +34,7 @@ closed form) :mod:`.wholedb_geometry`, the cut Recall@K :mod:`.wholedb_recall`.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -62,6 +62,7 @@ from relattr_viz.localization.wholedb_scoring import (
     chance_from_blocks,
     gather_metrics,
     map_blocks,
+    query_recalls_at_1,
     scoring_units,
 )
 from relattr_viz.positive_kinds import RADIUS, check_positives_kind, metric_positions
@@ -122,6 +123,8 @@ class WholeDatabaseResults:
     once: dict[str, MetricTrialMetrics]
     bytes_per: dict[str, int]
     positives: str = RADIUS  # how positives were defined (relattr_viz.localization.positives)
+    #: each scored query's expected Recall@1 per method (for paired comparisons; not written)
+    query_recall_at_1: dict[str, F64] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def metric(self) -> bool:
@@ -280,6 +283,7 @@ def run_whole_database(
         once={m: fixed[m] for m in config.methods if m in fixed},
         bytes_per={m: t.bytes_per_descriptor(m) for m, t in bytes_of.items()},
         positives=positives,
+        query_recall_at_1=query_recalls_at_1(scored, which, len(protos), int(db_rows.size)),
     )
 
 

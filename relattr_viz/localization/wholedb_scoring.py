@@ -38,6 +38,7 @@ __all__ = [
     "chance_from_blocks",
     "gather_metrics",
     "map_blocks",
+    "query_recalls_at_1",
     "scoring_units",
 ]
 
@@ -160,6 +161,21 @@ def gather_metrics(
         else:
             per_draw[d][m] = cache[key]
     return fixed, per_draw
+
+
+def query_recalls_at_1(
+    scored: list[BlockResult], which: dict[tuple[str, int | None], Key], n_draws: int, n_db: int
+) -> dict[str, F64]:
+    """Each scored query's expected Recall@1 per method (a prototype method's: its mean over the
+    draws; chance's: its positives over the database frames), the units of a paired comparison."""
+    out: dict[str, F64] = {}
+    for m in dict.fromkeys(name for name, _d in which):
+        keys = [which[(m, None)]] if (m, None) in which else [which[(m, d)] for d in range(n_draws)]
+        per_key = [np.concatenate([r.hits[k][1] for r in scored]) if scored else np.zeros(0) for k in keys]
+        out[m] = np.mean(per_key, axis=0) if per_key else np.zeros(0)
+    num_pos = np.concatenate([r.num_pos for r in scored]) if scored else np.zeros(0, np.int64)
+    out["chance"] = num_pos / max(n_db, 1)
+    return out
 
 
 def chance_from_blocks(

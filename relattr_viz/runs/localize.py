@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_protocol, twins
-from relattr_viz.localization.paired import PairedComparison, class_protocol_pairs
+from relattr_viz.localization.paired import PairedComparison, class_protocol_pairs, whole_database_pairs
 from relattr_viz.progress import Progress
 from relattr_viz.runs.results import (
     RESULTS_NOTES,
@@ -58,6 +58,12 @@ class LocalizeRun:
         (:func:`~relattr_viz.localization.paired.class_protocol_pairs`)."""
         return class_protocol_pairs(self.results)
 
+    @cached_property
+    def whole_paired(self) -> list[PairedComparison]:
+        """The headline pairs compared query by query in the whole-database protocol (none when
+        it did not run)."""
+        return [] if self.whole_database is None else whole_database_pairs(self.whole_database)
+
     def to_dict(self) -> dict[str, Any]:
         """The whole results file: what ran, on what, with what, and every figure (JSON-ready)."""
         out: dict[str, Any] = {
@@ -75,6 +81,8 @@ class LocalizeRun:
         out["folded"] = fold  # one summary row per distinct method
         out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
         out["paired"] = {"class_protocol": [c.to_dict() for c in self.paired]}
+        if self.whole_database is not None:
+            out["paired"]["whole_database"] = [c.to_dict() for c in self.whole_paired]
         out["whole_database"] = None if self.whole_database is None else self.whole_database.to_dict()
         if out["whole_database"] is not None:  # the same folding in the whole-database summary
             whole = out["whole_database"]

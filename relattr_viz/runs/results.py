@@ -65,7 +65,9 @@ RESULTS_NOTES = {
         "paired: the headline pairs (brs against each code at BRS's size, rrs against each code at "
         "RRS's size, each against chance) compared unit by unit (class protocol: trials) on the "
         "same sample: mean_difference = mean(first - second); ci95: the 2.5 and 97.5 percentiles of "
-        "that mean over 10,000 seeded bootstrap resamples of the units; won/tied/lost: the share of "
+        "that mean over seeded bootstrap resamples of the units (10,000 over trials, 1,000 over "
+        "queries); whole_database: over the scored queries, each query's expected R@1 (a prototype "
+        "method's mean over its draws; chance's positives / database frames); won/tied/lost: the share of "
         "units where first scores more / the same (|d| <= 1e-12) / less; verdict: which is larger "
         "where ci95 excludes 0, else 'within noise'"
     ),

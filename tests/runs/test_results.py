@@ -189,3 +189,24 @@ def test_the_headline_pairs_are_compared_trial_by_trial(written: dict[str, Any])
         lo, hi = c["ci95"]
         assert min(d) - 1e-12 <= lo <= c["mean_difference"] <= hi <= max(d) + 1e-12
         assert c["won"] == pytest.approx(sum(x > 1e-12 for x in d) / len(d))
+
+
+def test_the_headline_pairs_are_compared_query_by_query_in_the_whole_database(
+    written: dict[str, Any],
+) -> None:
+    """The whole database's pairs are over its scored queries; a pair's mean difference is the
+    difference of the two methods' R@1 in the summary (means over the same queries)."""
+    whole = written["whole_database"]
+    paired = written["paired"]["whole_database"]
+    assert {(c["first"], c["second"]) for c in paired} >= {
+        ("brs", "itq-brs-osr"),
+        ("rrs", "pq-rrs-map"),
+        ("brs", "chance"),
+    }
+    for c in paired:
+        assert c["unit"] == "queries" and c["metric"] == "metric_recall_at_1"
+        assert c["n"] == whole["queries_kept"]
+        r1 = {m: whole["summary"][m]["mean"]["metric_recall_at_1"] for m in (c["first"], c["second"])}
+        assert c["mean_difference"] == pytest.approx(r1[c["first"]] - r1[c["second"]], abs=1e-9)
+        lo, hi = c["ci95"]
+        assert lo <= c["mean_difference"] <= hi
