@@ -61,7 +61,8 @@ SaveRankings = Annotated[
     bool,
     typer.Option(
         "--save-rankings",
-        help=f"Keep each query's first {SAVED_RANKS} matches per method in the results file (large).",
+        help=f"Keep each query's first {SAVED_RANKS} matches per method in the results file, in "
+        "each trial and in the whole database (prototype draw 0) (large).",
     ),
 ]
 

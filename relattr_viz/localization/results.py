@@ -22,6 +22,7 @@ __all__ = [
     "TrialDetail",
     "TrialResult",
     "interpolated_precision",
+    "nan_mean_rows",
     "summarize",
 ]
 
@@ -183,6 +184,17 @@ class TrialResult:
         if self.rankings is not None:
             out["rankings"] = {m: r.to_dict() for m, r in self.rankings.items()}
         return out
+
+
+def nan_mean_rows(rows: list[tuple[float, ...]]) -> npt.NDArray[np.float64]:
+    """The column means of ``rows``, NaN left out (NaN where a column has no value)."""
+    a = np.array(rows, dtype=np.float64)
+    ok = ~np.isnan(a)
+    n = ok.sum(axis=0)
+    out: npt.NDArray[np.float64] = np.where(
+        n > 0, np.where(ok, a, 0.0).sum(axis=0) / np.maximum(n, 1), np.nan
+    )
+    return out
 
 
 def _nanmean(values: list[float]) -> float:

@@ -54,7 +54,7 @@ from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, che
 from relattr_viz.localization.methods import check_ranked, method_spec
 from relattr_viz.localization.metric_space import squared_distances
 from relattr_viz.localization.positives import PlaceIndex, PlaceSets, kept_by_place, place_index, positives_of
-from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
+from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics, nan_mean_rows
 from relattr_viz.localization.trial import Trial
 from relattr_viz.localization.wholedb_geometry import kept_queries, query_blocks, xy
 from relattr_viz.localization.wholedb_scoring import (
@@ -80,15 +80,6 @@ __all__ = [
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
-
-
-def _nan_mean_rows(rows: list[tuple[float, ...]]) -> F64:
-    """The column means of ``rows``, NaN left out (NaN where a column has no value)."""
-    a = np.array(rows, dtype=np.float64)
-    ok = ~np.isnan(a)
-    n = ok.sum(axis=0)
-    out: F64 = np.where(n > 0, np.where(ok, a, 0.0).sum(axis=0) / np.maximum(n, 1), np.nan)
-    return out
 
 
 @dataclass(frozen=True)
@@ -125,6 +116,8 @@ class WholeDatabaseResults:
     positives: str = RADIUS  # how positives were defined (relattr_viz.localization.positives)
     #: each scored query's expected Recall@1 per method (for paired comparisons; not written)
     query_recall_at_1: dict[str, F64] = field(default_factory=dict, repr=False, compare=False)
+    #: the scored queries' rows of the query set (not written)
+    query_rows: I64 = field(default_factory=lambda: np.zeros(0, np.int64), repr=False, compare=False)
 
     @property
     def metric(self) -> bool:
@@ -173,8 +166,8 @@ class WholeDatabaseResults:
             runs = [self.once[m]] if m in self.once else [d.metrics[m] for d in self.per_draw]
             if not runs or not all(r.recall_curve and r.pr_precision for r in runs):
                 continue
-            rec = _nan_mean_rows([r.recall_curve for r in runs])
-            pre = _nan_mean_rows([r.pr_precision for r in runs])
+            rec = nan_mean_rows([r.recall_curve for r in runs])
+            pre = nan_mean_rows([r.pr_precision for r in runs])
             methods[m] = {"recall_at_n": rec.tolist(), "precision": pre.tolist()}
         return {
             "recall_n": list(RECALL_CURVE_KS),
@@ -284,6 +277,7 @@ def run_whole_database(
         bytes_per={m: t.bytes_per_descriptor(m) for m, t in bytes_of.items()},
         positives=positives,
         query_recall_at_1=query_recalls_at_1(scored, which, len(protos), int(db_rows.size)),
+        query_rows=q_rows,
     )
 
 
@@ -333,10 +327,11 @@ def whole_database_matches(
     draw: int = 0,
     context_strengths: ContextStrengths | None = None,
     positives: str | None = None,
+    codes: CodeBook | None = None,
 ) -> WholeDatabaseMatches:
     """The first ``k`` whole-database matches of ``query_rows`` for ``method`` on prototype draw
     ``draw`` (the same draws as :func:`run_whole_database`), a block of queries at a time;
-    ``positives`` as there."""
+    ``positives`` and ``codes`` (the run's code book, needed for ``-osr`` codes) as there."""
     spec = check_ranked(method)
     if not 1 <= k <= MAX_TOP_K:
         raise ConfigError(f"k must be in 1..{MAX_TOP_K}, got {k}")
@@ -352,7 +347,7 @@ def whole_database_matches(
         if spec.uses_prototypes
         else ()
     )
-    trial = Trial.from_rows(database, queries, db_rows, rows, protos, config, context_strengths)
+    trial = Trial.from_rows(database, queries, db_rows, rows, protos, config, context_strengths, None, codes)
     kk = min(k, db_rows.size)
     kind = positives_of(database.places, queries.places) if positives is None else positives
     positive = _positive_of(database, queries, db_rows, rows, config, kind)

@@ -12,9 +12,15 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from relattr_viz.atomic import atomic_write, check_distinct
+from relattr_viz.errors import ConfigError, option_flag
+from relattr_viz.limits import MAX_SAVED_MATCHES
 from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_protocol, twins
+from relattr_viz.localization.methods import method_spec
 from relattr_viz.localization.paired import PairedComparison, class_protocol_pairs, whole_database_pairs
+from relattr_viz.localization.results import Rankings
 from relattr_viz.progress import Progress
 from relattr_viz.runs.results import (
     RESULTS_NOTES,
@@ -45,6 +51,8 @@ class LocalizeRun:
     wall_s: float = 0.0
     command: tuple[str, ...] | None = None
     whole_database: WholeDatabaseResults | None = None  # the VPR protocol, when it was run
+    #: per method, each scored query's first whole-database matches (``--save-rankings``, draw 0)
+    whole_rankings: dict[str, Rankings] | None = None
 
     @property
     def same_session(self) -> bool:
@@ -89,6 +97,8 @@ class LocalizeRun:
             whole["summary"] = {m: s for m, s in whole["summary"].items() if m not in fold}
             curves = whole["curves"]["methods"]
             whole["curves"]["methods"] = {m: c for m, c in curves.items() if m not in fold}
+            if self.whole_rankings is not None:
+                whole["rankings"] = {m: r.to_dict() for m, r in self.whole_rankings.items()}
         return json_ready(out)  # type: ignore[no-any-return]
 
 
@@ -121,6 +131,8 @@ def localize(
     config = config or ProtocolConfig()
     db, q, attr_model = open_pair(database, queries, model)
     context = attr_model.context_strengths if attr_model.has_context else None
+    if whole_database is not None:
+        _check_whole_rankings(q, config, rankings)
     results = run_protocol(
         db.descriptors,
         q.descriptors,
@@ -136,11 +148,15 @@ def localize(
         whole = _whole_database(
             db, q, config, whole_database, context, results.codebook, whole_database_progress, workers
         )
+    kept = None
+    if whole is not None and rankings:
+        kept = _whole_rankings(db, q, config, rankings, context, results, whole)
     return LocalizeRun(
         database=db,
         queries=q,
         model=attr_model,
         results=results,
+        whole_rankings=kept,
         started=started,
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
@@ -174,6 +190,59 @@ def _whole_database(
         codes=codes,
         positives=db.positives,  # as open_pair checked them (the sets' places say the same)
     )
+
+
+def _ranked_methods(results: LocalizationResults) -> list[str]:
+    """The run's ranked methods, folded ``-pointwise`` twins left out (they equal their twins)."""
+    fold = twins.folded(results.config.methods, results.context_aware)
+    return [m for m in results.config.methods if method_spec(m).ranked and m not in fold]
+
+
+def _check_whole_rankings(q: LoadedSession, config: ProtocolConfig, rankings: int) -> None:
+    """ConfigError, before any work, when the whole-database rankings to keep exceed
+    :data:`~relattr_viz.limits.MAX_SAVED_MATCHES` (every query with a position, every method)."""
+    if not rankings:
+        return
+    ds = q.descriptors
+    n_q = int((np.isfinite(np.asarray(ds.x, dtype=float)) & np.isfinite(np.asarray(ds.y, dtype=float))).sum())
+    matches = n_q * len(config.methods) * rankings
+    if matches > MAX_SAVED_MATCHES:
+        raise ConfigError(
+            f"would keep {matches:,} whole-database matches ({n_q} queries x {len(config.methods)} "
+            f"methods x {rankings}); at most {MAX_SAVED_MATCHES:,} are kept: name fewer "
+            f"{option_flag('methods')}, or leave out {option_flag('save_rankings')}",
+            option="save_rankings",
+        )
+
+
+def _whole_rankings(
+    db: LoadedSession,
+    q: LoadedSession,
+    config: ProtocolConfig,
+    k: int,
+    context: ContextStrengths | None,
+    results: LocalizationResults,
+    whole: WholeDatabaseResults,
+) -> dict[str, Rankings]:
+    """Each scored query's first ``k`` whole-database matches per ranked method, on prototype
+    draw 0 (the first of the run's draws), with the run's codes."""
+    from relattr_viz.localization.wholedb import whole_database_matches
+
+    dset, qset = db.descriptors, q.descriptors
+    rows = whole.query_rows
+    out: dict[str, Rankings] = {}
+    for m in _ranked_methods(results):
+        got = whole_database_matches(
+            dset, qset, config, m, rows, k, 0, context, whole.positives, results.codebook
+        )
+        out[m] = Rankings(
+            query_utime=np.asarray(qset.utime)[rows].astype(np.int64),
+            top_utime=np.asarray(dset.utime)[got.top_rows].astype(np.int64),
+            top_distance=got.top_distances,
+            query_name=tuple(qset.name(int(r)) for r in rows),
+            top_name=tuple(tuple(dset.name(int(r)) for r in row) for row in got.top_rows),
+        )
+    return out
 
 
 def run_inputs(run: LocalizeRun) -> list[tuple[str, Path]]:

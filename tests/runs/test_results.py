@@ -210,3 +210,30 @@ def test_the_headline_pairs_are_compared_query_by_query_in_the_whole_database(
         assert c["mean_difference"] == pytest.approx(r1[c["first"]] - r1[c["second"]], abs=1e-9)
         lo, hi = c["ci95"]
         assert lo <= c["mean_difference"] <= hi
+
+
+def test_save_rankings_keeps_the_whole_database_top_k_per_query(written: dict[str, Any]) -> None:
+    whole = written["whole_database"]
+    ranked = [m for m in whole["summary"] if m != "chance"]
+    assert sorted(whole["rankings"]) == sorted(ranked)
+    for m, r in whole["rankings"].items():
+        assert len(r["query_utime"]) == len(r["query_name"]) == whole["queries_kept"]
+        assert all(len(row) == 3 for row in r["top_utime"]) and len(r["top_name"]) == whole["queries_kept"]
+        assert all(a <= b for row in r["top_distance"] for a, b in itertools.pairwise(row)), m
+
+
+def test_whole_database_rankings_are_bounded_before_any_work(converted_sample: ConvertedSample) -> None:
+    from relattr_viz.errors import ConfigError
+    from relattr_viz.limits import MAX_SAVED_MATCHES
+
+    calls: list[int] = []
+    with pytest.raises(ConfigError, match="whole-database matches") as err:
+        localize(
+            converted_sample.database,
+            converted_sample.queries,
+            CONFIG,
+            rankings=MAX_SAVED_MATCHES,  # far more than any file should hold
+            whole_database=WholeDatabaseConfig(draws=1),
+            progress=lambda done, total: calls.append(done),
+        )
+    assert err.value.option == "save_rankings" and calls == []  # no trial ran
