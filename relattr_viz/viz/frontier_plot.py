@@ -23,7 +23,14 @@ from relattr_viz.errors import ConfigError, option_flag
 if TYPE_CHECKING:
     from relattr_viz.localization.frontier import FrontierPoint, FrontierResults
 
-__all__ = ["FIGURE_SUFFIXES", "SERIES_COLOURS", "check_plotting", "write_frontier_figure"]
+__all__ = [
+    "FIGURE_SUFFIXES",
+    "SERIES_COLOURS",
+    "check_plotting",
+    "pyplot",
+    "save_figure",
+    "write_frontier_figure",
+]
 
 #: the files one figure is written as
 FIGURE_SUFFIXES = (".png", ".svg")
@@ -46,7 +53,8 @@ SERIES_COLOURS = (
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "h", "<", ">", "p")
 
 
-def _pyplot() -> Any:
+def pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend; ConfigError naming the ``plot`` extra without it."""
     try:
         import matplotlib
 
@@ -62,7 +70,7 @@ def _pyplot() -> Any:
 
 def check_plotting() -> None:
     """Fail before any work when the figure cannot be drawn (matplotlib missing)."""
-    _pyplot()
+    pyplot()
 
 
 def _values(p: FrontierPoint, which: str) -> tuple[float, float] | None:
@@ -137,7 +145,7 @@ def write_frontier_figure(
     stem: Path, results: FrontierResults, title: str, force: bool = False
 ) -> list[Path]:
     """Draw the panels and write ``stem`` + ``.png`` and ``.svg``; returns the files written."""
-    plt = _pyplot()
+    plt = pyplot()
     has_whole = any(p.whole_r1 is not None for p in results.points)
     panels = 2 if has_whole else 1
     width = 5.0 * panels + 2.2
@@ -150,6 +158,12 @@ def write_frontier_figure(
     fig.legend(handles, labels, loc="center right", fontsize=7, frameon=False)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout(rect=(0.0, 0.0, 1.0 - 2.0 / width, 0.95))
+    return save_figure(plt, fig, stem, force)
+
+
+def save_figure(plt: Any, fig: Any, stem: Path, force: bool = False) -> list[Path]:
+    """Write ``fig`` as ``stem`` + ``.png`` and ``.svg`` (atomically, without dates, so the same
+    figure gives the same bytes) and close it; returns the files written."""
     written: list[Path] = []
     try:
         for suffix in FIGURE_SUFFIXES:

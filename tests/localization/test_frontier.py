@@ -131,7 +131,7 @@ def test_files_are_whole_and_read_back(frontier, tmp_path: Path) -> None:  # typ
 def test_the_figure_has_error_bars_and_names_brs_and_rrs_prototype_counts(frontier) -> None:  # type: ignore[no-untyped-def]
     from relattr_viz.viz import frontier_plot
 
-    plt = frontier_plot._pyplot()
+    plt = frontier_plot.pyplot()
     fig, ax = plt.subplots()
     try:
         frontier_plot._panel(ax, frontier, "class", "t")
