@@ -57,6 +57,14 @@ Queries = Annotated[Path, typer.Argument(help="MCAP of the query session (from c
 Out = Annotated[
     Path | None, typer.Option("--out", "-o", help="Write the machine-readable results (JSON) here.")
 ]
+Curves = Annotated[
+    Path | None,
+    typer.Option(
+        "--curves",
+        help="Draw the whole-database Recall@N and precision-recall curves as PATH.png and "
+        "PATH.svg (needs the plot extra).",
+    ),
+]
 SaveRankings = Annotated[
     bool,
     typer.Option(
@@ -108,6 +116,7 @@ def localize(
     recording: RecordFlags = RecordFlags(),
     wide: o.Wide = False,
     save_rankings: SaveRankings = False,
+    curves: Curves = None,
     workers: o.ScoringThreads = None,
     whole_database: po.WholeDatabase = True,
     draws: po.Draws = po.draws_default,
@@ -132,11 +141,14 @@ def localize(
             rankings=SAVED_RANKS if save_rankings else 0,
             command=("relattr-viz", *sys.argv[1:]),
             whole_database=WholeDatabaseConfig(draws=draws) if whole_database else None,
+            curves=curves,
         )
         with staged_progress() as progress:
             outcome = run_localize(request, progress, on_run=_show_run(wide))
         if outcome.results is not None:
             say(f"wrote {outcome.results}")
+        for figure in outcome.curves:
+            say(f"wrote {figure}")
         if outcome.recording is not None:
             say(f"wrote {outcome.recording} (open it with: rerun {outcome.recording})")
     say(f"done in {time.perf_counter() - t0:.1f} s")

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from relattr_viz.atomic import check_distinct, check_output_path
+from relattr_viz.errors import ConfigError, option_flag
 from relattr_viz.limits import resolve_workers
 from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
 from relattr_viz.progress import StageProgress, for_stage
@@ -42,6 +43,8 @@ class LocalizeRequest:
     command: tuple[str, ...] | None = None  # the command line, recorded in the results file
     #: the VPR whole-database protocol beside the paper's (None: off); default 10 prototype draws
     whole_database: WholeDatabaseConfig | None = field(default_factory=WholeDatabaseConfig)
+    #: where to draw the whole-database curves (``<curves>.png`` and ``.svg``; None: not drawn)
+    curves: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -49,6 +52,7 @@ class LocalizeOutcome:
     run: LocalizeRun
     results: Path | None
     recording: Path | None
+    curves: tuple[Path, ...] = ()
 
 
 def _check_localize_paths(request: LocalizeRequest) -> None:
@@ -63,7 +67,44 @@ def _check_localize_paths(request: LocalizeRequest) -> None:
     outputs = [
         (what, p) for what, p in (("results file", request.results), ("recording", rrd)) if p is not None
     ]
+    outputs += [("curves figure", p) for p in _curve_files(request)]
     check_distinct(outputs, inputs)
+
+
+def _curve_files(request: LocalizeRequest) -> list[Path]:
+    from relattr_viz.viz.frontier_plot import FIGURE_SUFFIXES
+
+    stem = request.curves
+    return [] if stem is None else [stem.with_name(stem.name + s) for s in FIGURE_SUFFIXES]
+
+
+def _check_curves(request: LocalizeRequest) -> None:
+    """Before any work: the curves need the whole-database protocol and matplotlib, and their
+    files must be free (or ``force``)."""
+    if request.curves is None:
+        return
+    from relattr_viz.viz.frontier_plot import check_plotting
+
+    if request.whole_database is None:
+        raise ConfigError(
+            f"{option_flag('curves')} draws the whole-database curves: leave out "
+            f"{option_flag('whole_database', negated=True)}",
+            option="curves",
+        )
+    check_plotting()
+    for path in _curve_files(request):
+        check_output_path(path, force=request.force)
+
+
+def _write_curves(run: LocalizeRun, request: LocalizeRequest) -> tuple[Path, ...]:
+    from relattr_viz.viz.curves_plot import write_curves_figure
+
+    if request.curves is None or run.whole_database is None:
+        return ()
+    curves = run.to_dict()["whole_database"]["curves"]  # folded twins left out, as in the file
+    title = f"{run.database.session} (database) vs {run.queries.session} (queries), whole database"
+    stem = request.curves.with_name(request.curves.name + ".png")  # with_suffix keeps "a.b" whole
+    return tuple(write_curves_figure(stem, curves, title, force=request.force))
 
 
 def run_localize(
@@ -84,6 +125,7 @@ def run_localize(
     _check_localize_paths(request)
     if request.results is not None:
         check_output_path(request.results, force=request.force)
+    _check_curves(request)
     recording = request.recording if request.recording is not None and request.recording.wanted else None
     if recording is not None:
         check_record(recording, config)
@@ -104,5 +146,6 @@ def run_localize(
     results = (
         write_results(run, request.results, force=request.force) if request.results is not None else None
     )
+    figures = _write_curves(run, request)
     written = run_record(run, recording) if recording is not None else None
-    return LocalizeOutcome(run=run, results=results, recording=written)
+    return LocalizeOutcome(run=run, results=results, recording=written, curves=figures)
