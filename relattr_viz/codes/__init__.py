@@ -25,10 +25,13 @@ Choices, and why
       sub-vectors, the sub-vector length of the classic PQ setups (SIFT 128-D in 16 x 8-D), and
       a random rotation first so that the sub-quantizers share the variance evenly (PCA puts it
       all in the first ones; Jégou et al., CVPR 2010, PCA + random rotation before PQ).
-    * **Fit** uses faiss: ``PCAMatrix`` (the directions are rounded to float16, as a model file
-      stores them, before any use), ``ITQMatrix`` (50 iterations, seeded), ``ProductQuantizer``
-      k-means (25 iterations, seeded) and ``ScalarQuantizer``. At most :data:`MAX_TRAIN`
-      vectors are used (a seeded subsample). Equal inputs and seed give equal codes.
+    * **Fit**: a float64 PCA (the directions are rounded to float16, as a model file stores
+      them, before any use), ITQ in float64 (50 iterations from a seeded random rotation),
+      faiss's ``ProductQuantizer`` k-means (25 iterations, seeded, one thread) and
+      ``ScalarQuantizer``; projections are float64 products rounded to float32. At most
+      :data:`MAX_TRAIN` vectors are used (a seeded subsample). Equal inputs and seed give the
+      same bytes whatever the thread count (faiss's ``PCAMatrix`` and ``ITQMatrix`` did not:
+      see :mod:`relattr_viz.codes._exact`).
     * **Small training sets** (a map of a few hundred images):
 
       - a PCA of ``n`` vectors has at most ``n - 1`` directions; when a code needs more (a

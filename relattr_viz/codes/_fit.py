@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from relattr_viz.codes._exact import faiss_single_thread, fit_itq64, principal_directions, project64
 from relattr_viz.codes._scan import hamming_distances, scan_tables
 from relattr_viz.errors import ConfigError
 from relattr_viz.packed_scan import PackedDatabase
@@ -38,7 +39,6 @@ MAX_TRAIN = 10_000
 PQ_SUBDIM = 8
 #: centroids of a full 8-bit sub-quantizer
 PQ_CENTROIDS = 256
-_PROJECT_ROWS = 4096
 
 
 class Scheme(Enum):
@@ -96,8 +96,9 @@ def _subsample(x: F32, rng: np.random.Generator) -> F32:
 class PcaBasis:
     """Mean and the first ``dims`` principal directions (rows, orthonormal) of a training set.
 
-    ``rank`` directions come from faiss's PCA (at most ``n - 1`` for ``n`` training vectors);
-    when more are asked for, the rest complete the basis with seeded random orthonormal
+    ``rank`` directions come from the PCA (float64, :mod:`relattr_viz.codes._exact`; at most
+    ``n - 1`` for ``n`` training vectors, only directions with variance); when more are asked
+    for, the rest complete the basis with seeded random orthonormal
     directions orthogonal to them (the training set has no variance there; new images do).
     The directions are rounded to float16, as a model file stores them, before any use.
     """
@@ -118,29 +119,21 @@ class PcaBasis:
             raise ConfigError(f"features must be (n, {self.mean.shape[0]}), got shape {f.shape}")
         if dims > self.dims:
             raise ConfigError(f"the PCA basis holds {self.dims} directions, {dims} asked for")
-        comps = self.components[:dims]
-        out = np.empty((f.shape[0], dims), dtype=np.float32)
-        for s in range(0, f.shape[0], _PROJECT_ROWS):  # float32 copies of a block at a time
-            block = np.asarray(f[s : s + _PROJECT_ROWS], dtype=np.float32) - self.mean[None, :]
-            out[s : s + _PROJECT_ROWS] = block @ comps.T
-        return out
+        # float64 products rounded to float32: the same bits under any BLAS thread count
+        return project64(np.asarray(f, dtype=np.float32), self.mean, self.components[:dims])
 
 
 def fit_pca(train: npt.ArrayLike, dims: int, seed: int = 0) -> PcaBasis:
-    """The first ``dims`` principal directions of ``train`` ``(n, D)`` (faiss ``PCAMatrix``)."""
-    import faiss
-
+    """The first ``dims`` principal directions of ``train`` ``(n, D)`` (float64 eigenvectors)."""
     x = _check_train(train)
     n, d = x.shape
     if not 1 <= dims <= d:
         raise ConfigError(f"a PCA of {d}-D features gives 1..{d} directions, {dims} asked for")
     rng = np.random.default_rng(seed)
     x = _subsample(x, rng)
-    rank = min(dims, x.shape[0] - 1, d)
-    pca = faiss.PCAMatrix(d, rank)
-    pca.train(x)
-    mean = faiss.vector_to_array(pca.mean).astype(np.float32)
-    comps = faiss.vector_to_array(pca.A).reshape(rank, d).astype(np.float64)
+    mean64, comps = principal_directions(x, dims)
+    mean = mean64.astype(np.float32)
+    rank = int(comps.shape[0])
     if rank < dims:
         extra = _rng_matrix(rng, dims - rank, d)
         extra -= (extra @ comps.T) @ comps  # orthogonal to the fitted directions
@@ -187,7 +180,7 @@ class FittedCode:
         assert self.basis is not None
         z = self.basis.project(x, self.dims)
         if self.rotation is not None:
-            z = z @ self.rotation
+            z = _rotate(z, self.rotation)
         return np.ascontiguousarray(z, dtype=np.float32)
 
     def prepare_queries(self, x: npt.ArrayLike) -> npt.NDArray[Any]:
@@ -276,16 +269,19 @@ def _sub_distances(z: F32, centroids: F32) -> F32:
     m = centroids.shape[0]
     if z.ndim != 2 or z.shape[1] != m * PQ_SUBDIM:
         raise ConfigError(f"PQ coordinates must be (n, {m * PQ_SUBDIM}), got shape {z.shape}")
-    c_sq = np.einsum("mcs,mcs->mc", centroids, centroids)  # (m, 256)
-    c_t = np.ascontiguousarray(centroids.transpose(0, 2, 1))  # (m, 8, 256)
+    # float64, rounded to float32 at the end: the same bits under any BLAS thread count
+    c64 = centroids.astype(np.float64)
+    c_sq = np.einsum("mcs,mcs->mc", c64, c64)  # (m, 256)
+    c_t = np.ascontiguousarray(c64.transpose(0, 2, 1))  # (m, 8, 256)
     out = np.empty((z.shape[0], m, PQ_CENTROIDS), dtype=np.float32)
     for s in range(0, z.shape[0], _ROWS):
-        sub = np.ascontiguousarray(z[s : s + _ROWS].reshape(-1, m, PQ_SUBDIM).transpose(1, 0, 2))  # (m, b, 8)
+        zb = z[s : s + _ROWS].astype(np.float64)
+        sub = np.ascontiguousarray(zb.reshape(-1, m, PQ_SUBDIM).transpose(1, 0, 2))  # (m, b, 8)
         d = np.matmul(sub, c_t)  # (m, b, 256)
         d *= -2.0
         d += np.einsum("mbs,mbs->mb", sub, sub)[:, :, None]
         d += c_sq[:, None, :]
-        out[s : s + _ROWS] = np.maximum(d, np.float32(0.0)).transpose(1, 0, 2)
+        out[s : s + _ROWS] = np.maximum(d, 0.0).transpose(1, 0, 2)
     return out
 
 
@@ -312,14 +308,15 @@ def _random_rotation(k: int, seed: int) -> F32:
     return _orthonormal_rows(_rng_matrix(rng, k, k)).astype(np.float32)
 
 
-def _fit_itq(z: F32, seed: int) -> F32:
-    import faiss
+def _rotate(z: F32, rotation: F32) -> F32:
+    return (z.astype(np.float64) @ rotation.astype(np.float64)).astype(np.float32)
 
-    itq = faiss.ITQMatrix(z.shape[1])
-    itq.seed = seed
-    itq.train(np.ascontiguousarray(z))
-    a = faiss.vector_to_array(itq.A).reshape(z.shape[1], z.shape[1])
-    return np.ascontiguousarray(a.T, dtype=np.float32)  # faiss applies y = A x: z @ A.T
+
+def _fit_itq(z: F32, seed: int) -> F32:
+    # float64 ITQ from a seeded random rotation (faiss's ITQMatrix differs with the thread count)
+    k = z.shape[1]
+    start = _orthonormal_rows(_rng_matrix(np.random.default_rng([seed, k, 1]), k, k))
+    return np.ascontiguousarray(fit_itq64(z, start), dtype=np.float32)
 
 
 def pq_centroid_count(n_train: int) -> int:
@@ -337,7 +334,8 @@ def _fit_pq(z: F32, m: int, seed: int) -> tuple[F32, int]:
     pq = faiss.ProductQuantizer(z.shape[1], m, k.bit_length() - 1)
     pq.cp.seed = seed
     pq.cp.min_points_per_centroid = 1  # small maps are expected: no warning on stderr
-    pq.train(np.ascontiguousarray(z))
+    with faiss_single_thread():  # k-means' BLAS reductions on one thread: the same bits anywhere
+        pq.train(np.ascontiguousarray(z))
     trained = faiss.vector_to_array(pq.centroids).reshape(m, k, PQ_SUBDIM).astype(np.float32)
     # slots beyond the k trained centroids lie far away (never chosen, so never read in a table;
     # 1e18 squared over 8 dims still fits float32)
@@ -382,7 +380,7 @@ def fit_code(
     if sch is Scheme.ITQ:
         return FittedCode(sch, nbytes, d, basis=basis, rotation=_fit_itq(z, seed), info=extra)
     rot = _random_rotation(dims, seed)
-    centroids, used = _fit_pq(np.ascontiguousarray(z @ rot), nbytes, seed)
+    centroids, used = _fit_pq(np.ascontiguousarray(_rotate(z, rot)), nbytes, seed)
     return FittedCode(
         sch, nbytes, d, basis=basis, rotation=rot, centroids=centroids, centroids_used=used, info=extra
     )

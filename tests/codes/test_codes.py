@@ -40,7 +40,7 @@ def train() -> np.ndarray:
 SIZES = [
     *((s, b) for s in ("pca-sign", "itq", "pq") for b in (1, 3, 5)),
     *((s, b) for s in ("pca-sign", "pq") for b in (27, 32)),
-    # faiss's ITQ takes about 0.3 s an iteration at 216 dims on a loaded 2-core machine
+    # ITQ at 216 dims takes seconds on a loaded 2-core machine
     *(pytest.param("itq", b, marks=pytest.mark.slow) for b in (27, 32)),
 ]
 
@@ -111,14 +111,24 @@ def test_sign_bits_are_the_signs_of_the_projections(train: np.ndarray) -> None:
     assert np.all(np.diff(var) <= 1e-3 * var[0])
 
 
-def test_itq_rotation_is_faiss_s_and_orthonormal(train: np.ndarray) -> None:
+def _itq_loss(z: np.ndarray, rotation: np.ndarray) -> float:
+    v = z.astype(np.float64) @ rotation.astype(np.float64)
+    return float(((np.where(v >= 0, 1.0, -1.0) - v) ** 2).sum())
+
+
+def test_itq_rotation_is_orthonormal_and_quantizes_as_well_as_faiss_s(train: np.ndarray) -> None:
+    # the rotation is fit in float64 (faiss's differs with the thread count); it must reach
+    # ITQ's objective as well as faiss's own ITQMatrix does, and beat the plain PCA signs
     code = fit_code("itq", 3, train, seed=5)
     assert code.rotation is not None and code.basis is not None
     z = code.basis.project(train, 24)
     itq = faiss.ITQMatrix(24)
     itq.seed = 5
     itq.train(np.ascontiguousarray(z))
-    np.testing.assert_allclose(itq.apply(np.ascontiguousarray(z)), z @ code.rotation, atol=1e-4)
+    faiss_r = faiss.vector_to_array(itq.A).reshape(24, 24).T
+    ours, theirs = _itq_loss(z, code.rotation), _itq_loss(z, faiss_r)
+    assert ours <= 1.01 * theirs
+    assert ours < 0.98 * _itq_loss(z, np.eye(24))
     np.testing.assert_allclose(code.rotation @ code.rotation.T, np.eye(24), atol=1e-5)
 
 
