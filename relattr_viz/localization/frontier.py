@@ -31,7 +31,7 @@ needs more principal components than the feature has dimensions is left out and 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -40,6 +40,12 @@ import numpy as np
 from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES
 from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
+from relattr_viz.localization.frontier_plan import (
+    WorkMeter,
+    check_frontier_draws,
+    class_run_work,
+    whole_run_work,
+)
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import MAX_SIZED_BYTES, method_spec
 from relattr_viz.localization.run import run_protocol
@@ -217,10 +223,28 @@ def _whole_r1(whole: WholeDatabaseResults | None, method: str) -> tuple[float | 
     return float(s["mean"]["metric_recall_at_1"]), float(s["std"]["metric_recall_at_1"])
 
 
+def _works(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    config: FrontierConfig,
+    jobs: list[_Job],
+    drawn: dict[int, Any],
+) -> list[int]:
+    """Each run's work (query x database pairs, :mod:`~relattr_viz.localization.frontier_plan`):
+    per job its class-protocol run, then its whole-database run unless the config leaves it out."""
+    out: list[int] = []
+    for job in jobs:
+        out.append(class_run_work(database, queries, drawn[job.prototypes]) * len(job.methods))
+        if config.whole is not None:
+            proto = replace(config.protocol, prototypes=job.prototypes, methods=job.methods)
+            out.append(whole_run_work(database, queries, proto, config.whole.draws))
+    return out
+
+
 @dataclass
 class _Sweep:
     """The runs of a sweep on two sessions: each job's class-protocol run, then (unless the
-    config leaves it out) its whole-database run on the same code book, counted as they finish."""
+    config leaves it out) its whole-database run on the same code book, metered by their work."""
 
     database: DescriptorSet
     queries: DescriptorSet
@@ -228,37 +252,40 @@ class _Sweep:
     context_strengths: ContextStrengths | None
     code_fits: CodeFits | None
     workers: int | None
-    report: Callable[[int, int | None], None]
-    total: int
-    done: int = 0
+    meter: WorkMeter
+    runs: int = 0
 
-    def _finished(self) -> None:
-        self.done += 1
-        self.report(self.done, self.total)
+    def _next(self) -> tuple[int, Progress]:
+        self.runs += 1
+        return self.runs - 1, self.meter.part(self.runs - 1)
 
     def run(self, job: _Job) -> tuple[LocalizationResults, WholeDatabaseResults | None]:
         proto = replace(self.config.protocol, prototypes=job.prototypes, methods=job.methods)
+        index, part = self._next()
         cls = run_protocol(
             self.database,
             self.queries,
             proto,
             context_strengths=self.context_strengths,
+            progress=part,
             code_fits=self.code_fits,
             workers=self.workers,
         )
-        self._finished()
+        self.meter.finished(index)
         if self.config.whole is None:
             return cls, None
+        index, part = self._next()
         whole = run_whole_database(
             self.database,
             self.queries,
             proto,
             self.config.whole,
             context_strengths=self.context_strengths,
+            progress=part,
             workers=self.workers,
             codes=cls.codebook,
         )
-        self._finished()
+        self.meter.finished(index)
         return cls, whole
 
 
@@ -289,7 +316,9 @@ def sweep_frontier(
     progress: Progress | None = None,
     workers: int | None = None,
 ) -> FrontierResults:
-    """Score every point of the frontier (module doc); ``progress(done, total)`` counts runs."""
+    """Score every point of the frontier (module doc). Every N is drawn first, before any run
+    (:func:`~relattr_viz.localization.frontier_plan.check_frontier_draws`); ``progress(done,
+    total)`` counts shares of the whole work (query x database pairs), from the start."""
     config = config or FrontierConfig()
     if database.features is None or queries.features is None:
         raise ConfigError(
@@ -298,10 +327,13 @@ def sweep_frontier(
     dim = int(np.asarray(database.features).shape[1])
     codes, skipped = _code_methods(config, dim, code_fits)
     jobs = _jobs(config, codes, database.absolute is not None and queries.absolute is not None)
-    report: Callable[[int, int | None], None] = progress or (lambda _d, _t: None)
-    total = (1 if config.whole is None else 2) * len(jobs)
-    sweep = _Sweep(database, queries, config, context_strengths, code_fits, workers, report, total)
-    report(0, total)
+    drawn = check_frontier_draws(
+        database, queries, config.protocol, config.prototype_range, config.whole is not None
+    )
+    report: Progress = progress or (lambda _d, _t: None)
+    meter = WorkMeter(report, _works(database, queries, config, jobs, drawn))
+    meter.start()
+    sweep = _Sweep(database, queries, config, context_strengths, code_fits, workers, meter)
     points: list[FrontierPoint] = []
     chance_map, chance_r1 = math.nan, None
     code_info: dict[str, dict[str, Any]] = {}

@@ -102,6 +102,8 @@ def frontier(
     """Sweep the frontier of two converted sessions (module doc)."""
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     clock = time.perf_counter()
+    if progress is not None:
+        progress(0, None)  # shown while the sessions load; the sweep then counts its work
     db, q, attr_model = open_pair(database, queries, model)
     results = sweep_frontier(
         db.descriptors,
