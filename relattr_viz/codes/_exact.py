@@ -11,19 +11,33 @@ rotation, and every code downstream of the PCA into different bytes. So:
   thread split changes float64 results by about 1e-16 relative, far below those roundings;
   eigenvector signs are fixed (largest entry positive), directions without variance dropped;
 * projections are float64 products rounded to float32 (:func:`project64`);
-* faiss's k-means (PQ) runs under :func:`faiss_single_thread`, one OpenMP thread, restored after.
+* faiss's k-means (PQ) runs under :func:`faiss_single_thread`, one OpenMP thread, restored after;
+* ITQ's iterations (small ``k x k`` SVDs) run under :func:`numpy_blas_single_thread` where numpy's
+  OpenBLAS can be found: not for the bits (float64 already fixes them) but for the time, since
+  OpenBLAS threads that wait on a busy machine made 50 SVDs of 216 x 216 take 18 s instead of 1 s.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import threading
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["ITQ_ITERATIONS", "faiss_single_thread", "fit_itq64", "principal_directions", "project64"]
+__all__ = [
+    "ITQ_ITERATIONS",
+    "blas_threads",
+    "faiss_single_thread",
+    "fit_itq64",
+    "numpy_blas_single_thread",
+    "principal_directions",
+    "project64",
+]
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
@@ -50,6 +64,56 @@ def faiss_single_thread() -> Iterator[None]:
         yield
     finally:
         faiss.omp_set_num_threads(before)
+
+
+_BLAS_LOCK = threading.Lock()
+_blas_users = 0
+_blas_before = 0
+
+
+def _numpy_openblas() -> Any:
+    """numpy's bundled OpenBLAS (``scipy_openblas64_``, numpy >= 2 wheels), or None elsewhere."""
+    root = Path(np.__file__).resolve().parent.parent
+    for pattern in ("numpy.libs/*openblas*.so*", "numpy/.dylibs/*openblas*.dylib"):
+        for path in sorted(root.glob(pattern)):
+            try:
+                lib = ctypes.CDLL(str(path))  # already loaded by numpy: the same handle
+            except OSError:
+                continue
+            if hasattr(lib, "scipy_openblas_set_num_threads64_"):
+                return lib
+    return None
+
+
+_OPENBLAS = _numpy_openblas()
+
+
+@contextlib.contextmanager
+def numpy_blas_single_thread() -> Iterator[None]:
+    """numpy's OpenBLAS on one thread inside (its count is process-wide: the first of nested or
+    concurrent users saves it, the last restores it); nothing where it cannot be found."""
+    global _blas_users, _blas_before
+    lib = _OPENBLAS
+    if lib is None:
+        yield
+        return
+    with _BLAS_LOCK:
+        if _blas_users == 0:
+            _blas_before = int(lib.scipy_openblas_get_num_threads64_())
+            lib.scipy_openblas_set_num_threads64_(1)
+        _blas_users += 1
+    try:
+        yield
+    finally:
+        with _BLAS_LOCK:
+            _blas_users -= 1
+            if _blas_users == 0:
+                lib.scipy_openblas_set_num_threads64_(_blas_before)
+
+
+def blas_threads() -> int | None:
+    """numpy's OpenBLAS thread count now (None where it cannot be found)."""
+    return None if _OPENBLAS is None else int(_OPENBLAS.scipy_openblas_get_num_threads64_())
 
 
 def column_mean(x: npt.NDArray[Any]) -> F64:
@@ -111,8 +175,9 @@ def fit_itq64(z: npt.NDArray[Any], start: F64, iterations: int = ITQ_ITERATIONS)
     step ``R = U W^T`` for ``z^T B = U S W^T``, from the orthonormal ``start``."""
     v = np.asarray(z, dtype=np.float64)
     r = np.asarray(start, dtype=np.float64)
-    for _ in range(iterations):
-        b = np.where(v @ r >= 0.0, 1.0, -1.0)
-        u, _s, wt = np.linalg.svd(v.T @ b)
-        r = u @ wt
+    with numpy_blas_single_thread():
+        for _ in range(iterations):
+            b = np.where(v @ r >= 0.0, 1.0, -1.0)
+            u, _s, wt = np.linalg.svd(v.T @ b)
+            r = u @ wt
     return r

@@ -21,11 +21,12 @@ import hashlib, json, sys
 import numpy as np, faiss
 faiss.omp_set_num_threads(int(sys.argv[1]))
 from relattr_viz.codes import fit_code, fit_pca
+from relattr_viz.codes._exact import blas_threads
 
 def h(a):
     return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
 
-out = {"faiss_threads": int(faiss.omp_get_max_threads())}
+out = {"faiss_threads": int(faiss.omp_get_max_threads()), "blas_threads": blas_threads()}
 rng = np.random.default_rng(3)
 # n <= D (the PCA's Gram matrix): every scheme at 3 and 27 bytes; n > D (its covariance): one
 # code of each kind downstream of that PCA
@@ -68,22 +69,30 @@ def _fit_hashes(threads: int) -> dict[str, object]:
 def test_every_scheme_fits_the_same_bytes_under_one_and_two_threads() -> None:
     one, two = _fit_hashes(1), _fit_hashes(2)
     assert one.pop("faiss_threads") == 1 and two.pop("faiss_threads") == 2  # the counts took effect
+    assert (one.pop("blas_threads"), two.pop("blas_threads")) in ((1, 2), (None, None))
     assert len(one) == (1 + 3 * 2 + 1) + (1 + 3 + 1)  # every scheme and size was fitted
     differ = sorted(k for k in one if one[k] != two.get(k))
     assert not differ, f"fits differ between 1 and 2 threads: {differ}"
 
 
-def test_a_fit_leaves_faiss_s_thread_count_as_it_was() -> None:
+def test_a_fit_leaves_the_thread_counts_as_they_were() -> None:
     import faiss
     import numpy as np
 
     from relattr_viz.codes import fit_code
+    from relattr_viz.codes._exact import blas_threads, numpy_blas_single_thread
 
     before = faiss.omp_get_max_threads()
+    blas = blas_threads()
     faiss.omp_set_num_threads(2)
     try:
         x = np.random.default_rng(0).standard_normal((80, 32)).astype(np.float32)
         fit_code("pq", 2, x)
+        fit_code("itq", 2, x)
         assert faiss.omp_get_max_threads() == 2
+        assert blas_threads() == blas
+        with numpy_blas_single_thread(), numpy_blas_single_thread():  # nested: restored once, at the end
+            assert blas_threads() in (1, None)
+        assert blas_threads() == blas
     finally:
         faiss.omp_set_num_threads(before)
