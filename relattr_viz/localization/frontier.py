@@ -54,6 +54,7 @@ from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
     from relattr_viz.codes import CodeFits
+    from relattr_viz.localization.codebook import CodeBook
     from relattr_viz.localization.results import LocalizationResults
     from relattr_viz.localization.wholedb import WholeDatabaseResults
 
@@ -253,7 +254,26 @@ class _Sweep:
     code_fits: CodeFits | None
     workers: int | None
     meter: WorkMeter
+    fit_progress: Progress | None = None
     runs: int = 0
+
+    def _fitted(self, job: _Job, proto: ProtocolConfig) -> CodeBook | None:
+        """The code book of ``job`` with every code fit and encoded, one code at a time, counted
+        on ``fit_progress`` (the fits are most of the first run's time); None when it has none."""
+        from relattr_viz.localization.codebook import CodeBook
+        from relattr_viz.localization.methods import Kind
+
+        specs = [method_spec(m) for m in job.methods if method_spec(m).kind is Kind.CODE]
+        if not specs:
+            return None
+        book = CodeBook(self.database, self.queries, job.prototypes, proto.seed, self.code_fits, job.methods)
+        book.check()
+        report = self.fit_progress or (lambda _d, _t: None)
+        report(0, len(specs))
+        for i, spec in enumerate(specs):
+            book.encoded(spec)
+            report(i + 1, len(specs))
+        return book
 
     def _next(self) -> tuple[int, Progress]:
         self.runs += 1
@@ -261,6 +281,9 @@ class _Sweep:
 
     def run(self, job: _Job) -> tuple[LocalizationResults, WholeDatabaseResults | None]:
         proto = replace(self.config.protocol, prototypes=job.prototypes, methods=job.methods)
+        book = self._fitted(job, proto)
+        if self.runs == 0:
+            self.meter.start()  # the scoring's clock starts after the fits (their own bar)
         index, part = self._next()
         cls = run_protocol(
             self.database,
@@ -270,6 +293,7 @@ class _Sweep:
             progress=part,
             code_fits=self.code_fits,
             workers=self.workers,
+            codebook=book,
         )
         self.meter.finished(index)
         if self.config.whole is None:
@@ -315,10 +339,12 @@ def sweep_frontier(
     code_fits: CodeFits | None = None,
     progress: Progress | None = None,
     workers: int | None = None,
+    fit_progress: Progress | None = None,
 ) -> FrontierResults:
     """Score every point of the frontier (module doc). Every N is drawn first, before any run
     (:func:`~relattr_viz.localization.frontier_plan.check_frontier_draws`); ``progress(done,
-    total)`` counts shares of the whole work (query x database pairs), from the start."""
+    total)`` counts shares of the scoring work (query x database pairs), from the start;
+    ``fit_progress(done, total)`` counts the codes fit (and encoded) before the first run."""
     config = config or FrontierConfig()
     if database.features is None or queries.features is None:
         raise ConfigError(
@@ -332,8 +358,7 @@ def sweep_frontier(
     )
     report: Progress = progress or (lambda _d, _t: None)
     meter = WorkMeter(report, _works(database, queries, config, jobs, drawn))
-    meter.start()
-    sweep = _Sweep(database, queries, config, context_strengths, code_fits, workers, meter)
+    sweep = _Sweep(database, queries, config, context_strengths, code_fits, workers, meter, fit_progress)
     points: list[FrontierPoint] = []
     chance_map, chance_r1 = math.nan, None
     code_info: dict[str, dict[str, Any]] = {}

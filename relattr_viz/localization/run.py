@@ -190,6 +190,7 @@ def run_protocol(
     workers: int | None = None,
     rankings: int = 0,
     code_fits: CodeFits | None = None,
+    codebook: CodeBook | None = None,
 ) -> LocalizationResults:
     """Run ``config.trials`` trials of every method in ``config.methods`` on the same samples.
 
@@ -201,7 +202,8 @@ def run_protocol(
     ``rankings`` database frames (ties broken by database row) with their distances.
     ``code_fits`` are the model file's codes fit on OSR (for the ``*-osr`` methods); the
     ``*-map`` codes are fit here, once, on the database session (the results keep them as
-    ``codebook``; pass it as ``code_fits`` to :func:`explain_trial` to reuse them).
+    ``codebook``; pass it as ``code_fits`` to :func:`explain_trial` to reuse them). ``codebook``
+    is one made already for these sessions, N and seed (its codes fit beforehand, e.g. to meter them).
     """
     wanted = resolve_workers(workers)
     if not 0 <= rankings <= MAX_TOP_K:
@@ -210,7 +212,7 @@ def run_protocol(
     samples = sample_trials(database, queries, config)
     _check_saved_matches(samples, queries, config, rankings)
     features = FeatureCache.build(database, queries, config.methods)
-    codes = CodeBook(database, queries, config.prototypes, config.seed, code_fits, config.methods)
+    codes = codebook or CodeBook(database, queries, config.prototypes, config.seed, code_fits, config.methods)
     codes.check()
 
     def run_one(sample: TrialSample) -> tuple[TrialResult, dict[str, int]]:

@@ -98,12 +98,14 @@ def frontier(
     progress: Progress | None = None,
     workers: int | None = None,
     command: Sequence[str] | None = None,
+    fit_progress: Progress | None = None,
 ) -> FrontierRun:
-    """Sweep the frontier of two converted sessions (module doc)."""
+    """Sweep the frontier of two converted sessions (module doc); ``progress`` counts the
+    sweep's scoring, ``fit_progress`` the codes fit before it."""
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     clock = time.perf_counter()
-    if progress is not None:
-        progress(0, None)  # shown while the sessions load; the sweep then counts its work
+    if fit_progress is not None:
+        fit_progress(0, None)  # shown from the start: loading, then the codes fit before the sweep
     db, q, attr_model = open_pair(database, queries, model)
     results = sweep_frontier(
         db.descriptors,
@@ -113,6 +115,7 @@ def frontier(
         code_fits=attr_model.code_fits,
         progress=progress,
         workers=workers,
+        fit_progress=fit_progress,
     )
     return FrontierRun(
         database=db,

@@ -47,7 +47,8 @@ class FrontierOutcome:
 
 
 def run_frontier(request: FrontierRequest, progress: StageProgress | None = None) -> FrontierOutcome:
-    """Sweep the compression frontier and write its files; progress as stage ``frontier``."""
+    """Sweep the compression frontier and write its files; progress as stages ``frontier`` (the
+    scoring, from the start) and ``fitting codes`` (the codes fit before the first run)."""
     from relattr_viz.runs.frontier import check_frontier_outputs, frontier, frontier_outputs
 
     resolve_workers(request.workers)
@@ -68,6 +69,7 @@ def run_frontier(request: FrontierRequest, progress: StageProgress | None = None
         progress=for_stage(progress, "frontier"),
         workers=request.workers,
         command=request.command,
+        fit_progress=for_stage(progress, "fitting codes"),
     )
     return FrontierOutcome(run=run, written=tuple(_write(run, outputs, request.force)))
 

@@ -101,8 +101,18 @@ def test_the_whole_database_draws_are_checked_too(monkeypatch: pytest.MonkeyPatc
 def test_progress_starts_at_zero_ends_whole_and_moves_within_runs() -> None:
     db, q = make_set(150, 8, 1, dim=D), make_set(100, 8, 2, dim=D)
     calls: list[tuple[int, int | None]] = []
+    fits: list[tuple[int, int | None]] = []
     config = _config((2, 4, 5))
-    sweep_frontier(db, q, config, workers=1, progress=lambda d, t: calls.append((d, t)))
+    sweep_frontier(
+        db,
+        q,
+        config,
+        workers=1,
+        progress=lambda d, t: calls.append((d, t)),
+        fit_progress=lambda d, t: fits.append((d, t)),
+    )
+    codes = 4  # pca-sign, itq and pq at 1 byte fit on the map, and int8: each counted when fit and encoded
+    assert fits == [(i, codes) for i in range(codes + 1)]
     assert calls[0] == (0, WORK_STEPS) and calls[-1] == (WORK_STEPS, WORK_STEPS)
     done = [d for d, _ in calls]
     assert done == sorted(done)
