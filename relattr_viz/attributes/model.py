@@ -82,6 +82,33 @@ class AttributeModel:
         self.code_fits = parts.code_fits
         self._extractor: FeatureExtractor | None = None
 
+    def part_bytes(self) -> dict[str, int]:
+        """The bytes of the model's parts as float32 parameters: ``norm`` (the feature
+        normalisation every head reads), ``rankers`` (the per-image linear rankers), ``absolute``
+        (the scene head), ``context`` (the context ranker; 0 without one) and ``backbone`` (the
+        feature extractor every method shares, nn-feature included: EfficientNet-Lite0 without
+        its classifier, fine-tuned or ImageNet; 0 for features without learned weights)."""
+
+        def size(module: torch.nn.Module | None) -> int:
+            return 0 if module is None else sum(4 * p.numel() for p in module.parameters())
+
+        if self._backbone_sd:
+            backbone = sum(4 * t.numel() for t in self._backbone_sd.values() if t.is_floating_point())
+        elif self.feature_name.startswith("efficientnet"):
+            from relattr_viz.features.efficientnet import EfficientNetLite0
+
+            net = EfficientNetLite0()
+            backbone = size(net) - size(net._fc)
+        else:
+            backbone = 0
+        return {
+            "norm": size(self._norm),
+            "rankers": size(self._linear),
+            "absolute": size(self._absolute),
+            "context": size(self._context),
+            "backbone": backbone,
+        }
+
     @property
     def extractor(self) -> FeatureExtractor:
         """The feature extractor (built on first use, its fingerprint checked against the file)."""

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 from relattr_viz.cli.columns import METRIC_COLUMNS
 from relattr_viz.cli.report import say
+from relattr_viz.cli.side_table import compact_bytes, marked, side_notes, side_table
 from relattr_viz.cli.wholedb_table import whole_database_notes, whole_database_table
 from relattr_viz.localization import twins
 
@@ -33,6 +34,10 @@ def _rows(run: LocalizeRun) -> list[tuple[str, dict[str, float]]]:
     return [(m, s) for m, s in res.summary.items() if m not in gone]
 
 
+def _rows_named(run: LocalizeRun) -> dict[str, str]:
+    return {m: _label(run, m) for m, _s in _rows(run)}
+
+
 def _label(run: LocalizeRun, method: str) -> str:
     return twins.label(method, run.results.config.methods, run.results.context_aware)
 
@@ -40,15 +45,18 @@ def _label(run: LocalizeRun, method: str) -> str:
 def _class_table(run: LocalizeRun) -> Table:
     from rich.table import Table
 
-    table = Table(title=f"{run.database.session} (database) vs {run.queries.session} (queries)")
-    for col in ("method", "bytes", "mAP ± std", "chance mAP", "R@1", "R@5"):
+    title = f"{run.database.session} (database) vs {run.queries.session} (queries)"
+    table = Table(title=title, pad_edge=False)  # 80 columns with the longest name and B/img
+    for col in ("method", "bytes", "B/img", "mAP±std", "chance", "R@1", "R@5"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
+    side = run.side_information
     for name, s in _rows(run):
         is_chance = name == "chance"  # its mAP is the chance level itself
         table.add_row(
-            _label(run, name),
+            marked(_label(run, name), side.get(name)),
             f"{int(s['bytes_per_descriptor'])}",
-            f"{s['map_mean']:.3f} ± {s['map_std']:.3f}",
+            compact_bytes(side[name]["bytes_per_image"]) if name in side else _NO_VALUE,
+            f"{s['map_mean']:.3f}±{s['map_std']:.3f}",
             _NO_VALUE if is_chance else f"{s['chance_mean']:.3f}",
             f"{s['recall_at_1']:.3f}",
             f"{s['recall_at_5']:.3f}",
@@ -89,7 +97,10 @@ def results_tables(run: LocalizeRun, wide: bool = False) -> list[Table]:
     if run.whole_database is not None:
         res = run.results
         gone = twins.folded(res.config.methods, res.context_aware)
-        labels: dict[str, str | None] = {m: None if m in gone else _label(run, m) for m in res.config.methods}
+        labels: dict[str, str | None] = {
+            m: None if m in gone else marked(_label(run, m), run.side_information.get(m))
+            for m in res.config.methods
+        }
         tables.append(whole_database_table(run.whole_database, labels))
     return tables
 
@@ -102,8 +113,9 @@ def table_notes(run: LocalizeRun) -> list[str]:
         f"{cfg.trials} trials of {cfg.classes} place classes, N = {cfg.prototypes} prototypes, "
         f"seed {cfg.seed}",
         "± : the standard deviation over the trials",
-        "chance mAP: the mAP a random ranking is expected to score on the same trials",
+        "chance: the mAP a random ranking is expected to score on the same trials",
     ]
+    notes += side_notes(run.side_information)
     if "chance" in res.summary:
         notes.append("chance row: the expected mAP and R@K of a random ranking")
     notes.append(f"model: {run.model.name} (context-aware ranker: {'yes' if res.context_aware else 'no'})")
@@ -124,5 +136,8 @@ def print_results(run: LocalizeRun, wide: bool = False, console: Console | None 
     console = console or Console()
     for table in results_tables(run, wide):
         console.print(table)
+    side = side_table(run.side_information, _rows_named(run))
+    if side is not None:
+        console.print(side)
     for note in table_notes(run):
         say(note)

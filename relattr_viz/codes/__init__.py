@@ -52,6 +52,8 @@ Public API (what the localization methods and the frontier call)
       score queries against a :class:`~relattr_viz.packed_scan.PackedDatabase` of codes;
       :meth:`FittedCode.decode` gives the vectors of the L2 codes.
     * :func:`score_code` does all of it for one set of database and query features.
+    * :func:`side_bytes`: the side information of a fit (mean, basis, rotation, centroids), in
+      bytes, which the equal-bytes comparison reports beside the code bytes.
     * :func:`code_tensors` / :func:`codes_from_tensors`: a set of fits as plain arrays and
       metadata for the model file.
 """
@@ -71,6 +73,7 @@ from relattr_viz.codes._scan import scan_tables as scan_tables
 from relattr_viz.codes._score import DatabaseView as DatabaseView
 from relattr_viz.codes._score import EncodedSet as EncodedSet
 from relattr_viz.codes._score import score_code as score_code
+from relattr_viz.codes._side import side_bytes as side_bytes
 from relattr_viz.codes._store import CodeFits as CodeFits
 from relattr_viz.codes._store import code_tensors as code_tensors
 from relattr_viz.codes._store import codes_from_tensors as codes_from_tensors
@@ -96,4 +99,5 @@ __all__ = [
     "pq_centroid_count",
     "scan_tables",
     "score_code",
+    "side_bytes",
 ]

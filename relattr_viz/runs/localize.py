@@ -6,13 +6,14 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_protocol, twins
+from relattr_viz.localization.side_info import side_information
 from relattr_viz.progress import Progress
 from relattr_viz.runs.results import (
     RESULTS_NOTES,
@@ -43,6 +44,8 @@ class LocalizeRun:
     wall_s: float = 0.0
     command: tuple[str, ...] | None = None
     whole_database: WholeDatabaseResults | None = None  # the VPR protocol, when it was run
+    #: per method: code bytes, side information, bytes per image (:mod:`~relattr_viz.localization.side_info`)
+    side_information: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def same_session(self) -> bool:
@@ -66,6 +69,7 @@ class LocalizeRun:
         fold = twins.folded(res.config.methods, res.context_aware)
         out["folded"] = fold  # one summary row per distinct method
         out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
+        out["side_information"] = {m: s for m, s in self.side_information.items() if m not in fold}
         out["whole_database"] = None if self.whole_database is None else self.whole_database.to_dict()
         if out["whole_database"] is not None:  # the same folding in the whole-database summary
             whole = out["whole_database"]
@@ -126,6 +130,21 @@ def localize(
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
         whole_database=whole,
+        side_information=_side_information(db, results, attr_model),
+    )
+
+
+def _side_information(
+    db: LoadedSession, results: LocalizationResults, model: AttributeModel
+) -> dict[str, dict[str, Any]]:
+    """Per method of the run: its code bytes, side information and bytes per image."""
+    return side_information(
+        results.config.methods,
+        db.descriptors,
+        results.codebook,
+        {m: s["bytes_per_descriptor"] for m, s in results.summary.items()},
+        context_aware=results.context_aware,
+        model=model.part_bytes(),
     )
 
 

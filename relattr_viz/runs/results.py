@@ -9,6 +9,7 @@ import platform
 from typing import TYPE_CHECKING, Any
 
 from relattr_viz.errors import printable
+from relattr_viz.localization.side_info import SIDE_COUNTED
 from relattr_viz.runs.sessions import LoadedSession
 
 if TYPE_CHECKING:
@@ -25,7 +26,7 @@ __all__ = [
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 4
+RESULTS_SCHEMA_VERSION = 5
 
 
 #: the distributions whose versions a results file records
@@ -34,6 +35,7 @@ VERSIONED = ("relattr-viz", "numpy", "numba", "torch", "rerun-sdk", "mcap")
 
 #: what a reader of the results file needs to know to read the numbers
 RESULTS_NOTES = {
+    "side_information": SIDE_COUNTED,
     "ties": (
         "Every AP, recall, error quantile and PR figure is its exact expected value when database "
         "frames at equal descriptor distance are put in uniformly random order (never sampled); "

@@ -9,6 +9,7 @@ import pytest
 from rich.console import Console
 
 from relattr_viz.cli.columns import METRIC_COLUMNS
+from relattr_viz.cli.side_table import MARK, compact_bytes, side_table
 from relattr_viz.cli.table import results_tables, table_notes
 from relattr_viz.localization import ALL_METHODS, ProtocolConfig, twins
 from relattr_viz.runs.localize import LocalizeRun
@@ -38,7 +39,7 @@ def _with_metrics(run: LocalizeRun, keys: list[str]) -> LocalizeRun:
 
 
 def _names(lines: list[str]) -> list[str]:
-    return [ln.split("│")[1].strip() for ln in lines if ln.count("│") > 2]
+    return [ln.split("│")[1].strip().removesuffix(MARK) for ln in lines if ln.count("│") > 2]
 
 
 def _context_aware(run: LocalizeRun) -> LocalizeRun:
@@ -82,17 +83,17 @@ def test_a_pointwise_method_run_without_its_twin_is_shown_as_its_alias(run: Loca
 def test_the_table_says_what_plus_minus_and_chance_are(run: LocalizeRun) -> None:
     lines = _rendered(run, width=200)
     header = next(ln for ln in lines if "method" in ln)
-    assert "mAP ± std" in header and "chance mAP" in header
+    assert "mAP±std" in header and "chance" in header and "B/img" in header
     notes = table_notes(run)
     assert any("±" in n and "standard deviation over the trials" in n for n in notes)
     chance = next(ln for ln in lines if ln.count("│") > 2 and ln.split("│")[1].strip() == "chance")
     cells = [c.strip() for c in chance.split("│")[1:-1]]
-    assert cells[3] == "-"  # no chance level beside chance's own mAP
+    assert cells[4] == "-"  # no chance level beside chance's own mAP
     s = run.results.summary["chance"]
-    assert cells[2] == f"{s['map_mean']:.3f} ± {s['map_std']:.3f}"
-    assert cells[4] == f"{s['recall_at_1']:.3f}"
+    assert cells[3] == f"{s['map_mean']:.3f}±{s['map_std']:.3f}"
+    assert cells[5] == f"{s['recall_at_1']:.3f}"
     brs = next(ln for ln in lines if ln.count("│") > 2 and ln.split("│")[1].strip() == "brs")
-    assert brs.split("│")[4].strip() == f"{run.results.summary['brs']['chance_mean']:.3f}"
+    assert brs.split("│")[5].strip() == f"{run.results.summary['brs']['chance_mean']:.3f}"
 
 
 def test_wide_shows_the_metric_columns_only_when_the_summary_has_them(run: LocalizeRun) -> None:
@@ -165,3 +166,41 @@ def test_the_whole_database_table_follows_with_its_draws_and_left_out_queries(ru
     buf = io.StringIO()
     Console(file=buf, width=200, color_system=None).print(whole_database_table(big))
     assert max(len(ln) for ln in buf.getvalue().splitlines()) <= 80, buf.getvalue()
+
+
+def test_every_row_gives_its_bytes_per_image_with_side_information(run: LocalizeRun) -> None:
+    side = run.side_information
+    lines = _rendered(run, width=200)
+    rows = {
+        ln.split("│")[1].strip(): [c.strip() for c in ln.split("│")[2:-1]]
+        for ln in lines
+        if ln.count("│") > 2
+    }
+    for name, cells in rows.items():
+        method = name.removesuffix(MARK)
+        assert cells[1] == compact_bytes(side[method]["bytes_per_image"]), name
+        assert name.endswith(MARK) == bool(side[method]["flag"]), name  # the marker is the flag
+    # the sample's maps are smaller than a 27-byte PQ codebook: flagged, and its osr twin is not
+    assert side["pq-rrs-map"]["flag"] and not side["pq-rrs-osr"]["flag"]
+    assert rows["nn-feature"][1] == compact_bytes(side["nn-feature"]["code_bytes"])  # no side information
+    buf = io.StringIO()
+    table = side_table(side, {m: m for m in side})
+    assert table is not None
+    Console(file=buf, width=200, color_system=None).print(table)
+    text = buf.getvalue().splitlines()
+    assert max(len(ln) for ln in text) <= 80, "\n".join(text)
+    assert not any(ln.split() and ln.split()[0] in ("nn-feature", "chance") for ln in text)  # none held
+    notes = table_notes(run)
+    assert any(n.startswith("B/img") for n in notes) and any(n.startswith("†") for n in notes)
+
+
+def test_compact_bytes_stays_within_five_characters() -> None:
+    assert [compact_bytes(v) for v in (0, 27, 2806.4, 25_024.0, 336_384, 6_149_848, 13_484_032)] == [
+        "0",
+        "27",
+        "2,806",
+        "25.0K",
+        "336K",
+        "6.1M",
+        "13.5M",
+    ]
