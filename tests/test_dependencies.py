@@ -82,6 +82,8 @@ def test_the_check_sees_an_import_the_extra_does_not_declare() -> None:
     assert "ray" in extras["cluster"] and "matplotlib" in extras["plot"]
     assert _undeclared({"m.py": {"ray", "numpy"}}) == []
     assert _undeclared({"m.py": {"matplotlib"}}) == []
-    assert _undeclared({"m.py": {"no_such_module_here"}}) == ["m.py: imports no_such_module_here (not installed)"]
+    assert _undeclared({"m.py": {"no_such_module_here"}}) == [
+        "m.py: imports no_such_module_here (not installed)"
+    ]
     # grpcio is installed here (by the dev tools) but must be declared where a user gets it
     assert _undeclared({"m.py": {"grpc"}}) == ["m.py: imports grpc (grpcio)"]

@@ -11,7 +11,7 @@ import typer
 
 from relattr_viz.cli.defaults import default
 from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
-from relattr_viz.localization.methods import CODE_METHODS, DEFAULT_METHODS, METHOD_GROUPS
+from relattr_viz.localization.methods import CODE_METHODS, DEFAULT_METHODS, METHOD_GROUPS, PAPER_METHODS
 
 __all__ = [
     "Classes",
@@ -34,11 +34,15 @@ __all__ = [
 ]
 
 METHODS_HELP = (
-    "Comma-separated methods or groups (default: paper): the paper's and the references, "
+    "Comma-separated methods or groups. Default: the yardstick, "
     + ", ".join(DEFAULT_METHODS)
-    + "; the equal-bytes codes of the feature (codes; codes-map, codes-osr), <scheme>-<size>-<fit>: "
+    + " (each paper method beside the PQ code of its bytes fit on OSR, disjoint from the database, "
+    "and fit on the database itself, the transductive reference). paper: the paper's methods and "
+    "the references, "
+    + ", ".join(PAPER_METHODS)
+    + ". The equal-bytes codes of the feature (codes; codes-map, codes-osr), <scheme>-<size>-<fit>: "
     + ", ".join(CODE_METHODS)
-    + "; all: every method."
+    + ". all: every method."
 )
 
 Trials = Annotated[int, typer.Option(help="Trials of sampled place classes.")]
@@ -105,7 +109,7 @@ class ProtocolFlags:
         return chosen_methods(self.methods)
 
     def config(self, top_k: int = top_k_default) -> ProtocolConfig:
-        """The protocol configuration (the paper's methods where ``--methods`` is not given)."""
+        """The protocol configuration (the default methods where ``--methods`` is not given)."""
         return ProtocolConfig(
             trials=self.trials,
             classes=self.classes,

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from relattr_viz.cli.columns import METRIC_COLUMNS
+from relattr_viz.cli.reading import reading_notes
 from relattr_viz.cli.report import say
 from relattr_viz.cli.side_table import compact_bytes, marked, side_notes, side_table
 from relattr_viz.cli.wholedb_table import whole_database_notes, whole_database_table
@@ -46,11 +47,13 @@ def _class_table(run: LocalizeRun) -> Table:
     from rich.table import Table
 
     title = f"{run.database.session} (database) vs {run.queries.session} (queries)"
-    table = Table(title=title, pad_edge=False)  # 80 columns with the longest name and B/img
+    rows = _rows(run)
+    longest = max((len(_label(run, m)) for m, _s in rows), default=0)
+    table = Table(title=title, pad_edge=longest <= 18)  # within 80 columns for the longest names
     for col in ("method", "bytes", "B/img", "mAP±std", "chance", "R@1", "R@5"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
     side = run.side_information
-    for name, s in _rows(run):
+    for name, s in rows:
         is_chance = name == "chance"  # its mAP is the chance level itself
         table.add_row(
             marked(_label(run, name), side.get(name)),
@@ -116,10 +119,13 @@ def table_notes(run: LocalizeRun) -> list[str]:
         "chance: the mAP a random ranking is expected to score on the same trials",
     ]
     notes += side_notes(run.side_information)
+    notes += reading_notes(run)
     if "chance" in res.summary:
         notes.append("chance row: the expected mAP and R@K of a random ranking")
     notes.append(f"model: {run.model.name} (context-aware ranker: {'yes' if res.context_aware else 'no'})")
     notes += twins.fold_note(cfg.methods, res.context_aware)
+    for m, why in res.left_out.items():
+        notes += [f"default method left out: {m}, as {why}"[:80]]
     if res.dropped_database or res.dropped_queries:
         notes.append(
             f"dropped outside the grid: {res.dropped_database} database, {res.dropped_queries} query images"

@@ -46,8 +46,12 @@ The equal-bytes codes (:mod:`relattr_viz.codes`, ``<scheme>-<size>-<fit>``) take
 RRS's bytes (``b``), derived from the run's M and N; ``map`` codes are fit without labels on the
 database session's features once per run (seeded by ``seed``), ``osr`` codes come from the model
 file (``code_fits``; fit for N = 8 unless ``relattr-viz fit-codes --bytes`` added other sizes).
-They are not in the default method list (:data:`DEFAULT_METHODS`, the paper's and the
-references); name them, or ask for the groups ``codes`` or ``all`` on the command line.
+The default method list (:data:`DEFAULT_METHODS`) is the yardstick: ``brs`` and ``rrs``, each
+beside the PQ code of its size fit on OSR (disjoint from the evaluated database) and fit on the
+map (the transductive upper reference), then ``nn-feature`` and ``chance``; without the model
+file's OSR fits of those sizes the ``-osr`` ones are left out, and said so.
+:data:`PAPER_METHODS` (``--methods paper``) is the old default: the paper's methods and the
+references without the codes. Ask for all codes with the groups ``codes`` or ``all``.
 
 Context-aware strengths are made relative to the query by subtracting column 0 (the paper's
 boundary condition ``q = 0``); a provider that already returns 0 there is unchanged.
@@ -77,6 +81,7 @@ if TYPE_CHECKING:
         CODE_METHODS,
         DEFAULT_METHODS,
         METHODS,
+        PAPER_METHODS,
         Family,
         Kind,
         MethodSpec,
@@ -104,6 +109,7 @@ _EXPORTS: dict[str, str] = {
     "Kind": "methods",
     "LocalizationResults": "results",
     "METHODS": "methods",
+    "PAPER_METHODS": "methods",
     "MethodSpec": "methods",
     "MethodTrialMetrics": "results",
     "ProtocolConfig": "config",
@@ -135,6 +141,7 @@ __all__ = [
     "CODE_METHODS",
     "DEFAULT_METHODS",
     "METHODS",
+    "PAPER_METHODS",
     "RECALL_KS",
     "ContextStrengths",
     "DescriptorSet",

@@ -9,6 +9,7 @@ rows. Sizes come from the run's M and N through :func:`~relattr_viz.descriptors.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -17,13 +18,14 @@ import numpy as np
 
 from relattr_viz.descriptors import bytes_per_code
 from relattr_viz.errors import ConfigError
+from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.inputs import DescriptorSet
-from relattr_viz.localization.methods import FIT_ON, Kind, MethodSpec, method_spec
+from relattr_viz.localization.methods import DEFAULT_METHODS, FIT_ON, Kind, MethodSpec, method_spec
 
 if TYPE_CHECKING:
     from relattr_viz.codes import CodeFits, EncodedSet, FittedCode, PcaBasis
 
-__all__ = ["CodeBook", "code_bytes"]
+__all__ = ["CodeBook", "code_bytes", "default_methods"]
 
 
 def code_bytes(spec: MethodSpec, attributes: int, prototypes: int) -> int:
@@ -37,6 +39,29 @@ def code_bytes(spec: MethodSpec, attributes: int, prototypes: int) -> int:
     if spec.code.size.isdigit():
         return int(spec.code.size)
     return 0
+
+
+def default_methods(
+    config: ProtocolConfig, code_fits: CodeFits | None, attributes: int
+) -> tuple[ProtocolConfig, dict[str, str]]:
+    """``config`` less the default methods it cannot run, and why each was left out: when the
+    methods are the default (:data:`DEFAULT_METHODS`), an ``-osr`` code whose size the model
+    file's fits do not hold (another N, or no fits) is left out; a method named is never."""
+    if config.methods != DEFAULT_METHODS:
+        return config, {}
+    from relattr_viz.codes import Scheme
+
+    left: dict[str, str] = {}
+    for m in config.methods:
+        spec = method_spec(m)
+        if spec.code is None or spec.code.fit != "osr":
+            continue
+        nbytes = code_bytes(spec, attributes, config.prototypes)
+        if code_fits is None or (Scheme(spec.code.scheme), nbytes) not in code_fits.fits:
+            left[m] = f"the model file holds no {nbytes}-byte {spec.code.scheme} fit of OSR images"
+    if not left:
+        return config, {}
+    return dataclasses.replace(config, methods=tuple(m for m in config.methods if m not in left)), left
 
 
 class CodeBook:

@@ -24,6 +24,7 @@ __all__ = [
     "MAX_SIZED_BYTES",
     "METHODS",
     "METHOD_GROUPS",
+    "PAPER_METHODS",
     "CodeMethod",
     "Family",
     "Kind",
@@ -114,13 +115,29 @@ METHODS: dict[str, MethodSpec] = {
 ALL_METHODS: tuple[str, ...] = tuple(METHODS)
 #: the methods that score a fitted code of the feature vector
 CODE_METHODS: tuple[str, ...] = tuple(n for n, s in METHODS.items() if s.kind is Kind.CODE)
-#: what runs when no method is named: the paper's methods and the references (nn-feature,
-#: chance); the equal-bytes codes are named, or asked for as a group (``codes``, ``all``)
-DEFAULT_METHODS: tuple[str, ...] = tuple(n for n in ALL_METHODS if n not in CODE_METHODS)
+#: the paper's methods and the references (nn-feature, chance): ``--methods paper``
+PAPER_METHODS: tuple[str, ...] = tuple(n for n in ALL_METHODS if n not in CODE_METHODS)
+#: what runs when no method is named: the yardstick. BRS and RRS, each beside the equal-bytes
+#: code of its size fit on data disjoint from the evaluated database (PQ on the OSR training
+#: images, the best scheme at both sizes) and the same code fit on the database itself (the
+#: transductive upper reference), then nn-feature and chance. Run without code fits of OSR (a
+#: model file without them, or another N than they were fit for), the ``-osr`` ones are left out
+#: and said so (:func:`relattr_viz.localization.codebook.default_methods`).
+DEFAULT_METHODS: tuple[str, ...] = (
+    "brs",
+    "pq-brs-osr",
+    "pq-brs-map",
+    "rrs",
+    "pq-rrs-osr",
+    "pq-rrs-map",
+    "nn-feature",
+    "chance",
+)
 #: names that stand for several methods in a method list (``--methods paper,codes``)
 METHOD_GROUPS: dict[str, tuple[str, ...]] = {
     "all": ALL_METHODS,
-    "paper": DEFAULT_METHODS,
+    "default": DEFAULT_METHODS,
+    "paper": PAPER_METHODS,
     "codes": CODE_METHODS,
     "codes-map": tuple(n for n in CODE_METHODS if n.endswith("-map")),
     "codes-osr": tuple(n for n in CODE_METHODS if n.endswith("-osr")),

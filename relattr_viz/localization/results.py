@@ -208,6 +208,8 @@ class LocalizationResults:
     codes: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: the run's fitted and encoded codes (a ``CodeBook``), for explaining its trials; not written
     codebook: Any = field(default=None, repr=False, compare=False)
+    #: default methods that could not run here, and why (the model file lacks their OSR fits)
+    left_out: dict[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: the protocol, display and execution options, every trial, ``summary``."""
@@ -220,6 +222,7 @@ class LocalizationResults:
             "trials": [t.to_dict() for t in self.trials],
             "summary": {m: dict(v) for m, v in self.summary.items()},
             "codes": {m: dict(v) for m, v in self.codes.items()},
+            "left_out": dict(self.left_out),
         }
 
 

@@ -13,7 +13,7 @@ import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError, option_flag
 from relattr_viz.limits import MAX_SAVED_MATCHES, MAX_TOP_K, resolve_workers
-from relattr_viz.localization.codebook import CodeBook
+from relattr_viz.localization.codebook import CodeBook, default_methods
 from relattr_viz.localization.config import METRIC_KS, ProtocolConfig
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet, check_inputs
 from relattr_viz.localization.methods import method_spec
@@ -199,13 +199,15 @@ def run_protocol(
     called from several threads at once. ``progress(done, total)`` is called, from the calling
     thread, after each trial. ``rankings > 0`` keeps, for every trial, method and query, the first
     ``rankings`` database frames (ties broken by database row) with their distances.
-    ``code_fits`` are the model file's codes fit on OSR (for the ``*-osr`` methods); the
+    ``code_fits`` are the model file's codes fit on OSR (for the ``*-osr`` methods; the default
+    methods leave out those it lacks, ``left_out`` in the results); the
     ``*-map`` codes are fit here, once, on the database session (the results keep them as
     ``codebook``; pass it as ``code_fits`` to :func:`explain_trial` to reuse them).
     """
     wanted = resolve_workers(workers)
     if not 0 <= rankings <= MAX_TOP_K:
         raise ConfigError(f"must be in 0..{MAX_TOP_K}, got {rankings}", option="rankings")
+    config, left_out = default_methods(config, code_fits, int(np.asarray(database.scores).shape[1]))
     check_inputs(database, queries, config.methods)
     samples = sample_trials(database, queries, config)
     _check_saved_matches(samples, queries, config, rankings)
@@ -226,16 +228,15 @@ def run_protocol(
     else:
         scored = _run_threaded(n_workers, samples, run_one, progress)
     trials = tuple(result for result, _ in scored)
-    dc = np.asarray(database.classes)
-    qc = np.asarray(queries.classes)
     return LocalizationResults(
         config=config,
         trials=trials,
         summary=summarize(config.methods, trials, scored[-1][1]),
-        dropped_database=int((dc < 0).sum()),
-        dropped_queries=int((qc < 0).sum()),
+        dropped_database=int((np.asarray(database.classes) < 0).sum()),
+        dropped_queries=int((np.asarray(queries.classes) < 0).sum()),
         eligible_cells=tuple(int(c) for c in eligible_cells(database, queries)),
         context_aware=context_strengths is not None,
         codes=codes.describe(),
         codebook=codes,
+        left_out=left_out,
     )

@@ -119,7 +119,7 @@ def localize(
     whole = None
     if whole_database is not None:
         whole = _whole_database(
-            db, q, config, whole_database, context, results.codebook, whole_database_progress, workers
+            db, q, results.config, whole_database, context, results.codebook, whole_database_progress, workers
         )
     return LocalizeRun(
         database=db,

@@ -204,3 +204,24 @@ def test_compact_bytes_stays_within_five_characters() -> None:
         "6.1M",
         "13.5M",
     ]
+
+
+def test_the_reading_rests_on_disjoint_fits_only(run: LocalizeRun) -> None:
+    notes = table_notes(run)
+    s = run.results.summary
+    for paper in ("brs", "rrs"):
+        nbytes = int(s[paper]["bytes_per_descriptor"])
+        at = next(i for i, n in enumerate(notes) if n.startswith(f"reading at {nbytes} B"))
+        osr = [f"{scheme}-{paper}-osr" for scheme in ("pca-sign", "itq", "pq")]
+        best = max(osr, key=lambda m: s[m]["map_mean"])
+        line = notes[at + 1]
+        assert (
+            f"{paper} {s[paper]['map_mean']:.3f} vs {best} {s[best]['map_mean']:.3f} (the best of 3)" in line
+        )
+        ahead = sum(t.metrics[paper].map > t.metrics[best].map for t in run.results.trials)
+        assert line.endswith(f"higher in {ahead} of {len(run.results.trials)} trials")
+    # were every code transductive, there would be no verdict at all
+    only_map = {m: {**v, "transductive": True} for m, v in run.side_information.items()}
+    notes = table_notes(dataclasses.replace(run, side_information=only_map))
+    assert "  no code of 3 B fit on disjoint data ran: no verdict" in notes
+    assert all(len(n) <= 80 for n in notes)

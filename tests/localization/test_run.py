@@ -12,6 +12,7 @@ from relattr_viz.errors import ConfigError, DatasetError, ModelError
 from relattr_viz.limits import available_cores
 from relattr_viz.localization import (
     DEFAULT_METHODS,
+    PAPER_METHODS,
     DescriptorSet,
     ProtocolConfig,
     explain_trial,
@@ -108,13 +109,13 @@ def test_cell_without_enough_prototypes() -> None:
 def test_run_protocol_results(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
     db, q = sets
     seen: list[tuple[int, int]] = []
-    cfg = ProtocolConfig(trials=4, seed=1)
+    cfg = ProtocolConfig(trials=4, seed=1, methods=PAPER_METHODS)
     res = run_protocol(db, q, cfg, progress=lambda i, n: seen.append((i, n)))
     assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
     d = json.loads(json.dumps(res.to_dict()))
     assert d["protocol"]["seed"] == 1
     assert len(d["trials"]) == 4
-    assert set(d["summary"]) == set(DEFAULT_METHODS)
+    assert set(d["summary"]) == set(PAPER_METHODS)
     for v in d["summary"].values():
         assert set(v) == SUMMARY_KEYS
     s = res.summary
@@ -147,7 +148,7 @@ def test_same_trials_for_every_method_and_block_size_invariance(
 
 def test_results_do_not_depend_on_the_number_of_workers(sets: tuple[DescriptorSet, DescriptorSet]) -> None:
     db, q = sets
-    cfg = ProtocolConfig(trials=6, methods=DEFAULT_METHODS)
+    cfg = ProtocolConfig(trials=6, methods=PAPER_METHODS)
     seen: list[tuple[int, int]] = []
     one = run_protocol(db, q, cfg, context_strengths=context, workers=1)
     many = min(3, available_cores())  # workers are capped at the cores (2 on the reference machine)
@@ -285,3 +286,19 @@ def test_context_strengths_nan_and_boundary(sets: tuple[DescriptorSet, Descripto
     moved = run_protocol(db, q, cfg, context_strengths=shifted)
     for m in cfg.methods:
         assert moved.summary[m]["map_mean"] == pytest.approx(plain.summary[m]["map_mean"], abs=1e-9)
+
+
+def test_the_default_methods_leave_out_the_osr_codes_they_have_no_fits_for() -> None:
+    from tests.helpers.code_sets import make_set as make_code_set  # 256-D: room for a 27-byte PQ
+
+    db, q = make_code_set(160, 10, 1), make_code_set(120, 10, 2)
+    res = run_protocol(db, q, ProtocolConfig(trials=2, seed=1), workers=1)  # no code fits given
+    assert set(res.left_out) == {"pq-brs-osr", "pq-rrs-osr"}
+    assert "no 3-byte pq fit of OSR images" in res.left_out["pq-brs-osr"]
+    assert "no 27-byte pq fit" in res.left_out["pq-rrs-osr"]
+    assert res.config.methods == tuple(m for m in DEFAULT_METHODS if not m.endswith("-osr"))
+    assert list(res.summary) == list(res.config.methods)  # the map fits beside brs and rrs ran
+    assert res.summary["pq-brs-map"]["bytes_per_descriptor"] == 3
+    assert res.to_dict()["left_out"] == res.left_out
+    with pytest.raises(ConfigError, match="OSR"):  # a method named is never left out
+        run_protocol(db, q, ProtocolConfig(trials=2, methods=("brs", "pq-brs-osr")), workers=1)

@@ -10,7 +10,7 @@ from typing import Any
 import jsonschema
 import pytest
 
-from relattr_viz.localization import DEFAULT_METHODS, ProtocolConfig
+from relattr_viz.localization import PAPER_METHODS, ProtocolConfig
 from relattr_viz.localization.config import WholeDatabaseConfig
 from relattr_viz.localization.methods import method_spec
 from relattr_viz.runs.localize import localize, write_results
@@ -22,7 +22,7 @@ from tests.helpers.paths import REPO
 SCHEMA = REPO / "schemas" / "localize-results.schema.json"
 CODES = ("pq-rrs-map", "itq-brs-osr", "nn-feature-int8")  # a code of each kind of fit
 CONFIG = ProtocolConfig(
-    trials=3, classes=4, prototypes=4, seed=1, positive_radius=20.0, methods=(*DEFAULT_METHODS, *CODES)
+    trials=3, classes=4, prototypes=4, seed=1, positive_radius=20.0, methods=(*PAPER_METHODS, *CODES)
 )
 
 
@@ -57,6 +57,25 @@ def test_written_file_validates(validator: jsonschema.protocols.Validator, writt
     assert set(written["codes"]) == set(CODES)
     assert written["codes"]["pq-rrs-map"]["bytes"] == written["summary"]["rrs"]["bytes_per_descriptor"] == 15
     assert written["codes"]["itq-brs-osr"]["fit"] == "OSR training images"
+    assert written["left_out"] == {}  # methods named: nothing left out
+
+
+def test_every_method_gives_its_side_information(written: dict[str, Any]) -> None:
+    side = written["side_information"]
+    assert set(side) == set(written["summary"])
+    n = side["brs"]["database_frames"]
+    assert n == written["whole_database"]["database_frames"] > 0
+    for m, s in side.items():
+        assert s["code_bytes"] == written["summary"][m]["bytes_per_descriptor"], m
+        assert s["bytes_per_image"] == pytest.approx(s["code_bytes"] + s["side_bytes"] / n), m
+    pq = side["pq-rrs-map"]
+    assert set(pq["side"]) == {"pca_mean", "pca_components", "rotation", "centroids"}
+    assert pq["transductive"] and "can index the database itself" in pq["flag"]  # a small sample map
+    assert not side["itq-brs-osr"]["transductive"] and side["itq-brs-osr"]["flag"] is None
+    assert side["brs"]["side"]["prototypes"] == 4 * 4 * 6  # N = 4 prototypes' 6 float32 scores
+    assert side["brs"]["side"]["model"] > 0 and side["brs"]["shared"]["backbone"] > 0
+    assert side["nn-feature"]["side_bytes"] == 0 and side["chance"]["shared"] == {}
+    assert "side_bytes" in written["notes"]["side_information"]
 
 
 def test_file_says_what_ran_on_what(written: dict[str, Any], converted_sample: ConvertedSample) -> None:
