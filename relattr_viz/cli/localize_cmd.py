@@ -110,6 +110,7 @@ def localize(
     workers: o.ScoringThreads = None,
     whole_database: po.WholeDatabase = True,
     draws: po.Draws = po.draws_default,
+    fit_session: po.FitSession = None,
     force: o.ReplaceOutputs = False,
 ) -> None:
     """Place recognition between two converted sessions with the paper's protocol."""
@@ -131,6 +132,7 @@ def localize(
             rankings=SAVED_RANKS if save_rankings else 0,
             command=("relattr-viz", *sys.argv[1:]),
             whole_database=WholeDatabaseConfig(draws=draws) if whole_database else None,
+            fit_session=fit_session,
         )
         with staged_progress() as progress:
             outcome = run_localize(request, progress, on_run=_show_run(wide))

@@ -5,6 +5,7 @@ block of the six that localize and localize-many take alike."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -16,6 +17,7 @@ from relattr_viz.localization.methods import CODE_METHODS, DEFAULT_METHODS, METH
 __all__ = [
     "Classes",
     "Draws",
+    "FitSession",
     "Methods",
     "PositiveRadius",
     "ProtocolFlags",
@@ -60,6 +62,13 @@ WholeDatabase = Annotated[
         "--whole-database/--no-whole-database",
         help="Also run the VPR protocol: every query ranks the whole database (positives within "
         "--positive-radius), printed as its own table.",
+    ),
+]
+FitSession = Annotated[
+    Path | None,
+    typer.Option(
+        help="Fit the -session codes (pq-brs-session, pq-rrs-session, codes-session) on this other "
+        "converted session's features: data disjoint from the database and the queries.",
     ),
 ]
 Draws = Annotated[

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from relattr_viz.descriptors import bytes_per_code
-from relattr_viz.errors import ConfigError
+from relattr_viz.errors import ConfigError, option_flag
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.inputs import DescriptorSet
 from relattr_viz.localization.methods import DEFAULT_METHODS, FIT_ON, Kind, MethodSpec, method_spec
@@ -75,12 +75,14 @@ class CodeBook:
         seed: int,
         osr: CodeFits | None = None,
         methods: tuple[str, ...] = (),
+        session: CodeFits | None = None,
     ) -> None:
         self.database = database
         self.queries = queries
         self.prototypes = prototypes
         self.seed = seed
         self.osr = osr
+        self.session = session  # fit on another session's features (``--fit-session``)
         self.attributes = int(np.asarray(database.scores).shape[1])
         self._methods = tuple(m for m in methods if method_spec(m).kind is Kind.CODE)
         self._lock = threading.Lock()
@@ -94,15 +96,23 @@ class CodeBook:
         """Fail before any trial when a method of the run cannot have its code."""
         for m in self._methods:
             spec = method_spec(m)
-            if spec.code is not None and spec.code.fit == "osr":
-                self._osr_code(spec)
+            if spec.code is not None and spec.code.fit in ("osr", "session"):
+                self._given_code(spec)
             elif self.database.features is None or self.queries.features is None:
                 raise ConfigError(f"{m} needs features in both descriptor sets")
 
-    def _osr_code(self, spec: MethodSpec) -> FittedCode:
+    def _given_code(self, spec: MethodSpec) -> FittedCode:
+        """An ``-osr`` code from the model file's fits, a ``-session`` one from ``--fit-session``'s."""
         from relattr_viz.codes import Scheme
 
         assert spec.code is not None
+        if spec.code.fit == "session":
+            if self.session is None:
+                raise ConfigError(
+                    f"{spec.name} is fit on another converted session: name it with "
+                    f"{option_flag('fit_session')} FILE.mcap"
+                )
+            return self.session.get(Scheme(spec.code.scheme), self.nbytes(spec))
         if self.osr is None:
             raise ConfigError(
                 f"{spec.name} needs code fits of the OSR training images, and none were given "
@@ -147,7 +157,8 @@ class CodeBook:
         with self._lock:
             if spec.name not in self._encoded:
                 assert spec.code is not None
-                code = self._osr_code(spec) if spec.code.fit == "osr" else self._map_code(spec)
+                given = spec.code.fit in ("osr", "session")
+                code = self._given_code(spec) if given else self._map_code(spec)
                 if self.database.features is None or self.queries.features is None:
                     raise ConfigError(f"{spec.name} needs features in both descriptor sets")
                 self._encoded[spec.name] = EncodedSet.build(
@@ -170,5 +181,9 @@ class CodeBook:
                 desc["train_images"] = self.osr.train_images
                 if self.osr.path is not None:
                     desc["model_file"] = Path(self.osr.path).name
+            if spec.code.fit == "session" and self.session is not None:
+                desc["fit"] = f"{FIT_ON['session']}: {self.session.fit}"
+                desc["train_images"] = self.session.train_images
+                desc["fit_session"] = self.session.source
             out[m] = desc
         return out

@@ -5,7 +5,9 @@ equal-bytes baselines (:data:`CODE_METHODS`) are codes of the feature vector
 (:mod:`relattr_viz.codes`) named ``<scheme>-<size>-<fit>``: the size tag says whose size the
 code takes, exactly (``brs``: BRS's ``ceil(M/2)`` bytes, ``rrs``: RRS's ``ceil(M(N+1)/2)``, derived
 from the run's M and N), the fit tag what it was fit on (``map``: the database session's
-features, the VPR convention; ``osr``: the OSR training images, stored in the model file).
+features, transductive: an upper reference; ``osr``: the OSR training images, stored in the model
+file; ``session``: another converted session named by ``--fit-session``, e.g. ``pq-brs-session``,
+disjoint from the evaluated database and queries).
 """
 
 from __future__ import annotations
@@ -56,8 +58,10 @@ class Kind(Enum):
     CHANCE = "chance"
 
 
-#: what the ``fit`` tag of a code method means (written to the results file)
-FIT_ON = {"map": "database session", "osr": "OSR training images"}
+#: what the ``fit`` tag of a code method means (written to the results file): ``map`` the
+#: evaluated database itself (transductive), ``osr`` the OSR training images of the model file,
+#: ``session`` another converted session named by ``--fit-session`` (disjoint from both)
+FIT_ON = {"map": "database session", "osr": "OSR training images", "session": "another session"}
 
 
 @dataclass(frozen=True)
@@ -141,19 +145,25 @@ METHOD_GROUPS: dict[str, tuple[str, ...]] = {
     "codes": CODE_METHODS,
     "codes-map": tuple(n for n in CODE_METHODS if n.endswith("-map")),
     "codes-osr": tuple(n for n in CODE_METHODS if n.endswith("-osr")),
+    #: fit on ``--fit-session``'s features; not in ``all``, since they need that option
+    "codes-session": tuple(
+        f"{scheme}-{size}-session" for size in ("brs", "rrs") for scheme in ("pca-sign", "itq", "pq")
+    ),
 }
 
 
 #: the largest size of a sized code method (``<scheme>-<b>B-<fit>``), as :mod:`relattr_viz.codes` fits
 MAX_SIZED_BYTES = 64
-_SIZED = re.compile(r"(pca-sign|itq|pq)-([1-9][0-9]?)B-(map|osr)")
+_SIZED = re.compile(r"(pca-sign|itq|pq)-([1-9][0-9]?)B-(map|osr|session)")
+_SESSION = re.compile(r"(pca-sign|itq|pq)-(brs|rrs)-(session)")
 
 
 def _sized_code(name: str) -> MethodSpec | None:
     """``<scheme>-<b>B-<fit>`` (e.g. ``pq-8B-map``): a code of exactly ``b`` bytes, 1 to 64 (the
-    frontier's sweep; not listed in :data:`ALL_METHODS`)."""
-    match = _SIZED.fullmatch(name)
-    if match is None or int(match.group(2)) > MAX_SIZED_BYTES:
+    frontier's sweep), and ``<scheme>-<brs|rrs>-session`` (fit on ``--fit-session``); neither is
+    listed in :data:`ALL_METHODS`."""
+    match = _SIZED.fullmatch(name) or _SESSION.fullmatch(name)
+    if match is None or (match.group(2).isdigit() and int(match.group(2)) > MAX_SIZED_BYTES):
         return None
     scheme, size, fit = match.groups()
     return MethodSpec(name, Family.FEATURE, Kind.CODE, CodeMethod(scheme, size, fit))
@@ -170,7 +180,8 @@ def method_spec(name: str) -> MethodSpec:
     if spec is None:
         raise ConfigError(
             f"unknown method {name}; known: {', '.join(ALL_METHODS)}, "
-            f"and codes of b = 1..{MAX_SIZED_BYTES} bytes as <pca-sign|itq|pq>-<b>B-<map|osr>"
+            "<pca-sign|itq|pq>-<brs|rrs>-session (fit on --fit-session), "
+            f"and codes of b = 1..{MAX_SIZED_BYTES} bytes as <pca-sign|itq|pq>-<b>B-<map|osr|session>"
         )
     return spec
 

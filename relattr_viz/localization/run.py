@@ -162,6 +162,22 @@ def _run_threaded(
         return [future.result() for future in futures]
 
 
+def _run_all(
+    n_workers: int,
+    samples: list[TrialSample],
+    run_one: Callable[[TrialSample], tuple[TrialResult, dict[str, int]]],
+    progress: Progress | None,
+) -> list[tuple[TrialResult, dict[str, int]]]:
+    if n_workers > 1:
+        return _run_threaded(n_workers, samples, run_one, progress)
+    scored = []
+    for sample in samples:
+        scored.append(run_one(sample))
+        if progress is not None:
+            progress(len(scored), len(samples))
+    return scored
+
+
 def _check_saved_matches(
     samples: Sequence[TrialSample], queries: DescriptorSet, config: ProtocolConfig, rankings: int
 ) -> None:
@@ -190,6 +206,7 @@ def run_protocol(
     workers: int | None = None,
     rankings: int = 0,
     code_fits: CodeFits | None = None,
+    session_fits: CodeFits | None = None,
 ) -> LocalizationResults:
     """Run ``config.trials`` trials of every method in ``config.methods`` on the same samples.
 
@@ -203,6 +220,7 @@ def run_protocol(
     methods leave out those it lacks, ``left_out`` in the results); the
     ``*-map`` codes are fit here, once, on the database session (the results keep them as
     ``codebook``; pass it as ``code_fits`` to :func:`explain_trial` to reuse them).
+    ``session_fits`` are codes fit on another session (for the ``*-session`` methods).
     """
     wanted = resolve_workers(workers)
     if not 0 <= rankings <= MAX_TOP_K:
@@ -212,21 +230,15 @@ def run_protocol(
     samples = sample_trials(database, queries, config)
     _check_saved_matches(samples, queries, config, rankings)
     features = FeatureCache.build(database, queries, config.methods)
-    codes = CodeBook(database, queries, config.prototypes, config.seed, code_fits, config.methods)
+    codes = CodeBook(
+        database, queries, config.prototypes, config.seed, code_fits, config.methods, session=session_fits
+    )
     codes.check()
 
     def run_one(sample: TrialSample) -> tuple[TrialResult, dict[str, int]]:
         return _run_trial(database, queries, sample, config, context_strengths, features, rankings, codes)
 
-    n_workers = min(wanted, len(samples))
-    if n_workers == 1:
-        scored = []
-        for sample in samples:
-            scored.append(run_one(sample))
-            if progress is not None:
-                progress(len(scored), len(samples))
-    else:
-        scored = _run_threaded(n_workers, samples, run_one, progress)
+    scored = _run_all(min(wanted, len(samples)), samples, run_one, progress)
     trials = tuple(result for result, _ in scored)
     return LocalizationResults(
         config=config,

@@ -15,6 +15,7 @@ from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_protocol, twins
 from relattr_viz.localization.side_info import side_information
 from relattr_viz.progress import Progress
+from relattr_viz.runs.fit_session import fit_session_codes
 from relattr_viz.runs.results import (
     RESULTS_NOTES,
     RESULTS_SCHEMA_VERSION,
@@ -89,6 +90,7 @@ def localize(
     command: Sequence[str] | None = None,
     whole_database: WholeDatabaseConfig | None = None,
     whole_database_progress: Progress | None = None,
+    fit_session: Path | LoadedSession | None = None,
 ) -> LocalizeRun:
     """Run the protocol on two converted sessions (paths, or sessions already loaded).
 
@@ -99,13 +101,15 @@ def localize(
 
     ``workers`` threads score the trials (default: one per core); results do not depend on it.
     ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
-    ``command`` is the command line recorded in the results file.
+    ``command`` is the command line recorded in the results file. ``fit_session`` is another
+    converted session whose features fit the ``-session`` codes (:mod:`.fit_session`).
     """
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     clock = time.perf_counter()
     config = config or ProtocolConfig()
     db, q, attr_model = open_pair(database, queries, model)
     context = attr_model.context_strengths if attr_model.has_context else None
+    session_fits = fit_session_codes(fit_session, db, q, config)
     results = run_protocol(
         db.descriptors,
         q.descriptors,
@@ -115,6 +119,7 @@ def localize(
         workers=workers,
         rankings=rankings,
         code_fits=attr_model.code_fits,
+        session_fits=session_fits,
     )
     whole = None
     if whole_database is not None:

@@ -42,6 +42,8 @@ class LocalizeRequest:
     command: tuple[str, ...] | None = None  # the command line, recorded in the results file
     #: the VPR whole-database protocol beside the paper's (None: off); default 10 prototype draws
     whole_database: WholeDatabaseConfig | None = field(default_factory=WholeDatabaseConfig)
+    #: another converted session whose features fit the ``-session`` codes (None: none)
+    fit_session: Path | LoadedSession | None = None
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,9 @@ def _check_localize_paths(request: LocalizeRequest) -> None:
     ]
     if request.model is not None:
         inputs.append(("model file", request.model))
+    fit = request.fit_session
+    if fit is not None:
+        inputs.append(("fit session", fit if isinstance(fit, Path) else fit.path))
     rrd = request.recording.rrd if request.recording is not None else None
     outputs = [
         (what, p) for what, p in (("results file", request.results), ("recording", rrd)) if p is not None
@@ -98,6 +103,7 @@ def run_localize(
         command=request.command,
         whole_database=request.whole_database,
         whole_database_progress=for_stage(progress, "whole database"),
+        fit_session=request.fit_session,
     )
     if on_run is not None:
         on_run(run)

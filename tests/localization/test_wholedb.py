@@ -13,7 +13,7 @@ from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matr
 from relattr_viz.errors import ConfigError, DatasetError
 from relattr_viz.localization import DescriptorSet, ProtocolConfig
 from relattr_viz.localization.config import METRIC_KS, WholeDatabaseConfig
-from relattr_viz.localization.methods import method_spec
+from relattr_viz.localization.methods import PAPER_METHODS, method_spec
 from relattr_viz.localization.metric_space import planar_distances, top_matches
 from relattr_viz.localization.metrics import metrics_for_block
 from relattr_viz.localization.results import METRIC_KEYS, MetricTrialMetrics
@@ -128,7 +128,7 @@ def test_every_method_runs_and_the_summary_is_mean_and_std_over_draws(
     sets: tuple[DescriptorSet, DescriptorSet],
 ) -> None:
     db, q = sets
-    cfg = ProtocolConfig(prototypes=4, seed=3, positive_radius=0.6)
+    cfg = ProtocolConfig(prototypes=4, seed=3, positive_radius=0.6, methods=PAPER_METHODS)
     res = run_whole_database(db, q, cfg, WholeDatabaseConfig(draws=3), context_strengths=context, workers=1)
     summary = res.summary
     assert list(summary) == list(cfg.methods)
