@@ -97,6 +97,7 @@ def frontier(
     whole_database: WholeDatabase = True,
     extras: FrontierExtras = FrontierExtras(),
     model: o.DescriptorModel = None,
+    fit_session: po.FitSession = None,
     workers: o.ScoringThreads = None,
     force: o.ReplaceOutputs = False,
 ) -> None:
@@ -127,6 +128,7 @@ def frontier(
             workers=workers,
             force=force,
             command=("relattr-viz", *sys.argv[1:]),
+            fit_session=fit_session,
         )
         with staged_progress() as progress:
             outcome = run_frontier(request, progress)

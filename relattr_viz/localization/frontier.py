@@ -15,6 +15,8 @@ series             points                                                       
                    ``<scheme>-<b>B-map``)
 ``<scheme> (osr)`` the same fit on the OSR training images, at the sizes the model file   as stored
                    stores
+``<scheme> (session)`` the same fit on another converted session (``--fit-session``), at   1..64
+                   each size of ``code_bytes``: disjoint from both evaluated sessions
 ``abs-brs/-rrs``   the absolute-attribute counterparts at the run's N                     ceil(K/2), ...
 ``nn-feature``     the full feature at float16 and at int8                                2 D, D
 ``chance``         a random ranking (0 bytes: drawn as a line)                            0
@@ -57,6 +59,7 @@ __all__ = [
     "FrontierConfig",
     "FrontierPoint",
     "FrontierResults",
+    "session_code_sizes",
     "sweep_frontier",
 ]
 
@@ -170,7 +173,7 @@ class _Job:
 
 
 def _code_methods(
-    config: FrontierConfig, dim: int, code_fits: CodeFits | None
+    config: FrontierConfig, dim: int, code_fits: CodeFits | None, session_fits: CodeFits | None = None
 ) -> tuple[list[str], list[str]]:
     """The sized code methods of the sweep, and the sizes left out (with why)."""
     from relattr_viz.codes import Scheme, pca_dims
@@ -179,6 +182,7 @@ def _code_methods(
     stored: list[tuple[str, int]] = []
     if config.osr and code_fits is not None:
         stored = [(s.value, b) for s, b in code_fits.fits]
+    session = sorted((s.value, b) for s, b in session_fits.fits) if session_fits is not None else []
     for scheme in SCHEMES:
         for b in config.code_bytes:
             need = pca_dims(Scheme(scheme), b)
@@ -187,7 +191,18 @@ def _code_methods(
                 continue
             methods.append(f"{scheme}-{b}B-map")
         methods.extend(f"{scheme}-{b}B-osr" for s, b in sorted(stored, key=lambda t: t[1]) if s == scheme)
+        methods.extend(
+            f"{scheme}-{b}B-session" for s, b in sorted(session, key=lambda t: t[1]) if s == scheme
+        )
     return methods, skipped
+
+
+def session_code_sizes(config: FrontierConfig, dim: int) -> list[tuple[str, int]]:
+    """The ``(scheme, bytes)`` a ``--fit-session`` fits for the sweep: every scheme at every
+    size of ``config.code_bytes`` that ``dim``-D features allow."""
+    from relattr_viz.codes import Scheme, pca_dims
+
+    return [(s, b) for s in SCHEMES for b in config.code_bytes if pca_dims(Scheme(s), b) <= dim]
 
 
 def _jobs(config: FrontierConfig, codes: list[str], absolute: bool) -> list[_Job]:
@@ -227,6 +242,7 @@ class _Sweep:
     config: FrontierConfig
     context_strengths: ContextStrengths | None
     code_fits: CodeFits | None
+    session_fits: CodeFits | None
     workers: int | None
     report: Callable[[int, int | None], None]
     total: int
@@ -244,6 +260,7 @@ class _Sweep:
             proto,
             context_strengths=self.context_strengths,
             code_fits=self.code_fits,
+            session_fits=self.session_fits,
             workers=self.workers,
         )
         self._finished()
@@ -288,19 +305,23 @@ def sweep_frontier(
     code_fits: CodeFits | None = None,
     progress: Progress | None = None,
     workers: int | None = None,
+    session_fits: CodeFits | None = None,
 ) -> FrontierResults:
-    """Score every point of the frontier (module doc); ``progress(done, total)`` counts runs."""
+    """Score every point of the frontier (module doc); ``progress(done, total)`` counts runs.
+    ``session_fits`` (``--fit-session``'s) add the ``<scheme>-<b>B-session`` series."""
     config = config or FrontierConfig()
     if database.features is None or queries.features is None:
         raise ConfigError(
             "the frontier needs the feature vectors in both sessions (convert with descriptors)"
         )
     dim = int(np.asarray(database.features).shape[1])
-    codes, skipped = _code_methods(config, dim, code_fits)
+    codes, skipped = _code_methods(config, dim, code_fits, session_fits)
     jobs = _jobs(config, codes, database.absolute is not None and queries.absolute is not None)
     report: Callable[[int, int | None], None] = progress or (lambda _d, _t: None)
     total = (1 if config.whole is None else 2) * len(jobs)
-    sweep = _Sweep(database, queries, config, context_strengths, code_fits, workers, report, total)
+    sweep = _Sweep(
+        database, queries, config, context_strengths, code_fits, session_fits, workers, report, total
+    )
     report(0, total)
     points: list[FrontierPoint] = []
     chance_map, chance_r1 = math.nan, None

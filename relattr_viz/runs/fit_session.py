@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from relattr_viz.localization.config import ProtocolConfig
     from relattr_viz.runs.sessions import LoadedSession
 
-__all__ = ["fit_session_codes", "session_codes_wanted"]
+__all__ = ["fit_session_codes", "localize_session_codes", "session_codes_wanted"]
 
 
 def session_codes_wanted(
@@ -61,17 +61,18 @@ def _check_disjoint(fit: LoadedSession, database: LoadedSession, queries: Loaded
 
 
 def fit_session_codes(
-    path: Path | LoadedSession | None, database: LoadedSession, queries: LoadedSession, config: ProtocolConfig
+    path: Path | LoadedSession | None,
+    database: LoadedSession,
+    queries: LoadedSession,
+    wanted: list[tuple[Scheme, int]],
+    seed: int,
 ) -> CodeFits | None:
-    """The ``-session`` codes of ``config.methods`` fit on the session at ``path`` (or already
-    loaded; seeded by ``config.seed``); None without ``path``. ConfigError, in one line, when it
-    is the database or query session, holds no features, comes from another model, or no
-    ``-session`` code is named."""
+    """The ``wanted`` codes fit on the session at ``path`` (or already loaded), seeded by
+    ``seed``; None without ``path``. ConfigError, in one line, when it is the database or query
+    session, holds no features, comes from another model, or no ``-session`` code is wanted."""
     from relattr_viz.codes import fit_code_set
     from relattr_viz.runs.sessions import LoadedSession, load_session
 
-    attributes = int(np.asarray(database.descriptors.scores).shape[1])
-    wanted = session_codes_wanted(config.methods, attributes, config.prototypes)
     if path is None:
         return None
     if not wanted:
@@ -83,4 +84,13 @@ def fit_session_codes(
     fit = path if isinstance(path, LoadedSession) else load_session(Path(path))
     _check_disjoint(fit, database, queries)
     train = np.asarray(fit.descriptors.features, dtype=np.float32)
-    return fit_code_set(train, wanted, seed=config.seed, fit=f"session {fit.session}", source=fit.path.name)
+    return fit_code_set(train, wanted, seed=seed, fit=f"session {fit.session}", source=fit.path.name)
+
+
+def localize_session_codes(
+    path: Path | LoadedSession | None, database: LoadedSession, queries: LoadedSession, config: ProtocolConfig
+) -> CodeFits | None:
+    """:func:`fit_session_codes` for the ``-session`` methods of ``config``."""
+    attributes = int(np.asarray(database.descriptors.scores).shape[1])
+    wanted = session_codes_wanted(config.methods, attributes, config.prototypes)
+    return fit_session_codes(path, database, queries, wanted, config.seed)

@@ -19,14 +19,23 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.attributes.model import AttributeModel
-from relattr_viz.localization.frontier import FrontierConfig, FrontierResults, sweep_frontier
+from relattr_viz.localization.frontier import (
+    FrontierConfig,
+    FrontierResults,
+    session_code_sizes,
+    sweep_frontier,
+)
 from relattr_viz.progress import Progress
+from relattr_viz.runs.fit_session import fit_session_codes
 from relattr_viz.runs.results import describe_inputs, json_ready, run_versions
 from relattr_viz.runs.sessions import LoadedSession, open_pair
+
+if TYPE_CHECKING:
+    from relattr_viz.codes import CodeFits
 
 __all__ = [
     "FRONTIER_FILES",
@@ -98,8 +107,10 @@ def frontier(
     progress: Progress | None = None,
     workers: int | None = None,
     command: Sequence[str] | None = None,
+    fit_session: Path | LoadedSession | None = None,
 ) -> FrontierRun:
-    """Sweep the frontier of two converted sessions (module doc)."""
+    """Sweep the frontier of two converted sessions (module doc); ``fit_session`` adds the codes
+    fit on another converted session (:mod:`.fit_session`)."""
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     clock = time.perf_counter()
     db, q, attr_model = open_pair(database, queries, model)
@@ -111,6 +122,7 @@ def frontier(
         code_fits=attr_model.code_fits,
         progress=progress,
         workers=workers,
+        session_fits=_session_fits(fit_session, db, q, config or FrontierConfig()),
     )
     return FrontierRun(
         database=db,
@@ -121,6 +133,18 @@ def frontier(
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
     )
+
+
+def _session_fits(
+    path: Path | LoadedSession | None, db: LoadedSession, q: LoadedSession, config: FrontierConfig
+) -> CodeFits | None:
+    from relattr_viz.codes import Scheme
+
+    if path is None or db.descriptors.features is None:
+        return None
+    sizes = session_code_sizes(config, int(db.descriptors.features.shape[1]))
+    wanted = [(Scheme(s), b) for s, b in sizes]
+    return fit_session_codes(path, db, q, wanted, config.protocol.seed)
 
 
 def frontier_outputs(out_dir: Path, figure: bool, recording: bool) -> dict[str, Path]:

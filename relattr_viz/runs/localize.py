@@ -15,7 +15,7 @@ from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_protocol, twins
 from relattr_viz.localization.side_info import side_information
 from relattr_viz.progress import Progress
-from relattr_viz.runs.fit_session import fit_session_codes
+from relattr_viz.runs.fit_session import localize_session_codes
 from relattr_viz.runs.results import (
     RESULTS_NOTES,
     RESULTS_SCHEMA_VERSION,
@@ -109,7 +109,7 @@ def localize(
     config = config or ProtocolConfig()
     db, q, attr_model = open_pair(database, queries, model)
     context = attr_model.context_strengths if attr_model.has_context else None
-    session_fits = fit_session_codes(fit_session, db, q, config)
+    session_fits = localize_session_codes(fit_session, db, q, config)
     results = run_protocol(
         db.descriptors,
         q.descriptors,

@@ -36,6 +36,8 @@ class FrontierRequest:
     workers: int | None = None
     force: bool = False
     command: tuple[str, ...] | None = None
+    #: another converted session whose features fit the ``<scheme>-<b>B-session`` series
+    fit_session: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,8 @@ def run_frontier(request: FrontierRequest, progress: StageProgress | None = None
     inputs = [("database MCAP", request.database), ("query MCAP", request.queries)]
     if request.model is not None:
         inputs.append(("model file", request.model))
+    if request.fit_session is not None:
+        inputs.append(("fit session", request.fit_session))
     check_frontier_outputs(outputs, inputs, request.force)
     if request.figure:
         from relattr_viz.viz.frontier_plot import check_plotting
@@ -68,6 +72,7 @@ def run_frontier(request: FrontierRequest, progress: StageProgress | None = None
         progress=for_stage(progress, "frontier"),
         workers=request.workers,
         command=request.command,
+        fit_session=request.fit_session,
     )
     return FrontierOutcome(run=run, written=tuple(_write(run, outputs, request.force)))
 
