@@ -80,20 +80,28 @@ class AttributeModel:
         self._backbone_sd = parts.backbone_state
         #: the equal-bytes codes fit on the OSR training images (``fits`` empty: none in the file)
         self.code_fits = parts.code_fits
+        #: bytes of each part (tensor name prefix: norm, linear, ...) as the file stores it
+        self.stored_bytes: dict[str, int] = {}
         self._extractor: FeatureExtractor | None = None
 
     def part_bytes(self) -> dict[str, int]:
-        """The bytes of the model's parts as float32 parameters: ``norm`` (the feature
-        normalisation every head reads), ``rankers`` (the per-image linear rankers), ``absolute``
-        (the scene head), ``context`` (the context ranker; 0 without one) and ``backbone`` (the
-        feature extractor every method shares, nn-feature included: EfficientNet-Lite0 without
-        its classifier, fine-tuned or ImageNet; 0 for features without learned weights)."""
+        """The bytes of the model's parts as the model file stores them (its tensors' dtypes; a
+        model built without a file: float32 parameters): ``norm`` (the feature normalisation
+        every head reads), ``rankers`` (the per-image rankers), ``absolute`` (the scene head),
+        ``context`` (the context ranker; 0 without one) and ``backbone`` (the feature extractor
+        every method shares, nn-feature included: a fine-tuned one as stored, the ImageNet
+        EfficientNet-Lite0 without its classifier as float32; 0 for features without weights)."""
 
         def size(module: torch.nn.Module | None) -> int:
-            return 0 if module is None else sum(4 * p.numel() for p in module.parameters())
+            if module is None:
+                return 0
+            return sum(
+                4 * p.numel() for p in [*module.parameters(), *module.buffers()] if p.is_floating_point()
+            )
 
-        if self._backbone_sd:
-            backbone = sum(4 * t.numel() for t in self._backbone_sd.values() if t.is_floating_point())
+        stored = self.stored_bytes
+        if "backbone" in stored:
+            backbone = stored["backbone"]
         elif self.feature_name.startswith("efficientnet"):
             from relattr_viz.features.efficientnet import EfficientNetLite0
 
@@ -101,13 +109,15 @@ class AttributeModel:
             backbone = size(net) - size(net._fc)
         else:
             backbone = 0
-        return {
-            "norm": size(self._norm),
-            "rankers": size(self._linear),
-            "absolute": size(self._absolute),
-            "context": size(self._context),
-            "backbone": backbone,
+        modules = {
+            "norm": self._norm,
+            "rankers": self._linear,
+            "absolute": self._absolute,
+            "context": self._context,
         }
+        prefix = {"norm": "norm", "rankers": "linear", "absolute": "absolute", "context": "context"}
+        out = {k: stored.get(prefix[k], size(m)) if stored else size(m) for k, m in modules.items()}
+        return {**out, "backbone": backbone}
 
     @property
     def extractor(self) -> FeatureExtractor:
@@ -198,7 +208,12 @@ def load_model(path: Path | None = None, device: str | None = None) -> Attribute
     path = default_model_path() if path is None else Path(path)
     file = read_model_file(path)
     parts = parse_model(file.metadata, file.tensors, path)
-    return AttributeModel(path, file.sha256, file.metadata, parts, device=device)
+    model = AttributeModel(path, file.sha256, file.metadata, parts, device=device)
+    stored: dict[str, int] = {}
+    for name, t in file.tensors.items():  # the bytes of each part as the file stores it
+        stored[name.split(".")[0]] = stored.get(name.split(".")[0], 0) + t.numel() * t.element_size()
+    model.stored_bytes = stored
+    return model
 
 
 def _models_dir() -> Path:

@@ -44,7 +44,8 @@ METHODS_HELP = (
     + ", ".join(PAPER_METHODS)
     + ". The equal-bytes codes of the feature (codes; codes-map, codes-osr), <scheme>-<size>-<fit>: "
     + ", ".join(CODE_METHODS)
-    + ". all: every method."
+    + ". codes-session: <pca-sign|itq|pq>-<brs|rrs>-session, fit on --fit-session. "
+    "all: every method but the -session ones."
 )
 
 Trials = Annotated[int, typer.Option(help="Trials of sampled place classes.")]

@@ -10,7 +10,7 @@ equal bytes"). Per method of a run:
   computed against (their M per-image scores, float32; with a context-aware ranker their D-D
   features, float16, since the set model scores them with each query; the absolute methods their
   K scene probabilities), and the model heads that score them (the feature normalisation and the
-  rankers, the context ranker, or the scene head; float32 parameters);
+  rankers, the context ranker, or the scene head, as the model file stores them);
 * **nn-feature** and **chance**: none.
 
 The feature extractor (the backbone) is shared by every method, nn-feature and the codes
@@ -45,7 +45,7 @@ SIDE_COUNTED = (
     "float32, its principal directions float16, rotation and trained centroids float32, "
     "ScalarQuantizer ranges); BRS/RRS's N prototypes (their per-image scores float32, or their "
     "features float16 for a context-aware ranker) and the model heads scoring them (normalisation "
-    "and rankers, float32); the backbone is shared by every method and listed apart ('shared'); "
+    "and rankers, as the model file stores them); the backbone is shared by every method and listed apart ('shared'); "
     "bytes_per_image = code bytes + side_bytes / database frames"
 )
 
