@@ -45,7 +45,8 @@ SIDE_COUNTED = (
     "float32, its principal directions float16, rotation and trained centroids float32, "
     "ScalarQuantizer ranges); BRS/RRS's N prototypes (their per-image scores float32, or their "
     "features float16 for a context-aware ranker) and the model heads scoring them (normalisation "
-    "and rankers, as the model file stores them); the backbone is shared by every method and listed apart ('shared'); "
+    "and rankers, as the model file stores them); the backbone is shared by every method and "
+    "listed apart ('shared'); "
     "bytes_per_image = code bytes + side_bytes / database frames"
 )
 
