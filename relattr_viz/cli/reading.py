@@ -33,9 +33,9 @@ def reading_notes(run: LocalizeRun) -> list[str]:
             continue
         best = max(disjoint, key=lambda m: res.summary[m]["map_mean"])
         ahead = sum(t.metrics[paper].map > t.metrics[best].map for t in res.trials)
-        of = f" (the best of {len(disjoint)})" if len(disjoint) > 1 else ""
+        of = f" (best of {len(disjoint)})" if len(disjoint) > 1 else ""
         notes.append(
             f"  {paper} {res.summary[paper]['map_mean']:.3f} vs {best} {res.summary[best]['map_mean']:.3f}"
-            f"{of}: {paper} higher in {ahead} of {len(res.trials)} trials"
+            f"{of}: {paper} higher in {ahead}/{len(res.trials)} trials"
         )
     return notes

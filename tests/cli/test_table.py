@@ -215,11 +215,9 @@ def test_the_reading_rests_on_disjoint_fits_only(run: LocalizeRun) -> None:
         osr = [f"{scheme}-{paper}-osr" for scheme in ("pca-sign", "itq", "pq")]
         best = max(osr, key=lambda m: s[m]["map_mean"])
         line = notes[at + 1]
-        assert (
-            f"{paper} {s[paper]['map_mean']:.3f} vs {best} {s[best]['map_mean']:.3f} (the best of 3)" in line
-        )
+        assert f"{paper} {s[paper]['map_mean']:.3f} vs {best} {s[best]['map_mean']:.3f} (best of 3)" in line
         ahead = sum(t.metrics[paper].map > t.metrics[best].map for t in run.results.trials)
-        assert line.endswith(f"higher in {ahead} of {len(run.results.trials)} trials")
+        assert line.endswith(f"higher in {ahead}/{len(run.results.trials)} trials") and len(line) <= 80
     # were every code transductive, there would be no verdict at all
     only_map = {m: {**v, "transductive": True} for m, v in run.side_information.items()}
     notes = table_notes(dataclasses.replace(run, side_information=only_map))
