@@ -125,7 +125,7 @@ def table_notes(run: LocalizeRun) -> list[str]:
     notes.append(f"model: {run.model.name} (context-aware ranker: {'yes' if res.context_aware else 'no'})")
     notes += twins.fold_note(cfg.methods, res.context_aware)
     for m, why in res.left_out.items():
-        notes += [f"default method left out: {m}, as {why}"[:80]]
+        notes += [f"default method left out: {m}:", f"  {why}"]
     if res.dropped_database or res.dropped_queries:
         notes.append(
             f"dropped outside the grid: {res.dropped_database} database, {res.dropped_queries} query images"
