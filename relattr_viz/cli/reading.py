@@ -15,7 +15,8 @@ __all__ = ["reading_notes"]
 
 def reading_notes(run: LocalizeRun) -> list[str]:
     """Two lines per paper method with equal-bytes codes in the run: its class mAP beside the best
-    disjoint code of its size, and in how many trials it scores higher (paired, same trials)."""
+    disjoint code of its size, and the paired verdict on the same trials (the run's paired
+    comparison: ``>``, ``<`` or within noise; without one, in how many trials it scores higher)."""
     res = run.results
     side = run.side_information
     notes: list[str] = []
@@ -34,8 +35,10 @@ def reading_notes(run: LocalizeRun) -> list[str]:
         best = max(disjoint, key=lambda m: res.summary[m]["map_mean"])
         ahead = sum(t.metrics[paper].map > t.metrics[best].map for t in res.trials)
         of = f" (best of {len(disjoint)})" if len(disjoint) > 1 else ""
+        pair = [c for c in run.paired if (c.first, c.second, c.metric) == (paper, best, "map")]
+        word = pair[0].verdict if pair else f"{paper} higher in {ahead}/{len(res.trials)} trials"
         notes.append(
             f"  {paper} {res.summary[paper]['map_mean']:.3f} vs {best} {res.summary[best]['map_mean']:.3f}"
-            f"{of}: {paper} higher in {ahead}/{len(res.trials)} trials"
+            f"{of}: {word}"
         )
     return notes

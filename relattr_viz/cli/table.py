@@ -14,8 +14,9 @@ from relattr_viz.cli.columns import METRIC_COLUMNS
 from relattr_viz.cli.reading import reading_notes
 from relattr_viz.cli.report import say
 from relattr_viz.cli.side_table import compact_bytes, marked, side_notes, side_table
-from relattr_viz.cli.wholedb_table import whole_database_notes, whole_database_table
+from relattr_viz.cli.wholedb_table import NOT_METRES, whole_database_notes, whole_database_table
 from relattr_viz.localization import twins
+from relattr_viz.positive_kinds import describe_positives, metric_positions
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -23,7 +24,7 @@ if TYPE_CHECKING:
 
     from relattr_viz.runs.localize import LocalizeRun
 
-__all__ = ["print_results", "results_tables", "table_notes"]
+__all__ = ["paired_notes", "print_results", "results_tables", "table_notes"]
 
 _NO_VALUE = "-"
 
@@ -75,8 +76,13 @@ def _metric_table(run: LocalizeRun) -> Table | None:
     if not columns:
         return None
     radius = run.results.config.positive_radius
+    metres = metric_positions(run.database.positives)
+    what = (
+        f"a match lies within {radius:g} m" if metres else describe_positives(run.database.positives, radius)
+    )
+    errors = "the top match's error" if metres else f"{NOT_METRES} (made-up positions)"
     table = Table(
-        title=f"metric space: a match lies within {radius:g} m; med, p90: the top match's error",
+        title=f"metric space: {what}; med, p90: {errors}",
         box=None,
         padding=(0, 0, 0, 1),  # one space between columns, so that it fits 80 columns as well
         pad_edge=False,
@@ -85,7 +91,14 @@ def _metric_table(run: LocalizeRun) -> Table | None:
     for _key, header, _fmt in columns:
         table.add_column(header, justify="right", no_wrap=True)
     for name, s in rows:
-        cells = [fmt.format(s[key]) if key in s else _NO_VALUE for key, _header, fmt in columns]
+        cells = [
+            _NO_VALUE
+            if key not in s
+            else NOT_METRES
+            if not metres and key.endswith("_m")
+            else fmt.format(s[key])
+            for key, _header, fmt in columns
+        ]
         table.add_row(_label(run, name), *cells)
     return table
 
@@ -132,7 +145,30 @@ def table_notes(run: LocalizeRun) -> list[str]:
         )
     if run.whole_database is not None:
         notes += whole_database_notes(run.whole_database, twins.folded(cfg.methods, res.context_aware))
-    return notes
+    return notes + paired_notes(run)
+
+
+def paired_notes(run: LocalizeRun) -> list[str]:
+    """The paper's methods against the codes at their sizes and against chance, paired on mAP over
+    the trials: the mean difference, its 95 % bootstrap interval, the share of trials the first
+    method won, and which is larger (or noise). The codes against chance are in the results file."""
+    pairs = [c for c in run.paired if c.metric == "map" and c.first in ("brs", "rrs")]
+    if not pairs:
+        return []
+    lines = [
+        f"paired, mAP over the {pairs[0].n} trials: first - second [95 % bootstrap interval],",
+        "  the share of trials first won; first is higher, lower or within noise (no",
+        "  verdict against a map fit: fit on the evaluated database, a reference):",
+    ]
+    width = max(len(c.first) + len(c.second) for c in pairs) + 3
+    for c in pairs:
+        lo, hi = c.ci95
+        name = f"{c.first} - {c.second}".ljust(width)
+        verdict = "higher" if lo > 0 else "lower" if hi < 0 else "within noise"
+        if run.side_information.get(c.second, {}).get("transductive"):
+            verdict = "(map fit)"  # transductive: an upper reference, never a verdict
+        lines.append(f"  {name} {c.mean_difference:+.3f} [{lo:+.3f}, {hi:+.3f}] won {c.won:4.0%} {verdict}")
+    return lines
 
 
 def print_results(run: LocalizeRun, wide: bool = False, console: Console | None = None) -> None:

@@ -8,11 +8,13 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import atomic_write, check_distinct
 from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_protocol, twins
+from relattr_viz.localization.paired import PairedComparison, class_protocol_pairs
 from relattr_viz.localization.side_info import side_information
 from relattr_viz.progress import Progress
 from relattr_viz.runs.fit_session import localize_session_codes
@@ -54,6 +56,12 @@ class LocalizeRun:
         db, q = self.database, self.queries
         return db.path.resolve() == q.path.resolve() or (bool(db.session) and db.session == q.session)
 
+    @cached_property
+    def paired(self) -> list[PairedComparison]:
+        """The headline pairs compared trial by trial in the class protocol
+        (:func:`~relattr_viz.localization.paired.class_protocol_pairs`)."""
+        return class_protocol_pairs(self.results)
+
     def to_dict(self) -> dict[str, Any]:
         """The whole results file: what ran, on what, with what, and every figure (JSON-ready)."""
         out: dict[str, Any] = {
@@ -71,10 +79,13 @@ class LocalizeRun:
         out["folded"] = fold  # one summary row per distinct method
         out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
         out["side_information"] = {m: s for m, s in self.side_information.items() if m not in fold}
+        out["paired"] = {"class_protocol": [c.to_dict() for c in self.paired]}
         out["whole_database"] = None if self.whole_database is None else self.whole_database.to_dict()
         if out["whole_database"] is not None:  # the same folding in the whole-database summary
             whole = out["whole_database"]
             whole["summary"] = {m: s for m, s in whole["summary"].items() if m not in fold}
+            curves = whole["curves"]["methods"]
+            whole["curves"]["methods"] = {m: c for m, c in curves.items() if m not in fold}
         return json_ready(out)  # type: ignore[no-any-return]
 
 
@@ -177,6 +188,7 @@ def _whole_database(
         progress=progress,
         workers=workers,
         codes=codes,
+        positives=db.positives,  # as open_pair checked them (the sets' places say the same)
     )
 
 

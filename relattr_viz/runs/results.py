@@ -26,7 +26,7 @@ __all__ = [
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 5
+RESULTS_SCHEMA_VERSION = 6
 
 
 #: the distributions whose versions a results file records
@@ -55,10 +55,21 @@ RESULTS_NOTES = {
     ),
     "whole_database": (
         "whole_database: the VPR protocol on the same sessions. Every query ranks every database "
-        "frame with a position (in the grid or not); positives lie within positive_radius_m metres; "
+        "frame with a position (in the grid or not); positives are as the sessions define them "
+        "(protocol.positives: radius, within positive_radius_m metres; place, the same place; list, "
+        "the dataset's ground-truth list; under place and list the positions are made up, so "
+        "positive_radius_m and the errors in metres are null); "
         "queries without one are left out (queries_left_out). Prototype-dependent methods are scored "
         "on each of `draws` seeded draws of N database frames (summary: mean and sample std over "
         "draws); the others once (std 0). null when the run was made without it."
+    ),
+    "paired": (
+        "paired: the headline pairs (brs against each code at BRS's size, rrs against each code at "
+        "RRS's size, each against chance) compared unit by unit (class protocol: trials) on the "
+        "same sample: mean_difference = mean(first - second); ci95: the 2.5 and 97.5 percentiles of "
+        "that mean over 10,000 seeded bootstrap resamples of the units; won/tied/lost: the share of "
+        "units where first scores more / the same (|d| <= 1e-12) / less; verdict: which is larger "
+        "where ci95 excludes 0, else 'within noise'"
     ),
     "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
     "rankings": (

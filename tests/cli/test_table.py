@@ -150,6 +150,9 @@ def test_the_whole_database_table_follows_with_its_draws_and_left_out_queries(ru
     row = next(ln for ln in lines[at:] if ln.split() and ln.split()[0] == "brs")
     assert row.split()[1] == f"{s['mean']['metric_recall_at_1']:.3f}±{s['std']['metric_recall_at_1']:.3f}"
     assert row.split()[-1] == f"{s['mean']['recall_at_100_precision']:.3f}"
+    nn = next(ln for ln in lines[at:] if ln.split() and ln.split()[0] == "nn-feature")
+    r1 = whole.summary["nn-feature"]["mean"]["metric_recall_at_1"]
+    assert nn.split()[1:3] == [f"{r1:.3f}", "exact"]  # nothing varies: no "± 0.000"
     notes = table_notes(run)
     assert any(f"{whole.n_left_out} left out" in n for n in notes)
     once = "\n".join(notes[next(i for i, n in enumerate(notes) if "scored once" in n) :])
@@ -216,8 +219,11 @@ def test_the_reading_rests_on_disjoint_fits_only(run: LocalizeRun) -> None:
         best = max(osr, key=lambda m: s[m]["map_mean"])
         line = notes[at + 1]
         assert f"{paper} {s[paper]['map_mean']:.3f} vs {best} {s[best]['map_mean']:.3f} (best of 3)" in line
-        ahead = sum(t.metrics[paper].map > t.metrics[best].map for t in run.results.trials)
-        assert line.endswith(f"higher in {ahead}/{len(run.results.trials)} trials") and len(line) <= 80
+        pair = next(c for c in run.paired if (c.first, c.second, c.metric) == (paper, best, "map"))
+        assert line.endswith(f": {pair.verdict}") and len(line) <= 80
+    # the paired notes give no verdict against a map fit
+    paired = [n for n in notes if n.startswith("  brs - ") or n.startswith("  rrs - ")]
+    assert paired and all(n.endswith("(map fit)") == ("-map " in n) for n in paired)
     # were every code transductive, there would be no verdict at all
     only_map = {m: {**v, "transductive": True} for m, v in run.side_information.items()}
     notes = table_notes(dataclasses.replace(run, side_information=only_map))
