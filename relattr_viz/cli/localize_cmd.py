@@ -120,6 +120,7 @@ def localize(
     workers: o.ScoringThreads = None,
     whole_database: po.WholeDatabase = True,
     draws: po.Draws = po.draws_default,
+    fit_session: po.FitSession = None,
     force: o.ReplaceOutputs = False,
 ) -> None:
     """Place recognition between two converted sessions with the paper's protocol."""
@@ -142,6 +143,7 @@ def localize(
             command=("relattr-viz", *sys.argv[1:]),
             whole_database=WholeDatabaseConfig(draws=draws) if whole_database else None,
             curves=curves,
+            fit_session=fit_session,
         )
         with staged_progress() as progress:
             outcome = run_localize(request, progress, on_run=_show_run(wide))

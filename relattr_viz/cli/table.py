@@ -11,7 +11,9 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from relattr_viz.cli.columns import METRIC_COLUMNS
+from relattr_viz.cli.reading import reading_notes
 from relattr_viz.cli.report import say
+from relattr_viz.cli.side_table import compact_bytes, marked, side_notes, side_table
 from relattr_viz.cli.wholedb_table import NOT_METRES, whole_database_notes, whole_database_table
 from relattr_viz.localization import twins
 from relattr_viz.positive_kinds import describe_positives, metric_positions
@@ -35,6 +37,10 @@ def _rows(run: LocalizeRun) -> list[tuple[str, dict[str, float]]]:
     return [(m, s) for m, s in res.summary.items() if m not in gone]
 
 
+def _rows_named(run: LocalizeRun) -> dict[str, str]:
+    return {m: _label(run, m) for m, _s in _rows(run)}
+
+
 def _label(run: LocalizeRun, method: str) -> str:
     return twins.label(method, run.results.config.methods, run.results.context_aware)
 
@@ -42,15 +48,20 @@ def _label(run: LocalizeRun, method: str) -> str:
 def _class_table(run: LocalizeRun) -> Table:
     from rich.table import Table
 
-    table = Table(title=f"{run.database.session} (database) vs {run.queries.session} (queries)")
-    for col in ("method", "bytes", "mAP ± std", "chance mAP", "R@1", "R@5"):
+    title = f"{run.database.session} (database) vs {run.queries.session} (queries)"
+    rows = _rows(run)
+    longest = max((len(_label(run, m)) for m, _s in rows), default=0)
+    table = Table(title=title, pad_edge=longest <= 18)  # within 80 columns for the longest names
+    for col in ("method", "bytes", "B/img", "mAP±std", "chance", "R@1", "R@5"):
         table.add_column(col, justify="left" if col == "method" else "right", no_wrap=True)
-    for name, s in _rows(run):
+    side = run.side_information
+    for name, s in rows:
         is_chance = name == "chance"  # its mAP is the chance level itself
         table.add_row(
-            _label(run, name),
+            marked(_label(run, name), side.get(name)),
             f"{int(s['bytes_per_descriptor'])}",
-            f"{s['map_mean']:.3f} ± {s['map_std']:.3f}",
+            compact_bytes(side[name]["bytes_per_image"]) if name in side else _NO_VALUE,
+            f"{s['map_mean']:.3f}±{s['map_std']:.3f}",
             _NO_VALUE if is_chance else f"{s['chance_mean']:.3f}",
             f"{s['recall_at_1']:.3f}",
             f"{s['recall_at_5']:.3f}",
@@ -103,7 +114,10 @@ def results_tables(run: LocalizeRun, wide: bool = False) -> list[Table]:
     if run.whole_database is not None:
         res = run.results
         gone = twins.folded(res.config.methods, res.context_aware)
-        labels: dict[str, str | None] = {m: None if m in gone else _label(run, m) for m in res.config.methods}
+        labels: dict[str, str | None] = {
+            m: None if m in gone else marked(_label(run, m), run.side_information.get(m))
+            for m in res.config.methods
+        }
         tables.append(whole_database_table(run.whole_database, labels))
     return tables
 
@@ -116,12 +130,16 @@ def table_notes(run: LocalizeRun) -> list[str]:
         f"{cfg.trials} trials of {cfg.classes} place classes, N = {cfg.prototypes} prototypes, "
         f"seed {cfg.seed}",
         "± : the standard deviation over the trials",
-        "chance mAP: the mAP a random ranking is expected to score on the same trials",
+        "chance: the mAP a random ranking is expected to score on the same trials",
     ]
+    notes += side_notes(run.side_information)
+    notes += reading_notes(run)
     if "chance" in res.summary:
         notes.append("chance row: the expected mAP and R@K of a random ranking")
     notes.append(f"model: {run.model.name} (context-aware ranker: {'yes' if res.context_aware else 'no'})")
     notes += twins.fold_note(cfg.methods, res.context_aware)
+    for m, why in res.left_out.items():
+        notes += [f"default method left out: {m}:", f"  {why}"]
     if res.dropped_database or res.dropped_queries:
         notes.append(
             f"dropped outside the grid: {res.dropped_database} database, {res.dropped_queries} query images"
@@ -131,18 +149,21 @@ def table_notes(run: LocalizeRun) -> list[str]:
     return notes + paired_notes(run)
 
 
-def _paired_block(pairs: list[PairedComparison], head: str, unit: str) -> list[str]:
+def _paired_block(pairs: list[PairedComparison], head: str, unit: str, transductive: set[str]) -> list[str]:
     if not pairs:
         return []
     lines = [
         f"paired, {head} over {pairs[0].n} {unit}: first - second,",
-        f"  [95 % bootstrap interval], share of {unit} won by first, verdict:",
+        f"  [95 % bootstrap interval], share of {unit} won by first, verdict (none",
+        "  against a map fit: fit on the evaluated database, a reference):",
     ]
     width = max(len(c.first) + len(c.second) for c in pairs) + 3
     for c in pairs:
         lo, hi = c.ci95
         name = f"{c.first} - {c.second}".ljust(width)
         verdict = "higher" if lo > 0 else "lower" if hi < 0 else "within noise"
+        if c.second in transductive:
+            verdict = "(map fit)"  # transductive: an upper reference, never a verdict
         lines.append(f"  {name} {c.mean_difference:+.3f} [{lo:+.3f}, {hi:+.3f}] won {c.won:4.0%} {verdict}")
     return lines
 
@@ -153,9 +174,12 @@ def paired_notes(run: LocalizeRun) -> list[str]:
     its 95 % bootstrap interval, the share of units the first method won, and which is larger (or
     noise). The codes against chance are in the results file."""
     paper = ("brs", "rrs")
-    lines = _paired_block([c for c in run.paired if c.metric == "map" and c.first in paper], "mAP", "trials")
+    ref = {m for m, s in run.side_information.items() if s.get("transductive")}
+    trials = [c for c in run.paired if c.metric == "map" and c.first in paper]
     whole = [c for c in run.whole_paired if c.first in paper]
-    return lines + _paired_block(whole, "whole-database R@1", "queries")
+    return _paired_block(trials, "mAP", "trials", ref) + _paired_block(
+        whole, "whole-database R@1", "queries", ref
+    )
 
 
 def print_results(run: LocalizeRun, wide: bool = False, console: Console | None = None) -> None:
@@ -165,5 +189,8 @@ def print_results(run: LocalizeRun, wide: bool = False, console: Console | None 
     console = console or Console()
     for table in results_tables(run, wide):
         console.print(table)
+    side = side_table(run.side_information, _rows_named(run))
+    if side is not None:
+        console.print(side)
     for note in table_notes(run):
         say(note)

@@ -15,6 +15,8 @@ series             points                                                       
                    ``<scheme>-<b>B-map``)
 ``<scheme> (osr)`` the same fit on the OSR training images, at the sizes the model file   as stored
                    stores
+``<scheme> (session)`` the same fit on another converted session (``--fit-session``), at   1..64
+                   each size of ``code_bytes``: disjoint from both evaluated sessions
 ``abs-brs/-rrs``   the absolute-attribute counterparts at the run's N                     ceil(K/2), ...
 ``nn-feature``     the full feature at float16 and at int8                                2 D, D
 ``chance``         a random ranking (0 bytes: drawn as a line)                            0
@@ -40,12 +42,7 @@ import numpy as np
 from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES
 from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
-from relattr_viz.localization.frontier_plan import (
-    WorkMeter,
-    check_frontier_draws,
-    class_run_work,
-    whole_run_work,
-)
+from relattr_viz.localization.frontier_plan import WorkMeter, check_frontier_draws, run_works
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import MAX_SIZED_BYTES, method_spec
 from relattr_viz.localization.run import run_protocol
@@ -64,6 +61,7 @@ __all__ = [
     "FrontierConfig",
     "FrontierPoint",
     "FrontierResults",
+    "session_code_sizes",
     "sweep_frontier",
 ]
 
@@ -177,7 +175,7 @@ class _Job:
 
 
 def _code_methods(
-    config: FrontierConfig, dim: int, code_fits: CodeFits | None
+    config: FrontierConfig, dim: int, code_fits: CodeFits | None, session_fits: CodeFits | None = None
 ) -> tuple[list[str], list[str]]:
     """The sized code methods of the sweep, and the sizes left out (with why)."""
     from relattr_viz.codes import Scheme, pca_dims
@@ -186,6 +184,7 @@ def _code_methods(
     stored: list[tuple[str, int]] = []
     if config.osr and code_fits is not None:
         stored = [(s.value, b) for s, b in code_fits.fits]
+    session = sorted((s.value, b) for s, b in session_fits.fits) if session_fits is not None else []
     for scheme in SCHEMES:
         for b in config.code_bytes:
             need = pca_dims(Scheme(scheme), b)
@@ -194,7 +193,18 @@ def _code_methods(
                 continue
             methods.append(f"{scheme}-{b}B-map")
         methods.extend(f"{scheme}-{b}B-osr" for s, b in sorted(stored, key=lambda t: t[1]) if s == scheme)
+        methods.extend(
+            f"{scheme}-{b}B-session" for s, b in sorted(session, key=lambda t: t[1]) if s == scheme
+        )
     return methods, skipped
+
+
+def session_code_sizes(config: FrontierConfig, dim: int) -> list[tuple[str, int]]:
+    """The ``(scheme, bytes)`` a ``--fit-session`` fits for the sweep: every scheme at every
+    size of ``config.code_bytes`` that ``dim``-D features allow."""
+    from relattr_viz.codes import Scheme, pca_dims
+
+    return [(s, b) for s in SCHEMES for b in config.code_bytes if pca_dims(Scheme(s), b) <= dim]
 
 
 def _jobs(config: FrontierConfig, codes: list[str], absolute: bool) -> list[_Job]:
@@ -224,24 +234,6 @@ def _whole_r1(whole: WholeDatabaseResults | None, method: str) -> tuple[float | 
     return float(s["mean"]["metric_recall_at_1"]), float(s["std"]["metric_recall_at_1"])
 
 
-def _works(
-    database: DescriptorSet,
-    queries: DescriptorSet,
-    config: FrontierConfig,
-    jobs: list[_Job],
-    drawn: dict[int, Any],
-) -> list[int]:
-    """Each run's work (query x database pairs, :mod:`~relattr_viz.localization.frontier_plan`):
-    per job its class-protocol run, then its whole-database run unless the config leaves it out."""
-    out: list[int] = []
-    for job in jobs:
-        out.append(class_run_work(database, queries, drawn[job.prototypes]) * len(job.methods))
-        if config.whole is not None:
-            proto = replace(config.protocol, prototypes=job.prototypes, methods=job.methods)
-            out.append(whole_run_work(database, queries, proto, config.whole.draws))
-    return out
-
-
 @dataclass
 class _Sweep:
     """The runs of a sweep on two sessions: each job's class-protocol run, then (unless the
@@ -252,6 +244,7 @@ class _Sweep:
     config: FrontierConfig
     context_strengths: ContextStrengths | None
     code_fits: CodeFits | None
+    session_fits: CodeFits | None
     workers: int | None
     meter: WorkMeter
     fit_progress: Progress | None = None
@@ -266,7 +259,15 @@ class _Sweep:
         specs = [method_spec(m) for m in job.methods if method_spec(m).kind is Kind.CODE]
         if not specs:
             return None
-        book = CodeBook(self.database, self.queries, job.prototypes, proto.seed, self.code_fits, job.methods)
+        book = CodeBook(
+            self.database,
+            self.queries,
+            job.prototypes,
+            proto.seed,
+            self.code_fits,
+            job.methods,
+            session=self.session_fits,
+        )
         book.check()
         report = self.fit_progress or (lambda _d, _t: None)
         report(0, len(specs))
@@ -292,6 +293,7 @@ class _Sweep:
             context_strengths=self.context_strengths,
             progress=part,
             code_fits=self.code_fits,
+            session_fits=self.session_fits,
             workers=self.workers,
             codebook=book,
         )
@@ -340,25 +342,33 @@ def sweep_frontier(
     progress: Progress | None = None,
     workers: int | None = None,
     fit_progress: Progress | None = None,
+    session_fits: CodeFits | None = None,
 ) -> FrontierResults:
     """Score every point of the frontier (module doc). Every N is drawn first, before any run
     (:func:`~relattr_viz.localization.frontier_plan.check_frontier_draws`); ``progress(done,
     total)`` counts shares of the scoring work (query x database pairs), from the start;
-    ``fit_progress(done, total)`` counts the codes fit (and encoded) before the first run."""
+    ``fit_progress(done, total)`` counts the codes fit (and encoded) before the first run.
+    ``session_fits`` (``--fit-session``'s) add the ``<scheme>-<b>B-session`` series."""
     config = config or FrontierConfig()
     if database.features is None or queries.features is None:
         raise ConfigError(
             "the frontier needs the feature vectors in both sessions (convert with descriptors)"
         )
     dim = int(np.asarray(database.features).shape[1])
-    codes, skipped = _code_methods(config, dim, code_fits)
+    codes, skipped = _code_methods(config, dim, code_fits, session_fits)
     jobs = _jobs(config, codes, database.absolute is not None and queries.absolute is not None)
     drawn = check_frontier_draws(
         database, queries, config.protocol, config.prototype_range, config.whole is not None
     )
     report: Progress = progress or (lambda _d, _t: None)
-    meter = WorkMeter(report, _works(database, queries, config, jobs, drawn))
-    sweep = _Sweep(database, queries, config, context_strengths, code_fits, workers, meter, fit_progress)
+    draws = None if config.whole is None else config.whole.draws
+    works = run_works(
+        database, queries, config.protocol, draws, [(j.prototypes, j.methods) for j in jobs], drawn
+    )
+    meter = WorkMeter(report, works)
+    sweep = _Sweep(
+        database, queries, config, context_strengths, code_fits, session_fits, workers, meter, fit_progress
+    )
     points: list[FrontierPoint] = []
     chance_map, chance_r1 = math.nan, None
     code_info: dict[str, dict[str, Any]] = {}

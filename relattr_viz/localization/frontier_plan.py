@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -28,7 +29,15 @@ from relattr_viz.localization.sampling import TrialSample, eligible_cells, sampl
 from relattr_viz.localization.wholedb import positioned_rows
 from relattr_viz.progress import Progress
 
-__all__ = ["WORK_STEPS", "WorkMeter", "check_frontier_draws", "class_run_work", "spans", "whole_run_work"]
+__all__ = [
+    "WORK_STEPS",
+    "WorkMeter",
+    "check_frontier_draws",
+    "class_run_work",
+    "run_works",
+    "spans",
+    "whole_run_work",
+]
 
 #: the steps of the sweep's progress bar (its total)
 WORK_STEPS = 1000
@@ -168,3 +177,22 @@ class WorkMeter:
 
     def finished(self, index: int) -> None:
         self._show(self.before[index] + self.works[index])
+
+
+def run_works(
+    database: DescriptorSet,
+    queries: DescriptorSet,
+    protocol: ProtocolConfig,
+    whole_draws: int | None,
+    jobs: Sequence[tuple[int, tuple[str, ...]]],
+    drawn: dict[int, Any],
+) -> list[int]:
+    """Each run's work (query x database pairs, module doc): per job (its N and methods) its
+    class-protocol run, then its whole-database run of ``whole_draws`` draws (None: not run)."""
+    out: list[int] = []
+    for prototypes, methods in jobs:
+        out.append(class_run_work(database, queries, drawn[prototypes]) * len(methods))
+        if whole_draws is not None:
+            proto = replace(protocol, prototypes=prototypes, methods=methods)
+            out.append(whole_run_work(database, queries, proto, whole_draws))
+    return out

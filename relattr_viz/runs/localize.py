@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import cached_property
 from pathlib import Path
@@ -21,7 +21,9 @@ from relattr_viz.localization import LocalizationResults, ProtocolConfig, run_pr
 from relattr_viz.localization.methods import method_spec
 from relattr_viz.localization.paired import PairedComparison, class_protocol_pairs, whole_database_pairs
 from relattr_viz.localization.results import Rankings
+from relattr_viz.localization.side_info import side_information
 from relattr_viz.progress import Progress
+from relattr_viz.runs.fit_session import localize_session_codes
 from relattr_viz.runs.results import (
     RESULTS_NOTES,
     RESULTS_SCHEMA_VERSION,
@@ -53,6 +55,8 @@ class LocalizeRun:
     whole_database: WholeDatabaseResults | None = None  # the VPR protocol, when it was run
     #: per method, each scored query's first whole-database matches (``--save-rankings``, draw 0)
     whole_rankings: dict[str, Rankings] | None = None
+    #: per method: code bytes, side information, bytes per image (:mod:`~relattr_viz.localization.side_info`)
+    side_information: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def same_session(self) -> bool:
@@ -88,6 +92,7 @@ class LocalizeRun:
         fold = twins.folded(res.config.methods, res.context_aware)
         out["folded"] = fold  # one summary row per distinct method
         out["summary"] = {m: s for m, s in out["summary"].items() if m not in fold}
+        out["side_information"] = {m: s for m, s in self.side_information.items() if m not in fold}
         out["paired"] = {"class_protocol": [c.to_dict() for c in self.paired]}
         if self.whole_database is not None:
             out["paired"]["whole_database"] = [c.to_dict() for c in self.whole_paired]
@@ -114,6 +119,7 @@ def localize(
     command: Sequence[str] | None = None,
     whole_database: WholeDatabaseConfig | None = None,
     whole_database_progress: Progress | None = None,
+    fit_session: Path | LoadedSession | None = None,
 ) -> LocalizeRun:
     """Run the protocol on two converted sessions (paths, or sessions already loaded).
 
@@ -124,15 +130,14 @@ def localize(
 
     ``workers`` threads score the trials (default: one per core); results do not depend on it.
     ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
-    ``command`` is the command line recorded in the results file.
-    """
-    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    clock = time.perf_counter()
+    ``command`` is the command line recorded in the results file; ``fit_session`` another
+    converted session whose features fit the ``-session`` codes (:mod:`.fit_session`)."""
+    started, clock = datetime.now(timezone.utc).isoformat(timespec="seconds"), time.perf_counter()
     config = config or ProtocolConfig()
     db, q, attr_model = open_pair(database, queries, model)
     context = attr_model.context_strengths if attr_model.has_context else None
-    if whole_database is not None:
-        _check_whole_rankings(q, config, rankings)
+    _check_whole_rankings(q, config, rankings if whole_database is not None else 0)
+    session_fits = localize_session_codes(fit_session, db, q, config)
     results = run_protocol(
         db.descriptors,
         q.descriptors,
@@ -142,15 +147,14 @@ def localize(
         workers=workers,
         rankings=rankings,
         code_fits=attr_model.code_fits,
+        session_fits=session_fits,
     )
-    whole = None
+    whole, kept = None, None
     if whole_database is not None:
         whole = _whole_database(
-            db, q, config, whole_database, context, results.codebook, whole_database_progress, workers
+            db, q, results.config, whole_database, context, results.codebook, whole_database_progress, workers
         )
-    kept = None
-    if whole is not None and rankings:
-        kept = _whole_rankings(db, q, config, rankings, context, results, whole)
+        kept = _whole_rankings(db, q, results.config, rankings, context, results, whole) if rankings else None
     return LocalizeRun(
         database=db,
         queries=q,
@@ -161,6 +165,21 @@ def localize(
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
         whole_database=whole,
+        side_information=_side_information(db, results, attr_model),
+    )
+
+
+def _side_information(
+    db: LoadedSession, results: LocalizationResults, model: AttributeModel
+) -> dict[str, dict[str, Any]]:
+    """Per method of the run: its code bytes, side information and bytes per image."""
+    return side_information(
+        results.config.methods,
+        db.descriptors,
+        results.codebook,
+        {m: s["bytes_per_descriptor"] for m, s in results.summary.items()},
+        context_aware=results.context_aware,
+        model=model.part_bytes(),
     )
 
 
