@@ -65,8 +65,11 @@ def main(argv: list[str] | None = None) -> int:
             bad = [node for node, status in outcomes.items() if status != "PASSED"]
             for node, status in outcomes.items():
                 (passed if status == "PASSED" else failed)[node] += 1
-            print(f"run {i}/{args.repeats}: {len(outcomes) - len(bad)} passed, {len(bad)} failed "
-                  f"in {time.monotonic() - t0:.0f} s" + (f" ({', '.join(bad)})" if bad else ""), flush=True)  # fmt: skip
+            which = f" ({', '.join(bad)})" if bad else ""
+            took = time.monotonic() - t0
+            ok = len(outcomes) - len(bad)
+            line = f"run {i}/{args.repeats}: {ok} passed, {len(bad)} failed in {took:.0f} s{which}"
+            print(line, flush=True)
             if (bad or not outcomes) and args.log is not None:
                 with args.log.open("a") as fh:
                     fh.write(f"==== run {i}\n{run.stdout}\n{run.stderr}\n")
