@@ -44,7 +44,8 @@ METHODS_HELP = (
     + ", ".join(PAPER_METHODS)
     + ". The equal-bytes codes of the feature (codes; codes-map, codes-osr), <scheme>-<size>-<fit>: "
     + ", ".join(CODE_METHODS)
-    + ". codes-session: <pca-sign|itq|pq>-<brs|rrs>-session, fit on --fit-session. "
+    + ". codes-session: <pca-sign|itq|pq>-<brs|rrs>-session, fit on the session named by the "
+    "fit-session option (localize, frontier). "
     "all: every method but the -session ones."
 )
 
