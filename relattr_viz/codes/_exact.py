@@ -66,9 +66,8 @@ def faiss_single_thread() -> Iterator[None]:
         faiss.omp_set_num_threads(before)
 
 
-_BLAS_LOCK = threading.Lock()
-_blas_users = 0
-_blas_before = 0
+#: one thread changes numpy's process-wide BLAS thread count at a time (re-entrant: nesting is safe)
+_BLAS_LOCK = threading.RLock()
 
 
 def _numpy_openblas() -> Any:
@@ -85,35 +84,27 @@ def _numpy_openblas() -> Any:
     return None
 
 
-_OPENBLAS = _numpy_openblas()
-
-
 @contextlib.contextmanager
 def numpy_blas_single_thread() -> Iterator[None]:
-    """numpy's OpenBLAS on one thread inside (its count is process-wide: the first of nested or
-    concurrent users saves it, the last restores it); nothing where it cannot be found."""
-    global _blas_users, _blas_before
-    lib = _OPENBLAS
+    """numpy's OpenBLAS on one thread inside, the count it had after (the count is process-wide,
+    so concurrent users take turns under a lock); nothing where the library cannot be found."""
+    lib = _numpy_openblas()
     if lib is None:
         yield
         return
     with _BLAS_LOCK:
-        if _blas_users == 0:
-            _blas_before = int(lib.scipy_openblas_get_num_threads64_())
-            lib.scipy_openblas_set_num_threads64_(1)
-        _blas_users += 1
-    try:
-        yield
-    finally:
-        with _BLAS_LOCK:
-            _blas_users -= 1
-            if _blas_users == 0:
-                lib.scipy_openblas_set_num_threads64_(_blas_before)
+        before = int(lib.scipy_openblas_get_num_threads64_())
+        lib.scipy_openblas_set_num_threads64_(1)
+        try:
+            yield
+        finally:
+            lib.scipy_openblas_set_num_threads64_(before)
 
 
 def blas_threads() -> int | None:
     """numpy's OpenBLAS thread count now (None where it cannot be found)."""
-    return None if _OPENBLAS is None else int(_OPENBLAS.scipy_openblas_get_num_threads64_())
+    lib = _numpy_openblas()
+    return None if lib is None else int(lib.scipy_openblas_get_num_threads64_())
 
 
 def column_mean(x: npt.NDArray[Any]) -> F64:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from relattr_viz.conversion.pipeline import convert_session
 from relattr_viz.descriptors import brs_distance, pointwise_strengths, rank_matrix, rrs_distance
 from relattr_viz.errors import ConfigError, McapFormatError, ModelError
 from relattr_viz.features.preprocess import preprocess
-from relattr_viz.localization import ProtocolConfig
+from relattr_viz.localization import PAPER_METHODS, ProtocolConfig
 from relattr_viz.localization.results import METRIC_KEYS
 from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.runs.localize import localize, write_results
@@ -52,7 +53,9 @@ def test_descriptor_channel_round_trip(converted_sample: ConvertedSample) -> Non
 
 
 def test_localize_end_to_end_results_file(converted_sample: ConvertedSample, tmp_path: Path) -> None:
-    run = localize(converted_sample.database, converted_sample.queries, SMALL)
+    # the paper's methods (the old default): every family, the -pointwise twins among them
+    paper = replace(SMALL, methods=PAPER_METHODS)
+    run = localize(converted_sample.database, converted_sample.queries, paper)
     res = run.results
     assert len(res.trials) == SMALL.trials
     for name, s in res.summary.items():
@@ -78,9 +81,9 @@ def test_localize_end_to_end_results_file(converted_sample: ConvertedSample, tmp
         "rrs-pointwise": "rrs",
         "rrs-strength-pointwise": "rrs-strength",
     }
-    assert set(data["summary"]) == set(SMALL.methods) - set(data["folded"])
+    assert set(data["summary"]) == set(paper.methods) - set(data["folded"])
     # same seed, same trials and numbers
-    again = localize(converted_sample.database, converted_sample.queries, SMALL)
+    again = localize(converted_sample.database, converted_sample.queries, paper)
     assert again.results.to_dict() == res.to_dict()
 
 
