@@ -261,7 +261,7 @@ def ray_cluster(
             try:
                 ray.shutdown()
                 if temp_dir is not None:
-                    shutil.rmtree(temp_dir, ignore_errors=True)
+                    _remove_session_dir(temp_dir)
             finally:
                 hold.release()
 
@@ -313,6 +313,24 @@ def _import_driver_ray() -> ModuleType:
             os.environ[_NO_FAILURE_HANDLER] = saved
 
 
+#: how long a local instance's folder may take to empty after ``ray.shutdown`` (its processes may
+#: still be writing their last logs on a busy machine)
+SESSION_DIR_WAIT_S = 15.0
+
+
+def _remove_session_dir(path: str, wait_s: float = SESSION_DIR_WAIT_S) -> None:
+    """Remove a local instance's folder. ``ray.shutdown`` returns before every Ray process has
+    exited, and one still closing writes into the folder while it is removed (seen under load:
+    the folder was left behind), so the removal is repeated until the folder is gone or
+    ``wait_s`` has passed."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        shutil.rmtree(path, ignore_errors=True)
+        if not os.path.lexists(path) or time.monotonic() >= deadline:
+            return
+        time.sleep(0.1)
+
+
 def _session_dir() -> str:
     """A local instance's private session folder (short: Ray's sockets live there)."""
     return tempfile.mkdtemp(prefix="rv-ray-", dir="/tmp")
@@ -333,7 +351,16 @@ def _init(ray: ModuleType, address: str | None, num_cpus: int | None, temp_dir: 
         raise ClusterError(f"cannot {what} ({_first_line(exc)})") from exc
 
 
-def cancel_tasks(ray: ModuleType, refs: Sequence[Any], wait_s: float = 5.0, *, force: bool = True) -> None:
+#: seconds the tasks of an interrupted run get to end after a gentle cancel: on a local instance
+#: ``ray.shutdown`` ends the rest; on a cluster the rest is then force-cancelled, which risks Ray's
+#: driver abort (below), so they get longer there (a busy worker can take seconds to unwind)
+GENTLE_CANCEL_S = 5.0
+CLUSTER_GENTLE_CANCEL_S = 30.0
+
+
+def cancel_tasks(
+    ray: ModuleType, refs: Sequence[Any], wait_s: float | None = None, *, force: bool = True
+) -> None:
     """End the started tasks ``refs`` (an interrupted run), so that the driver's cleanup comes
     after theirs.
 
@@ -342,7 +369,10 @@ def cancel_tasks(ray: ModuleType, refs: Sequence[Any], wait_s: float = 5.0, *, f
     then is killed. Forcing first is what used to end one interrupted run in ten with exit 1: Ray
     2.61's driver aborts ("Check failed: ... Tried to complete task that was not pending") when a
     force-cancelled task's reply still comes back (issue 33). A local instance passes
-    ``force=False``: ``ray.shutdown`` ends whatever is left."""
+    ``force=False``: ``ray.shutdown`` ends whatever is left. ``wait_s`` defaults to
+    :data:`CLUSTER_GENTLE_CANCEL_S` with ``force``, else :data:`GENTLE_CANCEL_S`."""
+    if wait_s is None:
+        wait_s = CLUSTER_GENTLE_CANCEL_S if force else GENTLE_CANCEL_S
     refs = list(refs)
     for ref in refs:
         with contextlib.suppress(Exception):
@@ -356,7 +386,7 @@ def cancel_tasks(ray: ModuleType, refs: Sequence[Any], wait_s: float = 5.0, *, f
         with contextlib.suppress(Exception):
             ray.cancel(ref, force=True)
     with contextlib.suppress(Exception):
-        ray.wait(pending, num_returns=len(pending), timeout=wait_s)
+        ray.wait(pending, num_returns=len(pending), timeout=GENTLE_CANCEL_S)
 
 
 @dataclass(frozen=True)
