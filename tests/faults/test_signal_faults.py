@@ -193,16 +193,15 @@ def _local_run(
     env.update({k: "" for k in os.environ if k.startswith("RAY_AUTH")})
     args = ["convert-many", str(folder), "-o", str(out), "--no-descriptors", "--num-cpus", "1"]
     mark = tmp_path / "mark"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tests.helpers.signal_points", point or "none", signal.Signals(sig).name,
+         str(mark), *args],
+        env={**os.environ, **env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
     if point is None:
-        proc = _start(args, env)
         rc, so, se = _signal_when_writing(proc, out, sig, watch)
     else:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "tests.helpers.signal_points", point, signal.Signals(sig).name,
-             str(mark), *args],
-            env={**os.environ, **env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            start_new_session=True,
-        )  # fmt: skip
         so, se = proc.communicate(timeout=180)
         rc = proc.returncode
         assert mark.read_text() == point, (rc, so, se)  # the point was reached, and signalled there
@@ -233,8 +232,9 @@ def test_a_signal_at_each_point_of_a_local_run_ends_it_in_one_line(
 ) -> None:
     """issue 33: a SIGTERM inside ``ray.init`` met Ray's handler (exit 15, or absl's crash dump and
     exit 1), one inside ``ray.shutdown`` met the default action (killed, no line). Wherever it
-    lands: 143/130, one line, no partial, no process left, nothing under ~/.ray or /tmp/rv-ray-*."""
-    before = {p.name for p in Path("/tmp").glob("rv-ray-*")}
+    lands: 143/130, one line, no partial, no process left, nothing under ~/.ray, and the run's own
+    /tmp/rv-ray-* folder removed (other test runs on the machine make theirs: a glob of /tmp would
+    see them)."""
     run = _local_run(small_folder, tmp_path, sig, point)
     code, needle = _EXIT[signal.Signals(sig)]
     assert run.rc == code, (run.rc, run.stdout, run.stderr)
@@ -244,7 +244,10 @@ def test_a_signal_at_each_point_of_a_local_run_ends_it_in_one_line(
     # the session had ended at the late points, and is kept whole; at the early ones none started
     assert bool(finished) == (point in ("collected", "ray-shutdown")), finished
     assert not (run.home / ".ray").exists(), list((run.home / ".ray").rglob("*"))
-    assert {p.name for p in Path("/tmp").glob("rv-ray-*")} <= before
+    made = tmp_path / "mark.session"
+    assert made.exists() == (point != "before-ray")  # Ray's folder is made only once Ray starts
+    if made.exists():
+        assert not Path(made.read_text()).exists(), made.read_text()
 
 
 def test_sigterm_mid_task_to_a_local_instance_ends_every_ray_process_and_saves_no_token(
@@ -254,7 +257,6 @@ def test_sigterm_mid_task_to_a_local_instance_ends_every_ray_process_and_saves_n
     written: the run's Ray processes end with it, no partial is left, nothing is saved under
     ~/.ray, and its session folder is removed. Issue 33: a force-cancelled task made Ray's driver
     abort ("Tried to complete task that was not pending", exit 1) in about one run in ten."""
-    before = {p.name for p in Path("/tmp").glob("rv-ray-*")}
     watched: list[int] = []
     run = _local_run(folders.a, tmp_path, signal.SIGTERM, watch=watched)
     assert run.rc == 143, (run.rc, run.stdout, run.stderr)
@@ -263,7 +265,8 @@ def test_sigterm_mid_task_to_a_local_instance_ends_every_ray_process_and_saves_n
     assert watched, "the run started no process"
     assert not [p for p in watched if _alive(p)]
     assert not (run.home / ".ray").exists(), list((run.home / ".ray").rglob("*"))
-    assert {p.name for p in Path("/tmp").glob("rv-ray-*")} <= before
+    made = (tmp_path / "mark.session").read_text()  # the run's own folder, not another run's
+    assert made.startswith("/tmp/rv-ray-") and not Path(made).exists(), made
 
 
 def test_sigterm_to_localize_many_on_a_cluster_leaves_no_results(

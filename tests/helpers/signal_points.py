@@ -10,9 +10,12 @@ busy machine. ``MARK`` is written just before, so the test can check the point w
 - ``ray-init``: inside ``ray.init``, once the driver has connected (Ray's own handlers in place);
 - ``submit``: once every session task was submitted;
 - ``collected``: once every task's result was collected, before Ray stops;
-- ``ray-shutdown``: as ``ray.shutdown`` begins.
+- ``ray-shutdown``: as ``ray.shutdown`` begins;
+- ``none``: nowhere (the test signals the process from outside).
 
-SIGINT's default action is restored first: a background shell's jobs start with it ignored.
+SIGINT's default action is restored first: a background shell's jobs start with it ignored. The
+local instance's session folder (``/tmp/rv-ray-*``) is written to ``MARK.session`` once made, so a
+test checks that *its* folder was removed (other runs on the machine have their own).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-POINTS = ("before-ray", "ray-init", "submit", "collected", "ray-shutdown")
+POINTS = ("before-ray", "ray-init", "submit", "collected", "ray-shutdown", "none")
 
 
 def _after(func: Callable[..., Any], fire: Callable[[], None]) -> Callable[..., Any]:
@@ -41,6 +44,19 @@ def _before(func: Callable[..., Any], fire: Callable[[], None]) -> Callable[...,
         return func(*args, **kwargs)
 
     return wrapped
+
+
+def _record_session_dir(mark: str) -> None:
+    from relattr_viz.cluster import engine
+
+    real = engine._session_dir
+
+    def made() -> str:
+        path = real()
+        Path(f"{mark}.session").write_text(path)
+        return path
+
+    engine._session_dir = made  # type: ignore[assignment]
 
 
 def _install(point: str, fire: Callable[[], None]) -> None:
@@ -85,7 +101,9 @@ def main(argv: list[str]) -> None:
             Path(mark).write_text(point)
             signal.raise_signal(sig)
 
-    _install(point, fire)
+    _record_session_dir(mark)
+    if point != "none":
+        _install(point, fire)
     sys.argv = ["relattr-viz", *args]
     from relattr_viz.cli import main as cli_main
 
