@@ -368,8 +368,9 @@ def cancel_tasks(
     its own partial file), and given ``wait_s`` seconds to end. With ``force``, a task still running
     then is killed. Forcing first is what used to end one interrupted run in ten with exit 1: Ray
     2.61's driver aborts ("Check failed: ... Tried to complete task that was not pending") when a
-    force-cancelled task's reply still comes back (issue 33). A local instance passes
-    ``force=False``: ``ray.shutdown`` ends whatever is left. ``wait_s`` defaults to
+    force-cancelled task's reply still comes back (issue 33). A local instance's runs do not
+    cancel at all: ``ray.shutdown`` ends their tasks, and a cancel that races a task's dispatch
+    aborted the driver the same way under load. ``wait_s`` defaults to
     :data:`CLUSTER_GENTLE_CANCEL_S` with ``force``, else :data:`GENTLE_CANCEL_S`."""
     if wait_s is None:
         wait_s = CLUSTER_GENTLE_CANCEL_S if force else GENTLE_CANCEL_S

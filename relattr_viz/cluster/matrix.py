@@ -46,7 +46,8 @@ def run_pairs(
     """Run ``pair`` on every pair of sessions (``entries`` indices) on the connected cluster, each
     session loaded once by ``load``; ``progress(done, total)`` counts the pairs. A session that
     could not be read (its entry's ``error``) fails its pairs without a task. An interrupted run
-    ends its tasks (:func:`~relattr_viz.cluster.engine.cancel_tasks`, with ``force_cancel``)."""
+    ends its tasks (:func:`~relattr_viz.cluster.engine.cancel_tasks`) when ``force_cancel`` (a
+    cluster); a local instance's end with its shutdown."""
     ray = import_ray()
     t0 = time.perf_counter()
     if not pairs:
@@ -76,7 +77,8 @@ def run_pairs(
             progress(len(cells), len(pairs))
         _collect(ray, refs, cells, len(pairs), progress, poll_s)
     except BaseException:
-        cancel_tasks(ray, [*refs, *loaded.values()], force=force_cancel)  # they end before the driver does
+        if force_cancel:  # a cluster's tasks end before the driver does; a local instance's end with it
+            cancel_tasks(ray, [*refs, *loaded.values()])
         raise
     return MatrixRun(
         sessions=tuple(entries),

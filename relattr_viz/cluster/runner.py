@@ -139,8 +139,11 @@ def run_sessions(
                 hold.release()
             outcomes = _collect(ray, refs, jobs, board, rows, described=pool is not None, poll_s=poll_s)
         except BaseException:
-            # the tasks end before their files are swept; a local instance's stragglers end with it
-            cancel_tasks(ray, list(refs), force=cluster.address is not None)
+            # on a cluster the tasks end before their files are swept; a local instance's tasks
+            # are not cancelled at all: its shutdown ends them, then the stage sweeps their files
+            # (a cancel racing a task's dispatch can abort Ray 2.61's driver, exit 1: issue 33)
+            if cluster.address is not None:
+                cancel_tasks(ray, list(refs))
             raise
     finally:
         stop_describers(pool)
