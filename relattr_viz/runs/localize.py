@@ -222,8 +222,9 @@ def _check_whole_rankings(q: LoadedSession, config: ProtocolConfig, rankings: in
     :data:`~relattr_viz.limits.MAX_SAVED_MATCHES` (every query with a position, every method)."""
     if not rankings:
         return
-    ds = q.descriptors
-    n_q = int((np.isfinite(np.asarray(ds.x, dtype=float)) & np.isfinite(np.asarray(ds.y, dtype=float))).sum())
+    from relattr_viz.localization.wholedb import positioned_rows
+
+    n_q = int(positioned_rows(q.descriptors).size)
     matches = n_q * len(config.methods) * rankings
     if matches > MAX_SAVED_MATCHES:
         raise ConfigError(
