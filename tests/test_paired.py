@@ -29,6 +29,23 @@ def test_the_interval_matches_the_normal_approximation_of_a_mean() -> None:
     assert c.won == pytest.approx(np.mean(d > 0))
 
 
+def test_a_comparison_against_a_map_fit_gives_no_verdict() -> None:
+    b = np.linspace(0.2, 0.6, 50)
+    c = paired_comparison("x", "y", b + 0.1, b, metric="map", reference=True)
+    assert c.ci95 == pytest.approx((0.1, 0.1))  # the figures stay, only the verdict is withheld
+    assert c.verdict == "no verdict (map fit)"
+    assert c.to_dict()["second_fit_on_evaluated_database"] is True
+    pairs = compare_pairs(
+        {"x": b + 0.1, "y": b, "z": b},
+        [("x", "y"), ("x", "z")],
+        metric="map",
+        unit="trials",
+        seed=0,
+        references={"z"},
+    )
+    assert [p.reference for p in pairs] == [False, True]
+
+
 def test_equal_scores_are_ties_and_within_noise() -> None:
     a = np.array([0.3, 0.5, 0.5, 0.7])
     c = paired_comparison("x", "y", a, a.copy(), metric="map")

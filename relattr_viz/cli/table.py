@@ -149,7 +149,7 @@ def table_notes(run: LocalizeRun) -> list[str]:
     return notes + paired_notes(run)
 
 
-def _paired_block(pairs: list[PairedComparison], head: str, unit: str, transductive: set[str]) -> list[str]:
+def _paired_block(pairs: list[PairedComparison], head: str, unit: str) -> list[str]:
     if not pairs:
         return []
     lines = [
@@ -162,7 +162,7 @@ def _paired_block(pairs: list[PairedComparison], head: str, unit: str, transduct
         lo, hi = c.ci95
         name = f"{c.first} - {c.second}".ljust(width)
         verdict = "higher" if lo > 0 else "lower" if hi < 0 else "within noise"
-        if c.second in transductive:
+        if c.reference:
             verdict = "(map fit)"  # transductive: an upper reference, never a verdict
         lines.append(f"  {name} {c.mean_difference:+.3f} [{lo:+.3f}, {hi:+.3f}] won {c.won:4.0%} {verdict}")
     return lines
@@ -174,12 +174,9 @@ def paired_notes(run: LocalizeRun) -> list[str]:
     its 95 % bootstrap interval, the share of units the first method won, and which is larger (or
     noise). The codes against chance are in the results file."""
     paper = ("brs", "rrs")
-    ref = {m for m, s in run.side_information.items() if s.get("transductive")}
     trials = [c for c in run.paired if c.metric == "map" and c.first in paper]
     whole = [c for c in run.whole_paired if c.first in paper]
-    return _paired_block(trials, "mAP", "trials", ref) + _paired_block(
-        whole, "whole-database R@1", "queries", ref
-    )
+    return _paired_block(trials, "mAP", "trials") + _paired_block(whole, "whole-database R@1", "queries")
 
 
 def print_results(run: LocalizeRun, wide: bool = False, console: Console | None = None) -> None:

@@ -16,7 +16,7 @@ every code at BRS's size, RRS against every code at RRS's size, and each of thos
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 from zlib import crc32
@@ -63,10 +63,15 @@ class PairedComparison:
     won: float
     tied: float
     lost: float
+    #: ``second`` was fit on the evaluated database (a ``-map`` code): an upper reference, never a verdict
+    reference: bool = False
 
     @property
     def verdict(self) -> str:
-        """``first > second``, ``first < second`` where the interval excludes 0, else ``within noise``."""
+        """``first > second``, ``first < second`` where the interval excludes 0, else ``within noise``;
+        ``no verdict (map fit)`` against a :attr:`reference`."""
+        if self.reference:
+            return "no verdict (map fit)"
         lo, hi = self.ci95
         if lo > 0:
             return f"{self.first} > {self.second}"
@@ -86,6 +91,7 @@ class PairedComparison:
             "won": self.won,
             "tied": self.tied,
             "lost": self.lost,
+            "second_fit_on_evaluated_database": self.reference,
             "verdict": self.verdict,
         }
 
@@ -112,8 +118,10 @@ def paired_comparison(
     unit: str = "trials",
     seed: int = 0,
     resamples: int = RESAMPLES,
+    reference: bool = False,
 ) -> PairedComparison:
-    """``first`` (scores ``a``) against ``second`` (scores ``b``) over the same units (module doc).
+    """``first`` (scores ``a``) against ``second`` (scores ``b``) over the same units (module doc);
+    ``reference``: ``second`` was fit on the evaluated database (no verdict).
 
     Units where either score is NaN are left out; ConfigError when none is left or the two
     arrays differ in length."""
@@ -145,6 +153,7 @@ def paired_comparison(
         won=float(np.mean(d > TIE)),
         tied=float(np.mean(np.abs(d) <= TIE)),
         lost=float(np.mean(d < -TIE)),
+        reference=reference,
     )
 
 
@@ -176,9 +185,11 @@ def compare_pairs(
     unit: str,
     seed: int,
     resamples: int = RESAMPLES,
+    references: Collection[str] = (),
 ) -> list[PairedComparison]:
     """:func:`paired_comparison` of each pair whose two methods are in ``per_unit`` (each method's
-    score per unit)."""
+    score per unit); a pair whose second method is in ``references`` (fit on the evaluated
+    database) gets no verdict."""
     out = []
     for first, second in pairs:
         if first in per_unit and second in per_unit:
@@ -192,6 +203,7 @@ def compare_pairs(
                     unit=unit,
                     seed=seed,
                     resamples=resamples,
+                    reference=second in references,
                 )
             )
     return out
@@ -201,9 +213,11 @@ def compare_pairs(
 CLASS_METRICS = ("map", "recall_at_1")
 
 
-def class_protocol_pairs(results: LocalizationResults, resamples: int = RESAMPLES) -> list[PairedComparison]:
+def class_protocol_pairs(
+    results: LocalizationResults, resamples: int = RESAMPLES, references: Collection[str] = ()
+) -> list[PairedComparison]:
     """The headline pairs of a class-protocol run, compared over its trials on mAP and R@1
-    (bootstrap seeded by the run's seed)."""
+    (bootstrap seeded by the run's seed); ``references``: methods fit on the evaluated database."""
     methods = results.config.methods
     pairs = headline_pairs(methods)
     out: list[PairedComparison] = []
@@ -214,16 +228,23 @@ def class_protocol_pairs(results: LocalizationResults, resamples: int = RESAMPLE
             if all(m in t.metrics for t in results.trials)
         }
         out += compare_pairs(
-            per_trial, pairs, metric=metric, unit="trials", seed=results.config.seed, resamples=resamples
+            per_trial,
+            pairs,
+            metric=metric,
+            unit="trials",
+            seed=results.config.seed,
+            resamples=resamples,
+            references=references,
         )
     return out
 
 
 def whole_database_pairs(
-    whole: WholeDatabaseResults, resamples: int = QUERY_RESAMPLES
+    whole: WholeDatabaseResults, resamples: int = QUERY_RESAMPLES, references: Collection[str] = ()
 ) -> list[PairedComparison]:
     """The headline pairs of a whole-database run, compared query by query on each scored query's
-    expected Recall@1 (a prototype method's mean over its draws), seeded by the run's seed."""
+    expected Recall@1 (a prototype method's mean over its draws), seeded by the run's seed;
+    ``references``: methods fit on the evaluated database."""
     return compare_pairs(
         whole.query_recall_at_1,
         headline_pairs(whole.config.methods),
@@ -231,4 +252,5 @@ def whole_database_pairs(
         unit="queries",
         seed=whole.config.seed,
         resamples=resamples,
+        references=references,
     )

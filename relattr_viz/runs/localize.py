@@ -68,13 +68,21 @@ class LocalizeRun:
     def paired(self) -> list[PairedComparison]:
         """The headline pairs compared trial by trial in the class protocol
         (:func:`~relattr_viz.localization.paired.class_protocol_pairs`)."""
-        return class_protocol_pairs(self.results)
+        return class_protocol_pairs(self.results, references=self.fit_on_evaluated)
 
     @cached_property
     def whole_paired(self) -> list[PairedComparison]:
         """The headline pairs compared query by query in the whole-database protocol (none when
         it did not run)."""
-        return [] if self.whole_database is None else whole_database_pairs(self.whole_database)
+        if self.whole_database is None:
+            return []
+        return whole_database_pairs(self.whole_database, references=self.fit_on_evaluated)
+
+    @property
+    def fit_on_evaluated(self) -> set[str]:
+        """The methods whose codes were fit on the evaluated database (transductive): a paired
+        comparison against one of them is a reference, never a verdict."""
+        return {m for m, s in self.side_information.items() if s.get("transductive")}
 
     def to_dict(self) -> dict[str, Any]:
         """The whole results file: what ran, on what, with what, and every figure (JSON-ready)."""

@@ -26,7 +26,7 @@ __all__ = [
 
 
 #: the layout of the results file (schemas/localize-results.schema.json); raised on any change
-RESULTS_SCHEMA_VERSION = 6
+RESULTS_SCHEMA_VERSION = 7
 
 
 #: the distributions whose versions a results file records
@@ -71,7 +71,9 @@ RESULTS_NOTES = {
         "queries); whole_database: over the scored queries, each query's expected R@1 (a prototype "
         "method's mean over its draws; chance's positives / database frames); won/tied/lost: the share of "
         "units where first scores more / the same (|d| <= 1e-12) / less; verdict: which is larger "
-        "where ci95 excludes 0, else 'within noise'"
+        "where ci95 excludes 0, else 'within noise'; second_fit_on_evaluated_database: the second "
+        "method's code was fit on the evaluated database (a -map fit, transductive): an upper "
+        "reference, and the verdict is 'no verdict (map fit)'"
     ),
     "distances": "descriptor distances (top_distance) are in descriptor units, not metres",
     "rankings": (

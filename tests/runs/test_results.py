@@ -208,6 +208,19 @@ def test_the_headline_pairs_are_compared_trial_by_trial(written: dict[str, Any])
         lo, hi = c["ci95"]
         assert min(d) - 1e-12 <= lo <= c["mean_difference"] <= hi <= max(d) + 1e-12
         assert c["won"] == pytest.approx(sum(x > 1e-12 for x in d) / len(d))
+        # a code fit on the evaluated map is a reference: no verdict in the file, as in the table
+        assert (
+            c["second_fit_on_evaluated_database"] == written["side_information"][c["second"]]["transductive"]
+        )
+        if c["second_fit_on_evaluated_database"]:
+            assert c["verdict"] == "no verdict (map fit)"
+        else:
+            assert c["verdict"] in {
+                f"{c['first']} > {c['second']}",
+                f"{c['first']} < {c['second']}",
+                "within noise",
+            }
+    assert any(c["second"] == "pq-rrs-map" and c["second_fit_on_evaluated_database"] for c in paired)
 
 
 def test_the_headline_pairs_are_compared_query_by_query_in_the_whole_database(
