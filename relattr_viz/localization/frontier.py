@@ -33,7 +33,7 @@ needs more principal components than the feature has dimensions is left out and 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
@@ -43,10 +43,13 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES
 from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
 from relattr_viz.localization.frontier_plan import WorkMeter, check_frontier_draws, run_works
+from relattr_viz.localization.frontier_results import FrontierPoint, FrontierResults
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
 from relattr_viz.localization.methods import MAX_SIZED_BYTES, method_spec
 from relattr_viz.localization.run import run_protocol
+from relattr_viz.localization.side_info import side_information
 from relattr_viz.localization.wholedb import run_whole_database
+from relattr_viz.positive_kinds import RADIUS
 from relattr_viz.progress import Progress
 
 if TYPE_CHECKING:
@@ -109,62 +112,6 @@ class FrontierConfig:
             "prototype_range": list(self.prototype_range),
             "code_bytes": list(self.code_bytes),
             "osr": self.osr,
-        }
-
-
-@dataclass(frozen=True)
-class FrontierPoint:
-    """One method at one size: its bytes and both protocols' headline figures."""
-
-    series: str
-    method: str
-    prototypes: int  # the N it was scored at (codes and nn-feature do not use it)
-    nbytes: int
-    class_map: float
-    class_map_std: float
-    whole_r1: float | None = None
-    whole_r1_std: float | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "series": self.series,
-            "method": self.method,
-            "prototypes": self.prototypes,
-            "bytes": self.nbytes,
-            "class_map_mean": self.class_map,
-            "class_map_std": self.class_map_std,
-            "whole_recall_at_1_mean": self.whole_r1,
-            "whole_recall_at_1_std": self.whole_r1_std,
-        }
-
-
-@dataclass(frozen=True)
-class FrontierResults:
-    config: FrontierConfig
-    points: tuple[FrontierPoint, ...]
-    chance_map: float
-    chance_r1: float | None
-    skipped: tuple[str, ...]
-    codes: dict[str, dict[str, Any]]  # what each code was fit on, per method
-
-    def series(self) -> Iterator[tuple[str, list[FrontierPoint]]]:
-        """The points grouped by series, in the order they were first made, sorted by bytes
-        (BRS, whose size does not change with N, by N)."""
-        names: list[str] = []
-        for p in self.points:
-            if p.series not in names:
-                names.append(p.series)
-        for name in names:
-            pts = [p for p in self.points if p.series == name]
-            yield name, sorted(pts, key=lambda p: (p.nbytes, p.prototypes))
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "config": self.config.to_dict(),
-            "chance": {"class_map_mean": self.chance_map, "whole_recall_at_1_mean": self.chance_r1},
-            "points": [p.to_dict() for p in self.points],
-            "skipped": list(self.skipped),
-            "codes": self.codes,
         }
 
 
@@ -316,9 +263,10 @@ class _Sweep:
 
 
 def _point(
-    job: _Job, method: str, summary: dict[str, Any], whole: WholeDatabaseResults | None
+    job: _Job, method: str, summary: dict[str, Any], whole: WholeDatabaseResults | None, side: dict[str, Any]
 ) -> FrontierPoint:
-    """``method``'s point of ``job``: its bytes and both protocols' headline figures."""
+    """``method``'s point of ``job``: its bytes, side information (``side``: its
+    :func:`~relattr_viz.localization.side_info.side_information`) and both protocols' figures."""
     r1, r1_std = _whole_r1(whole, method)
     return FrontierPoint(
         series=_series_of(method),
@@ -329,6 +277,9 @@ def _point(
         class_map_std=float(summary[method]["map_std"]),
         whole_r1=r1,
         whole_r1_std=r1_std,
+        side_bytes=int(side["side_bytes"]),
+        bytes_per_image=float(side["bytes_per_image"]),
+        fit_on_evaluated=bool(side["transductive"]),
     )
 
 
@@ -343,12 +294,14 @@ def sweep_frontier(
     workers: int | None = None,
     fit_progress: Progress | None = None,
     session_fits: CodeFits | None = None,
+    model_parts: Mapping[str, int] | None = None,
 ) -> FrontierResults:
     """Score every point of the frontier (module doc). Every N is drawn first, before any run
     (:func:`~relattr_viz.localization.frontier_plan.check_frontier_draws`); ``progress(done,
     total)`` counts shares of the scoring work (query x database pairs), from the start;
     ``fit_progress(done, total)`` counts the codes fit (and encoded) before the first run.
-    ``session_fits`` (``--fit-session``'s) add the ``<scheme>-<b>B-session`` series."""
+    ``session_fits`` (``--fit-session``'s) add the ``<scheme>-<b>B-session`` series;
+    ``model_parts`` (``AttributeModel.part_bytes``) count the model heads in the side information."""
     config = config or FrontierConfig()
     if database.features is None or queries.features is None:
         raise ConfigError(
@@ -372,14 +325,20 @@ def sweep_frontier(
     points: list[FrontierPoint] = []
     chance_map, chance_r1 = math.nan, None
     code_info: dict[str, dict[str, Any]] = {}
+    positives = RADIUS
     for job in jobs:
         cls, whole = sweep.run(job)
         code_info.update({m: d for m, d in cls.codes.items() if m in job.methods})
+        positives = positives if whole is None else whole.positives
+        sizes = {m: s["bytes_per_descriptor"] for m, s in cls.summary.items()}
+        side = side_information(
+            job.methods, database, cls.codebook, sizes, context_aware=cls.context_aware, model=model_parts
+        )
         for m in job.methods:
             if m == "chance":
                 chance_map, chance_r1 = float(cls.summary[m]["map_mean"]), _whole_r1(whole, m)[0]
             else:
-                points.append(_point(job, m, cls.summary, whole))
+                points.append(_point(job, m, cls.summary, whole, side[m]))
     return FrontierResults(
         config=config,
         points=tuple(points),
@@ -387,4 +346,5 @@ def sweep_frontier(
         chance_r1=chance_r1,
         skipped=tuple(skipped),
         codes=code_info,
+        positives=positives,
     )

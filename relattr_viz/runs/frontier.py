@@ -47,7 +47,7 @@ __all__ = [
     "write_frontier_results",
 ]
 
-FRONTIER_SCHEMA_VERSION = 1
+FRONTIER_SCHEMA_VERSION = 2
 #: the files of an output folder, by role
 FRONTIER_FILES = {
     "results": "frontier.json",
@@ -86,6 +86,13 @@ class FrontierRun:
             "inputs": describe_inputs(self.database, self.queries, self.model),
             "notes": {
                 "bytes": "bytes per image of each method's descriptor, from the code itself",
+                "side_bytes": (
+                    "what a method holds besides each image's code, as in localize's side_information "
+                    "(a code's fit; BRS/RRS's prototypes and model heads; the shared backbone not counted); "
+                    "bytes_per_image = bytes + side_bytes / database frames; fit_on_evaluated_database: "
+                    "a -map code, fit on the evaluated database (transductive: an upper reference)"
+                ),
+                "positives": "the whole-database protocol's positives: radius, place or list",
                 "class_map": "the paper's class protocol: mAP mean and std over trials",
                 "whole_recall_at_1": (
                     "the whole-database protocol: Recall@1 with the sessions' own positives (within "
@@ -130,6 +137,7 @@ def frontier(
         workers=workers,
         fit_progress=fit_progress,
         session_fits=_session_fits(fit_session, db, q, config or FrontierConfig()),
+        model_parts=attr_model.part_bytes(),
     )
     return FrontierRun(
         database=db,

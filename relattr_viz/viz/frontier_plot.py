@@ -19,9 +19,10 @@ from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import ConfigError, option_flag
+from relattr_viz.positive_kinds import LIST, PLACE
 
 if TYPE_CHECKING:
-    from relattr_viz.localization.frontier import FrontierPoint, FrontierResults
+    from relattr_viz.localization.frontier_results import FrontierPoint, FrontierResults
 
 __all__ = [
     "FIGURE_SUFFIXES",
@@ -153,7 +154,8 @@ def write_frontier_figure(
     _panel(axes[0][0], results, "class", "paper's class protocol (mAP)")
     if has_whole:
         radius = results.config.protocol.positive_radius
-        _panel(axes[0][1], results, "whole", f"whole-database protocol (R@1, {radius:g} m)")
+        within = {PLACE: "same place", LIST: "ground-truth lists"}.get(results.positives, f"{radius:g} m")
+        _panel(axes[0][1], results, "whole", f"whole-database protocol (R@1, {within})")
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="center right", fontsize=7, frameon=False)
     fig.suptitle(title, fontsize=10)

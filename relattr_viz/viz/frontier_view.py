@@ -18,7 +18,7 @@ import numpy.typing as npt
 import rerun as rr
 import rerun.blueprint as rrb
 
-from relattr_viz.localization.frontier import FrontierPoint, FrontierResults
+from relattr_viz.localization.frontier_results import FrontierPoint, FrontierResults
 from relattr_viz.viz.charts import log_chart_axes
 from relattr_viz.viz.frontier_plot import SERIES_COLOURS
 from relattr_viz.viz.sinks import check_rrd_path, new_recording, publish
@@ -93,7 +93,8 @@ def _log_panel(rec: rr.RecordingStream, results: FrontierResults, panel: str, ti
 
 
 def frontier_table(results: FrontierResults) -> str:
-    """Every point as a markdown table (series, method, N, bytes, both protocols' figures)."""
+    """Every point as a markdown table: series, method, N, code bytes, side bytes, bytes per image
+    (a map fit marked †: fit on the evaluated database, an upper reference), both protocols' figures."""
 
     def cell(v: float | None, s: float | None) -> str:
         if v is None or not math.isfinite(v):
@@ -101,17 +102,22 @@ def frontier_table(results: FrontierResults) -> str:
         return f"{v:.3f} ± {s:.3f}" if s is not None and math.isfinite(s) else f"{v:.3f}"
 
     rows = [
-        "| series | method | N | bytes | mAP (class) | R@1 (whole database) |",
-        "|---|---|---:|---:|---:|---:|",
+        "| series | method | N | bytes | side B | B/img | mAP (class) | R@1 (whole database) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for name, pts in results.series():
         for p in pts:
+            mark = " †" if p.fit_on_evaluated else ""
             rows.append(
-                f"| {name} | {p.method} | {p.prototypes} | {p.nbytes:,} | "
-                f"{cell(p.class_map, p.class_map_std)} | {cell(p.whole_r1, p.whole_r1_std)} |"
+                f"| {name} | {p.method}{mark} | {p.prototypes} | {p.nbytes:,} | {p.side_bytes:,} | "
+                f"{p.bytes_per_image:,.1f} | {cell(p.class_map, p.class_map_std)} | "
+                f"{cell(p.whole_r1, p.whole_r1_std)} |"
             )
     r1 = "-" if results.chance_r1 is None else f"{results.chance_r1:.3f}"
-    rows.append(f"| chance | chance | - | 0 | {results.chance_map:.3f} | {r1} |")
+    rows.append(f"| chance | chance | - | 0 | 0 | 0.0 | {results.chance_map:.3f} | {r1} |")
+    if any(p.fit_on_evaluated for p in results.points):
+        rows.append("")
+        rows.append("† fit on the evaluated database (transductive): an upper reference, not a result")
     return "\n".join(rows)
 
 

@@ -22,7 +22,7 @@ def test_an_undrawable_prototype_range_is_one_line_before_any_work(
     classes = np.asarray(db.classes).copy()
     classes[np.flatnonzero(classes == 3)[1:]] = 0  # cell 3 keeps one database image
     db = replace(db, classes=classes)
-    model = SimpleNamespace(has_context=False, context_strengths=None, code_fits=None)
+    model = SimpleNamespace(has_context=False, context_strengths=None, code_fits=None, part_bytes=dict)
 
     def sessions(*_a: object) -> tuple[object, object, object]:
         return SimpleNamespace(descriptors=db), SimpleNamespace(descriptors=q), model

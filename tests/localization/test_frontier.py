@@ -95,6 +95,29 @@ def test_points_equal_the_protocols_run_directly(sets, frontier) -> None:  # typ
     assert 0.0 < frontier.chance_map < 1.0 and frontier.chance_r1 is not None
 
 
+def test_every_point_counts_its_side_information(sets, frontier) -> None:  # type: ignore[no-untyped-def]
+    """A point's side bytes are those localize's side information gives the same method at the
+    same N; a map fit is flagged as fit on the evaluated database, the others are not."""
+    from relattr_viz.localization.side_info import side_information
+
+    db = sets[0]
+    n_db = len(db.utime)
+    cfg = replace(CONFIG.protocol, prototypes=4, methods=("brs", "rrs", "pq-3B-map", "nn-feature"))
+    cls = run_protocol(*sets, cfg, workers=1)
+    sizes = {m: s["bytes_per_descriptor"] for m, s in cls.summary.items()}
+    side = side_information(cfg.methods, db, cls.codebook, sizes, context_aware=cls.context_aware)
+    by = {(p.method, p.prototypes): p for p in frontier.points}
+    for m in cfg.methods:
+        p = by[(m, 4)]
+        assert p.side_bytes == side[m]["side_bytes"], m
+        assert p.bytes_per_image == pytest.approx(p.nbytes + p.side_bytes / n_db), m
+        assert p.fit_on_evaluated == (m == "pq-3B-map"), m
+    assert by[("pq-3B-map", 4)].side_bytes > 0 and by[("brs", 4)].side_bytes > 0
+    assert by[("nn-feature", 4)].side_bytes == 0
+    assert by[("rrs", 9)].side_bytes > by[("rrs", 4)].side_bytes  # more prototypes held
+    assert frontier.positives == "radius"
+
+
 def test_the_sweep_is_refused_on_bad_settings() -> None:
     with pytest.raises(ConfigError, match="prototypes"):
         FrontierConfig(prototype_range=(1, 16))
@@ -121,7 +144,10 @@ def test_files_are_whole_and_read_back(frontier, tmp_path: Path) -> None:  # typ
     assert {"/frontier/class/axes", "/frontier/whole/axes", "/frontier/table"} <= paths
     assert not list(tmp_path.glob(".*partial*"))
     table = frontier_table(frontier)
-    assert table.count("\n") == len(frontier.points) + 2  # header, rule, points, chance
+    rows = [r for r in table.splitlines() if r.startswith("|")]
+    assert len(rows) == len(frontier.points) + 3  # header, rule, points, chance
+    assert table.count(" † |") == sum(p.fit_on_evaluated for p in frontier.points) > 0
+    assert table.endswith("an upper reference, not a result")
     data = json.loads(json.dumps(frontier.to_dict()))
     schema = json.loads(SCHEMA.read_text())
     part = {**schema["$defs"]["sweep"], "$defs": schema["$defs"]}
