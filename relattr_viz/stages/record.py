@@ -97,4 +97,5 @@ def run_record(run: LocalizeRun, options: RecordOptions, pr_curves: PrCurves | N
         force=options.force,
         explanation=explanation,
         whole_database=whole,
+        side_information=run.side_information,
     )

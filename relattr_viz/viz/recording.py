@@ -20,7 +20,7 @@ its AP and the running mAP. The entity tree is documented in :mod:`relattr_viz.v
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -162,10 +162,12 @@ def visualize(
     force: bool = False,
     explanation: Explanation | None = None,
     whole_database: WholeDatabaseView | None = None,
+    side_information: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Path | None:
     """Write the recording of ``detail`` (one trial, one method) to ``out``, or stream it.
 
-    ``whole_database`` adds the whole-database protocol's views (:mod:`relattr_viz.viz.wholedb`).
+    ``whole_database`` adds the whole-database protocol's views (:mod:`relattr_viz.viz.wholedb`);
+    ``side_information`` (the run's, per method) adds each method's bytes per image to the summary.
 
     ``explanation`` adds every method's top match side by side, the rank matrix's row names and
     the PR curves (see :class:`~relattr_viz.viz.compare.Explanation`); without it the shown
@@ -194,7 +196,18 @@ def visualize(
     k = max([len(q.top_indices) for q in detail.queries], default=results.config.top_k)
     blueprint = _blueprint(grid, database, results, detail, explanation, k, whole_database)
     rec = new_recording(application_id)  # only our own timelines: query, utime, trial
-    scene = _Scene(grid, database, queries, results, detail, explanation, k, thumbnail_width, whole_database)
+    scene = _Scene(
+        grid,
+        database,
+        queries,
+        results,
+        detail,
+        explanation,
+        k,
+        thumbnail_width,
+        whole_database=whole_database,
+        side_information=side_information,
+    )
     with publish(rec, blueprint, final, spawn=spawn, connect=connect, force=force):
         _log_static(rec, scene)
         _log_queries(rec, scene)
@@ -214,6 +227,7 @@ class _Scene:
     k: int
     thumbnail_width: int
     whole_database: WholeDatabaseView | None = None
+    side_information: Mapping[str, Mapping[str, Any]] | None = None
 
     @property
     def shown_pick(self) -> MethodPick:
@@ -237,7 +251,9 @@ def _log_static(rec: Any, s: _Scene) -> None:
     static.log_prototypes(rec, grid, s.database, detail.prototypes)
     static.log_geo_trajectories(rec, s.database, s.queries, db_colors)
     titles = method_titles([p.method for p in s.explanation.picks])
-    text.log_summary(rec, text.summary_markdown(s.results, detail, s.database, s.queries, grid, titles))
+    side = s.side_information
+    summary = text.summary_markdown(s.results, detail, s.database, s.queries, grid, titles, side)
+    text.log_summary(rec, summary)
     text.log_text(
         rec, paths.QUERIES_BY_AP, text.queries_by_ap_markdown(grid, s.queries, detail, s.shown_pick)
     )

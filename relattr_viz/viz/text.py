@@ -10,6 +10,7 @@ panel's field, or click the *AP per query* plot at that x.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -54,8 +55,10 @@ def summary_markdown(
     queries: SessionView,
     grid: PlaceGrid,
     titles: Mapping[str, str] | None = None,
+    side: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> str:
-    """``titles`` (method -> its view's title) adds a legend of the titles that are short names.
+    """``titles`` (method -> its view's title) adds a legend of the titles that are short names;
+    ``side`` (the run's side information, per method) adds each method's bytes per image.
 
     The per-method results (one row per distinct method: see
     :mod:`relattr_viz.localization.twins`), how to read the recording, the run's configuration."""
@@ -68,7 +71,7 @@ def summary_markdown(
         f"({trial.n_database} database images, {trial.n_queries} queries, {len(detail.queries)} shown)",
     ]
     fold = _folded(results, detail.method)
-    lines += _method_table(results, detail.method, fold)
+    lines += _method_table(results, detail.method, fold, side)
     note = twins.fold_note(cfg.methods, results.context_aware)
     lines += ["", f"*{note[0]} {note[1]}*"] if note else []
     short = [f"{t} = {m}" for m, t in (titles or {}).items() if t != m]
@@ -88,24 +91,42 @@ def _folded(results: LocalizationResults, shown: str) -> dict[str, str]:
     return fold
 
 
-def _method_table(results: LocalizationResults, shown: str, folded: Mapping[str, str]) -> list[str]:
-    """The per-method results table, one row per method that is not ``folded``, ``shown`` marked."""
+def _method_table(
+    results: LocalizationResults,
+    shown: str,
+    folded: Mapping[str, str],
+    side: Mapping[str, Mapping[str, Any]] | None = None,
+) -> list[str]:
+    """The per-method results table, one row per method that is not ``folded``, ``shown`` marked;
+    with ``side``, each method's bytes per image (code + side information over the database),
+    a map fit marked † (fit on the evaluated database: an upper reference)."""
     cfg = results.config
+    per_image = side is not None and all(m in side for m in results.summary)
     lines = [
         "",
-        "| method | bytes/descr. | mAP (mean ± std over trials) | chance | R@1 | R@5 |",
-        "|---|---:|---:|---:|---:|---:|",
-    ]
+        "| method | bytes/descr. |" + (" B/img |" if per_image else "")
+        + " mAP (mean ± std over trials) | chance | R@1 | R@5 |",
+        "|---|---:|" + ("---:|" if per_image else "") + "---:|---:|---:|---:|",
+    ]  # fmt: skip
+    marked = False
     for m in cfg.methods:
         s = results.summary.get(m)
         if s is None or m in folded:
             continue
         label = twins.label(m, cfg.methods, results.context_aware)
         name = f"**{label}** ◀" if m == shown else label
+        extra = ""
+        if per_image and side is not None:
+            ref = bool(side[m].get("transductive"))
+            marked |= ref
+            name += " †" if ref else ""
+            extra = f" {float(side[m]['bytes_per_image']):,.1f} |"
         lines.append(
-            f"| {name} | {s['bytes_per_descriptor']:.0f} | {s['map_mean']:.3f} ± {s['map_std']:.3f} | "
+            f"| {name} | {s['bytes_per_descriptor']:.0f} |{extra} {s['map_mean']:.3f} ± {s['map_std']:.3f} | "
             f"{s['chance_mean']:.3f} | {s['recall_at_1']:.3f} | {s['recall_at_5']:.3f} |"
         )
+    if marked:
+        lines += ["", "*† fit on the evaluated database (transductive): an upper reference, not a result.*"]
     return lines
 
 

@@ -96,6 +96,25 @@ def test_run_record_shows_every_method_and_why(small_run: LocalizeRun, tmp_path:
         assert said == pytest.approx(metres, abs=0.51 if metres >= 9.95 else 0.051), lab
 
 
+def test_the_summary_gives_each_methods_bytes_per_image(small_run: LocalizeRun, tmp_path: Path) -> None:
+    """The recording's results table has the run's side information: bytes per image per method."""
+    out = run_record(small_run, RecordOptions(rrd=tmp_path / "b.rrd", trial=0, method="brs"), pr_curves={})
+    assert out is not None
+    ((text,),) = column(out, "/summary", "TextDocument:text", static=True)
+    lines = text.splitlines()
+    start = next(i for i, r in enumerate(lines) if r.startswith("| method | bytes/descr."))
+    cols = [c.strip() for c in lines[start].strip("|").split("|")]
+    assert cols[:3] == ["method", "bytes/descr.", "B/img"]
+    table = lines[start + 2 : lines.index("", start)]  # the method table's rows, up to its end
+    rows = {r.split("|")[1].strip(" *◀"): r.split("|")[3].strip() for r in table}
+    side = small_run.side_information
+    for m in METHODS:
+        key = next(k for k in rows if k.startswith(m) and k.removeprefix(m).strip() in ("", "†"))
+        assert float(rows[key].replace(",", "")) == pytest.approx(side[m]["bytes_per_image"], abs=0.05), m
+    assert side["brs"]["bytes_per_image"] > side["brs"]["code_bytes"]  # the prototypes and rankers count
+    assert "†" not in text  # no code fit on the map in this run
+
+
 def test_the_query_text_says_why_its_top_match_won(small_run: LocalizeRun, tmp_path: Path) -> None:
     """Each query's text: its rank column beside the top match's (and the first correct one's),
     and each attribute's share of the RRS distance, which add up to the distance ranked by."""
