@@ -2,8 +2,16 @@
 actor), and the driver reads it into one :class:`~relattr_viz.progress.SessionProgress` row per
 session for the display.
 
-Progress is for display only: a task sends its counts fire and forget, at most twice a second, and
-a board that does not answer shows no counts for a moment instead of stopping the run."""
+Progress is for display only: a task sends its counts at most twice a second without waiting for
+the answer, and a board that does not answer shows no counts for a moment instead of stopping the
+run.
+
+The board is also how an interrupted run stops its tasks (issue 33): the driver calls
+:meth:`ProgressBoard.stop`, each report's answer says so, and the task's next progress call raises
+:class:`RunStopped`, which unwinds the convert (its partial file removed) and returns the session
+as failed. Nothing is ever cancelled through Ray: ``ray.cancel`` of a task whose reply is on its
+way aborts Ray 2.61's driver ("Tried to complete task that was not pending", exit 1), gently or
+forced."""
 
 from __future__ import annotations
 
@@ -15,31 +23,44 @@ from typing import Any
 from relattr_viz.cluster.describer import RemoteDescriber
 from relattr_viz.cluster.plan import SessionJob
 from relattr_viz.conversion.options import ConvertSummary
+from relattr_viz.errors import RelattrError
 from relattr_viz.progress import ManyProgress, SessionProgress, SessionStatus
 
-__all__ = ["BoardReporter", "ProgressBoard", "SessionRows"]
+__all__ = ["BoardReporter", "ProgressBoard", "RunStopped", "SessionRows"]
 
 #: what the board holds of a session: (frames seen, frames in all or None, frames described)
 Counts = tuple[int, int | None, int]
 
 
+class RunStopped(RelattrError):
+    """The driver stopped the run (it was interrupted): raised in a session task to end it."""
+
+
 class ProgressBoard:
-    """Per-session counts, reported by the session tasks and read by the driver (a Ray actor)."""
+    """Per-session counts, reported by the session tasks and read by the driver (a Ray actor);
+    :meth:`stop` tells the tasks to end."""
 
     def __init__(self) -> None:
         self._rows: dict[int, Counts] = {}
+        self._stopped = False
 
-    def report(self, index: int, seen: int, total: int | None, described: int) -> None:
+    def report(self, index: int, seen: int, total: int | None, described: int) -> bool:
+        """Record the counts; the answer is whether the run was stopped."""
         self._rows[index] = (seen, total, described)
+        return self._stopped
 
     def snapshot(self) -> dict[int, Counts]:
         return dict(self._rows)
+
+    def stop(self) -> None:
+        self._stopped = True
 
 
 @dataclass
 class BoardReporter:
     """A session task's progress callback (``reporter(seen, total)``): sends the counts of session
-    ``index`` to the board, at most every ``interval_s`` seconds; :meth:`send` sends them now."""
+    ``index`` to the board, at most every ``interval_s`` seconds; :meth:`send` sends them now.
+    A call after the board answered that the run was stopped raises :class:`RunStopped`."""
 
     board: Any
     index: int
@@ -48,9 +69,11 @@ class BoardReporter:
     _last: float = field(default=0.0, init=False)
     _seen: int = field(default=0, init=False)
     _total: int | None = field(default=None, init=False)
+    _answer: Any = field(default=None, init=False)  # the last report's answer, not yet read
 
     def __call__(self, seen: int, total: int | None) -> None:
         self._seen, self._total = seen, total
+        self.check_stopped()
         now = time.monotonic()
         if now - self._last >= self.interval_s:
             self._last = now
@@ -58,7 +81,26 @@ class BoardReporter:
 
     def send(self) -> None:
         described = self.describer.frames if self.describer is not None else 0
-        self.board.report.remote(self.index, self._seen, self._total, described)
+        self._answer = self.board.report.remote(self.index, self._seen, self._total, described)
+
+    def check_stopped(self) -> None:
+        """Raise :class:`RunStopped` when the last report's answer has come and says so (never
+        waits; a board that failed to answer is not a stop: progress is for display only)."""
+        if self._answer is None:
+            return
+        from relattr_viz.cluster.engine import import_ray
+
+        ray = import_ray()
+        ready, _ = ray.wait([self._answer], timeout=0)
+        if not ready:
+            return
+        answer, self._answer = self._answer, None
+        try:
+            stopped = bool(ray.get(answer))
+        except ray.exceptions.RayError:
+            return
+        if stopped:
+            raise RunStopped(f"stopped: the run was interrupted (session {self.index})")
 
 
 class SessionRows:

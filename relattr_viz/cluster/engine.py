@@ -50,12 +50,12 @@ __all__ = [
     "ClusterInfo",
     "NodeInfo",
     "RayOptions",
-    "cancel_tasks",
     "check_reachable",
     "import_ray",
     "is_local",
     "is_loopback",
     "ray_cluster",
+    "stop_tasks",
 ]
 
 #: Ray's local-only mode: it then binds and advertises 127.0.0.1 instead of the machine's address
@@ -351,43 +351,26 @@ def _init(ray: ModuleType, address: str | None, num_cpus: int | None, temp_dir: 
         raise ClusterError(f"cannot {what} ({_first_line(exc)})") from exc
 
 
-#: seconds the tasks of an interrupted run get to end after a gentle cancel: on a local instance
-#: ``ray.shutdown`` ends the rest; on a cluster the rest is then force-cancelled, which risks Ray's
-#: driver abort (below), so they get longer there (a busy worker can take seconds to unwind)
-GENTLE_CANCEL_S = 5.0
-CLUSTER_GENTLE_CANCEL_S = 30.0
+#: seconds the tasks of an interrupted run on a cluster get to end after they were told to stop
+#: (a busy worker can take seconds to unwind); the rest end when the driver disconnects
+CLUSTER_STOP_WAIT_S = 30.0
 
 
-def cancel_tasks(
-    ray: ModuleType, refs: Sequence[Any], wait_s: float | None = None, *, force: bool = True
-) -> None:
-    """End the started tasks ``refs`` (an interrupted run), so that the driver's cleanup comes
-    after theirs.
+def stop_tasks(ray: ModuleType, board: Any, refs: Sequence[Any], wait_s: float = CLUSTER_STOP_WAIT_S) -> None:
+    """Tell the started tasks ``refs`` of an interrupted run to stop, through their progress
+    ``board`` (an actor with a ``stop`` method that their progress calls read; see
+    :mod:`relattr_viz.cluster.board`), and wait up to ``wait_s`` seconds for them to end.
 
-    Each is first cancelled gently (a KeyboardInterrupt inside the task, which unwinds and removes
-    its own partial file), and given ``wait_s`` seconds to end. With ``force``, a task still running
-    then is killed. Forcing first is what used to end one interrupted run in ten with exit 1: Ray
-    2.61's driver aborts ("Check failed: ... Tried to complete task that was not pending") when a
-    force-cancelled task's reply still comes back (issue 33). A local instance's runs do not
-    cancel at all: ``ray.shutdown`` ends their tasks, and a cancel that races a task's dispatch
-    aborted the driver the same way under load. ``wait_s`` defaults to
-    :data:`CLUSTER_GENTLE_CANCEL_S` with ``force``, else :data:`GENTLE_CANCEL_S`."""
-    if wait_s is None:
-        wait_s = CLUSTER_GENTLE_CANCEL_S if force else GENTLE_CANCEL_S
+    Tasks are never cancelled through Ray: ``ray.cancel`` of a task whose reply is already on
+    its way aborts Ray 2.61's driver ("Check failed: ... Tried to complete task that was not
+    pending", exit 1), forced or gentle; the repeat series of issue 33 caught both. A task that
+    does not stop in time ends when the driver disconnects (Ray ends a finished job's workers)."""
     refs = list(refs)
-    for ref in refs:
-        with contextlib.suppress(Exception):
-            ray.cancel(ref, force=False)
-    pending: list[Any] = refs
     with contextlib.suppress(Exception):
-        _, pending = ray.wait(refs, num_returns=len(refs), timeout=wait_s)
-    if not (force and pending):
-        return
-    for ref in pending:
+        board.stop.remote()
+    if refs:
         with contextlib.suppress(Exception):
-            ray.cancel(ref, force=True)
-    with contextlib.suppress(Exception):
-        ray.wait(pending, num_returns=len(pending), timeout=GENTLE_CANCEL_S)
+            ray.wait(refs, num_returns=len(refs), timeout=wait_s)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from relattr_viz.cluster.engine import cancel_tasks, import_ray
+from relattr_viz.cluster.engine import import_ray
 from relattr_viz.errors import ConfigError, printable
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.progress import Progress
@@ -41,13 +41,13 @@ def run_pairs(
     progress: Progress | None = None,
     max_retries: int = 3,
     poll_s: float = 0.5,
-    force_cancel: bool = True,
 ) -> MatrixRun:
     """Run ``pair`` on every pair of sessions (``entries`` indices) on the connected cluster, each
     session loaded once by ``load``; ``progress(done, total)`` counts the pairs. A session that
     could not be read (its entry's ``error``) fails its pairs without a task. An interrupted run
-    ends its tasks (:func:`~relattr_viz.cluster.engine.cancel_tasks`) when ``force_cancel`` (a
-    cluster); a local instance's end with its shutdown."""
+    cancels nothing (``ray.cancel`` can abort Ray 2.61's driver: see
+    :func:`~relattr_viz.cluster.engine.stop_tasks`): its tasks write no file, and end when the
+    driver disconnects (Ray ends a finished job's workers, on a cluster as on a local instance)."""
     ray = import_ray()
     t0 = time.perf_counter()
     if not pairs:
@@ -59,27 +59,22 @@ def run_pairs(
     loaded: dict[int, Any] = {}
     refs: dict[Any, tuple[int, int]] = {}
     cells: dict[tuple[int, int], Cell] = {}
+    hold = SignalHold()  # a signal while submitting lands after it: every task then ends with the driver
     try:
-        hold = SignalHold()  # a signal while submitting ends every task, also the ones after it
-        try:
-            for i in used:
-                if entries[i].error is None:
-                    loaded[i] = load_remote.remote(str(entries[i].path))
-            for db, q in pairs:
-                bad = entries[db].error or entries[q].error
-                if bad is not None:
-                    cells[(db, q)] = Cell(db, q, error=bad)
-                else:
-                    refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
-        finally:
-            hold.release()
-        if progress is not None:
-            progress(len(cells), len(pairs))
-        _collect(ray, refs, cells, len(pairs), progress, poll_s)
-    except BaseException:
-        if force_cancel:  # a cluster's tasks end before the driver does; a local instance's end with it
-            cancel_tasks(ray, [*refs, *loaded.values()])
-        raise
+        for i in used:
+            if entries[i].error is None:
+                loaded[i] = load_remote.remote(str(entries[i].path))
+        for db, q in pairs:
+            bad = entries[db].error or entries[q].error
+            if bad is not None:
+                cells[(db, q)] = Cell(db, q, error=bad)
+            else:
+                refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
+    finally:
+        hold.release()
+    if progress is not None:
+        progress(len(cells), len(pairs))
+    _collect(ray, refs, cells, len(pairs), progress, poll_s)
     return MatrixRun(
         sessions=tuple(entries),
         cells=tuple(cells[p] for p in pairs),

@@ -25,7 +25,7 @@ from typing import Any
 
 from relattr_viz.cluster.board import ProgressBoard, SessionRows
 from relattr_viz.cluster.describer import DescriberPool, start_describers, stop_describers
-from relattr_viz.cluster.engine import ClusterInfo, cancel_tasks, import_ray
+from relattr_viz.cluster.engine import ClusterInfo, import_ray, stop_tasks
 from relattr_viz.cluster.plan import SessionJob
 from relattr_viz.conversion.options import ConvertOptions, ConvertSummary
 from relattr_viz.conversion.pipeline import creation_time
@@ -139,11 +139,11 @@ def run_sessions(
                 hold.release()
             outcomes = _collect(ray, refs, jobs, board, rows, described=pool is not None, poll_s=poll_s)
         except BaseException:
-            # on a cluster the tasks end before their files are swept; a local instance's tasks
-            # are not cancelled at all: its shutdown ends them, then the stage sweeps their files
-            # (a cancel racing a task's dispatch can abort Ray 2.61's driver, exit 1: issue 33)
+            # on a cluster the tasks are told to stop (the board) and end on their own, removing
+            # their partial files; a local instance's end with its shutdown, and the stage sweeps
+            # their files. Never ray.cancel: it can abort Ray 2.61's driver, exit 1 (issue 33)
             if cluster.address is not None:
-                cancel_tasks(ray, list(refs))
+                stop_tasks(ray, board, list(refs))
             raise
     finally:
         stop_describers(pool)

@@ -85,7 +85,7 @@ def run_localize_many(
     _check_outputs(request)
     entries = read_entries(collect_mcaps(request.inputs))
     pairs = resolve_pairs(entries, request.pairs)
-    with ray_cluster(ray.address, num_cpus=ray.num_cpus, timeout_s=ray.timeout_s) as cluster:
+    with ray_cluster(ray.address, num_cpus=ray.num_cpus, timeout_s=ray.timeout_s):
         run = localize_many(
             entries,
             pairs,
@@ -93,7 +93,6 @@ def run_localize_many(
             model=request.model,
             progress=progress,
             max_retries=request.max_retries,
-            force_cancel=cluster.address is not None,  # a local instance's stragglers end with it
         )
     if on_run is not None:
         on_run(run)
@@ -149,7 +148,6 @@ def localize_many(
     progress: Progress | None = None,
     max_retries: int = 3,
     poll_s: float = 0.5,
-    force_cancel: bool = True,
 ) -> MatrixRun:
     """Run every pair on the connected cluster, one :func:`pair_task` each (see
     :func:`~relattr_viz.cluster.matrix.run_pairs`); a failed pair fails alone (its ``error``)."""
@@ -165,5 +163,4 @@ def localize_many(
         progress=progress,
         max_retries=max_retries,
         poll_s=poll_s,
-        force_cancel=force_cancel,
     )
