@@ -19,6 +19,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from relattr_viz.localization.frontier_results import FrontierPoint, FrontierResults
+from relattr_viz.localization.methods import Kind, method_spec
 from relattr_viz.viz.charts import log_chart_axes
 from relattr_viz.viz.frontier_plot import SERIES_COLOURS
 from relattr_viz.viz.sinks import check_rrd_path, new_recording, publish
@@ -94,11 +95,16 @@ def _log_panel(rec: rr.RecordingStream, results: FrontierResults, panel: str, ti
 
 def frontier_table(results: FrontierResults) -> str:
     """Every point as a markdown table: series, method, N, code bytes, side bytes, bytes per image
-    (a map fit marked †: fit on the evaluated database, an upper reference), both protocols' figures."""
+    (a map fit marked †: fit on the evaluated database, an upper reference), both protocols'
+    figures (whole-database R@1 ± its std over prototype draws; a method without prototypes is
+    scored once: ``1 fit`` for a code, ``exact`` for the full feature)."""
 
-    def cell(v: float | None, s: float | None) -> str:
+    def cell(v: float | None, s: float | None, method: str | None = None) -> str:
         if v is None or not math.isfinite(v):
             return "-"
+        if method is not None and not method_spec(method).uses_prototypes:
+            # scored once on the whole database: no spread over draws to give
+            return f"{v:.3f} ({'1 fit' if method_spec(method).kind is Kind.CODE else 'exact'})"
         return f"{v:.3f} ± {s:.3f}" if s is not None and math.isfinite(s) else f"{v:.3f}"
 
     rows = [
@@ -111,7 +117,7 @@ def frontier_table(results: FrontierResults) -> str:
             rows.append(
                 f"| {name} | {p.method}{mark} | {p.prototypes} | {p.nbytes:,} | {p.side_bytes:,} | "
                 f"{p.bytes_per_image:,.1f} | {cell(p.class_map, p.class_map_std)} | "
-                f"{cell(p.whole_r1, p.whole_r1_std)} |"
+                f"{cell(p.whole_r1, p.whole_r1_std, p.method)} |"
             )
     r1 = "-" if results.chance_r1 is None else f"{results.chance_r1:.3f}"
     rows.append(f"| chance | chance | - | 0 | 0 | 0.0 | {results.chance_map:.3f} | {r1} |")

@@ -148,6 +148,10 @@ def test_files_are_whole_and_read_back(frontier, tmp_path: Path) -> None:  # typ
     assert len(rows) == len(frontier.points) + 3  # header, rule, points, chance
     assert table.count(" † |") == sum(p.fit_on_evaluated for p in frontier.points) > 0
     assert table.endswith("an upper reference, not a result")
+    by_method = {r.split("|")[2].strip(" †"): r for r in rows[2:]}
+    assert "(1 fit) |" in by_method["pq-3B-map"] and "(exact) |" in by_method["nn-feature"]
+    whole_cells = {m: r.rstrip(" |").rsplit("|", 1)[1] for m, r in by_method.items()}
+    assert "±" not in whole_cells["pq-3B-map"] and "±" in whole_cells["brs"]  # a spread only over draws
     data = json.loads(json.dumps(frontier.to_dict()))
     schema = json.loads(SCHEMA.read_text())
     part = {**schema["$defs"]["sweep"], "$defs": schema["$defs"]}
