@@ -37,12 +37,11 @@ from bench_wholedb import make_session
 
 from relattr_viz.localization import DescriptorSet, ProtocolConfig, run_protocol
 from relattr_viz.localization.config import WholeDatabaseConfig
-from relattr_viz.localization.frontier import (
+from relattr_viz.localization.frontier import FIXED_METHODS, sweep_frontier
+from relattr_viz.localization.frontier_types import (
     DEFAULT_CODE_BYTES,
     DEFAULT_PROTOTYPE_RANGE,
-    FIXED_METHODS,
     FrontierConfig,
-    sweep_frontier,
 )
 from relattr_viz.localization.wholedb import run_whole_database
 

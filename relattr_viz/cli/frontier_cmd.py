@@ -19,7 +19,7 @@ from relattr_viz.errors import ConfigError
 
 if TYPE_CHECKING:
     from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
-    from relattr_viz.localization.frontier import FrontierConfig
+    from relattr_viz.localization.frontier_types import FrontierConfig
 
 __all__ = ["frontier"]
 
@@ -71,7 +71,7 @@ def _config(
     protocol: ProtocolConfig, sweep: SweepFlags, whole: WholeDatabaseConfig | None, osr: bool
 ) -> FrontierConfig:
     """The frontier's configuration; a malformed ``--prototype-range`` or ``--code-bytes`` is refused."""
-    from relattr_viz.localization.frontier import FrontierConfig
+    from relattr_viz.localization.frontier_types import FrontierConfig
 
     return FrontierConfig(
         protocol=protocol,

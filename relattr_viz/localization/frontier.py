@@ -34,18 +34,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from relattr_viz.errors import ConfigError
-from relattr_viz.limits import MAX_PROTOTYPES
-from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
+from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.localization.frontier_plan import WorkMeter, check_frontier_draws, run_works
-from relattr_viz.localization.frontier_results import FrontierPoint, FrontierResults
+from relattr_viz.localization.frontier_types import FrontierConfig, FrontierPoint, FrontierResults
 from relattr_viz.localization.inputs import ContextStrengths, DescriptorSet
-from relattr_viz.localization.methods import MAX_SIZED_BYTES, method_spec
+from relattr_viz.localization.methods import method_spec
 from relattr_viz.localization.run import run_protocol
 from relattr_viz.localization.side_info import side_information
 from relattr_viz.localization.wholedb import run_whole_database
@@ -58,61 +57,12 @@ if TYPE_CHECKING:
     from relattr_viz.localization.results import LocalizationResults
     from relattr_viz.localization.wholedb import WholeDatabaseResults
 
-__all__ = [
-    "DEFAULT_CODE_BYTES",
-    "DEFAULT_PROTOTYPE_RANGE",
-    "FrontierConfig",
-    "FrontierPoint",
-    "FrontierResults",
-    "session_code_sizes",
-    "sweep_frontier",
-]
+__all__ = ["session_code_sizes", "sweep_frontier"]
 
-#: the sizes of the code sweep (bytes): powers of two, and BRS's and RRS's sizes at M = 6, N = 8
-DEFAULT_CODE_BYTES: tuple[int, ...] = (1, 2, 3, 4, 8, 16, 27, 32, 64)
-#: the prototype counts of the BRS and RRS series (4-bit ranks hold N + 1 <= 16 values)
-DEFAULT_PROTOTYPE_RANGE: tuple[int, ...] = tuple(range(2, MAX_PROTOTYPES + 1))
 #: the schemes of the code series, in drawing order
 SCHEMES: tuple[str, ...] = ("pca-sign", "itq", "pq")
 #: the fixed-size methods scored at the run's N
 FIXED_METHODS: tuple[str, ...] = ("abs-brs", "abs-rrs", "nn-feature", "nn-feature-int8")
-
-
-@dataclass(frozen=True)
-class FrontierConfig:
-    """What the frontier sweeps. ``protocol`` gives trials, classes, the run's N, seed and radius."""
-
-    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
-    whole: WholeDatabaseConfig | None = field(default_factory=WholeDatabaseConfig)  # None: class only
-    prototype_range: tuple[int, ...] = DEFAULT_PROTOTYPE_RANGE
-    code_bytes: tuple[int, ...] = DEFAULT_CODE_BYTES
-    osr: bool = True  # the model file's OSR-fit codes too, where it has them
-
-    def __post_init__(self) -> None:
-        bad_n = [n for n in self.prototype_range if not 1 <= n <= MAX_PROTOTYPES]
-        if not self.prototype_range or bad_n:
-            raise ConfigError(
-                f"must be numbers of prototypes in 1..{MAX_PROTOTYPES}, got {list(self.prototype_range)}",
-                option="prototype_range",
-            )
-        bad_b = [b for b in self.code_bytes if not 1 <= b <= MAX_SIZED_BYTES]
-        if bad_b:
-            raise ConfigError(
-                f"must be code sizes in 1..{MAX_SIZED_BYTES} bytes, got {list(self.code_bytes)}",
-                option="code_bytes",
-            )
-        for name, values in (("prototype_range", self.prototype_range), ("code_bytes", self.code_bytes)):
-            if len(set(values)) != len(values):
-                raise ConfigError(f"lists a value twice: {list(values)}", option=name)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "protocol": self.protocol.to_dict(),
-            "draws": None if self.whole is None else self.whole.draws,
-            "prototype_range": list(self.prototype_range),
-            "code_bytes": list(self.code_bytes),
-            "osr": self.osr,
-        }
 
 
 @dataclass(frozen=True)
@@ -322,6 +272,13 @@ def sweep_frontier(
     sweep = _Sweep(
         database, queries, config, context_strengths, code_fits, session_fits, workers, meter, fit_progress
     )
+    return _run_jobs(sweep, jobs, tuple(skipped), model_parts)
+
+
+def _run_jobs(
+    sweep: _Sweep, jobs: list[_Job], skipped: tuple[str, ...], model_parts: Mapping[str, int] | None
+) -> FrontierResults:
+    """Run every job of the sweep; its points with their side information, chance apart."""
     points: list[FrontierPoint] = []
     chance_map, chance_r1 = math.nan, None
     code_info: dict[str, dict[str, Any]] = {}
@@ -332,7 +289,12 @@ def sweep_frontier(
         positives = positives if whole is None else whole.positives
         sizes = {m: s["bytes_per_descriptor"] for m, s in cls.summary.items()}
         side = side_information(
-            job.methods, database, cls.codebook, sizes, context_aware=cls.context_aware, model=model_parts
+            job.methods,
+            sweep.database,
+            cls.codebook,
+            sizes,
+            context_aware=cls.context_aware,
+            model=model_parts,
         )
         for m in job.methods:
             if m == "chance":
@@ -340,11 +302,11 @@ def sweep_frontier(
             else:
                 points.append(_point(job, m, cls.summary, whole, side[m]))
     return FrontierResults(
-        config=config,
+        config=sweep.config,
         points=tuple(points),
         chance_map=chance_map,
         chance_r1=chance_r1,
-        skipped=tuple(skipped),
+        skipped=skipped,
         codes=code_info,
         positives=positives,
     )

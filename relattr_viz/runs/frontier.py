@@ -23,12 +23,8 @@ from typing import TYPE_CHECKING, Any
 
 from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
 from relattr_viz.attributes.model import AttributeModel
-from relattr_viz.localization.frontier import (
-    FrontierConfig,
-    FrontierResults,
-    session_code_sizes,
-    sweep_frontier,
-)
+from relattr_viz.localization.frontier import session_code_sizes, sweep_frontier
+from relattr_viz.localization.frontier_types import FrontierConfig, FrontierResults
 from relattr_viz.progress import Progress
 from relattr_viz.runs.fit_session import fit_session_codes
 from relattr_viz.runs.results import describe_inputs, json_ready, run_versions

@@ -16,7 +16,7 @@ from relattr_viz.limits import resolve_workers
 from relattr_viz.progress import StageProgress, for_stage
 
 if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
-    from relattr_viz.localization.frontier import FrontierConfig
+    from relattr_viz.localization.frontier_types import FrontierConfig
     from relattr_viz.runs.frontier import FrontierRun
 
 __all__ = ["FrontierOutcome", "FrontierRequest", "run_frontier"]

@@ -22,7 +22,7 @@ from relattr_viz.errors import ConfigError, option_flag
 from relattr_viz.positive_kinds import LIST, PLACE
 
 if TYPE_CHECKING:
-    from relattr_viz.localization.frontier_results import FrontierPoint, FrontierResults
+    from relattr_viz.localization.frontier_types import FrontierPoint, FrontierResults
 
 __all__ = [
     "FIGURE_SUFFIXES",

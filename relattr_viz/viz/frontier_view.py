@@ -18,7 +18,7 @@ import numpy.typing as npt
 import rerun as rr
 import rerun.blueprint as rrb
 
-from relattr_viz.localization.frontier_results import FrontierPoint, FrontierResults
+from relattr_viz.localization.frontier_types import FrontierPoint, FrontierResults
 from relattr_viz.localization.methods import Kind, method_spec
 from relattr_viz.viz.charts import log_chart_axes
 from relattr_viz.viz.frontier_plot import SERIES_COLOURS

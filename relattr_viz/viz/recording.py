@@ -21,7 +21,7 @@ its AP and the running mAP. The entity tree is documented in :mod:`relattr_viz.v
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -196,18 +196,8 @@ def visualize(
     k = max([len(q.top_indices) for q in detail.queries], default=results.config.top_k)
     blueprint = _blueprint(grid, database, results, detail, explanation, k, whole_database)
     rec = new_recording(application_id)  # only our own timelines: query, utime, trial
-    scene = _Scene(
-        grid,
-        database,
-        queries,
-        results,
-        detail,
-        explanation,
-        k,
-        thumbnail_width,
-        whole_database=whole_database,
-        side_information=side_information,
-    )
+    scene = _Scene(grid, database, queries, results, detail, explanation, k, thumbnail_width)
+    scene = replace(scene, whole_database=whole_database, side_information=side_information)
     with publish(rec, blueprint, final, spawn=spawn, connect=connect, force=force):
         _log_static(rec, scene)
         _log_queries(rec, scene)

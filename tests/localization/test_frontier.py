@@ -15,7 +15,8 @@ import pytest
 from relattr_viz.errors import ConfigError
 from relattr_viz.localization import DescriptorSet, ProtocolConfig, run_protocol
 from relattr_viz.localization.config import WholeDatabaseConfig
-from relattr_viz.localization.frontier import FrontierConfig, sweep_frontier
+from relattr_viz.localization.frontier import sweep_frontier
+from relattr_viz.localization.frontier_types import FrontierConfig
 from relattr_viz.localization.methods import MAX_SIZED_BYTES, is_method, method_spec
 from relattr_viz.localization.wholedb import run_whole_database
 from tests.helpers.code_sets import make_set

@@ -11,8 +11,9 @@ from relattr_viz.errors import ConfigError
 from relattr_viz.localization import DescriptorSet, ProtocolConfig
 from relattr_viz.localization import frontier as frontier_mod
 from relattr_viz.localization.config import WholeDatabaseConfig
-from relattr_viz.localization.frontier import FrontierConfig, sweep_frontier
+from relattr_viz.localization.frontier import sweep_frontier
 from relattr_viz.localization.frontier_plan import WORK_STEPS, WorkMeter, check_frontier_draws, spans
+from relattr_viz.localization.frontier_types import FrontierConfig
 from relattr_viz.localization.sampling import sample_trials
 from tests.helpers.code_sets import make_set
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from relattr_viz.codes import Scheme, fit_code_set
 from relattr_viz.localization import ProtocolConfig
-from relattr_viz.localization.frontier import FrontierConfig, session_code_sizes, sweep_frontier
+from relattr_viz.localization.frontier import session_code_sizes, sweep_frontier
+from relattr_viz.localization.frontier_types import FrontierConfig
 from tests.helpers.code_sets import make_set
 
 D = 64

@@ -1,4 +1,5 @@
-"""The frontier's figures: one point per method and size, and the results of a sweep.
+"""The frontier's types: what a sweep sweeps (:class:`FrontierConfig`), one point per method and
+size, and the results of a sweep (:func:`~relattr_viz.localization.frontier.sweep_frontier`).
 
 A point gives the method's code bytes (``bytes``), what it holds besides them (``side_bytes``:
 :mod:`~relattr_viz.localization.side_info`), the two spread over the database
@@ -9,15 +10,64 @@ reference), and both protocols' headline figures with their spread.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass, field
+from typing import Any
 
+from relattr_viz.errors import ConfigError
+from relattr_viz.limits import MAX_PROTOTYPES
+from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
+from relattr_viz.localization.methods import MAX_SIZED_BYTES
 from relattr_viz.positive_kinds import RADIUS
 
-if TYPE_CHECKING:
-    from relattr_viz.localization.frontier import FrontierConfig
+__all__ = [
+    "DEFAULT_CODE_BYTES",
+    "DEFAULT_PROTOTYPE_RANGE",
+    "FrontierConfig",
+    "FrontierPoint",
+    "FrontierResults",
+]
 
-__all__ = ["FrontierPoint", "FrontierResults"]
+#: the sizes of the code sweep (bytes): powers of two, and BRS's and RRS's sizes at M = 6, N = 8
+DEFAULT_CODE_BYTES: tuple[int, ...] = (1, 2, 3, 4, 8, 16, 27, 32, 64)
+#: the prototype counts of the BRS and RRS series (4-bit ranks hold N + 1 <= 16 values)
+DEFAULT_PROTOTYPE_RANGE: tuple[int, ...] = tuple(range(2, MAX_PROTOTYPES + 1))
+
+
+@dataclass(frozen=True)
+class FrontierConfig:
+    """What the frontier sweeps. ``protocol`` gives trials, classes, the run's N, seed and radius."""
+
+    protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    whole: WholeDatabaseConfig | None = field(default_factory=WholeDatabaseConfig)  # None: class only
+    prototype_range: tuple[int, ...] = DEFAULT_PROTOTYPE_RANGE
+    code_bytes: tuple[int, ...] = DEFAULT_CODE_BYTES
+    osr: bool = True  # the model file's OSR-fit codes too, where it has them
+
+    def __post_init__(self) -> None:
+        bad_n = [n for n in self.prototype_range if not 1 <= n <= MAX_PROTOTYPES]
+        if not self.prototype_range or bad_n:
+            raise ConfigError(
+                f"must be numbers of prototypes in 1..{MAX_PROTOTYPES}, got {list(self.prototype_range)}",
+                option="prototype_range",
+            )
+        bad_b = [b for b in self.code_bytes if not 1 <= b <= MAX_SIZED_BYTES]
+        if bad_b:
+            raise ConfigError(
+                f"must be code sizes in 1..{MAX_SIZED_BYTES} bytes, got {list(self.code_bytes)}",
+                option="code_bytes",
+            )
+        for name, values in (("prototype_range", self.prototype_range), ("code_bytes", self.code_bytes)):
+            if len(set(values)) != len(values):
+                raise ConfigError(f"lists a value twice: {list(values)}", option=name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "protocol": self.protocol.to_dict(),
+            "draws": None if self.whole is None else self.whole.draws,
+            "prototype_range": list(self.prototype_range),
+            "code_bytes": list(self.code_bytes),
+            "osr": self.osr,
+        }
 
 
 @dataclass(frozen=True)
