@@ -91,6 +91,7 @@ def localize_many(
     rrd: Rrd = None,
     ray: o.RayFlags = o.RayFlags(),
     max_retries: MaxRetries = default(EngineOptions, "max_retries"),
+    fit_session: po.FitSession = None,
     force: o.ReplaceOutputs = False,
 ) -> None:
     """Localize every ordered pair (database session, query session) on Ray, into one matrix.
@@ -113,6 +114,7 @@ def localize_many(
             max_retries=max_retries,
             force=force,
             command=("relattr-viz", *sys.argv[1:]),
+            fit_session=fit_session,
         )
         with _pairs_progress() as progress:
             outcome = run_localize_many(

@@ -26,8 +26,9 @@ __all__ = ["LoadTask", "PairTask", "run_pairs"]
 
 #: ``load(path)``: a converted session as arrays (whatever the pair task takes), or its error
 LoadTask = Callable[[str], Any]
-#: ``pair(database, queries, config, model)``: one pair's results dict, or its error
-PairTask = Callable[[Any, Any, ProtocolConfig, str | None], dict[str, Any] | str]
+#: ``pair(database, queries, config, model, fit)``: one pair's results dict, or its error; ``fit``
+#: is the loaded ``--fit-session`` (None without one)
+PairTask = Callable[[Any, Any, ProtocolConfig, str | None, Any], dict[str, Any] | str]
 
 
 def run_pairs(
@@ -41,9 +42,11 @@ def run_pairs(
     progress: Progress | None = None,
     max_retries: int = 3,
     poll_s: float = 0.5,
+    fit_session: Path | None = None,
 ) -> MatrixRun:
     """Run ``pair`` on every pair of sessions (``entries`` indices) on the connected cluster, each
-    session loaded once by ``load``; ``progress(done, total)`` counts the pairs. A session that
+    session loaded once by ``load`` (``fit_session`` too, given to every pair); ``progress(done,
+    total)`` counts the pairs. A session that
     could not be read (its entry's ``error``) fails its pairs without a task. An interrupted run
     cancels nothing (``ray.cancel`` can abort Ray 2.61's driver: see
     :func:`~relattr_viz.cluster.engine.stop_tasks`): its tasks write no file, and end when the
@@ -64,12 +67,13 @@ def run_pairs(
         for i in used:
             if entries[i].error is None:
                 loaded[i] = load_remote.remote(str(entries[i].path))
+        fit = None if fit_session is None else load_remote.remote(str(Path(fit_session).resolve()))
         for db, q in pairs:
             bad = entries[db].error or entries[q].error
             if bad is not None:
                 cells[(db, q)] = Cell(db, q, error=bad)
             else:
-                refs[task.remote(loaded[db], loaded[q], config, model_arg)] = (db, q)
+                refs[task.remote(loaded[db], loaded[q], config, model_arg, fit)] = (db, q)
     finally:
         hold.release()
     if progress is not None:

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from relattr_viz.atomic import check_output_path
+from relattr_viz.atomic import check_distinct, check_output_path
 from relattr_viz.cluster.engine import RayOptions
 from relattr_viz.cluster.runner import EngineOptions
-from relattr_viz.errors import OutputError, RelattrError, printable
+from relattr_viz.errors import ConfigError, OutputError, RelattrError, printable
 from relattr_viz.localization.config import ProtocolConfig
 from relattr_viz.progress import Progress
 from relattr_viz.runs.matrix import MatrixRun, SessionEntry
@@ -48,6 +48,8 @@ class LocalizeManyRequest:
     max_retries: int = EngineOptions.max_retries
     force: bool = False
     command: tuple[str, ...] | None = None  # the command line, recorded in the results file
+    #: another converted session whose features fit every pair's ``-session`` codes (None: none)
+    fit_session: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,12 @@ def _check_outputs(request: LocalizeManyRequest) -> None:
         check_output_path(request.rrd, force=request.force)
         if request.rrd.suffix != ".rrd":
             raise OutputError("a Rerun recording must end in .rrd", request.rrd)
+    fit = request.fit_session
+    if fit is not None:
+        if not fit.exists():
+            raise ConfigError("does not exist", fit, option="fit_session")
+        outputs = [("matrix JSON", request.results)] + ([("recording", request.rrd)] if request.rrd else [])
+        check_distinct(outputs, [("fit session", fit)])
 
 
 def run_localize_many(
@@ -93,6 +101,7 @@ def run_localize_many(
             model=request.model,
             progress=progress,
             max_retries=request.max_retries,
+            fit_session=request.fit_session,
         )
     if on_run is not None:
         on_run(run)
@@ -116,14 +125,20 @@ def load_task(path: str) -> LoadedSession | str:
 
 
 def pair_task(
-    database: LoadedSession | str, queries: LoadedSession | str, config: ProtocolConfig, model: str | None
+    database: LoadedSession | str,
+    queries: LoadedSession | str,
+    config: ProtocolConfig,
+    model: str | None,
+    fit: LoadedSession | str | None = None,
 ) -> dict[str, Any] | str:
     """The localize stage on one pair of loaded sessions (a Ray task): its results dict, or its
-    error (a side that could not be loaded gives its own)."""
+    error (a side that could not be loaded gives its own). ``fit``: the loaded ``--fit-session``."""
     if isinstance(database, str):
         return database
     if isinstance(queries, str):
         return queries
+    if isinstance(fit, str):
+        return fit
     request = LocalizeRequest(
         database,
         queries,
@@ -131,6 +146,7 @@ def pair_task(
         model=None if model is None else Path(model),
         workers=1,
         whole_database=None,
+        fit_session=fit,
     )
     try:
         run = run_localize(request).run
@@ -148,9 +164,11 @@ def localize_many(
     progress: Progress | None = None,
     max_retries: int = 3,
     poll_s: float = 0.5,
+    fit_session: Path | None = None,
 ) -> MatrixRun:
     """Run every pair on the connected cluster, one :func:`pair_task` each (see
-    :func:`~relattr_viz.cluster.matrix.run_pairs`); a failed pair fails alone (its ``error``)."""
+    :func:`~relattr_viz.cluster.matrix.run_pairs`); a failed pair fails alone (its ``error``).
+    ``fit_session`` fits every pair's ``-session`` codes."""
     from relattr_viz.cluster.matrix import run_pairs
 
     return run_pairs(
@@ -163,4 +181,5 @@ def localize_many(
         progress=progress,
         max_retries=max_retries,
         poll_s=poll_s,
+        fit_session=fit_session,
     )

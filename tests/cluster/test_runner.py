@@ -375,6 +375,36 @@ def test_localize_many_cells_equal_single_localize(
     assert gaps[("2012-03-31", "2012-02-04")] == pytest.approx(-56.0)
 
 
+def test_localize_many_fits_the_session_codes_on_the_fit_session(
+    converted: Converted, ray_cluster: RayTestCluster
+) -> None:
+    """``--fit-session`` in localize-many: each pair's -session codes are fit on the third session,
+    and the cell is what a single localize with the same fit session gives."""
+    from relattr_viz.cluster.engine import ray_cluster as connect
+    from relattr_viz.localization import ProtocolConfig
+    from relattr_viz.runs.localize import localize
+    from relattr_viz.runs.matrix import collect_mcaps, read_entries
+    from relattr_viz.stages.localize_many import localize_many
+
+    config = ProtocolConfig(trials=5, classes=3, prototypes=2, seed=3, methods=("brs", "pq-brs-session"))
+    entries = read_entries(collect_mcaps([converted.out]))
+    fit = entries[2].path
+    with connect(ray_cluster.address):
+        run = localize_many(entries, [(0, 1), (1, 0)], config, model=GIST, fit_session=fit)
+    assert not run.failed
+    for cell in run.cells:
+        single = localize(
+            entries[cell.database].path, entries[cell.queries].path, config, model=GIST, fit_session=fit
+        )
+        assert cell.result is not None
+        assert cell.result["summary"] == single.to_dict()["summary"]
+        assert cell.result["codes"]["pq-brs-session"] == single.to_dict()["codes"]["pq-brs-session"]
+    with connect(ray_cluster.address):  # the fit session as a pair's database: that pair fails alone
+        again = localize_many(entries, [(2, 0), (0, 1)], config, model=GIST, fit_session=fit)
+    assert again.cells[0].error is not None and "fit" in again.cells[0].error
+    assert again.cells[1].result is not None
+
+
 def test_localize_many_cli_matrix_json_and_recording(
     dataset: Dataset, converted: Converted, ray_cluster: RayTestCluster, tmp_path: Path
 ) -> None:
