@@ -21,6 +21,7 @@ __all__ = [
     "MAX_GAP_S",
     "MAX_GRID_CELLS",
     "MAX_GRID_SIDE",
+    "MAX_METADATA_YAML_BYTES",
     "MAX_MIN_DISTANCE_M",
     "MAX_PROTOTYPES",
     "MAX_SAVED_MATCHES",
@@ -54,6 +55,9 @@ MAX_FRAME_PIXELS = 100_000_000
 #: Place-class grids: cells per side, and cells in all (the paper's grid is 10 x 10).
 MAX_GRID_SIDE = 10_000
 MAX_GRID_CELLS = 1_000_000
+#: A rosbag2 metadata.yaml is a few KB (the project's bags: 5 KB for nine topics); a larger one is
+#: refused before it is read (a link to /dev/zero, a sparse file of gigabytes).
+MAX_METADATA_YAML_BYTES = 1024 * 1024
 #: Trials of the protocol (the paper runs 100; every trial is kept in memory and in the results).
 MAX_TRIALS = 100_000
 #: Matches ``--save-rankings`` may keep in a results file (trials x methods x queries x 20), each
