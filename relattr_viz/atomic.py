@@ -132,8 +132,11 @@ def check_distinct(outputs: Sequence[tuple[str, Path]], inputs: Sequence[tuple[s
 
     ``outputs`` and ``inputs`` are ``(what, path)`` pairs (``what`` names the role in messages).
     Paths are compared after resolving symlinks and ``..``, and by inode where they exist (hard
-    links, bind mounts). An output may not be an input file, lie inside an input folder, or be
-    another output. ``--force`` does not change this: it only lets an output replace an older output.
+    links, bind mounts). An output may not be an input file, lie inside an input folder, hold an
+    input (an output folder, a rosbag2, is replaced whole), or be another output. A rosbag2 input
+    is given with the files in it (``session_inputs`` of :mod:`relattr_viz.mcapio.ros2.bag`), which
+    may be links to files elsewhere. ``--force`` does not change this: it only lets an output
+    replace an older output.
     """
     seen: list[tuple[str, Path, str, tuple[int, int] | None]] = []
     ins = []
@@ -152,6 +155,12 @@ def check_distinct(outputs: Sequence[tuple[str, Path]], inputs: Sequence[tuple[s
             if is_dir and (same or real.startswith(in_real.rstrip(os.sep) + os.sep)):
                 raise OutputError(
                     f"lies inside the {in_what} ({in_path}); outputs are never written into an input",
+                    out,
+                )
+            if in_real.startswith(real.rstrip(os.sep) + os.sep):
+                raise OutputError(
+                    f"holds the {in_what} ({in_path}); an output folder is replaced whole, and an "
+                    "input is never replaced",
                     out,
                 )
         for o_what, o_path, o_real, o_ident in seen:

@@ -29,6 +29,7 @@ from relattr_viz.errors import ConfigError, DatasetError, option_flag, printable
 from relattr_viz.grid import GridSpec, PlaceGrid
 from relattr_viz.limits import resolve_workers
 from relattr_viz.mcapio.output import check_session_output, session_output
+from relattr_viz.mcapio.ros2.bag import session_inputs
 from relattr_viz.mcapio.writer import SessionWriter
 from relattr_viz.positive_kinds import metric_positions
 from relattr_viz.progress import Progress
@@ -136,8 +137,8 @@ def check_convert_paths(
     inputs = list(source.inputs())
     if options.undistort_map is not None:
         inputs.append(("undistortion map", options.undistort_map))
-    if options.grid_from is not None:
-        inputs.append((f"{option_flag('grid_from')} session", options.grid_from))
+    if options.grid_from is not None:  # a bag: its metadata.yaml and .mcap too, links resolved
+        inputs += session_inputs(f"{option_flag('grid_from')} session", options.grid_from)
     if model is not None:
         inputs.append(("model file", model))
     check_distinct([("output", out)], inputs)

@@ -22,6 +22,7 @@ from relattr_viz.localization.methods import method_spec
 from relattr_viz.localization.paired import PairedComparison, class_protocol_pairs, whole_database_pairs
 from relattr_viz.localization.results import Rankings
 from relattr_viz.localization.side_info import side_information
+from relattr_viz.mcapio.ros2.bag import session_inputs
 from relattr_viz.progress import Progress
 from relattr_viz.runs.fit_session import localize_session_codes
 from relattr_viz.runs.results import (
@@ -274,10 +275,11 @@ def _whole_rankings(
 
 
 def run_inputs(run: LocalizeRun) -> list[tuple[str, Path]]:
-    """The files a run read (its two MCAPs and its model): no output of it may replace one."""
+    """The files a run read (its two MCAPs, a bag's with the files in it, and its model): no
+    output of it may replace one."""
     return [
-        ("database MCAP", run.database.path),
-        ("query MCAP", run.queries.path),
+        *session_inputs("database MCAP", run.database.path),
+        *session_inputs("query MCAP", run.queries.path),
         ("model file", run.model.path),
     ]
 

@@ -25,6 +25,7 @@ from relattr_viz.cluster.runner import EngineOptions, ManyResult, SessionOutcome
 from relattr_viz.cluster.verify import check_output
 from relattr_viz.conversion.options import ConvertOptions
 from relattr_viz.errors import OutputError, RelattrError, option_flag, printable
+from relattr_viz.mcapio.ros2.bag import session_inputs
 from relattr_viz.progress import ManyProgress
 from relattr_viz.stages.convert import ConvertRequest, GridOptions, run_convert
 
@@ -244,8 +245,8 @@ def _check_many_outputs(
             continue
     if options.undistort_map is not None:
         inputs.append(("undistortion map", options.undistort_map))
-    if options.grid_from is not None:
-        inputs.append((f"{option_flag('grid_from')} session", options.grid_from))
+    if options.grid_from is not None:  # a bag: its metadata.yaml and .mcap too, links resolved
+        inputs += session_inputs(f"{option_flag('grid_from')} session", options.grid_from)
     if request.model is not None:
         inputs.append(("model file", request.model))
     check_distinct([(f"output of {job.name}", job.out) for job in jobs], inputs)

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from relattr_viz.limits import resolve_workers
+from relattr_viz.mcapio.ros2.bag import session_inputs
 from relattr_viz.progress import StageProgress, for_stage
 
 if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
@@ -55,11 +56,11 @@ def run_frontier(request: FrontierRequest, progress: StageProgress | None = None
 
     resolve_workers(request.workers)
     outputs = frontier_outputs(request.out, request.figure, request.recording)
-    inputs = [("database MCAP", request.database), ("query MCAP", request.queries)]
+    inputs = session_inputs("database MCAP", request.database) + session_inputs("query MCAP", request.queries)
     if request.model is not None:
         inputs.append(("model file", request.model))
     if request.fit_session is not None:
-        inputs.append(("fit session", request.fit_session))
+        inputs += session_inputs("fit session", request.fit_session)
     check_frontier_outputs(outputs, inputs, request.force)
     if request.figure:
         from relattr_viz.viz.frontier_plot import check_plotting

@@ -12,6 +12,7 @@ from relattr_viz.atomic import check_distinct, check_output_path
 from relattr_viz.errors import ConfigError, option_flag
 from relattr_viz.limits import resolve_workers
 from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
+from relattr_viz.mcapio.ros2.bag import session_inputs
 from relattr_viz.progress import StageProgress, for_stage
 from relattr_viz.stages.record import RecordOptions, check_record, run_record
 
@@ -59,15 +60,16 @@ class LocalizeOutcome:
 
 def _check_localize_paths(request: LocalizeRequest) -> None:
     """No output of localize may be one of its inputs, or the other output."""
-    inputs = [
-        (what, side if isinstance(side, Path) else side.path)
+    inputs = [  # a bag with its metadata.yaml and .mcap, which may be links to files elsewhere
+        pair
         for what, side in (("database MCAP", request.database), ("query MCAP", request.queries))
+        for pair in session_inputs(what, side if isinstance(side, Path) else side.path)
     ]
     if request.model is not None:
         inputs.append(("model file", request.model))
     fit = request.fit_session
     if fit is not None:
-        inputs.append(("fit session", fit if isinstance(fit, Path) else fit.path))
+        inputs += session_inputs("fit session", fit if isinstance(fit, Path) else fit.path)
     rrd = request.recording.rrd if request.recording is not None else None
     outputs = [
         (what, p) for what, p in (("results file", request.results), ("recording", rrd)) if p is not None

@@ -290,3 +290,52 @@ def test_a_member_that_is_not_a_file_is_named_for_what_it_is(bags: Bags, tmp_pat
         os.mkfifo(mcap)
         needle = "not a regular file"
     _refused(bag, bags, tmp_path, "bag_0.mcap", needle)
+
+
+def _linked_member(bags: Bags, tmp_path: Path, member: str) -> tuple[Path, Path]:
+    """A bag whose ``member`` (its .mcap or metadata.yaml) is a symlink to a file F outside it."""
+    bag = _bag(bags, tmp_path)
+    name = "bag_0.mcap" if member == "mcap" else "metadata.yaml"
+    target = tmp_path / f"F-{name}"
+    (bag / name).rename(target)
+    (bag / name).symlink_to(target)
+    return bag, target
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("member", ["mcap", "metadata"])
+def test_localize_never_replaces_a_bag_member_through_a_link(bags: Bags, tmp_path: Path, member: str) -> None:
+    """issue 28 #2 (the .mcap); of my own, the same through a linked metadata.yaml: ``-o F --force``
+    replaced F with the results."""
+    bag, target = _linked_member(bags, tmp_path, member)
+    before = snapshot(target)
+    r = _localize(bag, bags, target, "--force")
+    sole_error_line(r, str(target), "is the database MCAP", "never replaced")
+    assert snapshot(target) == before
+
+
+@pytest.mark.slow
+def test_convert_never_replaces_the_grid_from_bag_member_through_a_link(bags: Bags, tmp_path: Path) -> None:
+    """issue 28 #2: ``convert --grid-from BAG -o F --force`` replaced F with the new MCAP."""
+    bag, target = _linked_member(bags, tmp_path, "mcap")
+    before = snapshot(target)
+    r = cli(
+        "convert", bags.root, "-s", bags.dates[1], "--grid-from", bag, "-o", target, "--force",
+        "--no-descriptors", "--workers", 1,
+    )  # fmt: skip
+    sole_error_line(r, str(target), "--grid-from session", "never replaced")
+    assert snapshot(target) == before
+
+
+@pytest.mark.slow
+def test_a_bag_output_never_replaces_a_folder_holding_an_input(bags: Bags, tmp_path: Path) -> None:
+    """Of my own: ``convert --profile ros2 -o BAG --force --grid-from BAG/BAG_0.mcap`` replaced the
+    bag that held its own --grid-from session."""
+    bag = _bag(bags, tmp_path)
+    before = snapshot(bag)
+    r = cli(
+        "convert", bags.root, "-s", bags.dates[1], "--profile", "ros2", "--grid-from", bag / "bag_0.mcap",
+        "-o", bag, "--force", "--no-descriptors", "--workers", 1,
+    )  # fmt: skip
+    sole_error_line(r, str(bag), "holds the --grid-from session")
+    assert snapshot(bag) == before

@@ -24,6 +24,7 @@ __all__ = [
     "is_bag_folder",
     "metadata_yaml",
     "read_bag_metadata",
+    "session_inputs",
 ]
 
 METADATA_FILE = "metadata.yaml"
@@ -360,3 +361,15 @@ def read_bag_metadata(folder: Path) -> BagMetadata:
         start_ns=_value(info, ("starting_time", "nanoseconds_since_epoch"), int, path),
         duration_ns=_value(info, ("duration", "nanoseconds"), int, path),
     )
+
+
+def session_inputs(what: str, path: Path) -> list[tuple[str, Path]]:
+    """``(what, path)`` and, when ``path`` is a folder (a rosbag2), the files in it that a run
+    reads: its metadata.yaml and the .mcap that names. Either may be a link to a file elsewhere, so
+    :func:`~relattr_viz.atomic.check_distinct` must compare them, not only the folder, with every
+    output."""
+    path = Path(path)
+    if not path.is_dir():
+        return [(what, path)]
+    bag = read_bag_metadata(path)
+    return [(what, path), (f"{what}'s {METADATA_FILE}", bag.path), (f"{what}'s .mcap", bag.mcap)]
