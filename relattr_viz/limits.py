@@ -21,6 +21,7 @@ __all__ = [
     "MAX_GAP_S",
     "MAX_GRID_CELLS",
     "MAX_GRID_SIDE",
+    "MAX_MESSAGE_DEFINITION_BYTES",
     "MAX_METADATA_YAML_BYTES",
     "MAX_MIN_DISTANCE_M",
     "MAX_PROTOTYPES",
@@ -58,6 +59,9 @@ MAX_GRID_CELLS = 1_000_000
 #: A rosbag2 metadata.yaml is a few KB (the project's bags: 5 KB for nine topics); a larger one is
 #: refused before it is read (a link to /dev/zero, a sparse file of gigabytes).
 MAX_METADATA_YAML_BYTES = 1024 * 1024
+#: A ROS 2 message definition in an MCAP schema (a type and every type it uses: the project's
+#: largest, CameraInfo, is 1 KB).
+MAX_MESSAGE_DEFINITION_BYTES = 64 * 1024
 #: Trials of the protocol (the paper runs 100; every trial is kept in memory and in the results).
 MAX_TRIALS = 100_000
 #: Matches ``--save-rankings`` may keep in a results file (trials x methods x queries x 20), each

@@ -1,6 +1,7 @@
 """Decoding a converted session's messages in either profile: Foxglove protobuf messages (the
-default) or ROS 2 messages in CDR (``ros2``, decoded by ``mcap_ros2`` from the definitions in the
-file), each channel checked against the schema its topic must have; poses in NCLT's axes."""
+default) or ROS 2 messages in CDR (``ros2``, decoded with the project's own definitions once the
+file's are found to be the same, :mod:`.ros2.definitions`), each channel checked against the schema
+its topic must have; poses in NCLT's axes, within the positions' bound."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from typing import Any
 
 from mcap.records import Channel, Schema
 
-from relattr_viz.errors import McapFormatError
+from relattr_viz.errors import McapFormatError, printable, shown
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.encoding import ROS2
 
@@ -41,29 +42,47 @@ def message_decoder(
     if channel is None:
         raise McapFormatError(f"has no {topic} channel", path)
     if schema is None or schema.name != name or channel.message_encoding != encoding:
-        found = schema.name if schema is not None else "none"
+        found = printable(shown(schema.name))[:80] if schema is not None else "none"
         raise McapFormatError(
-            f"channel {topic} has schema {found} ({channel.message_encoding}), expected {name} ({encoding})",
+            f"channel {topic} has schema {found} ({printable(shown(channel.message_encoding))[:40]}), "
+            f"expected {name} ({encoding})",
             path,
         )
     if profile == ROS2:
-        from mcap_ros2.decoder import DecoderFactory
-
-        try:
-            dec = DecoderFactory().decoder_for(channel.message_encoding, schema)
-        except Exception as exc:  # a definition that does not parse
-            raise McapFormatError(
-                f"channel {topic}: its message definition is unreadable ({exc})", path
-            ) from exc
-        if dec is None:
-            raise McapFormatError(f"channel {topic}: its schema is not a ros2msg definition", path)
-        return dec
+        return _ros2_decoder(topic, name, schema, path)
     cls = _protobuf_type(topic)
 
     def decode(data: bytes) -> Any:
         msg = cls()
         msg.ParseFromString(data)
         return msg
+
+    return decode
+
+
+def _ros2_decoder(topic: str, name: str, schema: Schema, path: Path) -> Callable[[bytes], Any]:
+    """The decoder of ``topic``'s CDR messages: the file's definition must be the project's own
+    (:func:`~relattr_viz.mcapio.ros2.definitions.check_definition`), and the messages are read
+    with the project's, every array bounded by the bytes left."""
+    from relattr_viz.mcapio.ros2.cdr_reader import CdrError, message_reader
+    from relattr_viz.mcapio.ros2.definitions import check_definition, parse_definitions
+    from relattr_viz.mcapio.ros2.msgdefs import schema_text
+
+    if schema.encoding != "ros2msg":
+        raise McapFormatError(
+            f"channel {topic}: its schema encoding is {printable(shown(schema.encoding))[:40]!r}, "
+            "not a ros2msg definition",
+            path,
+        )
+    expected = parse_definitions(name, schema_text(name))
+    check_definition(topic, name, schema.data, expected, path)
+    read = message_reader(expected, name)
+
+    def decode(data: bytes) -> Any:
+        try:
+            return read(data)
+        except CdrError as exc:
+            raise McapFormatError(f"channel {topic}: a message that is not a {name} ({exc})", path) from exc
 
     return decode
 

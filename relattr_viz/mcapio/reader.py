@@ -3,9 +3,9 @@
 :class:`SessionReader` checks that a file is whole and was made by ``relattr-viz convert``, and
 gives the frames' times, poses and place classes, the descriptors with the model that made them,
 and any frame's JPEG. It reads both profiles, told apart by the MCAP header's profile: the default
-one (Foxglove protobuf messages in one file) and ``ros2`` (ROS 2 messages in CDR, decoded by
-``mcap_ros2`` from the definitions in the file), given as the rosbag2 folder, whose metadata.yaml
-must agree with the .mcap, or as the .mcap in it. Poses come back in NCLT's axes either way.
+one (Foxglove protobuf messages in one file) and ``ros2`` (ROS 2 messages in CDR, read with the
+project's own definitions once the file's are found the same), given as the rosbag2 folder, whose
+metadata.yaml must agree with the .mcap, or as the .mcap in it. Poses come back in NCLT's axes either way.
 Every problem is a :class:`~relattr_viz.errors.McapFormatError` that names the file and says what
 is missing and how to make it. Opening the file safely is :mod:`.mcap_file`'s, decoding the
 messages of either profile :mod:`.decoding`'s.

@@ -11,6 +11,7 @@ import os
 import resource
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,12 +19,17 @@ from typing import Any
 import pytest
 import yaml
 
+from relattr_viz.errors import McapFormatError
+from relattr_viz.mcapio.reader import SessionReader
 from relattr_viz.mcapio.ros2.msgdefs import schema_text
 from tests.helpers.cli import cli, sole_error_line
 from tests.helpers.faults import snapshot
 from tests.helpers.ros2_bags import (
+    append_sequence_count,
     copy_bag,
     edit_metadata,
+    keep,
+    rewrite_topic,
 )
 
 pytestmark = pytest.mark.faults
@@ -339,3 +345,153 @@ def test_a_bag_output_never_replaces_a_folder_holding_an_input(bags: Bags, tmp_p
     )  # fmt: skip
     sole_error_line(r, str(bag), "holds the --grid-from session")
     assert snapshot(bag) == before
+
+
+# -- message definitions inside the bag (defects 5 and 6) ------------------------------------------
+
+
+def _set(field: str, value: object, old: str = "class_id") -> Callable[[dict[str, Any]], None]:
+    def edit(m: dict[str, Any]) -> None:
+        m.pop(old, None)
+        m[field] = value
+
+    return edit
+
+
+#: case -> (topic, definition, edit of each message, the field the line must name)
+DEFINITIONS: dict[str, tuple[str, str, Callable[[dict[str, Any]], None], str]] = {
+    # issue 28 #5
+    "string-class-id": (
+        "/place_class",
+        PLACE_CLASS.replace("int32 class_id", "string class_id"),
+        _set("class_id", "3"),
+        "class_id",
+    ),
+    "renamed-class-id": (
+        "/place_class",
+        PLACE_CLASS.replace("int32 class_id", "int32 klass"),
+        _set("klass", 3),
+        "klass",
+    ),
+    "pose-without-pose": (
+        "/pose",
+        POSE.replace("std_msgs/Header header\nPose pose\n", "std_msgs/Header header\n", 1),
+        _set("x", None, "pose"),
+        "pose",
+    ),
+    "int64-class-2**40": (
+        "/place_class",
+        PLACE_CLASS.replace("int32 class_id", "int64 class_id"),
+        _set("class_id", 2**40),
+        "int64 class_id",
+    ),
+    # issue 28, minor
+    "float-class-3.7": (
+        "/place_class",
+        PLACE_CLASS.replace("int32 class_id", "float64 class_id"),
+        _set("class_id", 3.7),
+        "float64 class_id",
+    ),
+    "uint64-class-2**64-1": (
+        "/place_class",
+        PLACE_CLASS.replace("int32 class_id", "uint64 class_id"),
+        _set("class_id", 2**64 - 1),
+        "uint64 class_id",
+    ),
+    # of my own
+    "extra-field": (
+        "/place_class",
+        PLACE_CLASS.replace("string source\n", "string source\nstring note\n"),
+        _set("note", "x", "none"),
+        "note",
+    ),
+    "float64-scores": (
+        "/descriptors",
+        DESCRIPTOR.replace("float32[] attribute_scores", "float64[] attribute_scores"),
+        lambda m: None,
+        "attribute_scores",
+    ),
+    "redefined-header": (
+        "/pose",
+        POSE.replace(
+            "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp", "MSG: std_msgs/Header\nfloat64 stamp"
+        ),
+        _set("header", {"stamp": 1.5, "frame_id": "map"}, "header"),
+        "header.stamp",
+    ),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", sorted(DEFINITIONS))
+def test_a_changed_message_definition_is_refused(bags: Bags, tmp_path: Path, case: str) -> None:
+    """issue 28 #5: the type's name kept, its fields changed: a traceback (ValueError, AttributeError,
+    OverflowError), or a run on values the tool never wrote."""
+    topic, definition, edit, field = DEFINITIONS[case]
+    bag = _bag(bags, tmp_path)
+    rewrite_topic(bag, topic, definition, edit)
+    line = _refused(bag, bags, tmp_path, "bag_0.mcap", topic, field, "definition")
+    assert "-1" not in line.split("definition", 1)[1]
+
+
+@pytest.mark.slow
+def test_an_image_definition_with_text_data_is_refused(bags: Bags, tmp_path: Path) -> None:
+    """Of my own: a CompressedImage whose data is a string ended in a TypeError when read."""
+    bag = _bag(bags, tmp_path)
+    rewrite_topic(
+        bag,
+        "/camera/image/compressed",
+        IMAGE.replace("uint8[] data", "string data"),
+        _set("data", "jpeg", "data"),
+    )
+    with pytest.raises(McapFormatError, match="data") as ei, SessionReader(bag) as r:
+        list(r.images())
+    assert "/camera/image/compressed" in str(ei.value)
+
+
+AMPLIFIED = {
+    # issue 28 #6: a fixed array of 4294967295 one-byte elements, the message bytes unchanged
+    "fixed-array": (
+        PLACE_CLASS.replace("string source\n", "string source\nrelattr_viz_msgs/Inner[4294967295] pad\n")
+        + f"{SEP}\nMSG: relattr_viz_msgs/Inner\nuint8[1] z\n",
+        keep,
+    ),
+    # of my own: a sequence of them, its count (2**32 - 1) appended to the message's bytes
+    "sequence": (
+        PLACE_CLASS.replace("string source\n", "string source\nrelattr_viz_msgs/Inner[] pad\n")
+        + f"{SEP}\nMSG: relattr_viz_msgs/Inner\nuint8[1] z\n",
+        append_sequence_count(2**32 - 1),
+    ),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", sorted(AMPLIFIED))
+def test_a_definition_that_amplifies_the_message_is_refused(bags: Bags, tmp_path: Path, case: str) -> None:
+    """issue 28 #6: 800 MB and growing, the decoder looping over 2**32 elements past the bytes' end."""
+    definition, raw = AMPLIFIED[case]
+    bag = _bag(bags, tmp_path)
+    rewrite_topic(bag, "/place_class", definition, raw=raw)
+    _localize_bounded(bag, bags, tmp_path, str(bag / "bag_0.mcap"), "/place_class", "pad")
+
+
+#: definition, message bytes (after the 4-byte header): each asks for more than the bytes hold
+BOUNDED = {
+    "fixed-array": ("pkg/Inner[4294967295] pad\n" + f"{SEP}\nMSG: pkg/Inner\nuint8[1] z\n", b""),
+    "sequence": ("pkg/Inner[] pad\n" + f"{SEP}\nMSG: pkg/Inner\nuint8[1] z\n", b"\xff\xff\xff\xff"),
+    "string": ("string s\n", b"\xff\xff\xff\x7f" + b"abc"),
+    "float64-sequence": ("float64[] d\n", b"\x00\x00\x00\x40"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BOUNDED))
+def test_the_decoder_bounds_every_array_by_the_bytes_left(case: str) -> None:
+    """issue 28 #6, the decoder's own bound (the definition check comes first in the reader): an
+    array is refused before it is allocated when its elements cannot fit in the bytes left."""
+    from relattr_viz.mcapio.ros2.cdr_reader import CdrError, message_reader
+    from relattr_viz.mcapio.ros2.definitions import parse_definitions
+
+    definition, body = BOUNDED[case]
+    read = message_reader(parse_definitions("pkg/msg/Top", definition), "pkg/msg/Top")
+    with pytest.raises(CdrError, match="left"):
+        read(b"\x00\x01\x00\x00" + body)

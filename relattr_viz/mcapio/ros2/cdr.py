@@ -4,8 +4,9 @@ and rosbag2 stores, for the fixed set of messages the ``ros2`` profile writes.
 Each primitive is aligned to its own size, counted from the end of the 4-byte encapsulation
 header; a string is its length with the terminating NUL, its UTF-8 bytes and the NUL; a sequence
 (``T[]``) is its element count and the elements; a fixed array (``T[n]``) the elements only. The
-messages are decoded in the project by ``mcap_ros2`` from the definitions written into the file,
-and in the tests also by ``rosbags``, so this encoder is checked by two independent decoders.
+messages are decoded in the project by :mod:`.cdr_reader` (with the project's own definitions, once
+a file's are found the same), and in the tests also by ``mcap_ros2`` and ``rosbags``, so this
+encoder is checked by independent decoders.
 """
 
 from __future__ import annotations
