@@ -9,13 +9,19 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
 from mcap.records import Channel, Schema
 
 from relattr_viz.errors import McapFormatError, printable, shown
+from relattr_viz.limits import MAX_ABS_POSITION_M
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.encoding import ROS2
 
-__all__ = ["message_decoder", "pose_values"]
+__all__ = ["POSE_FIELDS", "check_poses", "message_decoder", "pose_values"]
+
+#: the seven values of a pose, in NCLT's axes
+POSE_FIELDS = ("x (north)", "y (east)", "z (down)", "qx", "qy", "qz", "qw")
 
 
 def _expected(profile: str, topic: str) -> tuple[str, str]:
@@ -96,3 +102,18 @@ def pose_values(profile: str, m: Any) -> tuple[float, ...]:
 
     xyz, q = enu_to_ned((p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
     return (*xyz, *q)
+
+
+def check_poses(utime: npt.NDArray[np.int64], values: npt.NDArray[np.float64], path: Path) -> None:
+    """McapFormatError at the first pose value (``values``: one row of :data:`POSE_FIELDS` per
+    frame) that is neither NaN (a frame without a position) nor within ±1000 km, the bound of every
+    position the tool reads (:data:`~relattr_viz.limits.MAX_ABS_POSITION_M`)."""
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.isnan(values) | (np.abs(values) <= MAX_ABS_POSITION_M))
+    if bad.any():
+        i, j = (int(k) for k in np.argwhere(bad)[0])
+        raise McapFormatError(
+            f"the pose at utime {int(utime[i])} has {POSE_FIELDS[j]} {float(values[i, j]):g}, beyond the "
+            f"±{MAX_ABS_POSITION_M / 1000:.0f} km that bounds every position",
+            path,
+        )

@@ -25,12 +25,12 @@ import numpy as np
 import numpy.typing as npt
 from mcap.exceptions import McapError
 
-from relattr_viz.errors import ConfigError, McapFormatError, option_flag, printable
+from relattr_viz.errors import ConfigError, McapFormatError, option_flag, printable, shown
 from relattr_viz.geo import NCLT_GEO, GeoReference, geo_from_dict
 from relattr_viz.grid import PlaceGrid
 from relattr_viz.mcapio import schemas as S
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
-from relattr_viz.mcapio.decoding import message_decoder, pose_values
+from relattr_viz.mcapio.decoding import check_poses, message_decoder, pose_values
 from relattr_viz.mcapio.encoding import FOXGLOVE, ROS2
 from relattr_viz.mcapio.mcap_file import open_mcap, read_summary, unreadable
 
@@ -224,6 +224,8 @@ class SessionReader:
         try:
             grid = PlaceGrid.from_dict(md["grid"])
             camera = md.get("camera", 5)
+            if camera is not None and (type(camera) is not int or camera not in range(6)):
+                raise ValueError(f"camera {printable(shown(repr(camera)))[:40]}: not one of the six, 0..5")
             return SessionInfo(
                 session=printable(str(md.get("session", ""))),
                 camera=None if camera is None else int(camera),
@@ -277,30 +279,30 @@ class SessionReader:
         except Exception as exc:  # the mcap, protobuf and CDR decoders raise many kinds on bad bytes
             raise unreadable(self.path, exc) from exc
 
+    def _read(self, topic: str, fields: Callable[[Any], Any]) -> Iterator[tuple[int, Any]]:
+        """(utime, ``fields`` of the message) of every message on ``topic``; a field the message
+        lacks or holds in another type is an error naming the file, the topic and the frame."""
+        for t, m in self._iter(topic):
+            try:
+                yield t // 1000, fields(m)
+            except (AttributeError, TypeError, ValueError, OverflowError) as exc:
+                raise McapFormatError(f"{topic} message at utime {t // 1000}: {exc}", self.path) from exc
+
     def frames(self) -> FrameTable:
-        """Times, poses and place classes of every frame, sorted by time."""
-        pose_t: list[int] = []
-        xyzq: list[tuple[float, ...]] = []
-        for t, m in self._iter(S.POSE_TOPIC):
-            pose_t.append(t // 1000)
-            xyzq.append(pose_values(self.profile, m))
-        cls_t: list[int] = []
-        cls_id: list[int] = []
-        names: list[str] = []
-        for t, m in self._iter(S.PLACE_CLASS_TOPIC):
-            cls_t.append(t // 1000)
-            cls_id.append(m.class_id)
-            names.append(getattr(m, "source", "") or str(t // 1000))
-        ut = np.asarray(pose_t, dtype=np.int64)
-        if not np.array_equal(ut, np.asarray(cls_t, dtype=np.int64)):
+        """Times, poses and place classes of every frame, sorted by time; poses within the bound."""
+        poses = list(self._read(S.POSE_TOPIC, lambda m: pose_values(self.profile, m)))
+        classes = list(self._read(S.PLACE_CLASS_TOPIC, lambda m: (int(m.class_id), getattr(m, "source", ""))))
+        ut = np.asarray([u for u, _ in poses], dtype=np.int64)
+        if not np.array_equal(ut, np.asarray([u for u, _ in classes], dtype=np.int64)):
             raise McapFormatError("pose and place-class channels do not hold the same frames", self.path)
-        arr = np.asarray(xyzq, dtype=np.float64).reshape(-1, 7)
+        arr = np.asarray([v for _, v in poses], dtype=np.float64).reshape(-1, 7)
+        check_poses(ut, arr, self.path)
         return FrameTable(
             utime=ut,
             xyz=np.ascontiguousarray(arr[:, :3]),
             quat_xyzw=np.ascontiguousarray(arr[:, 3:]),
-            class_id=np.asarray(cls_id, dtype=np.int32),
-            names=tuple(names),
+            class_id=np.asarray([c for _, (c, _) in classes], dtype=np.int32),
+            names=tuple(source or str(u) for u, (_, source) in classes),
         )
 
     def place_ids(self) -> PlaceIds | None:

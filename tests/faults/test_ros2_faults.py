@@ -29,6 +29,7 @@ from tests.helpers.ros2_bags import (
     copy_bag,
     edit_metadata,
     keep,
+    rewrite_mcap,
     rewrite_topic,
 )
 
@@ -473,6 +474,43 @@ def test_a_definition_that_amplifies_the_message_is_refused(bags: Bags, tmp_path
     bag = _bag(bags, tmp_path)
     rewrite_topic(bag, "/place_class", definition, raw=raw)
     _localize_bounded(bag, bags, tmp_path, str(bag / "bag_0.mcap"), "/place_class", "pad")
+
+
+# -- values --------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("profile", ["ros2", "foxglove"])
+def test_a_pose_beyond_the_positions_bound_is_refused(bags: Bags, tmp_path: Path, profile: str) -> None:
+    """issue 28, minor: x of 1e300 "succeeded" with 0 of 68 queries scored."""
+    if profile == "ros2":
+        bag = _bag(bags, tmp_path)
+        rewrite_topic(bag, "/pose", None, lambda m: m["pose"]["position"].update(x=1e300), only_first=True)
+        _refused(bag, bags, tmp_path, "bag_0.mcap", "pose", "1e+300", "1000 km")
+        return
+
+    def far(m: Any) -> None:
+        m.pose.position.x = 1e300
+
+    bad = rewrite_mcap(bags.mcap, tmp_path / "bad.mcap", "/pose", edit=far, only_first=True)
+    out = tmp_path / "results.json"
+    sole_error_line(
+        cli("localize", bad, bags.queries, "--trials", 1, "--out", out), str(bad), "1e+300", "1000 km"
+    )
+    assert not out.exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("camera", [1e400, 3.7, "5", 9, True])
+def test_a_metadata_record_camera_that_is_not_one_of_six_is_refused(
+    bags: Bags, tmp_path: Path, camera: object
+) -> None:
+    """Of my own: the metadata record's camera went through int(): 1e400 (inf) an OverflowError
+    traceback, 3.7 read as 3, "5" as 5, 9 and true accepted."""
+    bad = rewrite_mcap(bags.mcap, tmp_path / "bad.mcap", metadata=lambda md: md.update(camera=camera))
+    out = tmp_path / "results.json"
+    sole_error_line(cli("localize", bad, bags.queries, "--trials", 1, "--out", out), str(bad), "camera")
+    assert not out.exists()
 
 
 #: definition, message bytes (after the 4-byte header): each asks for more than the bytes hold
