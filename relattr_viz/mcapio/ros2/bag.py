@@ -289,10 +289,17 @@ def _load_yaml(path: Path, folder: Path) -> Any:
                 )
         return yaml.load(text, Loader=_LOADER)
     except (yaml.YAMLError, RecursionError) as exc:
-        lines = str(exc).strip().splitlines()
-        raise McapFormatError(
-            f"is not valid YAML ({_short(lines[0] if lines else type(exc).__name__, 120)})", path
-        ) from exc
+        raise McapFormatError(f"is not valid YAML ({_yaml_problem(exc)})", path) from exc
+
+
+def _yaml_problem(exc: BaseException) -> str:
+    """What the YAML parser found wrong, and where, in one short line."""
+    if isinstance(exc, yaml.MarkedYAMLError):
+        mark = exc.problem_mark
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        return _short(": ".join(p for p in (exc.context, exc.problem) if p) + where, 120)
+    lines = str(exc).strip().splitlines()
+    return _short(lines[0] if lines else type(exc).__name__, 120)
 
 
 def _member(folder: Path, files: Any, path: Path) -> Path:
