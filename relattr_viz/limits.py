@@ -21,6 +21,8 @@ __all__ = [
     "MAX_GAP_S",
     "MAX_GRID_CELLS",
     "MAX_GRID_SIDE",
+    "MAX_IMPORT_BYTES",
+    "MAX_IMPORT_DIMS",
     "MAX_MIN_DISTANCE_M",
     "MAX_PROTOTYPES",
     "MAX_SAVED_MATCHES",
@@ -59,6 +61,12 @@ MAX_TRIALS = 100_000
 #: Matches ``--save-rankings`` may keep in a results file (trials x methods x queries x 20), each
 #: about 40 bytes of JSON: at most about 80 MB of file and a few hundred MB of memory to write it.
 MAX_SAVED_MATCHES = 2_000_000
+#: Bytes an imported descriptor file (``--ext``) may hold in its matrix (or names list), checked
+#: from the .npy header or the HDF5 shapes before any data is read: 30,000 images x 8,192 float32
+#: dimensions is under 1 GiB.
+MAX_IMPORT_BYTES = 4 * 1024**3
+#: Dimensions of an imported descriptor.
+MAX_IMPORT_DIMS = 65_536
 #: Matches shown per query in a recording (one view per match).
 MAX_TOP_K = 100
 #: Bits of a stored rank; ranks run 1..N+1 and are stored as 0..N, so at most 15 prototypes (here,

@@ -25,6 +25,7 @@ from relattr_viz.cli import (  # noqa: F401  (each registers its command on the 
     codes_cmd,
     convert_cmd,
     demo_cmd,
+    export_cmd,
     frontier_cmd,
     localize_cmd,
     localize_many_cmd,

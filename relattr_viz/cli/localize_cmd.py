@@ -23,7 +23,7 @@ from relattr_viz.stages.record import RecordOptions
 if TYPE_CHECKING:
     from relattr_viz.runs.localize import LocalizeRun
 
-__all__ = ["RecordFlags", "localize", "same_session"]
+__all__ = ["PairsFlags", "RecordFlags", "localize", "same_session"]
 
 
 def same_session(run: LocalizeRun) -> str | None:
@@ -76,6 +76,24 @@ SaveRankings = Annotated[
 
 
 @dataclass(frozen=True)
+class PairsFlags:
+    """hloc's retrieval pairs: where, by which method, how many matches a query."""
+
+    pairs_out: Annotated[
+        Path | None,
+        typer.Option(
+            "--pairs-out",
+            help="Write hloc's retrieval pairs here: 'query_name db_name' lines, each query's first "
+            "--pairs-k matches in the whole database by --pairs-method.",
+        ),
+    ] = None
+    pairs_method: Annotated[str, typer.Option(help="The method that ranks the pairs (one of the run's).")] = (
+        "brs"
+    )
+    pairs_k: Annotated[int, typer.Option(help="Matches per query in the pairs file (1 to 100).")] = 20
+
+
+@dataclass(frozen=True)
 class RecordFlags:
     """The Rerun recording of one trial (:class:`RecordOptions`): where it goes, what it shows."""
 
@@ -121,10 +139,13 @@ def localize(
     whole_database: po.WholeDatabase = True,
     draws: po.Draws = po.draws_default,
     fit_session: po.FitSession = None,
+    ext: o.Ext = None,
+    pairs: PairsFlags = PairsFlags(),
     force: o.ReplaceOutputs = False,
 ) -> None:
     """Place recognition between two converted sessions with the paper's protocol."""
     from relattr_viz.localization.config import WholeDatabaseConfig
+    from relattr_viz.runs.descriptor_files import ExternalSpec
     from relattr_viz.stages.localize import LocalizeRequest, run_localize
 
     t0 = time.perf_counter()
@@ -144,11 +165,16 @@ def localize(
             whole_database=WholeDatabaseConfig(draws=draws) if whole_database else None,
             curves=curves,
             fit_session=fit_session,
+            ext=tuple(ExternalSpec.parse(text) for text in ext or ()),
+            pairs_out=pairs.pairs_out,
+            pairs_method=pairs.pairs_method,
+            pairs_k=pairs.pairs_k,
         )
         with staged_progress() as progress:
             outcome = run_localize(request, progress, on_run=_show_run(wide))
-        if outcome.results is not None:
-            say(f"wrote {outcome.results}")
+        for written in (outcome.results, outcome.pairs):
+            if written is not None:
+                say(f"wrote {written}")
         for figure in outcome.curves:
             say(f"wrote {figure}")
         if outcome.recording is not None:

@@ -26,6 +26,7 @@ __all__ = [
     "DescriptorFlags",
     "DescriptorModel",
     "EngineFlags",
+    "Ext",
     "FrameFlags",
     "GridFlags",
     "ModelOut",
@@ -73,6 +74,17 @@ ScoringThreads = Annotated[
 ]
 DescriptorModel = Annotated[
     Path | None, typer.Option(help="Attribute model that made the descriptors (default: shipped).")
+]
+Ext = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--ext",
+        metavar="NAME=FILE[,QFILE]",
+        help="Import a descriptor computed elsewhere as method ext-NAME (with its codes at BRS's and "
+        "RRS's sizes, fit on the map): hloc's global-features .h5, a .npy matrix with FILE.names.txt, "
+        "or a .npz (descriptors, names); one file for both sessions, or the database's,queries'. "
+        "Frames are found by their file names. Repeatable.",
+    ),
 ]
 Wide = Annotated[
     bool, typer.Option("--wide", help="Also show the metric-space results (recall in metres, errors).")

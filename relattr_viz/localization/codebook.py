@@ -25,7 +25,7 @@ from relattr_viz.localization.methods import DEFAULT_METHODS, FIT_ON, Kind, Meth
 if TYPE_CHECKING:
     from relattr_viz.codes import CodeFits, EncodedSet, FittedCode, PcaBasis
 
-__all__ = ["CodeBook", "code_bytes", "default_methods"]
+__all__ = ["CodeBook", "code_bytes", "default_methods", "external_run_methods"]
 
 
 def code_bytes(spec: MethodSpec, attributes: int, prototypes: int) -> int:
@@ -41,13 +41,39 @@ def code_bytes(spec: MethodSpec, attributes: int, prototypes: int) -> int:
     return 0
 
 
+def external_run_methods(
+    source: str, dim: int, attributes: int, prototypes: int
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The methods an imported descriptor of ``dim`` dimensions adds to a run at M =
+    ``attributes`` and N = ``prototypes`` (``ext-<source>`` and its codes at BRS's and RRS's
+    sizes, fit on the database), and the codes left out because they need more principal
+    components than it has, each with why."""
+    from relattr_viz.codes import Scheme, pca_dims
+    from relattr_viz.localization.methods import external_methods
+
+    kept, left = [], []
+    for m in external_methods(source):
+        spec = method_spec(m)
+        need = (
+            0
+            if spec.code is None
+            else pca_dims(Scheme(spec.code.scheme), code_bytes(spec, attributes, prototypes))
+        )
+        if need > dim:
+            left.append(f"{m}: needs {need} components, the imported descriptor has {dim}")
+        else:
+            kept.append(m)
+    return tuple(kept), tuple(left)
+
+
 def default_methods(
     config: ProtocolConfig, code_fits: CodeFits | None, attributes: int
 ) -> tuple[ProtocolConfig, dict[str, str]]:
     """``config`` less the default methods it cannot run, and why each was left out: when the
     methods are the default (:data:`DEFAULT_METHODS`), an ``-osr`` code whose size the model
-    file's fits do not hold (another N, or no fits) is left out; a method named is never."""
-    if config.methods != DEFAULT_METHODS:
+    file's fits do not hold (another N, or no fits) is left out; a method named is never. The
+    methods of imported descriptors (``ext-*``) may follow the default ones."""
+    if tuple(m for m in config.methods if method_spec(m).source is None) != DEFAULT_METHODS:
         return config, {}
     from relattr_viz.codes import Scheme
 
@@ -86,7 +112,7 @@ class CodeBook:
         self.attributes = int(np.asarray(database.scores).shape[1])
         self._methods = tuple(m for m in methods if method_spec(m).kind is Kind.CODE)
         self._lock = threading.Lock()
-        self._basis: PcaBasis | None = None
+        self._basis: dict[str | None, PcaBasis] = {}  # one per source (None: the session's features)
         self._encoded: dict[str, EncodedSet] = {}
 
     def nbytes(self, spec: MethodSpec) -> int:
@@ -98,8 +124,8 @@ class CodeBook:
             spec = method_spec(m)
             if spec.code is not None and spec.code.fit in ("osr", "session"):
                 self._given_code(spec)
-            elif self.database.features is None or self.queries.features is None:
-                raise ConfigError(f"{m} needs features in both descriptor sets")
+            else:
+                self._features(spec)
 
     def _given_code(self, spec: MethodSpec) -> FittedCode:
         """An ``-osr`` code from the model file's fits, a ``-session`` one from ``--fit-session``'s."""
@@ -120,31 +146,36 @@ class CodeBook:
             )
         return self.osr.get(Scheme(spec.code.scheme), self.nbytes(spec))
 
-    def _map_basis(self, train: Any) -> PcaBasis:
+    def _features(self, spec: MethodSpec) -> tuple[Any, Any]:
+        """The database's and the queries' vectors that ``spec`` codes: the features, or the
+        imported descriptor ``spec.source``'s."""
+        db, q = self.database.for_source(spec.source), self.queries.for_source(spec.source)
+        if db.features is None or q.features is None:
+            raise ConfigError(f"{spec.name} needs features in both descriptor sets")
+        return np.asarray(db.features), np.asarray(q.features)
+
+    def _map_basis(self, train: Any, source: str | None) -> PcaBasis:
         from relattr_viz.codes import Scheme, fit_pca, pca_dims
 
-        if self._basis is None:
+        if source not in self._basis:
             dims = 0
             for m in self._methods:
                 s = method_spec(m)
-                if s.code is not None and s.code.fit == "map":
+                if s.code is not None and s.code.fit == "map" and s.source == source:
                     dims = max(dims, pca_dims(Scheme(s.code.scheme), self.nbytes(s)))
-            self._basis = fit_pca(train, max(dims, 1), self.seed)
-        return self._basis
+            self._basis[source] = fit_pca(train, max(dims, 1), self.seed)
+        return self._basis[source]
 
     def _map_code(self, spec: MethodSpec) -> FittedCode:
         from relattr_viz.codes import Scheme, fit_code, pca_dims
 
         assert spec.code is not None
-        feats = self.database.features
-        if feats is None or self.queries.features is None:
-            raise ConfigError(f"{spec.name} needs features in both descriptor sets")
-        train = np.asarray(feats, dtype=np.float32)
+        train = np.asarray(self._features(spec)[0], dtype=np.float32)
         scheme = Scheme(spec.code.scheme)
         nbytes = self.nbytes(spec)
         basis = None
         if scheme.uses_pca:
-            basis = self._map_basis(train)
+            basis = self._map_basis(train, spec.source)
             if basis.dims < pca_dims(scheme, nbytes):  # a method outside the run's list
                 basis = None
         info = {"fit": FIT_ON["map"]}
@@ -159,11 +190,7 @@ class CodeBook:
                 assert spec.code is not None
                 given = spec.code.fit in ("osr", "session")
                 code = self._given_code(spec) if given else self._map_code(spec)
-                if self.database.features is None or self.queries.features is None:
-                    raise ConfigError(f"{spec.name} needs features in both descriptor sets")
-                self._encoded[spec.name] = EncodedSet.build(
-                    code, np.asarray(self.database.features), np.asarray(self.queries.features)
-                )
+                self._encoded[spec.name] = EncodedSet.build(code, *self._features(spec))
             return self._encoded[spec.name]
 
     def describe(self) -> dict[str, dict[str, Any]]:

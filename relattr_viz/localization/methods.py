@@ -8,6 +8,13 @@ from the run's M and N), the fit tag what it was fit on (``map``: the database s
 features, transductive: an upper reference; ``osr``: the OSR training images, stored in the model
 file; ``session``: another converted session named by ``--fit-session``, e.g. ``pq-brs-session``,
 disjoint from the evaluated database and queries).
+
+External descriptors (computed elsewhere and imported, :mod:`relattr_viz.runs.external`) are
+methods too: ``ext-<name>`` ranks by exact L2 on the imported vectors, and
+``ext-<name>-<scheme>-<size>-map`` is an equal-bytes code of them fit on the database, exactly as
+the ``-map`` codes of the backbone (``size``: ``brs``, ``rrs`` or ``<b>B``). Their
+:attr:`MethodSpec.source` names the vectors they read (:meth:`DescriptorSet.for_source
+<relattr_viz.localization.inputs.DescriptorSet.for_source>`).
 """
 
 from __future__ import annotations
@@ -16,12 +23,13 @@ import re
 from dataclasses import dataclass
 from enum import Enum
 
-from relattr_viz.errors import ConfigError
+from relattr_viz.errors import ConfigError, option_flag
 
 __all__ = [
     "ALL_METHODS",
     "CODE_METHODS",
     "DEFAULT_METHODS",
+    "EXTERNAL_NAME",
     "FIT_ON",
     "MAX_SIZED_BYTES",
     "METHODS",
@@ -32,6 +40,7 @@ __all__ = [
     "Kind",
     "MethodSpec",
     "check_ranked",
+    "external_methods",
     "is_method",
     "method_spec",
 ]
@@ -81,6 +90,9 @@ class MethodSpec:
     family: Family
     kind: Kind
     code: CodeMethod | None = None
+    #: the imported descriptor whose vectors the method ranks (``ext-<source>...``); None: the
+    #: session's own arrays
+    source: str | None = None
 
     @property
     def ranked(self) -> bool:
@@ -169,19 +181,50 @@ def _sized_code(name: str) -> MethodSpec | None:
     return MethodSpec(name, Family.FEATURE, Kind.CODE, CodeMethod(scheme, size, fit))
 
 
+#: the name of an imported descriptor (``ext-<name>``): a letter or digit, then up to 31 letters,
+#: digits or underscores (no dash, so that ``ext-<name>-pq-brs-map`` reads one way)
+EXTERNAL_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_]{0,31}")
+_EXTERNAL = re.compile(rf"ext-({EXTERNAL_NAME.pattern})(?:-(pca-sign|itq|pq)-(brs|rrs|[1-9][0-9]?B)-map)?")
+
+
+def _external(name: str) -> MethodSpec | None:
+    """``ext-<name>`` (exact L2 on the imported vectors) and ``ext-<name>-<scheme>-<size>-map``
+    (a code of them fit on the database)."""
+    match = _EXTERNAL.fullmatch(name)
+    if match is None:
+        return None
+    source, scheme, size = match.groups()
+    if scheme is None:
+        return MethodSpec(name, Family.FEATURE, Kind.L2, source=source)
+    if size.endswith("B"):
+        size = size[:-1]
+        if int(size) > MAX_SIZED_BYTES:
+            return None
+    return MethodSpec(name, Family.FEATURE, Kind.CODE, CodeMethod(scheme, size, "map"), source=source)
+
+
+def external_methods(source: str) -> tuple[str, ...]:
+    """The methods one imported descriptor adds to a run: ``ext-<source>`` and its codes at BRS's
+    and RRS's sizes, fit on the database (PCA-sign, ITQ, PQ)."""
+    codes = (f"ext-{source}-{s}-{z}-map" for z in ("brs", "rrs") for s in ("pca-sign", "itq", "pq"))
+    return (f"ext-{source}", *codes)
+
+
 def is_method(name: str) -> bool:
-    """Whether ``name`` is a method: one of the table's, or a sized code."""
-    return name in METHODS or _sized_code(name) is not None
+    """Whether ``name`` is a method: one of the table's, a sized code, or an imported one's."""
+    return name in METHODS or _sized_code(name) is not None or _external(name) is not None
 
 
 def method_spec(name: str) -> MethodSpec:
     """The method called ``name``; ConfigError naming the known ones otherwise."""
-    spec = METHODS.get(name) or _sized_code(name)
+    spec = METHODS.get(name) or _sized_code(name) or _external(name)
     if spec is None:
         raise ConfigError(
             f"unknown method {name}; known: {', '.join(ALL_METHODS)}, "
             "<pca-sign|itq|pq>-<brs|rrs>-session (fit on --fit-session), "
-            f"and codes of b = 1..{MAX_SIZED_BYTES} bytes as <pca-sign|itq|pq>-<b>B-<map|osr|session>"
+            f"codes of b = 1..{MAX_SIZED_BYTES} bytes as <pca-sign|itq|pq>-<b>B-<map|osr|session>, "
+            f"and ext-<name>[-<pca-sign|itq|pq>-<brs|rrs|<b>B>-map] for a descriptor imported with "
+            f"{option_flag('ext')}"
         )
     return spec
 

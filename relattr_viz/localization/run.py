@@ -108,7 +108,7 @@ def _score_trial(
         if not spec.ranked:
             out[method] = _chance_metrics(trial, config, chance_mean)
             continue
-        key = (trial.resolved(spec.family), spec.kind, spec.code)
+        key = (trial.resolved(spec.family), spec.kind, spec.code, spec.source)
         if key not in done:
             acc = scan_method(trial, spec, config, keep)
             done[key] = (acc.metrics(chance_mean), acc.rankings(trial) if keep else None)

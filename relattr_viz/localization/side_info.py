@@ -12,6 +12,8 @@ equal bytes"). Per method of a run:
   K scene probabilities), and the model heads that score them (the feature normalisation and the
   rankers, the context ranker, or the scene head, as the model file stores them);
 * **nn-feature** and **chance**: none.
+* **an imported descriptor** (``ext-<name>``, its codes): as above; the extractor that made it is
+  not this tool's, so no ``shared`` backbone is listed for it.
 
 The feature extractor (the backbone) is shared by every method, nn-feature and the codes
 included, so it is listed apart (``shared``) and not counted in ``side_bytes``.
@@ -121,7 +123,9 @@ def side_information(
             "side_bytes": total,
             "database_frames": n,
             "bytes_per_image": nbytes + total / max(n, 1),
-            "shared": {} if spec.kind is Kind.CHANCE else {"backbone": int(parts.get("backbone", 0))},
+            "shared": {}
+            if spec.kind is Kind.CHANCE or spec.source is not None
+            else {"backbone": int(parts.get("backbone", 0))},
             "transductive": transductive,
             "flag": flag,
         }

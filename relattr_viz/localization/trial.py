@@ -8,7 +8,7 @@ and are scanned packed, so their distances are exactly what the compact descript
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -45,23 +45,47 @@ Q = "q"
 
 @dataclass(frozen=True)
 class FeatureCache:
-    """float32 copies of both sessions' features and their squared norms, made once per run."""
+    """float32 copies of both sessions' features and their squared norms, made once per run;
+    ``external``: the same of each imported descriptor that a method of the run ranks by L2."""
 
     db: npt.NDArray[np.float32]
     q: npt.NDArray[np.float32]
     db_sqnorm: npt.NDArray[np.float32]
     q_sqnorm: npt.NDArray[np.float32]
+    external: dict[str, FeatureCache] = field(default_factory=dict)
+
+    @classmethod
+    def _of(cls, database: DescriptorSet | None, queries: DescriptorSet | None) -> FeatureCache:
+        """The cache of two sets' ``features`` (empty when either has none, or for None)."""
+        if database is None or queries is None or database.features is None or queries.features is None:
+            empty = np.zeros((0, 0), dtype=np.float32)
+            none = np.zeros(0, dtype=np.float32)
+            return cls(db=empty, q=empty, db_sqnorm=none, q_sqnorm=none)
+        db = np.asarray(database.features).astype(np.float32)
+        q = np.asarray(queries.features).astype(np.float32)
+        return cls(db=db, q=q, db_sqnorm=(db * db).sum(axis=1), q_sqnorm=(q * q).sum(axis=1))
 
     @classmethod
     def build(
         cls, database: DescriptorSet, queries: DescriptorSet, methods: tuple[str, ...]
     ) -> FeatureCache | None:
-        wanted = any(method_spec(m).kind is Kind.L2 for m in methods)
-        if not wanted or database.features is None or queries.features is None:
+        specs = [method_spec(m) for m in methods]
+        sources = list(dict.fromkeys(s.source for s in specs if s.kind is Kind.L2))
+        if not sources or (sources == [None] and (database.features is None or queries.features is None)):
             return None
-        db = np.asarray(database.features).astype(np.float32)
-        q = np.asarray(queries.features).astype(np.float32)
-        return cls(db=db, q=q, db_sqnorm=(db * db).sum(axis=1), q_sqnorm=(q * q).sum(axis=1))
+        own = cls._of(database, queries) if None in sources else cls._of(None, None)
+        for source in sources:
+            if source is not None:
+                own.external[source] = cls._of(database.for_source(source), queries.for_source(source))
+        return own
+
+    def of(self, source: str | None) -> FeatureCache:
+        """The cache of ``source``'s vectors (None: the session's own features)."""
+        if source is None:
+            return self
+        if source not in self.external:
+            raise ConfigError(f"ext-{source} needs the imported descriptor {source} in both sets")
+        return self.external[source]
 
 
 class Trial:
@@ -258,7 +282,7 @@ class Trial:
         if spec.kind is Kind.STRENGTH:
             return self._strength_distances(family, block)
         if spec.kind is Kind.L2:
-            return self._feature_distances(block)
+            return self._feature_distances(spec, block)
         if spec.kind is Kind.CODE:
             return self._code_distances(spec, block)
         raise ConfigError(f"method {spec.name} has no distances")  # chance
@@ -287,16 +311,19 @@ class Trial:
             s_q[:, :, 1:].reshape(s_q.shape[0], -1), s_db[:, :, 1:].reshape(s_db.shape[0], -1)
         )
 
-    def _feature_distances(self, block: slice) -> npt.NDArray[np.float32]:
-        if self.features is None:
-            self.features = FeatureCache.build(self.database, self.queries, ("nn-feature",))
+    def _feature_distances(self, spec: MethodSpec, block: slice) -> npt.NDArray[np.float32]:
+        """Squared L2 on the full vectors: the session's features, or the imported descriptor
+        ``spec.source``'s."""
+        if self.features is None or (spec.source is not None and spec.source not in self.features.external):
+            self.features = FeatureCache.build(self.database, self.queries, (spec.name,))
         if self.features is None:
             raise ConfigError("nn-feature needs features in both descriptor sets")
-        f = self.features
-        if ("features", DB) not in self._cache:
-            self._cache[("features", DB)] = f.db[self.db_idx]
+        f = self.features.of(spec.source)
+        key = ("features", spec.source, DB)
+        if key not in self._cache:
+            self._cache[key] = f.db[self.db_idx]
         qi = self.q_idx[block]
-        d2 = f.q[qi] @ self._cache[("features", DB)].T
+        d2 = f.q[qi] @ self._cache[key].T
         d2 *= -2.0
         d2 += f.q_sqnorm[qi][:, None]
         d2 += f.db_sqnorm[self.db_idx][None, :]
@@ -307,9 +334,12 @@ class Trial:
         spec = method_spec(method)
         if spec.kind is Kind.CHANCE:
             return 0
-        if spec.kind is Kind.L2:
-            feats = self.database.features
-            return 0 if feats is None else 2 * int(np.asarray(feats).shape[1])
+        if spec.kind is Kind.L2:  # as stored: the features at float16, an import in its own dtype
+            feats = self.database.for_source(spec.source).features
+            if feats is None:
+                return 0
+            arr = np.asarray(feats)
+            return (2 if spec.source is None else arr.itemsize) * int(arr.shape[1])
         if spec.kind is Kind.CODE:
             return self._codes().encoded(spec).nbytes  # from the encoded codes themselves
         s = self.family_strengths(spec.family, DB)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from functools import cached_property
 from pathlib import Path
@@ -23,6 +23,8 @@ from relattr_viz.localization.paired import PairedComparison, class_protocol_pai
 from relattr_viz.localization.results import Rankings
 from relattr_viz.localization.side_info import side_information
 from relattr_viz.progress import Progress
+from relattr_viz.runs.descriptor_files import ExternalSpec
+from relattr_viz.runs.external import attach_external, describe_external
 from relattr_viz.runs.fit_session import localize_session_codes
 from relattr_viz.runs.results import (
     RESULTS_NOTES,
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
     from relattr_viz.localization.inputs import ContextStrengths
     from relattr_viz.localization.wholedb import WholeDatabaseResults
 
-__all__ = ["LocalizeRun", "localize", "run_inputs", "write_results"]
+__all__ = ["LocalizeRun", "localize", "run_inputs", "with_external", "write_results"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,8 @@ class LocalizeRun:
     whole_rankings: dict[str, Rankings] | None = None
     #: per method: code bytes, side information, bytes per image (:mod:`~relattr_viz.localization.side_info`)
     side_information: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: the imported descriptors (``--ext``) as the results file's inputs list them
+    external: tuple[dict[str, Any], ...] = ()
 
     @property
     def same_session(self) -> bool:
@@ -95,6 +99,8 @@ class LocalizeRun:
             "inputs": describe_inputs(self.database, self.queries, self.model),
             "notes": dict(RESULTS_NOTES),
         }
+        if self.external:
+            out["inputs"]["external"] = list(self.external)
         out.update(self.results.to_dict())
         res = self.results
         fold = twins.folded(res.config.methods, res.context_aware)
@@ -128,6 +134,7 @@ def localize(
     whole_database: WholeDatabaseConfig | None = None,
     whole_database_progress: Progress | None = None,
     fit_session: Path | LoadedSession | None = None,
+    external: Sequence[ExternalSpec] = (),
 ) -> LocalizeRun:
     """Run the protocol on two converted sessions (paths, or sessions already loaded).
 
@@ -139,10 +146,14 @@ def localize(
     ``workers`` threads score the trials (default: one per core); results do not depend on it.
     ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
     ``command`` is the command line recorded in the results file; ``fit_session`` another
-    converted session whose features fit the ``-session`` codes (:mod:`.fit_session`)."""
+    converted session whose features fit the ``-session`` codes (:mod:`.fit_session`);
+    ``external`` descriptors imported for both sessions, each adding its ``ext-<name>`` methods
+    (:func:`with_external`)."""
     started, clock = datetime.now(timezone.utc).isoformat(timespec="seconds"), time.perf_counter()
     config = config or ProtocolConfig()
     db, q, attr_model = open_pair(database, queries, model)
+    db, q = attach_external(db, q, external)
+    config = with_external(config, db)
     context = attr_model.context_strengths if attr_model.has_context else None
     _check_whole_rankings(q, config, rankings if whole_database is not None else 0)
     session_fits = localize_session_codes(fit_session, db, q, config)
@@ -174,7 +185,24 @@ def localize(
         command=None if command is None else tuple(command),
         whole_database=whole,
         side_information=_side_information(db, results, attr_model),
+        external=tuple(describe_external(external, db)),
     )
+
+
+def with_external(config: ProtocolConfig, db: LoadedSession) -> ProtocolConfig:
+    """``config`` with the methods of every descriptor imported into ``db`` added after its own
+    (those named already kept where they are; a code needing more components than the
+    descriptor has dimensions left out, as the frontier leaves out such sizes)."""
+    from relattr_viz.localization.codebook import external_run_methods
+
+    ds = db.descriptors
+    added: list[str] = []
+    for name, vectors in (ds.external or {}).items():
+        kept, _left = external_run_methods(
+            name, int(vectors.shape[1]), int(ds.scores.shape[1]), config.prototypes
+        )
+        added += [m for m in kept if m not in config.methods]
+    return replace(config, methods=(*config.methods, *added)) if added else config
 
 
 def _side_information(

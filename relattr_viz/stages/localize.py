@@ -16,6 +16,7 @@ from relattr_viz.progress import StageProgress, for_stage
 from relattr_viz.stages.record import RecordOptions, check_record, run_record
 
 if TYPE_CHECKING:  # imported where used: the CLI starts without the localization kernels
+    from relattr_viz.runs.descriptor_files import ExternalSpec
     from relattr_viz.runs.localize import LocalizeRun
     from relattr_viz.runs.sessions import LoadedSession
 
@@ -47,6 +48,12 @@ class LocalizeRequest:
     curves: Path | None = None
     #: another converted session whose features fit the ``-session`` codes (None: none)
     fit_session: Path | LoadedSession | None = None
+    #: descriptors computed elsewhere for both sessions, each adding its ``ext-<name>`` methods
+    ext: tuple[ExternalSpec, ...] = ()
+    #: where to write hloc's retrieval pairs (None: not written), by which method, how many a query
+    pairs_out: Path | None = None
+    pairs_method: str = "brs"
+    pairs_k: int = 20
 
 
 @dataclass(frozen=True)
@@ -55,6 +62,7 @@ class LocalizeOutcome:
     results: Path | None
     recording: Path | None
     curves: tuple[Path, ...] = ()
+    pairs: Path | None = None
 
 
 def _check_localize_paths(request: LocalizeRequest) -> None:
@@ -68,10 +76,12 @@ def _check_localize_paths(request: LocalizeRequest) -> None:
     fit = request.fit_session
     if fit is not None:
         inputs.append(("fit session", fit if isinstance(fit, Path) else fit.path))
+    from relattr_viz.runs.descriptor_files import external_inputs
+
+    inputs += external_inputs(request.ext)
     rrd = request.recording.rrd if request.recording is not None else None
-    outputs = [
-        (what, p) for what, p in (("results file", request.results), ("recording", rrd)) if p is not None
-    ]
+    named = (("results file", request.results), ("recording", rrd), ("pairs file", request.pairs_out))
+    outputs = [(what, p) for what, p in named if p is not None]
     outputs += [("curves figure", p) for p in _curve_files(request)]
     check_distinct(outputs, inputs)
 
@@ -112,6 +122,26 @@ def _write_curves(run: LocalizeRun, request: LocalizeRequest) -> tuple[Path, ...
     return tuple(write_curves_figure(stem, curves, title, force=request.force))
 
 
+def _check_pairs(request: LocalizeRequest, config: ProtocolConfig) -> None:
+    """Before any work: the pairs' method and K, and their file free (or ``force``)."""
+    if request.pairs_out is None:
+        return
+    from relattr_viz.localization.methods import external_methods
+    from relattr_viz.runs.pairs import check_pairs
+
+    methods = (*config.methods, *(m for s in request.ext for m in external_methods(s.name)))
+    check_pairs(request.pairs_method, request.pairs_k, methods)
+    check_output_path(request.pairs_out, force=request.force)
+
+
+def _write_pairs(run: LocalizeRun, request: LocalizeRequest) -> Path | None:
+    if request.pairs_out is None:
+        return None
+    from relattr_viz.runs.pairs import write_pairs
+
+    return write_pairs(run, request.pairs_out, request.pairs_method, request.pairs_k, force=request.force)
+
+
 def run_localize(
     request: LocalizeRequest,
     progress: StageProgress | None = None,
@@ -131,6 +161,7 @@ def run_localize(
     if request.results is not None:
         check_output_path(request.results, force=request.force)
     _check_curves(request)
+    _check_pairs(request, config)
     recording = request.recording if request.recording is not None and request.recording.wanted else None
     if recording is not None:
         check_record(recording, config)
@@ -146,6 +177,7 @@ def run_localize(
         whole_database=request.whole_database,
         whole_database_progress=for_stage(progress, "whole database"),
         fit_session=request.fit_session,
+        external=request.ext,
     )
     if on_run is not None:
         on_run(run)
@@ -153,5 +185,6 @@ def run_localize(
         write_results(run, request.results, force=request.force) if request.results is not None else None
     )
     figures = _write_curves(run, request)
+    pairs = _write_pairs(run, request)
     written = run_record(run, recording) if recording is not None else None
-    return LocalizeOutcome(run=run, results=results, recording=written, curves=figures)
+    return LocalizeOutcome(run=run, results=results, recording=written, curves=figures, pairs=pairs)
