@@ -98,12 +98,14 @@ def frontier(
     extras: FrontierExtras = FrontierExtras(),
     model: o.DescriptorModel = None,
     fit_session: po.FitSession = None,
+    ext: o.Ext = None,
     workers: o.ScoringThreads = None,
     force: o.ReplaceOutputs = False,
 ) -> None:
     """Accuracy against bytes per image: BRS and RRS over N, codes over size, references."""
     from relattr_viz.localization import ProtocolConfig
     from relattr_viz.localization.config import WholeDatabaseConfig
+    from relattr_viz.runs.descriptor_files import ExternalSpec
     from relattr_viz.stages.frontier import FrontierRequest, run_frontier
 
     t0 = time.perf_counter()
@@ -129,6 +131,7 @@ def frontier(
             force=force,
             command=("relattr-viz", *sys.argv[1:]),
             fit_session=fit_session,
+            ext=tuple(ExternalSpec.parse(text) for text in ext or ()),
         )
         with staged_progress() as progress:
             outcome = run_frontier(request, progress)

@@ -20,6 +20,9 @@ series             points                                                       
 ``abs-brs/-rrs``   the absolute-attribute counterparts at the run's N                     ceil(K/2), ...
 ``nn-feature``     the full feature at float16 and at int8                                2 D, D
 ``chance``         a random ranking (0 bytes: drawn as a line)                            0
+``ext-<name>``     an imported descriptor (``DescriptorSet.external``): exact L2 on its   its own
+                   vectors, and ``ext-<name> <scheme> (map)``, its PCA-sign, ITQ and PQ
+                   codes fit on the database at each size of ``code_bytes``
 =================  =====================================================================  ===========
 
 Runs: one class-protocol run and one whole-database run hold every method at the run's N (so
@@ -146,6 +149,25 @@ def _code_methods(
     return methods, skipped
 
 
+def _external_methods(config: FrontierConfig, database: DescriptorSet) -> tuple[list[str], list[str]]:
+    """Each imported descriptor's point and its sized ``-map`` codes, and the sizes left out."""
+    from relattr_viz.codes import Scheme, pca_dims
+
+    methods, skipped = [], []
+    for source, vectors in (database.external or {}).items():
+        dim = int(np.asarray(vectors).shape[1])
+        methods.append(f"ext-{source}")
+        for scheme in SCHEMES:
+            for b in config.code_bytes:
+                name = f"ext-{source}-{scheme}-{b}B-map"
+                need = pca_dims(Scheme(scheme), b)
+                if need > dim:
+                    skipped.append(f"{name}: needs {need} components, ext-{source} has {dim}")
+                else:
+                    methods.append(name)
+    return methods, skipped
+
+
 def session_code_sizes(config: FrontierConfig, dim: int) -> list[tuple[str, int]]:
     """The ``(scheme, bytes)`` a ``--fit-session`` fits for the sweep: every scheme at every
     size of ``config.code_bytes`` that ``dim``-D features allow."""
@@ -167,6 +189,8 @@ def _jobs(config: FrontierConfig, codes: list[str], absolute: bool) -> list[_Job
 
 def _series_of(method: str) -> str:
     spec = method_spec(method)
+    if spec.source is not None:
+        return f"ext-{spec.source}" if spec.code is None else f"ext-{spec.source} {spec.code.scheme} (map)"
     if spec.code is not None and spec.code.size.isdigit():
         return f"{spec.code.scheme} ({spec.code.fit})"
     return {"nn-feature-int8": "nn-feature", "abs-rrs": "abs-brs/abs-rrs", "abs-brs": "abs-brs/abs-rrs"}.get(
@@ -309,6 +333,8 @@ def sweep_frontier(
         )
     dim = int(np.asarray(database.features).shape[1])
     codes, skipped = _code_methods(config, dim, code_fits, session_fits)
+    ext, ext_skipped = _external_methods(config, database)
+    codes, skipped = [*codes, *ext], [*skipped, *ext_skipped]
     jobs = _jobs(config, codes, database.absolute is not None and queries.absolute is not None)
     drawn = check_frontier_draws(
         database, queries, config.protocol, config.prototype_range, config.whole is not None

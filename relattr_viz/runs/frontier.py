@@ -30,6 +30,8 @@ from relattr_viz.localization.frontier import (
     sweep_frontier,
 )
 from relattr_viz.progress import Progress
+from relattr_viz.runs.descriptor_files import ExternalSpec
+from relattr_viz.runs.external import attach_external, describe_external
 from relattr_viz.runs.fit_session import fit_session_codes
 from relattr_viz.runs.results import describe_inputs, json_ready, run_versions
 from relattr_viz.runs.sessions import LoadedSession, open_pair
@@ -68,6 +70,8 @@ class FrontierRun:
     started: str = ""
     wall_s: float = 0.0
     command: tuple[str, ...] | None = None
+    #: the imported descriptors (``--ext``) as the JSON's inputs list them
+    external: tuple[dict[str, Any], ...] = ()
 
     @property
     def title(self) -> str:
@@ -103,6 +107,8 @@ class FrontierRun:
                 "prototypes": "the N a point was scored at (codes and nn-feature do not use prototypes)",
             },
         }
+        if self.external:
+            out["inputs"]["external"] = list(self.external)
         out.update(self.results.to_dict())
         return json_ready(out)  # type: ignore[no-any-return]
 
@@ -118,6 +124,7 @@ def frontier(
     command: Sequence[str] | None = None,
     fit_progress: Progress | None = None,
     fit_session: Path | LoadedSession | None = None,
+    external: Sequence[ExternalSpec] = (),
 ) -> FrontierRun:
     """Sweep the frontier of two converted sessions (module doc); ``progress`` counts the
     sweep's scoring, ``fit_progress`` the codes fit before it; ``fit_session`` adds the codes
@@ -127,6 +134,7 @@ def frontier(
     if fit_progress is not None:
         fit_progress(0, None)  # shown from the start: loading, then the codes fit before the sweep
     db, q, attr_model = open_pair(database, queries, model)
+    db, q = attach_external(db, q, external)
     results = sweep_frontier(
         db.descriptors,
         q.descriptors,
@@ -147,6 +155,7 @@ def frontier(
         started=started,
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
+        external=tuple(describe_external(external, db)),
     )
 
 

@@ -17,6 +17,7 @@ from relattr_viz.progress import StageProgress, for_stage
 
 if TYPE_CHECKING:  # imported where used: convert needs neither torch nor the localization kernels
     from relattr_viz.localization.frontier import FrontierConfig
+    from relattr_viz.runs.descriptor_files import ExternalSpec
     from relattr_viz.runs.frontier import FrontierRun
 
 __all__ = ["FrontierOutcome", "FrontierRequest", "run_frontier"]
@@ -38,6 +39,8 @@ class FrontierRequest:
     command: tuple[str, ...] | None = None
     #: another converted session whose features fit the ``<scheme>-<b>B-session`` series
     fit_session: Path | None = None
+    #: descriptors computed elsewhere, each drawn as its own series (``ext-<name>``)
+    ext: tuple[ExternalSpec, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,9 @@ def run_frontier(request: FrontierRequest, progress: StageProgress | None = None
         inputs.append(("model file", request.model))
     if request.fit_session is not None:
         inputs.append(("fit session", request.fit_session))
+    from relattr_viz.runs.descriptor_files import external_inputs
+
+    inputs += external_inputs(request.ext)
     check_frontier_outputs(outputs, inputs, request.force)
     if request.figure:
         from relattr_viz.viz.frontier_plot import check_plotting
@@ -75,6 +81,7 @@ def run_frontier(request: FrontierRequest, progress: StageProgress | None = None
         command=request.command,
         fit_progress=for_stage(progress, "fitting codes"),
         fit_session=request.fit_session,
+        external=request.ext,
     )
     return FrontierOutcome(run=run, written=tuple(_write(run, outputs, request.force)))
 
