@@ -47,6 +47,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("views", ("relattr_viz.viz",)),
     ("cluster", ("relattr_viz.cluster",)),
     ("stages", ("relattr_viz.stages",)),
+    ("api", ("relattr_viz.api",)),
     ("cli", ("relattr_viz.cli", "relattr_viz.__main__")),
 )
 

@@ -84,7 +84,7 @@ class PairsFlags:
         typer.Option(
             "--pairs-out",
             help="Write hloc's retrieval pairs here: 'query_name db_name' lines, each query's first "
-            "--pairs-k matches in the whole database by --pairs-method.",
+            "matches in the whole database.",
         ),
     ] = None
     pairs_method: Annotated[str, typer.Option(help="The method that ranks the pairs (one of the run's).")] = (

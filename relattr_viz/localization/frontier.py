@@ -125,9 +125,14 @@ class _Job:
 
 
 def _code_methods(
-    config: FrontierConfig, dim: int, code_fits: CodeFits | None, session_fits: CodeFits | None = None
+    config: FrontierConfig,
+    dim: int,
+    code_fits: CodeFits | None,
+    session_fits: CodeFits | None = None,
+    database: DescriptorSet | None = None,
 ) -> tuple[list[str], list[str]]:
-    """The sized code methods of the sweep, and the sizes left out (with why)."""
+    """The sized code methods of the sweep, then the imported descriptors' methods of
+    ``database`` (:func:`_external_methods`), and the sizes left out (with why)."""
     from relattr_viz.codes import Scheme, pca_dims
 
     methods, skipped = [], []
@@ -146,6 +151,9 @@ def _code_methods(
         methods.extend(
             f"{scheme}-{b}B-session" for s, b in sorted(session, key=lambda t: t[1]) if s == scheme
         )
+    if database is not None:
+        ext, ext_skipped = _external_methods(config, database)
+        methods, skipped = [*methods, *ext], [*skipped, *ext_skipped]
     return methods, skipped
 
 
@@ -332,9 +340,7 @@ def sweep_frontier(
             "the frontier needs the feature vectors in both sessions (convert with descriptors)"
         )
     dim = int(np.asarray(database.features).shape[1])
-    codes, skipped = _code_methods(config, dim, code_fits, session_fits)
-    ext, ext_skipped = _external_methods(config, database)
-    codes, skipped = [*codes, *ext], [*skipped, *ext_skipped]
+    codes, skipped = _code_methods(config, dim, code_fits, session_fits, database)
     jobs = _jobs(config, codes, database.absolute is not None and queries.absolute is not None)
     drawn = check_frontier_draws(
         database, queries, config.protocol, config.prototype_range, config.whole is not None

@@ -147,16 +147,11 @@ def localize(
     ``rankings`` keeps each query's first database frames per method (see ``run_protocol``);
     ``command`` is the command line recorded in the results file; ``fit_session`` another
     converted session whose features fit the ``-session`` codes (:mod:`.fit_session`);
-    ``external`` descriptors imported for both sessions, each adding its ``ext-<name>`` methods
-    (:func:`with_external`)."""
+    ``external``: imported descriptors, each adding its ``ext-<name>`` methods (:func:`_open`)."""
     started, clock = datetime.now(timezone.utc).isoformat(timespec="seconds"), time.perf_counter()
-    config = config or ProtocolConfig()
-    db, q, attr_model = open_pair(database, queries, model)
-    db, q = attach_external(db, q, external)
-    config = with_external(config, db)
+    db, q, attr_model, config = _open(database, queries, model, external, config or ProtocolConfig())
     context = attr_model.context_strengths if attr_model.has_context else None
     _check_whole_rankings(q, config, rankings if whole_database is not None else 0)
-    session_fits = localize_session_codes(fit_session, db, q, config)
     results = run_protocol(
         db.descriptors,
         q.descriptors,
@@ -166,14 +161,11 @@ def localize(
         workers=workers,
         rankings=rankings,
         code_fits=attr_model.code_fits,
-        session_fits=session_fits,
+        session_fits=localize_session_codes(fit_session, db, q, config),
     )
-    whole, kept = None, None
-    if whole_database is not None:
-        whole = _whole_database(
-            db, q, results.config, whole_database, context, results.codebook, whole_database_progress, workers
-        )
-        kept = _whole_rankings(db, q, results.config, rankings, context, results, whole) if rankings else None
+    whole, kept = _both_whole(
+        db, q, results, whole_database, context, whole_database_progress, workers, rankings
+    )
     return LocalizeRun(
         database=db,
         queries=q,
@@ -187,6 +179,20 @@ def localize(
         side_information=_side_information(db, results, attr_model),
         external=tuple(describe_external(external, db)),
     )
+
+
+def _open(
+    database: Path | LoadedSession,
+    queries: Path | LoadedSession,
+    model: Path | None,
+    external: Sequence[ExternalSpec],
+    config: ProtocolConfig,
+) -> tuple[LoadedSession, LoadedSession, AttributeModel, ProtocolConfig]:
+    """The two sessions checked as a pair (:func:`open_pair`), with the imported descriptors,
+    and ``config`` with their methods (:func:`with_external`)."""
+    db, q, attr_model = open_pair(database, queries, model)
+    db, q = attach_external(db, q, external)
+    return db, q, attr_model, with_external(config, db)
 
 
 def with_external(config: ProtocolConfig, db: LoadedSession) -> ProtocolConfig:
@@ -217,6 +223,27 @@ def _side_information(
         context_aware=results.context_aware,
         model=model.part_bytes(),
     )
+
+
+def _both_whole(
+    db: LoadedSession,
+    q: LoadedSession,
+    results: LocalizationResults,
+    whole_database: WholeDatabaseConfig | None,
+    context: ContextStrengths | None,
+    progress: Progress | None,
+    workers: int | None,
+    rankings: int,
+) -> tuple[WholeDatabaseResults | None, dict[str, Rankings] | None]:
+    """The whole-database protocol where asked (:func:`_whole_database`), and its rankings where
+    ``rankings`` (:func:`_whole_rankings`)."""
+    if whole_database is None:
+        return None, None
+    whole = _whole_database(
+        db, q, results.config, whole_database, context, results.codebook, progress, workers
+    )
+    kept = _whole_rankings(db, q, results.config, rankings, context, results, whole) if rankings else None
+    return whole, kept
 
 
 def _whole_database(

@@ -51,6 +51,9 @@ SERIES_COLOURS = (
     "#AA4499",
     "#999933",
 )
+#: the series of imported descriptors (``ext-...``), drawn dashed in colours of their own (Tol's
+#: vibrant set), so that none takes BRS's or RRS's
+EXT_COLOURS = ("#CC3311", "#33BBEE", "#EE3377", "#EE7733", "#0077BB", "#009988")
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "h", "<", ">", "p")
 
 
@@ -104,15 +107,20 @@ def _label_prototypes(ax: Any, pts: list[FrontierPoint], which: str, colour: str
 
 
 def _panel(ax: Any, results: FrontierResults, which: str, title: str) -> None:
+    own = [name for name, _pts in results.series() if not name.startswith("ext-")]
+    ext = [name for name, _pts in results.series() if name.startswith("ext-")]
     for i, (name, pts) in enumerate(results.series()):
-        colour, marker = SERIES_COLOURS[i % len(SERIES_COLOURS)], _MARKERS[i % len(_MARKERS)]
+        imported = name.startswith("ext-")
+        at = ext.index(name) if imported else own.index(name)
+        palette = EXT_COLOURS if imported else SERIES_COLOURS
+        colour, marker = palette[at % len(palette)], _MARKERS[i % len(_MARKERS)]
         scored = [(p.nbytes, v) for p in pts if (v := _values(p, which)) is not None]
         if not scored:
             continue
         xs = [x for x, _v in scored]
         ys = [v[0] for _x, v in scored]
         err = [v[1] for _x, v in scored]
-        style = "-" if len(set(xs)) > 1 else ""
+        style = ("--" if imported else "-") if len(set(xs)) > 1 else ""
         ax.errorbar(
             xs,
             ys,
