@@ -26,6 +26,8 @@ from relattr_viz.attributes.model import AttributeModel
 from relattr_viz.localization.frontier import session_code_sizes, sweep_frontier
 from relattr_viz.localization.frontier_types import FrontierConfig, FrontierResults
 from relattr_viz.progress import Progress
+from relattr_viz.runs.descriptor_files import ExternalSpec
+from relattr_viz.runs.external import attach_external, describe_external
 from relattr_viz.runs.fit_session import fit_session_codes
 from relattr_viz.runs.results import describe_inputs, json_ready, run_versions
 from relattr_viz.runs.sessions import LoadedSession, open_pair
@@ -64,6 +66,8 @@ class FrontierRun:
     started: str = ""
     wall_s: float = 0.0
     command: tuple[str, ...] | None = None
+    #: the imported descriptors (``--ext``) as the JSON's inputs list them
+    external: tuple[dict[str, Any], ...] = ()
 
     @property
     def title(self) -> str:
@@ -99,6 +103,8 @@ class FrontierRun:
                 "prototypes": "the N a point was scored at (codes and nn-feature do not use prototypes)",
             },
         }
+        if self.external:
+            out["inputs"]["external"] = list(self.external)
         out.update(self.results.to_dict())
         return json_ready(out)  # type: ignore[no-any-return]
 
@@ -114,6 +120,7 @@ def frontier(
     command: Sequence[str] | None = None,
     fit_progress: Progress | None = None,
     fit_session: Path | LoadedSession | None = None,
+    external: Sequence[ExternalSpec] = (),
 ) -> FrontierRun:
     """Sweep the frontier of two converted sessions (module doc); ``progress`` counts the
     sweep's scoring, ``fit_progress`` the codes fit before it; ``fit_session`` adds the codes
@@ -123,6 +130,7 @@ def frontier(
     if fit_progress is not None:
         fit_progress(0, None)  # shown from the start: loading, then the codes fit before the sweep
     db, q, attr_model = open_pair(database, queries, model)
+    db, q = attach_external(db, q, external)
     results = sweep_frontier(
         db.descriptors,
         q.descriptors,
@@ -143,6 +151,7 @@ def frontier(
         started=started,
         wall_s=time.perf_counter() - clock,
         command=None if command is None else tuple(command),
+        external=tuple(describe_external(external, db)),
     )
 
 
