@@ -18,6 +18,7 @@ from relattr_viz.cluster.engine import RayOptions
 from relattr_viz.cluster.runner import EngineOptions
 from relattr_viz.errors import ConfigError, OutputError, RelattrError, printable
 from relattr_viz.localization.config import ProtocolConfig
+from relattr_viz.mcapio.ros2.bag import session_inputs
 from relattr_viz.progress import Progress
 from relattr_viz.runs.matrix import MatrixRun, SessionEntry
 from relattr_viz.stages.localize import LocalizeRequest, run_localize
@@ -59,19 +60,25 @@ class LocalizeManyOutcome:
     recording: Path | None
 
 
-def _check_outputs(request: LocalizeManyRequest) -> None:
+def _check_outputs(request: LocalizeManyRequest, sessions: Sequence[Path]) -> None:
+    """The outputs can be written, and none is an input (a session, a bag's files, the model,
+    the fit session) or the other output, all before Ray starts."""
     EngineOptions(max_retries=request.max_retries).validate()
     check_output_path(request.results, force=request.force)
     if request.rrd is not None:
         check_output_path(request.rrd, force=request.force)
         if request.rrd.suffix != ".rrd":
             raise OutputError("a Rerun recording must end in .rrd", request.rrd)
+    inputs = [pair for path in sessions for pair in session_inputs("session", path)]
+    if request.model is not None:
+        inputs.append(("model file", request.model))
     fit = request.fit_session
     if fit is not None:
         if not fit.exists():
             raise ConfigError("does not exist", fit, option="fit_session")
-        outputs = [("matrix JSON", request.results)] + ([("recording", request.rrd)] if request.rrd else [])
-        check_distinct(outputs, [("fit session", fit)])
+        inputs += session_inputs("fit session", fit)
+    outputs = [("matrix JSON", request.results)] + ([("recording", request.rrd)] if request.rrd else [])
+    check_distinct(outputs, inputs)
 
 
 def run_localize_many(
@@ -90,8 +97,9 @@ def run_localize_many(
 
     ray = ray or RayOptions()
     config = request.config or ProtocolConfig()
-    _check_outputs(request)
-    entries = read_entries(collect_mcaps(request.inputs))
+    sessions = collect_mcaps(request.inputs)
+    _check_outputs(request, sessions)
+    entries = read_entries(sessions)
     pairs = resolve_pairs(entries, request.pairs)
     with ray_cluster(ray.address, num_cpus=ray.num_cpus, timeout_s=ray.timeout_s):
         run = localize_many(

@@ -161,3 +161,34 @@ def test_output_that_cannot_be_created_is_a_usage_error_before_ray(tmp_path: Pat
     r = cli("convert-many", folder, "-o", "/proc/relattr-viz-out", "--no-descriptors")
     one_line_error(r, "/proc/relattr-viz-out", "cannot create the output folder")
     assert time.monotonic() - t0 < 5
+
+
+@pytest.mark.parametrize("which", ["results", "rrd", "fit"])
+def test_localize_many_never_writes_over_an_input(tmp_path: Path, which: str) -> None:
+    """issue 28 (found beside #2): localize-many compared its outputs with no input, so ``-o`` (or
+    ``--rrd``) on one of its sessions, with --force, would have replaced it after the run. Refused
+    in one line before Ray starts, the session unchanged."""
+    from relattr_viz.conversion.options import ConvertOptions
+    from relattr_viz.conversion.pipeline import convert_session
+    from relattr_viz.sources.vpr import open_vpr_folder
+
+    mcaps = []
+    for name in ("db", "q", "fit"):
+        vpr_folder(tmp_path / name, 4)
+        mcaps.append(tmp_path / f"{name}.mcap")
+        convert_session(open_vpr_folder(tmp_path / name), mcaps[-1], ConvertOptions(workers=1))
+    before = [m.read_bytes() for m in mcaps]
+    target = {"results": mcaps[0], "rrd": tmp_path / "q.rrd", "fit": mcaps[2]}[which]
+    if which == "rrd":  # a session given under a .rrd name
+        mcaps[1].rename(target)
+        mcaps[1] = target
+    args = ["localize-many", mcaps[0], mcaps[1], "--force", "--ray-address", "127.0.0.1:1"]
+    if which == "rrd":
+        args += ["-o", tmp_path / "m.json", "--rrd", target]
+    elif which == "fit":
+        args += ["-o", target, "--fit-session", mcaps[2]]
+    else:
+        args += ["-o", target]
+    r = cli(*args)
+    one_line_error(r, str(target), "an input is never replaced")
+    assert [m.read_bytes() for m in mcaps] == before
