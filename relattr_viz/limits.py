@@ -16,23 +16,29 @@ __all__ = [
     "MAX_ABS_ANGLE_RAD",
     "MAX_ABS_MAP_M",
     "MAX_ABS_POSITION_M",
+    "MAX_CARD_BYTES",
     "MAX_FRAME_BYTES",
     "MAX_FRAME_PIXELS",
     "MAX_GAP_S",
     "MAX_GRID_CELLS",
     "MAX_GRID_SIDE",
+    "MAX_GROUND_TRUTH_BYTES",
     "MAX_IMPORT_BYTES",
     "MAX_IMPORT_DIMS",
     "MAX_MESSAGE_DEFINITION_BYTES",
     "MAX_METADATA_YAML_BYTES",
     "MAX_MIN_DISTANCE_M",
+    "MAX_MODEL_BYTES",
     "MAX_PROTOTYPES",
     "MAX_SAVED_MATCHES",
     "MAX_TOP_K",
     "MAX_TRIALS",
+    "MAX_U2D_BYTES",
     "MAX_UTIME_US",
     "RANK_BITS",
+    "ascii_number",
     "available_cores",
+    "brief",
     "resolve_workers",
 ]
 
@@ -81,6 +87,35 @@ MAX_TOP_K = 100
 #: not in :mod:`relattr_viz.descriptors`, so that the protocol's config loads without its kernels).
 RANK_BITS = 4
 MAX_PROTOTYPES = (1 << RANK_BITS) - 1
+#: A model file: the shipped ones are 1.5 to 8.5 MB; the largest head the header may describe is a
+#: few hundred MB. A file beyond this is no model (a disk image, /dev/zero behind a link) and is
+#: refused before it is read, since the whole file is read into memory.
+MAX_MODEL_BYTES = 1024 * 1024 * 1024
+#: A model card (JSON beside the model): the shipped ones are about 10 kB.
+MAX_CARD_BYTES = 16 * 1024 * 1024
+#: A VPR-Bench ground truth (.npy of integers): 16 million (query, reference) pairs of int64.
+MAX_GROUND_TRUTH_BYTES = 256 * 1024 * 1024
+#: An NCLT U2D map (text, about 60 MB for 1616 x 1232 pixels) or its parsed cache (about 16 MB).
+MAX_U2D_BYTES = 512 * 1024 * 1024
+#: Digits a number in an option may have before it is refused as beyond every bound (``int()`` of
+#: a text of thousands of digits is slow, and refused by Python past 4300 digits).
+_MAX_DIGITS = 19
+
+
+def brief(text: str, most: int = 40) -> str:
+    """``text`` quoted for a message, cut to about ``most`` characters (an option may be huge)."""
+    return repr(text if len(text) <= most else text[: most - 3] + "...")
+
+
+def ascii_number(text: str) -> int | None:
+    """The non-negative integer that ``text`` spells in ASCII digits (no sign, no spaces), or None.
+
+    A number of more than 19 digits is returned as ``10**19``, beyond every bound here, so that a
+    text of a million digits is never converted."""
+    if not text.isascii() or not text.isdigit():
+        return None
+    digits = text.lstrip("0") or "0"
+    return int(digits) if len(digits) <= _MAX_DIGITS else 10**_MAX_DIGITS
 
 
 def available_cores() -> int:

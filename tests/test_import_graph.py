@@ -25,6 +25,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
             "relattr_viz",
             "relattr_viz.errors",
             "relattr_viz.limits",
+            "relattr_viz.infiles",
             "relattr_viz.atomic",
             "relattr_viz.progress",
             "relattr_viz.signals",

@@ -70,3 +70,36 @@ def run_cli(
         text=True,
         timeout=timeout,
     )
+
+
+def bounded_cli(
+    args: list[str], *, memory_gib: float = 4.0, timeout: float = 120
+) -> subprocess.CompletedProcess[str]:
+    """``relattr-viz ARGS`` in its own process with its address space capped (RLIMIT_AS) and a
+    time limit: a case that would allocate without bound ends in a MemoryError or a kill there,
+    never in the suite's own process."""
+    import resource
+
+    cap = int(memory_gib * (1 << 30))
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+
+    return subprocess.run(
+        [sys.executable, "-m", "relattr_viz.cli", *args],
+        env=dict(os.environ),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        preexec_fn=limit,
+    )
+
+
+def sole_error(proc: subprocess.CompletedProcess[str], *needles: str) -> str:
+    """A process's stderr is one ``error: ...`` line holding every needle; exit status 2."""
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2 and len(lines) == 1, (proc.returncode, proc.stderr[-2000:])
+    assert lines[0].startswith("error: "), lines[0]
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]

@@ -22,7 +22,8 @@ import numpy.typing as npt
 from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import DatasetError, RelattrError
 from relattr_viz.imagesize import header_size
-from relattr_viz.limits import MAX_FRAME_PIXELS
+from relattr_viz.infiles import read_limited, read_npz
+from relattr_viz.limits import MAX_FRAME_PIXELS, MAX_U2D_BYTES, ascii_number
 
 __all__ = ["FrameOptions", "ProcessedFrame", "UndistortMap", "load_u2d", "parse_u2d", "process_image"]
 
@@ -114,6 +115,22 @@ def _cv2_reason(exc: Exception) -> str:
 # --- NCLT undistortion maps -------------------------------------------------------------------
 
 
+#: the longest side a U2D map may give (as its rows and columns are bounded below)
+_MAX_U2D_SIDE = 1_000_000
+
+
+def _u2d_size(header: str, path: Path) -> tuple[int, int]:
+    """The two numbers of a U2D map's first line (e.g. ``1616,1232``): ASCII digits only, each read
+    bounded (a line of thousands of digits is never converted)."""
+    digits = "".join(c if c in "0123456789" else " " for c in header).split() if len(header) <= 100 else []
+    dims = [n for n in map(ascii_number, digits) if n is not None]
+    if len(dims) < 2:
+        raise DatasetError("first line must give the map size, e.g. '1616,1232'", path, 1)
+    if max(dims[:2]) > _MAX_U2D_SIDE:
+        raise DatasetError(f"first line gives a map size beyond {_MAX_U2D_SIDE} pixels a side", path, 1)
+    return dims[0], dims[1]
+
+
 def parse_u2d(text: str, path: Path) -> UndistortMap:
     """Parse an NCLT ``U2D_Cam<k>_1616X1232.txt`` map.
 
@@ -121,9 +138,7 @@ def parse_u2d(text: str, path: Path) -> UndistortMap:
     row-major. ``mapu[row, col] = u_src`` and ``mapv[row, col] = v_src``.
     """
     header, _, body = text.partition("\n")
-    dims = [int(t) for t in "".join(c if c.isdigit() else " " for c in header).split()]
-    if len(dims) < 2:
-        raise DatasetError("first line must give the map size, e.g. '1616,1232'", path, 1)
+    dims = _u2d_size(header, path)
     try:
         values = np.array(body.split(), dtype=np.float64)
     except ValueError as exc:
@@ -137,14 +152,14 @@ def parse_u2d(text: str, path: Path) -> UndistortMap:
         bad = int(np.flatnonzero(~np.all(np.isfinite(table), axis=1))[0])
         raise DatasetError("map line holds a non-finite number", path, bad + 2)
     rc = table[:, :2]
-    if np.any(rc < 0) or np.any(rc != np.round(rc)) or np.any(rc > 1_000_000):
-        bad = int(np.flatnonzero(np.any((rc < 0) | (rc != np.round(rc)) | (rc > 1_000_000), axis=1))[0])
-        raise DatasetError("row and col must be whole numbers in 0..1000000", path, bad + 2)
+    if np.any(rc < 0) or np.any(rc != np.round(rc)) or np.any(rc > _MAX_U2D_SIDE):
+        bad = int(np.flatnonzero(np.any((rc < 0) | (rc != np.round(rc)) | (rc > _MAX_U2D_SIDE), axis=1))[0])
+        raise DatasetError(f"row and col must be whole numbers in 0..{_MAX_U2D_SIDE}", path, bad + 2)
     rows = table[:, 0].astype(np.int64)
     cols = table[:, 1].astype(np.int64)
     height = int(rows.max()) + 1
     width = int(cols.max()) + 1
-    if {width, height} != set(dims[:2]) and (width, height) != tuple(dims[:2]):
+    if {width, height} != set(dims) and (width, height) != dims:
         raise DatasetError(
             f"header says {dims[0]}x{dims[1]} but the lines cover {width}x{height} pixels", path, 1
         )
@@ -178,6 +193,24 @@ def _cache_dir() -> Path:
     return Path(base) / "relattr-viz" / "u2d"
 
 
+def _cached_u2d(cached: Path) -> UndistortMap | None:
+    """A parsed map from the cache, each array's ``.npy`` header checked before its data are read
+    (a damaged or crafted entry never allocates what it claims); None for an entry that is not
+    whole, which is parsed again and replaced."""
+    names = ("width", "height", "map1", "map2")
+    try:
+        z = read_npz(cached, DatasetError, MAX_U2D_BYTES, names)
+        width, height = int(z["width"]), int(z["height"])
+        map1, map2 = z["map1"], z["map2"]
+    except (RelattrError, TypeError, ValueError):
+        return None
+    if map1.shape != (height, width, 2) or map2.shape != (height, width):
+        return None
+    if map1.dtype != np.int16 or map2.dtype != np.uint16:
+        return None
+    return UndistortMap(width=width, height=height, map1=map1, map2=map2)
+
+
 def load_u2d(path: Path, cache_dir: Path | None = None) -> UndistortMap:
     """Load a U2D map, parsing the 2-million-line text once and caching the parsed map (.npz).
 
@@ -195,16 +228,14 @@ def load_u2d(path: Path, cache_dir: Path | None = None) -> UndistortMap:
     cdir = cache_dir or _cache_dir()
     cached = cdir / f"{path.stem}-{key}.npz"
     if cached.is_file():
-        try:
-            with np.load(cached, allow_pickle=False) as z:
-                return UndistortMap(
-                    width=int(z["width"]), height=int(z["height"]), map1=z["map1"], map2=z["map2"]
-                )
-        except (OSError, KeyError, ValueError):
-            pass  # a damaged cache entry is parsed again and replaced
+        umap = _cached_u2d(cached)
+        if umap is not None:
+            return umap
+    # a regular file within a size limit, opened without blocking (a FIFO never blocks the run)
+    data = read_limited(path, DatasetError, "undistortion map", MAX_U2D_BYTES)
     try:
-        text = path.read_text(encoding="ascii")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = data.decode("ascii")
+    except UnicodeDecodeError as exc:
         raise DatasetError(f"cannot read undistortion map: {exc}", path) from exc
     umap = parse_u2d(text, path)
     try:

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from relattr_viz.errors import DatasetError, printable
+from relattr_viz.infiles import NpyHeader, read_npy
+from relattr_viz.limits import MAX_GROUND_TRUTH_BYTES
 from relattr_viz.positive_kinds import LIST
 from relattr_viz.sources.vpr.layouts.scan import scan, stem
 from relattr_viz.sources.vpr.layouts.session import PlaceImage, PlaceLayoutSource
@@ -29,7 +31,9 @@ SKIP_NO_MATCH = "no matching reference in the ground truth"
 
 def is_vpr_bench_session(folder: Path) -> bool:
     """Whether ``folder`` (named ``ref`` or ``query``) lies in a VPR-Bench dataset root."""
-    return (folder.parent / GROUND_TRUTH_NAME).is_file() and (folder.parent / "ref").is_dir()
+    gt = folder.parent / GROUND_TRUTH_NAME
+    # any entry of that name (a FIFO or a folder too): it is read, and refused there, not ignored
+    return (gt.exists() or gt.is_symlink()) and (folder.parent / "ref").is_dir()
 
 
 def vpr_bench_session(folder: Path) -> PlaceLayoutSource:
@@ -65,46 +69,48 @@ def vpr_bench_session(folder: Path) -> PlaceLayoutSource:
     )
 
 
+def _check_header(header: NpyHeader, n_queries: int, path: Path) -> None:
+    """The ground truth's dtype and shape, checked from its header before its data are read."""
+    if header.dtype.hasobject:
+        raise DatasetError(
+            "is a pickled object array (VPR-Bench's own format), and relattr-viz never unpickles a "
+            "file (that can run code); save it once as plain integers: a (queries,) array of each "
+            "query's reference index, or a (pairs, 2) array of (query index, reference index) rows",
+            path,
+        )
+    if header.dtype.kind not in "iu":
+        raise DatasetError(f"holds {header.dtype}, expected integer reference indices", path)
+    shape = header.shape
+    if len(shape) == 1 and shape[0] != n_queries:
+        raise DatasetError(f"holds {shape[0]} reference indices but query/ has {n_queries} images", path)
+    if not (len(shape) == 1 or (len(shape) == 2 and shape[1] == 2)):
+        raise DatasetError(
+            f"has shape {shape}; expected (queries,) or (pairs, 2) integer reference indices", path
+        )
+
+
 def read_ground_truth(path: Path, n_queries: int, n_refs: int) -> list[tuple[int, ...]]:
     """Each query's matching reference indices (ascending; empty: none) from a VPR-Bench ground
-    truth in a form that loads without unpickling (see the module docstring)."""
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except ValueError as exc:
-        if "allow_pickle" in str(exc) or "Object arrays" in str(exc):
-            raise DatasetError(
-                "is a pickled object array (VPR-Bench's own format), and relattr-viz never unpickles a "
-                "file (that can run code); save it once as plain integers: a (queries,) array of each "
-                "query's reference index, or a (pairs, 2) array of (query index, reference index) rows",
-                path,
-            ) from None
-        raise DatasetError(f"cannot be read as a .npy array: {exc}", path) from None
-    except OSError as exc:
-        raise DatasetError(f"cannot be read: {exc.strerror or exc}", path) from None
-    if not isinstance(arr, np.ndarray) or arr.dtype.kind not in "iu":
-        kind = getattr(arr, "dtype", type(arr))
-        raise DatasetError(f"holds {kind}, expected integer reference indices", path)
+    truth in a form that loads without unpickling (see the module docstring). The ``.npy`` header
+    is read and checked first (:func:`~relattr_viz.infiles.read_npy`): a regular file of at most
+    :data:`~relattr_viz.limits.MAX_GROUND_TRUTH_BYTES`, whose declared size is what it holds."""
+    arr = read_npy(
+        path, DatasetError, MAX_GROUND_TRUTH_BYTES, lambda header: _check_header(header, n_queries, path)
+    )
+    # the indices are checked in their own dtype (a uint64 of 2**64 - 1 is not -1), then made int64
     if arr.ndim == 1:
-        if arr.shape[0] != n_queries:
-            raise DatasetError(
-                f"holds {arr.shape[0]} reference indices but query/ has {n_queries} images", path
-            )
-        pairs = np.stack([np.arange(n_queries), arr.astype(np.int64)], axis=1)
-    elif arr.ndim == 2 and arr.shape[1] == 2:
-        pairs = arr.astype(np.int64)
+        queries, refs = np.arange(n_queries), arr
     else:
+        queries, refs = arr[:, 0], arr[:, 1]
+    bad = (queries < 0) | (queries >= n_queries) | (refs < 0) | (refs >= n_refs)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
         raise DatasetError(
-            f"has shape {arr.shape}; expected (queries,) or (pairs, 2) integer reference indices", path
-        )
-    bad_q = (pairs[:, 0] < 0) | (pairs[:, 0] >= n_queries)
-    bad_r = (pairs[:, 1] < 0) | (pairs[:, 1] >= n_refs)
-    if bad_q.any() or bad_r.any():
-        row = int(np.flatnonzero(bad_q | bad_r)[0])
-        raise DatasetError(
-            f"row {row} ({int(pairs[row, 0])}, {int(pairs[row, 1])}) is out of range: there are "
+            f"row {row} ({int(queries[row])}, {int(refs[row])}) is out of range: there are "
             f"{n_queries} queries and {n_refs} references",
             path,
         )
+    pairs = np.stack([queries.astype(np.int64), refs.astype(np.int64)], axis=1)
     found: list[set[int]] = [set() for _ in range(n_queries)]
     for q, r in pairs:
         found[int(q)].add(int(r))
