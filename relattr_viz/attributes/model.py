@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from relattr_viz.attributes.model_file import read_model_file
+from relattr_viz.attributes.model_file import ModelFile, read_model_file
 from relattr_viz.attributes.model_parts import ModelParts, parse_model
 from relattr_viz.batching import batch_slices
 from relattr_viz.errors import ModelError
@@ -30,6 +30,7 @@ __all__ = [
     "FrameDescriptors",
     "default_model_path",
     "load_model",
+    "model_from_file",
     "shipped_models",
 ]
 
@@ -80,6 +81,8 @@ class AttributeModel:
         self._backbone_sd = parts.backbone_state
         #: the equal-bytes codes fit on the OSR training images (``fits`` empty: none in the file)
         self.code_fits = parts.code_fits
+        #: the seed training used, as the file says (None: it does not)
+        self.training_seed = parts.seed
         #: bytes of each part (tensor name prefix: norm, linear, ...) as the file stores it
         self.stored_bytes: dict[str, int] = {}
         self._extractor: FeatureExtractor | None = None
@@ -206,7 +209,13 @@ class AttributeModel:
 def load_model(path: Path | None = None, device: str | None = None) -> AttributeModel:
     """Load and validate a model file (``None``: the shipped default). Problems -> :class:`ModelError`."""
     path = default_model_path() if path is None else Path(path)
-    file = read_model_file(path)
+    return model_from_file(read_model_file(path), device)
+
+
+def model_from_file(file: ModelFile, device: str | None = None) -> AttributeModel:
+    """The model of a file already read (:func:`read_model_file`), every part and metadata field
+    checked (:func:`parse_model`); for a caller that also uses the file's tensors as read."""
+    path = file.path
     parts = parse_model(file.metadata, file.tensors, path)
     model = AttributeModel(path, file.sha256, file.metadata, parts, device=device)
     stored: dict[str, int] = {}

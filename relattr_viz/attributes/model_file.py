@@ -43,11 +43,14 @@ import torch
 
 from relattr_viz.atomic import atomic_write
 from relattr_viz.errors import ModelError, printable
+from relattr_viz.infiles import read_limited
+from relattr_viz.limits import MAX_MODEL_BYTES
 
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "ModelFile",
+    "model_bytes",
     "read_model_file",
     "save_model",
     "tensors_digest",
@@ -83,13 +86,8 @@ def tensors_digest(tensors: Mapping[str, torch.Tensor]) -> str:
     return h.hexdigest()
 
 
-def save_model(
-    path: Path,
-    tensors: Mapping[str, torch.Tensor],
-    metadata: Mapping[str, str],
-    force: bool = False,
-) -> str:
-    """Write a model file atomically; returns the sha256 of its bytes."""
+def model_bytes(tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, str]) -> bytes:
+    """The bytes of a model file of ``tensors`` and ``metadata`` (format and digest added)."""
     from safetensors.torch import save
 
     tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
@@ -97,7 +95,17 @@ def save_model(
     meta["format"] = FORMAT
     meta["format_version"] = FORMAT_VERSION
     meta["tensors_sha256"] = tensors_digest(tensors)
-    data = save(tensors, metadata=meta)
+    return bytes(save(tensors, metadata=meta))
+
+
+def save_model(
+    path: Path,
+    tensors: Mapping[str, torch.Tensor],
+    metadata: Mapping[str, str],
+    force: bool = False,
+) -> str:
+    """Write a model file atomically; returns the sha256 of its bytes."""
+    data = model_bytes(tensors, metadata)
     with atomic_write(Path(path), force=force) as fh:
         fh.write(data)
     return hashlib.sha256(data).hexdigest()
@@ -133,10 +141,9 @@ def read_model_file(path: Path) -> ModelFile:
     from safetensors import SafetensorError
     from safetensors.torch import load
 
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ModelError(f"cannot read the model file: {exc.strerror or exc}", path) from exc
+    # a regular file within a size limit, opened without blocking: never a FIFO, /dev/zero, a
+    # sparse file of gigabytes read whole
+    data = read_limited(path, ModelError, "model file", MAX_MODEL_BYTES)
     header = _read_header(data, path)
     raw_meta = header.get("__metadata__")
     if not isinstance(raw_meta, dict):

@@ -19,6 +19,7 @@ from relattr_viz.attributes.rankers import AbsoluteHead, ContextRanker, FeatureN
 from relattr_viz.codes import CodeFits, codes_from_tensors
 from relattr_viz.errors import ModelError
 from relattr_viz.features import FEATURE_DIMS
+from relattr_viz.limits import ascii_number, brief
 
 __all__ = ["ModelParts", "parse_model"]
 
@@ -29,6 +30,7 @@ _MAX_CATEGORIES = 1024
 _MAX_UNITS = 65_536  # hidden units of a head or of the context ranker
 _MAX_LAYERS = 64
 _MAX_HEADS = 1024
+_MAX_SEED = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,8 @@ class ModelParts:
     backbone_state: dict[str, torch.Tensor]  # the fine-tuned backbone's weights (empty: pretrained)
     #: codes fit on the OSR training images (``fits`` empty: the file holds none)
     code_fits: CodeFits | None = None
+    #: the seed training used (metadata ``seed``; None: the file does not say)
+    seed: int | None = None
 
 
 def parse_model(metadata: Mapping[str, str], tensors: Mapping[str, torch.Tensor], path: Path) -> ModelParts:
@@ -67,6 +71,7 @@ def parse_model(metadata: Mapping[str, str], tensors: Mapping[str, torch.Tensor]
     context = _context(metadata, tensors, "context" in rankers, (d, m), path)
     backbone, backbone_state = _backbone(metadata, tensors, feature_name, path)
     code_fits = _code_fits(metadata, tensors, d, path)
+    seed = _bounded_int(metadata["seed"], "seed", 0, _MAX_SEED, path) if "seed" in metadata else None
     return ModelParts(
         feature_name=feature_name,
         feature_dim=d,
@@ -80,6 +85,7 @@ def parse_model(metadata: Mapping[str, str], tensors: Mapping[str, torch.Tensor]
         backbone=backbone,
         backbone_state=backbone_state,
         code_fits=code_fits,
+        seed=seed,
     )
 
 
@@ -199,10 +205,10 @@ def _bounded_int(value: object, key: str, low: int, high: int, path: Path) -> in
     """An integer header value in ``low..high``; ModelError naming the key otherwise."""
     if isinstance(value, bool) or not isinstance(value, int | str):
         raise ModelError(f"metadata {key!r} must be an integer, got {value!r}"[:200], path)
-    try:
-        number = int(value)
-    except ValueError:
-        raise ModelError(f"metadata {key!r} is not an integer: {str(value)[:40]!r}", path) from None
+    # a text in ASCII digits only (int() would also take " 12", "1_2" and full-width digits)
+    number = value if isinstance(value, int) else ascii_number(value)
+    if number is None:
+        raise ModelError(f"metadata {key!r} is not an integer: {brief(str(value))}", path)
     if not low <= number <= high:
         raise ModelError(f"metadata {key!r} = {number} is outside {low}..{high}", path)
     return number

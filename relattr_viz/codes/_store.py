@@ -34,6 +34,7 @@ from relattr_viz.codes._fit import (
     pca_dims,
 )
 from relattr_viz.errors import ConfigError, ModelError, option_flag
+from relattr_viz.limits import brief
 
 __all__ = ["PREFIX", "CodeFits", "code_tensors", "codes_from_tensors", "fit_code_set"]
 
@@ -41,6 +42,13 @@ PREFIX = "codes."
 #: the schemes a model file can hold (the L2 codes need no stored fit beyond ranges)
 STORED = (Scheme.PCA_SIGN, Scheme.ITQ, Scheme.PQ)
 _MAX_CODES = 64
+#: the largest code a model file may hold, in bytes
+_MAX_BYTES = 64
+#: bounds on the ``codes`` metadata's other fields (every one is checked: it lies outside the
+#: tensor digest, so anyone can edit it without re-digesting the file)
+_MAX_TRAIN_IMAGES = 10**9
+_MAX_SEED = 2**63 - 1
+_MAX_TEXT = 4096
 
 
 @dataclass(frozen=True)
@@ -142,21 +150,52 @@ def _array(arrays: Mapping[str, npt.NDArray[Any]], name: str, shape: tuple[int, 
     return a
 
 
+def _int_field(meta: dict[str, Any], key: str, high: int, default: int, path: Path) -> int:
+    """Field ``key`` of the ``codes`` metadata: a JSON integer in 0..``high`` (not true, 3.7 or
+    1e400), ``default`` where it is absent; ModelError naming the field otherwise."""
+    value = meta.get(key, default)
+    if isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= high:
+        return value
+    raise ModelError(
+        f"metadata 'codes' field {key!r} must be an integer in 0..{high}, got {brief(json.dumps(value))}",
+        path,
+    )
+
+
+def _text_field(meta: dict[str, Any], key: str, default: str, path: Path) -> str:
+    """Field ``key`` of the ``codes`` metadata: a string of at most :data:`_MAX_TEXT` characters."""
+    value = meta.get(key, default)
+    if isinstance(value, str) and len(value) <= _MAX_TEXT:
+        return value
+    raise ModelError(
+        f"metadata 'codes' field {key!r} must be a string of at most {_MAX_TEXT} characters, "
+        f"got {brief(json.dumps(value))}",
+        path,
+    )
+
+
 def _listed(meta: Any, path: Path) -> list[tuple[Scheme, int]]:
     if not isinstance(meta, dict) or not isinstance(meta.get("codes"), list):
         raise ModelError("metadata 'codes' must be a JSON object with a list 'codes'", path)
     entries = meta["codes"]
     if not 1 <= len(entries) <= _MAX_CODES:
         raise ModelError(f"metadata 'codes' lists {len(entries)} codes (1..{_MAX_CODES} allowed)", path)
-    out = []
+    out: list[tuple[Scheme, int]] = []
     for e in entries:
-        try:
-            scheme, b = Scheme(e["scheme"]), int(e["bytes"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ModelError(f"metadata 'codes' has a bad entry {str(e)[:60]!r}", path) from exc
-        if scheme not in STORED or not 1 <= b <= 64:
-            raise ModelError(f"metadata 'codes' has a bad entry {str(e)[:60]!r}", path)
-        out.append((scheme, b))
+        scheme = e.get("scheme") if isinstance(e, dict) else None
+        b = e.get("bytes") if isinstance(e, dict) else None
+        known = isinstance(scheme, str) and scheme in {s.value for s in STORED}
+        # a JSON integer: not true (1), 3.7 (3) or 1e400 (infinity)
+        if not (known and isinstance(b, int) and not isinstance(b, bool) and 1 <= b <= _MAX_BYTES):
+            raise ModelError(
+                f"metadata 'codes' has a bad entry {brief(json.dumps(e))}: each is "
+                f'{{"scheme": pca-sign, itq or pq, "bytes": an integer in 1..{_MAX_BYTES}}}',
+                path,
+            )
+        key = (Scheme(scheme), b)
+        if key in out:
+            raise ModelError(f"metadata 'codes' lists the {b}-byte {scheme} code twice", path)
+        out.append(key)
     return out
 
 
@@ -167,6 +206,11 @@ def codes_from_tensors(meta_json: str, arrays: Mapping[str, npt.NDArray[Any]], p
     except (json.JSONDecodeError, RecursionError) as exc:
         raise ModelError(f"metadata 'codes' is not JSON: {exc}", path) from exc
     listed = _listed(meta, path)
+    # every field is checked before a tensor is: the metadata lies outside the tensor digest
+    fit = _text_field(meta, "fit", "model file", path)
+    source = _text_field(meta, "source", "", path)
+    seed = _int_field(meta, "seed", _MAX_SEED, 0, path)
+    train_count = _int_field(meta, "train_images", _MAX_TRAIN_IMAGES, 0, path)
     comps = arrays.get(PREFIX + "pca.components")
     if comps is None or np.asarray(comps).ndim != 2:
         raise ModelError(f"the code fits lack a 2-D tensor {PREFIX}pca.components", path)
@@ -178,10 +222,10 @@ def codes_from_tensors(meta_json: str, arrays: Mapping[str, npt.NDArray[Any]], p
     basis = PcaBasis(
         mean=mean,
         components=_array(arrays, PREFIX + "pca.components", (k, d), path),
-        rank=int(meta.get("pca_rank", k)),
-        train_count=int(meta.get("train_images", 0)),
+        rank=_int_field(meta, "pca_rank", k, k, path),  # directions with variance: at most those held
+        train_count=train_count,
     )
-    info = {"fit": str(meta.get("fit", "model file"))}
+    info = {"fit": fit}
     fits: dict[tuple[Scheme, int], FittedCode] = {}
     for scheme, b in listed:
         dims = pca_dims(scheme, b)
@@ -207,7 +251,7 @@ def codes_from_tensors(meta_json: str, arrays: Mapping[str, npt.NDArray[Any]], p
         fits=fits,
         fit=info["fit"],
         train_images=basis.train_count,
-        seed=int(meta.get("seed", 0)),
-        source=str(meta.get("source", "")),
+        seed=seed,
+        source=source,
         path=path,
     )

@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import pickle
+import re
 import shutil
 import struct
 import time
@@ -22,8 +24,8 @@ from relattr_viz.attributes.model_file import tensors_digest
 from relattr_viz.errors import ModelError
 from relattr_viz.mcapio.reader import SessionReader
 from tests.conftest import ConvertedSample
-from tests.helpers.cli import cli, sole_error_line
-from tests.helpers.faults import GIST, MakeSession, no_output, non_utf8, snapshot
+from tests.helpers.cli import bounded_cli, cli, sole_error, sole_error_line
+from tests.helpers.faults import GIST, MakeSession, no_output, non_utf8, osr_folder, snapshot
 
 pytestmark = pytest.mark.faults
 
@@ -199,3 +201,115 @@ def test_crafted_model_metadata_is_refused_before_allocating(
     assert str(p) in str(ei.value)
     assert time.monotonic() - t0 < 10
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 < 200 * 1024  # under 200 MB more
+
+
+# -- issue 28 #8: the code fits' metadata, outside the tensor digest ---------------------------------
+
+
+def _with_codes(
+    dest: Path, edit: Callable[[dict[str, Any]], None], raw: dict[str, str] | None = None
+) -> Path:
+    """The shipped gist model whose ``codes`` metadata is edited (``raw``: fields set to JSON text
+    as given, e.g. ``1e400``); its tensors and their digest are untouched."""
+    header, _ = _header(GIST.read_bytes())
+    codes = json.loads(header["__metadata__"]["codes"])
+    edit(codes)
+    text = json.dumps({**codes, **dict.fromkeys(raw or {}, "@RAW@")})
+    for value in (raw or {}).values():
+        text = text.replace('"@RAW@"', value, 1)
+    return _crafted_model(dest, codes=text)
+
+
+_CODES_CASES = {  # case: (raw JSON of a field, what the message names)
+    "pca_rank-abc": ({"pca_rank": '"abc"'}, "field 'pca_rank' must be an integer in 0..216, got '\"abc\"'"),
+    "seed-list": ({"seed": "[1]"}, "field 'seed' must be an integer in 0..9223372036854775807, got '[1]'"),
+    "train_images-1e400": ({"train_images": "1e400"}, "field 'train_images' must be an integer in"),
+}
+
+
+@pytest.mark.parametrize("command", ["localize", "fit-codes"])
+@pytest.mark.parametrize("case", sorted(_CODES_CASES))
+def test_code_fit_metadata_of_the_wrong_type_is_one_line(
+    converted_sample: ConvertedSample, tmp_path: Path, case: str, command: str
+) -> None:
+    """issue 28 #8: ``pca_rank: "abc"``, ``seed: [1]`` or ``train_images: 1e400`` gave a traceback."""
+    raw, needle = _CODES_CASES[case]
+    model = _with_codes(tmp_path / "crafted.safetensors", lambda _c: None, raw)
+    out = tmp_path / ("r.json" if command == "localize" else "out.safetensors")
+    if command == "localize":
+        args: list[object] = [converted_sample.database, converted_sample.queries, "--trials", 1]
+        r = cli("localize", *args, "--model", model, "-o", out)
+    else:
+        osr = osr_folder(tmp_path / "osr")
+        r = cli(
+            "fit-codes", "--model", model, "--osr", osr, "-o", out, "--train-per-category", 2, "--bytes", 2
+        )
+    sole_error_line(r, str(model), "metadata 'codes'", needle)
+    assert not out.exists() and not out.with_name("out.card.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("raw", "edit", "needle"),
+    [
+        (
+            {"pca_rank": "1e30"},
+            None,
+            "field 'pca_rank' must be an integer in 0..216, got '1e+30'",
+        ),  # issue 28
+        (None, lambda c: c["codes"][0].update(bytes=1e400), "has a bad entry"),  # mine: OverflowError
+        (None, lambda c: c["codes"][0].update(bytes=True), "has a bad entry"),  # mine: taken as 1 byte
+        (None, lambda c: c["codes"][0].update(bytes=3.7), "has a bad entry"),  # mine: taken as 3
+        ({"fit": '{"a": 1}'}, None, "field 'fit' must be a string"),  # mine: its repr was shown as the fit
+        (None, lambda c: c["codes"].append(c["codes"][0]), "lists the 3-byte pca-sign code twice"),  # mine
+    ],
+)
+def test_every_code_fit_metadata_field_is_typed(
+    tmp_path: Path,
+    raw: dict[str, str] | None,
+    edit: Callable[[dict[str, Any]], None] | None,
+    needle: str,
+) -> None:
+    model = _with_codes(tmp_path / "crafted.safetensors", edit or (lambda _c: None), raw)
+    with pytest.raises(ModelError, match=re.escape(needle)) as ei:
+        load_model(model, device="cpu")
+    assert str(model) in str(ei.value)
+
+
+# -- model files that are no regular file, or too large to read (mine) --------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kind", "needle"),
+    [
+        ("fifo", "cannot read the model file: it is a FIFO, not a regular file"),  # blocked for ever
+        ("dev-zero", "cannot read the model file: it is a device, not a regular file"),  # read until OOM
+        ("sparse-3GiB", "the model file is 3.0 GiB, more than one can be (1.0 GiB); not read"),  # read whole
+    ],
+)
+def test_a_model_file_is_read_only_from_a_bounded_regular_file(
+    make_session: MakeSession, tmp_path: Path, kind: str, needle: str
+) -> None:
+    model = tmp_path / "m.safetensors"
+    if kind == "fifo":
+        os.mkfifo(model)
+    elif kind == "dev-zero":
+        model.symlink_to("/dev/zero")
+    else:
+        with model.open("wb") as fh:
+            fh.truncate(3 << 30)
+    sess = make_session(n_frames=2)
+    out = tmp_path / "x.mcap"
+    args = [
+        "convert",
+        str(sess.root),
+        "-s",
+        sess.date,
+        "-o",
+        str(out),
+        "--workers",
+        "1",
+        "--model",
+        str(model),
+    ]
+    sole_error(bounded_cli(args, memory_gib=3, timeout=90), str(model), needle)
+    no_output(out)
