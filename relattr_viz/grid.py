@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError
-from relattr_viz.limits import MAX_ABS_POSITION_M, MAX_GRID_CELLS, MAX_GRID_SIDE
+from relattr_viz.limits import MAX_ABS_POSITION_M, MAX_GRID_CELLS, MAX_GRID_SIDE, ascii_number, brief
 
 __all__ = ["NO_CLASS", "PAPER_BOUNDS", "GridSpec", "PlaceGrid", "extent_bounds"]
 
@@ -194,19 +194,25 @@ class GridSpec:
         """From the option texts ``COLSxROWS`` and ``E0,E1,N0,N1``; ConfigError says what is wrong."""
         cols = rows = None
         if cells is not None:
-            parts = cells.lower().replace(" ", "").split("x")
-            if len(parts) != 2 or not all(p.isdigit() for p in parts):
-                raise ConfigError(f"must be COLSxROWS, e.g. 10x10, got {cells!r}", option="grid_cells")
-            cols, rows = int(parts[0]), int(parts[1])
+            # ASCII digits only, each read bounded (a number of thousands of digits is not converted)
+            numbers = [ascii_number(p) for p in cells.lower().replace(" ", "").split("x")]
+            if len(numbers) != 2 or numbers[0] is None or numbers[1] is None:
+                raise ConfigError(f"must be COLSxROWS, e.g. 10x10, got {brief(cells)}", option="grid_cells")
+            cols, rows = numbers[0], numbers[1]
+            if max(cols, rows) > MAX_GRID_SIDE:
+                raise ConfigError(
+                    f"must be COLSxROWS of at most {MAX_GRID_SIDE} a side, got {brief(cells)}",
+                    option="grid_cells",
+                )
         box: Bounds | None = None
         if bounds is not None:
-            try:
-                values = [float(v) for v in bounds.split(",")]
+            try:  # ASCII only: float() would also read full-width digits
+                values = [float(v) for v in bounds.split(",")] if bounds.isascii() else []
             except ValueError:
                 values = []
             if len(values) != 4:
                 raise ConfigError(
-                    f"must be four numbers E0,E1,N0,N1 (metres), got {bounds!r}", option="grid_bounds"
+                    f"must be four numbers E0,E1,N0,N1 (metres), got {brief(bounds)}", option="grid_bounds"
                 )
             box = (values[0], values[1], values[2], values[3])
         return cls(cols=cols, rows=rows, bounds=box, cell_size=cell_size)

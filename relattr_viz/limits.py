@@ -9,6 +9,7 @@ OSR folder or model needs; the comment beside it says why it is where it is.
 from __future__ import annotations
 
 import os
+import re
 
 from relattr_viz.errors import ConfigError  # printable: re-exported, one spelling
 
@@ -39,6 +40,7 @@ __all__ = [
     "ascii_number",
     "available_cores",
     "brief",
+    "number_list",
     "resolve_workers",
 ]
 
@@ -100,6 +102,9 @@ MAX_U2D_BYTES = 512 * 1024 * 1024
 #: Digits a number in an option may have before it is refused as beyond every bound (``int()`` of
 #: a text of thousands of digits is slow, and refused by Python past 4300 digits).
 _MAX_DIGITS = 19
+#: One item of a number list: ``12`` or, where ranges are allowed, ``2-15`` (ASCII digits only:
+#: ``int()`` would also read full-width and other Unicode digits)
+_ITEM = re.compile(r"([0-9]+)(?:-([0-9]+))?")
 
 
 def brief(text: str, most: int = 40) -> str:
@@ -116,6 +121,42 @@ def ascii_number(text: str) -> int | None:
         return None
     digits = text.lstrip("0") or "0"
     return int(digits) if len(digits) <= _MAX_DIGITS else 10**_MAX_DIGITS
+
+
+def number_list(
+    text: str, option: str, low: int, high: int, *, ranges: bool = False, what: str = "numbers"
+) -> tuple[int, ...]:
+    """The numbers an option gives as ``text``: comma-separated ASCII integers in ``low..high`` (and,
+    with ``ranges``, ``LOW-HIGH`` ranges of them), each once, in the order given.
+
+    The one parser of every command's number lists. Every item is checked against the bounds
+    before a range is expanded, so the result never holds more than ``high - low + 1`` numbers; an
+    empty item (``3,,27``, a trailing comma, a blank text) is refused, not skipped. ConfigError
+    names ``option`` and the item that is wrong, shown short."""
+    form = f"comma-separated {what} in {low}..{high}" + (", or ranges of them like 2-15" if ranges else "")
+    out: list[int] = []
+    seen: set[int] = set()
+    for raw in text.split(","):
+        item = raw.strip(" \t")
+        if not item:
+            raise ConfigError(f"holds an empty item ({brief(text)}); give {form}", option=option)
+        match = _ITEM.fullmatch(item) if item.isascii() else None
+        if match is None or (match.group(2) is not None and not ranges):
+            kind = "a number or a range" if ranges else "a number"
+            raise ConfigError(f"item {brief(item)} is not {kind} in ASCII digits; give {form}", option=option)
+        lo = ascii_number(match.group(1))
+        hi = lo if match.group(2) is None else ascii_number(match.group(2))
+        assert lo is not None and hi is not None  # the pattern holds ASCII digits only
+        if lo > hi:
+            raise ConfigError(f"range {brief(item)} runs backwards; give LOW-HIGH, e.g. 2-15", option=option)
+        if lo < low or hi > high:
+            raise ConfigError(f"item {brief(item)} is outside {low}..{high}; give {form}", option=option)
+        for n in range(lo, hi + 1):
+            if n in seen:
+                raise ConfigError(f"lists {n} twice ({brief(text)}); give each once", option=option)
+            seen.add(n)
+            out.append(n)
+    return tuple(out)
 
 
 def available_cores() -> int:

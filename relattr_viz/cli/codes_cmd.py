@@ -22,13 +22,13 @@ def fit_codes(
     osr: o.Osr,
     out: o.ModelOut,
     bytes_: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--bytes",
             help="Code sizes in bytes, comma-separated (default: BRS's and RRS's for the model's M "
             "and N = 8, e.g. 3,27).",
         ),
-    ] = "",
+    ] = None,
     seed: Annotated[
         int | None, typer.Option(help="Seed of the split and the fits (default: the model's training seed).")
     ] = None,

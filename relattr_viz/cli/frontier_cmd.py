@@ -15,27 +15,13 @@ from relattr_viz.cli import protocol_options as po
 from relattr_viz.cli.app import command
 from relattr_viz.cli.progress import staged_progress
 from relattr_viz.cli.report import reported, say
-from relattr_viz.errors import ConfigError
+from relattr_viz.limits import MAX_PROTOTYPES, number_list
 
 if TYPE_CHECKING:
     from relattr_viz.localization.config import ProtocolConfig, WholeDatabaseConfig
     from relattr_viz.localization.frontier_types import FrontierConfig
 
 __all__ = ["frontier"]
-
-
-def _numbers(text: str, option: str) -> tuple[int, ...]:
-    """``2-15`` or ``1,2,4,8`` (or both, comma-separated) as numbers, in the order given."""
-    out: list[int] = []
-    try:
-        for part in (p.strip() for p in text.split(",") if p.strip()):
-            lo, sep, hi = part.partition("-")
-            out.extend(range(int(lo), int(hi) + 1) if sep else [int(part)])
-    except ValueError:
-        raise ConfigError(
-            f"must be numbers or ranges like 2-15 or 1,2,4, got {text!r}", option=option
-        ) from None
-    return tuple(out)
 
 
 Out = Annotated[Path, typer.Option("--out", "-o", help="Folder for frontier.json, .png, .svg and .rrd.")]
@@ -70,15 +56,15 @@ class FrontierExtras:
 def _config(
     protocol: ProtocolConfig, sweep: SweepFlags, whole: WholeDatabaseConfig | None, osr: bool
 ) -> FrontierConfig:
-    """The frontier's configuration; a malformed ``--prototype-range`` or ``--code-bytes`` is refused."""
+    """The frontier's configuration; a malformed ``--prototype-range`` or ``--code-bytes`` is refused
+    before a range is expanded (:func:`~relattr_viz.limits.number_list`, every command's parser)."""
     from relattr_viz.localization.frontier_types import FrontierConfig
+    from relattr_viz.localization.methods import MAX_SIZED_BYTES
 
+    prototypes = number_list(sweep.prototype_range, "prototype_range", 1, MAX_PROTOTYPES, ranges=True)
+    sizes = number_list(sweep.code_bytes, "code_bytes", 1, MAX_SIZED_BYTES, ranges=True, what="byte counts")
     return FrontierConfig(
-        protocol=protocol,
-        whole=whole,
-        prototype_range=_numbers(sweep.prototype_range, "prototype_range"),
-        code_bytes=_numbers(sweep.code_bytes, "code_bytes"),
-        osr=osr,
+        protocol=protocol, whole=whole, prototype_range=prototypes, code_bytes=sizes, osr=osr
     )
 
 

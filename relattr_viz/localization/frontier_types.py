@@ -9,6 +9,7 @@ reference), and both protocols' headline figures with their spread.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,6 +34,11 @@ DEFAULT_CODE_BYTES: tuple[int, ...] = (1, 2, 3, 4, 8, 16, 27, 32, 64)
 DEFAULT_PROTOTYPE_RANGE: tuple[int, ...] = tuple(range(2, MAX_PROTOTYPES + 1))
 
 
+def _few(values: list[int]) -> str:
+    """The first few of ``values`` for a message (a list of a library caller may be long)."""
+    return ", ".join(map(str, values[:5])) + (f" (and {len(values) - 5} more)" if len(values) > 5 else "")
+
+
 @dataclass(frozen=True)
 class FrontierConfig:
     """What the frontier sweeps. ``protocol`` gives trials, classes, the run's N, seed and radius."""
@@ -46,19 +52,20 @@ class FrontierConfig:
     def __post_init__(self) -> None:
         bad_n = [n for n in self.prototype_range if not 1 <= n <= MAX_PROTOTYPES]
         if not self.prototype_range or bad_n:
+            got = _few(bad_n) if bad_n else "none"
             raise ConfigError(
-                f"must be numbers of prototypes in 1..{MAX_PROTOTYPES}, got {list(self.prototype_range)}",
+                f"must be numbers of prototypes in 1..{MAX_PROTOTYPES}, got {got}",
                 option="prototype_range",
             )
         bad_b = [b for b in self.code_bytes if not 1 <= b <= MAX_SIZED_BYTES]
         if bad_b:
             raise ConfigError(
-                f"must be code sizes in 1..{MAX_SIZED_BYTES} bytes, got {list(self.code_bytes)}",
-                option="code_bytes",
+                f"must be code sizes in 1..{MAX_SIZED_BYTES} bytes, got {_few(bad_b)}", option="code_bytes"
             )
         for name, values in (("prototype_range", self.prototype_range), ("code_bytes", self.code_bytes)):
-            if len(set(values)) != len(values):
-                raise ConfigError(f"lists a value twice: {list(values)}", option=name)
+            twice = sorted(v for v, n in Counter(values).items() if n > 1)
+            if twice:
+                raise ConfigError(f"lists a value twice: {_few(twice)}", option=name)
 
     def to_dict(self) -> dict[str, Any]:
         return {

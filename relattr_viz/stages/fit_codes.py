@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from relattr_viz.attributes.settings import DEFAULT_TRAIN_PER_CATEGORY
-from relattr_viz.errors import ConfigError
+from relattr_viz.limits import number_list
 from relattr_viz.progress import StageProgress
 
 if TYPE_CHECKING:  # imported where used: the CLI imports this module without torch
@@ -27,23 +27,20 @@ class FitCodesRequest:
     model: Path
     osr: Path
     out: Path
-    #: code sizes in bytes, comma-separated as the flag takes them ("": BRS's and RRS's for the
+    #: code sizes in bytes, comma-separated as the flag takes them (None: BRS's and RRS's for the
     #: model's M and N = 8)
-    bytes: str = ""
+    bytes: str | None = None
     seed: int | None = None  # None: the model's training seed
     train_per_category: int = DEFAULT_TRAIN_PER_CATEGORY
     force: bool = False
 
 
-def code_sizes(text: str) -> tuple[int, ...]:
-    """The byte counts of ``text`` (comma-separated; empty: none), each in 1..:data:`MAX_CODE_BYTES`."""
-    try:
-        sizes = tuple(int(t) for t in text.split(",") if t.strip())
-    except ValueError:
-        raise ConfigError(f"must be comma-separated byte counts, got {text!r}", option="bytes") from None
-    if any(not 1 <= b <= MAX_CODE_BYTES for b in sizes):
-        raise ConfigError(f"byte counts must be in 1..{MAX_CODE_BYTES}, got {text!r}", option="bytes")
-    return sizes
+def code_sizes(text: str | None) -> tuple[int, ...]:
+    """The byte counts of ``text`` (comma-separated, each in 1..:data:`MAX_CODE_BYTES` and once;
+    None: none given), read as every command reads a number list (:func:`~relattr_viz.limits.number_list`)."""
+    if text is None:
+        return ()
+    return number_list(text, "bytes", 1, MAX_CODE_BYTES, what="byte counts")
 
 
 def run_fit_codes(request: FitCodesRequest, progress: StageProgress | None = None) -> CodeFits:

@@ -16,12 +16,14 @@ from relattr_viz.stages.train import TrainRequest, run_train
 
 
 def test_code_sizes_reads_comma_separated_byte_counts() -> None:
-    assert code_sizes("") == ()
-    assert code_sizes("3, 27,") == (3, 27)
-    with pytest.raises(ConfigError, match=r"^bytes must be comma-separated byte counts, got '3,x'$"):
+    assert code_sizes(None) == ()
+    assert code_sizes("3, 27") == (3, 27)
+    with pytest.raises(ConfigError, match=r"^bytes item 'x' is not a number in ASCII digits; give comma-sep"):
         code_sizes("3,x")
-    with pytest.raises(ConfigError, match=r"^bytes byte counts must be in 1\.\.64, got '3,65'$"):
+    with pytest.raises(ConfigError, match=r"^bytes item '65' is outside 1\.\.64; give comma-separated byte"):
         code_sizes("3,65")
+    with pytest.raises(ConfigError, match=r"^bytes holds an empty item \('3, 27,'\)"):
+        code_sizes("3, 27,")  # an empty item is refused, as localize --methods refuses one
 
 
 def test_bad_sizes_are_refused_before_the_model_is_read(tmp_path: Path) -> None:

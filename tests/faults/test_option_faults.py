@@ -1,0 +1,117 @@
+"""Options that expand or list (issue 28 #10 and its smaller items): every number list of every
+command read by one parser (relattr_viz/limits.py ``number_list``: ASCII digits only, no empty
+item, each number once, bounded before a range is expanded), short messages, and the frontier's
+and convert-many's output checks made before any work, leaving no folder behind."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.helpers.cli import bounded_cli, cli, sole_error, sole_error_line
+from tests.helpers.faults import vpr_folder
+
+pytestmark = [pytest.mark.faults, pytest.mark.usefixtures("no_ray_env")]
+
+HUGE = "9" * 5000  # past Python's 4300-digit limit of int()
+
+
+# -- 10. ranges bounded before they expand ---------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("--prototype-range", "2-2000000000"),  # issue 28 #10: 10.9 GB RSS in 40 s
+        ("--prototype-range", "2-99999999999999"),  # issue 28 #10: a bare MemoryError
+        ("--code-bytes", "1-2000000000"),  # mine: the same expansion in the other option
+    ],
+)
+def test_a_huge_range_is_refused_before_it_expands(tmp_path: Path, option: str, value: str) -> None:
+    out = tmp_path / "front"
+    t0 = time.monotonic()
+    p = bounded_cli(
+        ["frontier", "db.mcap", "q.mcap", "-o", str(out), option, value], memory_gib=3, timeout=90
+    )
+    sole_error(p, option, value, "is outside 1..")
+    assert time.monotonic() - t0 < 60
+    assert not out.exists()
+
+
+def test_a_range_error_is_one_short_line(tmp_path: Path) -> None:
+    """issue 28 (smaller): ``--prototype-range 2-100000`` printed all 100,000 numbers."""
+    line = sole_error_line(
+        cli("frontier", "a.mcap", "b.mcap", "-o", tmp_path / "f", "--prototype-range", "2-100000")
+    )
+    assert "--prototype-range" in line and len(line) < 300, line
+
+
+def test_a_backwards_range_says_so(tmp_path: Path) -> None:
+    """mine: ``15-2`` was read as no numbers at all ("got []")."""
+    r = cli("frontier", "a.mcap", "b.mcap", "-o", tmp_path / "f", "--prototype-range", "15-2")
+    sole_error_line(r, "--prototype-range", "'15-2' runs backwards")
+
+
+# -- one parser for every command's number lists (smaller) -------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("command", "option", "value", "needle"),
+    [
+        ("fit-codes", "--bytes", "3,,27", "holds an empty item"),
+        ("fit-codes", "--bytes", " ", "holds an empty item"),  # was taken as the default
+        ("frontier", "--code-bytes", ",", "holds an empty item"),
+        ("frontier", "--code-bytes", "1,,2", "holds an empty item"),
+        ("fit-codes", "--bytes", "３", "not a number in ASCII digits"),
+        ("frontier", "--code-bytes", "３", "not a number or a range in ASCII digits"),
+        ("frontier", "--prototype-range", "２-３", "not a number or a range in ASCII digits"),
+    ],
+)
+def test_number_lists_are_read_alike_by_every_command(
+    tmp_path: Path, command: str, option: str, value: str, needle: str
+) -> None:
+    """issue 28 (smaller): localize refused ``--methods brs,,rrs``, while these were accepted."""
+    out = tmp_path / "out"
+    where = ["--model", tmp_path / "m.safetensors", "--osr", tmp_path, "-o", out / "x.safetensors"]
+    args = where if command == "fit-codes" else ["a.mcap", "b.mcap", "-o", out]
+    sole_error_line(cli(command, *args, option, value), option, needle)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("value", "needle"),
+    [
+        (HUGE, "is outside 1..64"),  # mine: the 5,000 digits were printed back whole
+        ("3,3", "lists 3 twice"),  # mine: fit-codes took it, frontier refused it
+    ],
+)
+def test_fit_codes_bytes_are_read_as_the_frontier_reads_its_sizes(
+    tmp_path: Path, value: str, needle: str
+) -> None:
+    out = tmp_path / "x.safetensors"
+    r = cli(
+        "fit-codes", "--model", tmp_path / "m.safetensors", "--osr", tmp_path, "-o", out, "--bytes", value
+    )
+    line = sole_error_line(r, "--bytes", needle)
+    assert len(line) < 300, len(line)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "needle"),
+    [
+        ("--grid-cells", "３x３", "must be COLSxROWS"),  # mine: full-width digits made a 3 x 3 grid
+        ("--grid-cells", f"{HUGE}x1", "at most 10000 a side"),  # mine: a ValueError traceback
+        ("--grid-bounds", "０,２０,０,２０", "must be four numbers"),  # mine: float() read them
+    ],
+)
+def test_grid_options_take_ascii_numbers_only(tmp_path: Path, option: str, value: str, needle: str) -> None:
+    folder = tmp_path / "imgs"
+    vpr_folder(folder, 4)
+    out = tmp_path / "x.mcap"
+    r = cli("convert", folder, "-o", out, "--workers", 1, "--no-descriptors", option, value)
+    line = sole_error_line(r, option, needle)
+    assert len(line) < 300, len(line)
+    assert not out.exists()
