@@ -27,6 +27,7 @@ __all__ = [
     "check_distinct",
     "check_output_folder",
     "check_output_path",
+    "folders_undone_on_failure",
     "partial_path",
     "remove_stale_partials",
 ]
@@ -115,6 +116,25 @@ def check_output_path(path: Path, force: bool = False) -> Path:
     if not os.access(parent, os.W_OK):
         raise OutputError("the output folder is not writable", path)
     return path
+
+
+@contextlib.contextmanager
+def folders_undone_on_failure(folder: Path) -> Iterator[None]:
+    """The folders up to ``folder`` that do not exist yet and that the block creates (an output
+    check makes an output's folder) are removed again, each only if still empty, when the block
+    fails or is interrupted: a run that wrote nothing leaves no empty folder behind."""
+    missing: list[Path] = []
+    here = Path(folder)
+    while not (here.exists() or here.is_symlink()) and here != here.parent:
+        missing.append(here)
+        here = here.parent
+    try:
+        yield
+    except BaseException:
+        for made in missing:  # deepest first; a folder that holds anything is kept
+            with contextlib.suppress(OSError):
+                made.rmdir()
+        raise
 
 
 def _identity(path: Path) -> tuple[str, tuple[int, int] | None]:

@@ -4,11 +4,10 @@
 does (:func:`~relattr_viz.runs.sessions.open_pair`), runs
 :func:`~relattr_viz.localization.frontier.sweep_frontier`, and returns a :class:`FrontierRun`
 whose :meth:`~FrontierRun.to_dict` is the self-describing ``frontier.json``
-(``schemas/frontier.schema.json``), written atomically by :func:`write_frontier_results`.
-:func:`frontier_outputs` names the files of one output folder (the JSON, the figure's PNG and SVG,
-the Rerun recording) and :func:`check_frontier_outputs` refuses them before any work. The figure
-and the recording are views of the run (:mod:`relattr_viz.viz.frontier_plot`,
-:mod:`relattr_viz.viz.frontier_view`), written by the frontier stage.
+(``schemas/frontier.schema.json``), written atomically by :func:`write_frontier_results`. The
+files of one output folder are named, and checked before any work, by the frontier stage
+(:mod:`relattr_viz.stages.frontier`), which writes the figure and the recording, views of the run
+(:mod:`relattr_viz.viz.frontier_plot`, :mod:`relattr_viz.viz.frontier_view`).
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from relattr_viz.atomic import atomic_write, check_distinct, check_output_path
+from relattr_viz.atomic import atomic_write
 from relattr_viz.attributes.model import AttributeModel
 from relattr_viz.localization.frontier import session_code_sizes, sweep_frontier
 from relattr_viz.localization.frontier_types import FrontierConfig, FrontierResults
@@ -36,23 +35,13 @@ if TYPE_CHECKING:
     from relattr_viz.codes import CodeFits
 
 __all__ = [
-    "FRONTIER_FILES",
     "FRONTIER_SCHEMA_VERSION",
     "FrontierRun",
-    "check_frontier_outputs",
     "frontier",
-    "frontier_outputs",
     "write_frontier_results",
 ]
 
 FRONTIER_SCHEMA_VERSION = 2
-#: the files of an output folder, by role
-FRONTIER_FILES = {
-    "results": "frontier.json",
-    "figure": "frontier.png",
-    "figure_svg": "frontier.svg",
-    "recording": "frontier.rrd",
-}
 
 
 @dataclass(frozen=True)
@@ -165,19 +154,6 @@ def _session_fits(
     sizes = session_code_sizes(config, int(db.descriptors.features.shape[1]))
     wanted = [(Scheme(s), b) for s, b in sizes]
     return fit_session_codes(path, db, q, wanted, config.protocol.seed)
-
-
-def frontier_outputs(out_dir: Path, figure: bool, recording: bool) -> dict[str, Path]:
-    """The files a run writes into ``out_dir``, by role."""
-    roles = ["results"] + (["figure", "figure_svg"] if figure else []) + (["recording"] if recording else [])
-    return {role: Path(out_dir) / FRONTIER_FILES[role] for role in roles}
-
-
-def check_frontier_outputs(outputs: dict[str, Path], inputs: Sequence[tuple[str, Path]], force: bool) -> None:
-    """Refuse, before any work, outputs that are inputs or exist without ``force``."""
-    check_distinct([(f"frontier {role}", p) for role, p in outputs.items()], inputs)
-    for p in outputs.values():
-        check_output_path(p, force=force)
 
 
 def write_frontier_results(run: FrontierRun, path: Path, force: bool = False) -> Path:

@@ -5,6 +5,8 @@ and convert-many's output checks made before any work, leaving no folder behind.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -115,3 +117,57 @@ def test_grid_options_take_ascii_numbers_only(tmp_path: Path, option: str, value
     line = sole_error_line(r, option, needle)
     assert len(line) < 300, len(line)
     assert not out.exists()
+
+
+# -- the frontier's order, convert-many's folder (smaller) ---------------------------------------------
+
+_PROBE = """
+import sys
+from relattr_viz.cli import app
+try:
+    app(sys.argv[1:])
+except SystemExit:
+    pass
+print("torch imported" if "torch" in sys.modules else "torch not imported")
+"""
+
+
+def test_the_frontier_checks_its_outputs_before_loading_anything(tmp_path: Path) -> None:
+    """issue 28 (smaller): the output-is-input check came after 5 to 8 s of loading (torch)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    model = out / "frontier.json"  # an input where the frontier would write its JSON
+    model.write_bytes(b"not read")
+    args = ["frontier", "a.mcap", "b.mcap", "-o", str(out), "--model", str(model)]
+    p = subprocess.run([sys.executable, "-c", _PROBE, *args], capture_output=True, text=True, timeout=120)
+    assert "is the model file" in p.stderr, p.stderr
+    assert p.stdout.strip().endswith("torch not imported"), p.stdout
+    assert model.read_bytes() == b"not read"
+
+
+_SIGNALLED = """
+import signal, sys
+import relattr_viz.runs.sessions as sessions
+how = sys.argv[1]
+def load(*args, **kwargs):
+    if how == "error":
+        raise sessions.McapFormatError("cannot be read (a test)", args[0])
+    signal.raise_signal(getattr(signal, how))
+sessions.load_session = load
+from relattr_viz.cli import main
+sys.argv = ["relattr-viz", *sys.argv[2:]]
+main()
+"""
+
+
+@pytest.mark.parametrize(("how", "code"), [("SIGINT", 130), ("SIGTERM", 143), ("error", 2)])
+def test_a_frontier_that_wrote_nothing_leaves_no_folder(tmp_path: Path, how: str, code: int) -> None:
+    """issue 28 (smaller): SIGINT or SIGTERM while loading left the empty output folder."""
+    out = tmp_path / "new" / "front"
+    args = ["frontier", "a.mcap", "b.mcap", "-o", str(out), "--no-figure"]
+    p = subprocess.run(
+        [sys.executable, "-c", _SIGNALLED, how, *args], capture_output=True, text=True, timeout=120
+    )
+    assert p.returncode == code, p.stderr
+    assert "Traceback" not in p.stderr, p.stderr
+    assert not (tmp_path / "new").exists()  # the signal is raised by the process itself, at the load
