@@ -24,7 +24,7 @@ from relattr_viz.attributes.model_file import tensors_digest
 from relattr_viz.errors import ModelError
 from relattr_viz.mcapio.reader import SessionReader
 from tests.conftest import ConvertedSample
-from tests.helpers.cli import bounded_cli, cli, sole_error, sole_error_line
+from tests.helpers.cli import bounded_cli, cli, run_cli, sole_error, sole_error_line
 from tests.helpers.faults import GIST, MakeSession, no_output, non_utf8, osr_folder, snapshot
 
 pytestmark = pytest.mark.faults
@@ -273,6 +273,81 @@ def test_every_code_fit_metadata_field_is_typed(
     with pytest.raises(ModelError, match=re.escape(needle)) as ei:
         load_model(model, device="cpu")
     assert str(model) in str(ei.value)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "needle"),
+    [
+        ("seed", "abc", "metadata 'seed' is not an integer: 'abc'"),  # mine: int() traceback in fit-codes
+        ("seed", "１２", "metadata 'seed' is not an integer"),  # mine: full-width digits were read as 12
+        ("attribute_names", "{not json", "metadata 'attribute_names' is not JSON"),  # mine: a traceback
+    ],
+)
+def test_fit_codes_checks_the_model_metadata_before_any_work(
+    tmp_path: Path, key: str, value: str, needle: str
+) -> None:
+    model = _crafted_model(tmp_path / "crafted.safetensors", **{key: value})
+    out = tmp_path / "out.safetensors"
+    osr = osr_folder(tmp_path / "osr")
+    r = cli("fit-codes", "--model", model, "--osr", osr, "-o", out, "--train-per-category", 2, "--bytes", 2)
+    sole_error_line(r, str(model), needle)
+    assert not out.exists() and not out.with_name("out.card.json").exists()
+
+
+# -- issue 28 #9: fit-codes with a malformed card beside its input -----------------------------------
+
+
+@pytest.mark.parametrize(
+    ("card", "needle"),
+    [
+        ("[1]", "the model card holds a JSON list, not an object"),  # issue 28 #9
+        ("{not json", "the model card is not valid JSON"),  # issue 28 #9
+        ("[" * 100_000 + "]" * 100_000, "is nested too deeply"),  # mine: a RecursionError traceback
+    ],
+)
+def test_fit_codes_reads_the_card_before_writing_and_writes_both_or_neither(
+    tmp_path: Path, card: str, needle: str
+) -> None:
+    """issue 28 #9: a traceback once the output model was written without its card; a rerun was then
+    refused as "already exists"."""
+    model = tmp_path / "m.safetensors"
+    shutil.copy(GIST, model)
+    (tmp_path / "m.card.json").write_text(card)
+    before = snapshot(model, tmp_path / "m.card.json")
+    out = tmp_path / "new" / "out.safetensors"
+    osr = osr_folder(tmp_path / "osr")
+    args: list[object] = ["--model", model, "--osr", osr, "-o", out, "--train-per-category", 2, "--bytes", 2]
+    sole_error_line(cli("fit-codes", *args), str(tmp_path / "m.card.json"), needle)
+    assert not (tmp_path / "new").exists()  # no model, no card, no folder made for them
+    assert snapshot(model, tmp_path / "m.card.json") == before
+    (tmp_path / "m.card.json").write_text(json.dumps({"model_file": "m.safetensors"}))
+    r = cli("fit-codes", *args)  # the same command, once the card is mended
+    assert r.exit_code == 0, r.output
+    assert json.loads(out.with_name("out.card.json").read_text())["model_file"] == "out.safetensors"
+
+
+def test_fit_codes_with_a_fifo_as_the_card_is_refused_without_blocking(tmp_path: Path) -> None:
+    """mine: a FIFO beside the model as its card blocked fit-codes for ever (its own process)."""
+    model = tmp_path / "m.safetensors"
+    shutil.copy(GIST, model)
+    os.mkfifo(tmp_path / "m.card.json")
+    out = tmp_path / "out.safetensors"
+    osr = osr_folder(tmp_path / "osr")
+    args = [
+        "--model",
+        str(model),
+        "--osr",
+        str(osr),
+        "-o",
+        str(out),
+        "--train-per-category",
+        "2",
+        "--bytes",
+        "2",
+    ]
+    p = run_cli(["fit-codes", *args], timeout=90)
+    sole_error(p, "m.card.json", "cannot read the model card: it is a FIFO, not a regular file")
+    assert not out.exists()
 
 
 # -- model files that are no regular file, or too large to read (mine) --------------------------------
