@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
 from relattr_viz.errors import ConfigError
 from relattr_viz.limits import MAX_PROTOTYPES, MAX_TOP_K, MAX_TRIALS
-from relattr_viz.localization.methods import ALL_METHODS, DEFAULT_METHODS, is_method
+from relattr_viz.localization.methods import (
+    ALL_METHODS,
+    DEFAULT_METHODS,
+    KNOWN_FORMS,
+    is_method,
+    unknown_methods,
+)
 
 __all__ = [
     "METRIC_KS",
@@ -78,12 +85,15 @@ class ProtocolConfig:
 
     def _check_methods(self) -> None:
         if not self.methods:
-            raise ConfigError("methods is empty; name at least one of " + ", ".join(ALL_METHODS))
+            raise ConfigError(
+                f"methods is empty; name at least one of {', '.join(ALL_METHODS)}, {KNOWN_FORMS}"
+            )
         unknown = [m for m in self.methods if not is_method(m)]
         if unknown:
-            raise ConfigError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(ALL_METHODS)}")
-        if len(set(self.methods)) != len(self.methods):
-            raise ConfigError(f"methods are listed twice: {', '.join(self.methods)}")
+            raise ConfigError(unknown_methods(unknown))
+        twice = sorted(m for m, n in Counter(self.methods).items() if n > 1)
+        if twice:
+            raise ConfigError(f"methods are listed twice: {', '.join(twice[:3])}")
 
     def to_dict(self) -> dict[str, Any]:
         """The protocol: every number the results depend on (display and execution options apart)."""

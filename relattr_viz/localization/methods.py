@@ -20,6 +20,7 @@ the ``-map`` codes of the backbone (``size``: ``brs``, ``rrs`` or ``<b>B``). The
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 
@@ -31,6 +32,7 @@ __all__ = [
     "DEFAULT_METHODS",
     "EXTERNAL_NAME",
     "FIT_ON",
+    "KNOWN_FORMS",
     "MAX_SIZED_BYTES",
     "METHODS",
     "METHOD_GROUPS",
@@ -43,6 +45,7 @@ __all__ = [
     "external_methods",
     "is_method",
     "method_spec",
+    "unknown_methods",
 ]
 
 
@@ -215,17 +218,43 @@ def is_method(name: str) -> bool:
     return name in METHODS or _sized_code(name) is not None or _external(name) is not None
 
 
+#: a name of the sized form at any size (``pq-1000000B-map``, ``ext-x-pq-99B-map``), to say why
+#: it is no method
+_ANY_SIZE = re.compile(rf"(?:ext-{EXTERNAL_NAME.pattern}-)?(?:pca-sign|itq|pq)-([0-9]+)B-(?:map|osr|session)")
+#: the methods a name may be, beside the table's: the forms of a code of the feature, and an
+#: imported descriptor's
+KNOWN_FORMS = (
+    "<pca-sign|itq|pq>-<brs|rrs>-session (fit on --fit-session), codes of exactly b bytes as "
+    f"<pca-sign|itq|pq>-<b>B-<map|osr|session> with b = 1..{MAX_SIZED_BYTES}, and "
+    f"ext-<name>[-<pca-sign|itq|pq>-<brs|rrs|<b>B>-map] for a descriptor imported with {option_flag('ext')}"
+)
+
+
+def _shown(name: str) -> str:
+    return name if len(name) <= 40 else name[:37] + "..."
+
+
+def unknown_methods(names: Sequence[str]) -> str:
+    """Why ``names`` (none of them a method) are refused, and what is known: a name of the sized
+    form says its size is out of range; a long list names its first three."""
+    for name in names:
+        match = _ANY_SIZE.fullmatch(name)
+        if match is not None:
+            return (
+                f"unknown method {_shown(name)}: a sized code <pca-sign|itq|pq>-<b>B-<map|osr|session> "
+                f"is of b = 1..{MAX_SIZED_BYTES} bytes, not {_shown(match.group(1))}"
+            )
+    listed = ", ".join(_shown(n) for n in names[:3]) + (
+        f" and {len(names) - 3} more" if len(names) > 3 else ""
+    )
+    return f"unknown method(s) {listed}; known: {', '.join(ALL_METHODS)}, {KNOWN_FORMS}"
+
+
 def method_spec(name: str) -> MethodSpec:
     """The method called ``name``; ConfigError naming the known ones otherwise."""
     spec = METHODS.get(name) or _sized_code(name) or _external(name)
     if spec is None:
-        raise ConfigError(
-            f"unknown method {name}; known: {', '.join(ALL_METHODS)}, "
-            "<pca-sign|itq|pq>-<brs|rrs>-session (fit on --fit-session), "
-            f"codes of b = 1..{MAX_SIZED_BYTES} bytes as <pca-sign|itq|pq>-<b>B-<map|osr|session>, "
-            f"and ext-<name>[-<pca-sign|itq|pq>-<brs|rrs|<b>B>-map] for a descriptor imported with "
-            f"{option_flag('ext')}"
-        )
+        raise ConfigError(unknown_methods([name]))
     return spec
 
 

@@ -119,6 +119,24 @@ def test_grid_options_take_ascii_numbers_only(tmp_path: Path, option: str, value
     assert not out.exists()
 
 
+# -- method names (smaller) ---------------------------------------------------------------------------
+
+
+def test_a_sized_code_out_of_range_names_the_form_and_its_range(tmp_path: Path) -> None:
+    """issue 28 (smaller): ``pq-1000000B-map`` was an "unknown method" whose list never named the
+    sized ``<scheme>-<b>B-<fit>`` form or its range."""
+    r = cli("localize", "a.mcap", "b.mcap", "--methods", "pq-1000000B-map", "-o", tmp_path / "r.json")
+    sole_error_line(r, "pq-1000000B-map", "<pca-sign|itq|pq>-<b>B-<map|osr|session>", "1..64", "not 1000000")
+
+
+def test_many_unknown_methods_give_a_short_line(tmp_path: Path) -> None:
+    """mine: a thousand unknown names were all printed back."""
+    names = ",".join(f"m{i}" for i in range(1000))
+    r = cli("localize", "a.mcap", "b.mcap", "--methods", names, "-o", tmp_path / "r.json")
+    line = sole_error_line(r, "unknown method(s) m0, m1, m2 and 997 more", "<b>B-")
+    assert len(line) < 1000, len(line)
+
+
 # -- the frontier's order, convert-many's folder (smaller) ---------------------------------------------
 
 _PROBE = """
