@@ -228,12 +228,6 @@ def _check_many_outputs(
     out = Path(request.out)
     if out.exists() and not out.is_dir():
         raise OutputError("is not a folder (convert-many writes one <session>.mcap per session into it)", out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot create the output folder: {exc.strerror or exc}", out) from exc
-    if not os.access(out, os.W_OK):
-        raise OutputError("the output folder is not writable (a read-only file system or no permission)", out)
     inputs: list[tuple[str, Path]] = []
     for job in jobs:
         if job.fmt == "vpr" and job.root is not None:
@@ -249,4 +243,11 @@ def _check_many_outputs(
         inputs += session_inputs(f"{option_flag('grid_from')} session", options.grid_from)
     if request.model is not None:
         inputs.append(("model file", request.model))
-    check_distinct([(f"output of {job.name}", job.out) for job in jobs], inputs)
+    # the folder itself is an output too: refused inside an input before it is made there
+    check_distinct([("output folder", out)] + [(f"output of {job.name}", job.out) for job in jobs], inputs)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder: {exc.strerror or exc}", out) from exc
+    if not os.access(out, os.W_OK):
+        raise OutputError("the output folder is not writable (a read-only file system or no permission)", out)

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers.cli import bounded_cli, cli, sole_error, sole_error_line
-from tests.helpers.faults import vpr_folder
+from tests.helpers.cli import bounded_cli, cli, one_line_error, sole_error, sole_error_line
+from tests.helpers.faults import snapshot, vpr_folder
 
 pytestmark = [pytest.mark.faults, pytest.mark.usefixtures("no_ray_env")]
 
@@ -189,3 +189,15 @@ def test_a_frontier_that_wrote_nothing_leaves_no_folder(tmp_path: Path, how: str
     assert p.returncode == code, p.stderr
     assert "Traceback" not in p.stderr, p.stderr
     assert not (tmp_path / "new").exists()  # the signal is raised by the process itself, at the load
+
+
+def test_convert_many_makes_no_folder_inside_an_input_it_refuses(tmp_path: Path) -> None:
+    """issue 28 (smaller): ``convert-many A B -o B/out`` was refused only after making B/out."""
+    a, b = tmp_path / "A", tmp_path / "B"
+    vpr_folder(a, 3)
+    vpr_folder(b, 3)
+    before = snapshot(a, b)
+    r = cli("convert-many", a, b, "-o", b / "out", "--no-descriptors")
+    one_line_error(r, "lies inside the VPR image folder")
+    assert not (b / "out").exists()
+    assert snapshot(a, b) == before
