@@ -4,7 +4,6 @@ positives (:class:`LoadedSession`), held open and read once, and the attribute m
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -16,7 +15,9 @@ import numpy.typing as npt
 
 from relattr_viz.errors import McapFormatError, ModelError, option_flag, printable
 from relattr_viz.geo import NCLT_GEO, GeoReference
-from relattr_viz.grid import PlaceGrid
+from relattr_viz.grid import NO_CLASS, PlaceGrid
+from relattr_viz.infiles import read_json
+from relattr_viz.limits import MAX_CARD_BYTES
 from relattr_viz.localization import DescriptorSet
 from relattr_viz.mcapio.channels import DescriptorChannelInfo
 from relattr_viz.mcapio.mcap_file import open_mcap
@@ -159,6 +160,7 @@ def _load(path: Path, held: BinaryIO) -> LoadedSession:
     if not np.array_equal(frames.utime, desc.utime):
         raise McapFormatError("descriptor and pose channels do not hold the same frames", path)
     _check_unique_times(frames.utime, Path(path))
+    _check_classes(frames.class_id, frames.utime, info.grid, Path(path))
     ds = DescriptorSet(
         utime=frames.utime,
         x=frames.xyz[:, 0].copy(),
@@ -197,6 +199,23 @@ def _check_unique_times(utime: npt.NDArray[np.int64], path: Path) -> None:
         )
 
 
+def _check_classes(
+    classes: npt.NDArray[np.integer[Any]], utime: npt.NDArray[np.int64], grid: PlaceGrid, path: Path
+) -> None:
+    """Every frame's place class is a cell of the session's own grid, or off it (``NO_CLASS``): a
+    class beyond the grid would only show later as a pair with too few shared cells."""
+    n = grid.num_classes
+    bad = np.flatnonzero((classes != NO_CLASS) & ((classes < 0) | (classes >= n)))
+    if bad.size:
+        first = int(bad[0])
+        raise McapFormatError(
+            f"frame {first} (utime {int(utime[first])}) has place class {int(classes[first])}, which is "
+            f"not a cell of the session's {grid.cols} x {grid.rows} grid (0..{n - 1}, or {NO_CLASS} off "
+            f"it); {bad.size} frame(s) have such a class",
+            path,
+        )
+
+
 def _short(info: DescriptorChannelInfo) -> str:
     return f"{info.model_name} (sha256 {info.model_sha256[:12]})"
 
@@ -205,10 +224,11 @@ def _same_descriptors(model_file: Path) -> tuple[str, ...]:
     """The sha256 of earlier files of a shipped model that its card lists as making the same
     descriptors (the same feature and ranker tensors; e.g. before code fits were added)."""
     card = model_file.with_name(model_file.name.replace(".safetensors", ".card.json"))
-    try:
-        listed = json.loads(card.read_text()).get("same_descriptors_as_sha256", [])
-    except (OSError, ValueError):
+    try:  # a regular file of JSON within a size limit (never a FIFO that blocks the run)
+        document = read_json(card, ModelError, "model card", MAX_CARD_BYTES)
+    except ModelError:
         return ()
+    listed = document.get("same_descriptors_as_sha256", []) if isinstance(document, dict) else []
     return tuple(str(s) for s in listed) if isinstance(listed, list) else ()
 
 
@@ -270,5 +290,25 @@ def open_pair(
             f"{db.path}",
             q.path,
         )
+    _check_same_scale(db, q)
     attr_model = resolve_model(db.channel, model)
     return db, q, attr_model
+
+
+def _image_scale(session: LoadedSession) -> float | None:
+    """The image scale the session was converted at, as its metadata records it (None: not recorded)."""
+    options = session.metadata.get("options")
+    scale = options.get("scale") if isinstance(options, dict) else None
+    return float(scale) if isinstance(scale, int | float) and not isinstance(scale, bool) else None
+
+
+def _check_same_scale(db: LoadedSession, q: LoadedSession) -> None:
+    """Descriptors of images resized to different scales are not comparable (features of a
+    half-size image are not those of the full one): both sessions must be converted at one scale."""
+    ds, qs = _image_scale(db), _image_scale(q)
+    if ds is not None and qs is not None and ds != qs:
+        raise McapFormatError(
+            f"was converted at image scale {qs:g} and the database ({db.path}) at {ds:g}; descriptors "
+            f"of images at two scales are not comparable: convert both with one {option_flag('scale')}",
+            q.path,
+        )

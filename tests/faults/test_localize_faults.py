@@ -219,3 +219,59 @@ def test_connect_to_a_dead_viewer_fails_in_seconds(converted_sample: ConvertedSa
     assert time.monotonic() - t0 < 15
     assert "ERROR" not in r.stderr.replace("error:", "")
     assert not (tmp_path / "r.json").exists()
+
+
+# -- a pair's sessions checked against their own metadata (issue 28, smaller) -------------------------
+
+
+def _rewritten(
+    src: Path, dest: Path, options: dict[str, object] | None = None, class_id: int | None = None
+) -> Path:
+    """A copy of a converted session with its metadata's ``options`` updated, and (``class_id``)
+    every frame's place class replaced."""
+    from relattr_viz.mcapio.writer import FrameRecord, SessionWriter
+
+    with SessionReader(src) as r:
+        info, frames, desc = r.descriptor_info(), r.frames(), r.descriptors()
+        jpegs = dict(r.images())
+        md = dict(r.info.metadata)
+        grid = r.info.grid
+    md["options"] = {**md["options"], **(options or {})}
+    with dest.open("wb") as fh:
+        w = SessionWriter(stream=fh, grid=grid, camera=5, metadata=md, descriptors=info)
+        for i, u in enumerate(frames.utime):
+            w.add(
+                FrameRecord(
+                    utime=int(u),
+                    jpeg=jpegs[int(u)],
+                    xyz=frames.xyz[i],
+                    quat_xyzw=frames.quat_xyzw[i],
+                    class_id=int(frames.class_id[i]) if class_id is None else class_id,
+                    scores=desc.scores[i],
+                    absolute=desc.absolute[i],
+                    feature=desc.features[i],
+                )
+            )
+        w.finish()
+    return dest
+
+
+def test_sessions_converted_at_two_image_scales_are_refused(
+    converted_sample: ConvertedSample, tmp_path: Path
+) -> None:
+    """issue 28 (smaller): sessions at scales 0.5 and 1.0 were compared without a word, though both
+    files record their scale."""
+    half = _rewritten(converted_sample.queries, tmp_path / "half.mcap", options={"scale": 0.5})
+    out = tmp_path / "r.json"
+    r = cli("localize", converted_sample.database, half, "--trials", 1, "-o", out)
+    one_line_error(r, str(half), "converted at image scale 0.5 and the database", "at 1;", "--scale")
+    assert not out.exists()
+
+
+def test_a_class_beyond_the_grid_is_named(converted_sample: ConvertedSample, tmp_path: Path) -> None:
+    """issue 28 (smaller): a class id out of the grid was reported as "only 0 cells hold ..."."""
+    bad = _rewritten(converted_sample.database, tmp_path / "bad.mcap", class_id=500)
+    out = tmp_path / "r.json"
+    r = cli("localize", bad, converted_sample.queries, "--trials", 1, "-o", out)
+    one_line_error(r, str(bad), "has place class 500, which is not a cell of the session's 10 x 10 grid")
+    assert not out.exists()
