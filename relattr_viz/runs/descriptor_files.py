@@ -27,8 +27,12 @@ import numpy as np
 import numpy.typing as npt
 
 from relattr_viz.errors import ConfigError, DatasetError
+from relattr_viz.infiles import NpyHeader, read_npy
 from relattr_viz.limits import MAX_IMPORT_BYTES, MAX_IMPORT_DIMS
 from relattr_viz.localization.methods import EXTERNAL_NAME
+
+#: bytes a .npy file may hold beyond its data (its header)
+_NPY_HEADER_ROOM = 1 << 20
 
 __all__ = [
     "HDF5_SUFFIXES",
@@ -173,12 +177,15 @@ def _read_names(path: Path, what: Path) -> list[str]:
 
 
 def _read_npy(path: Path) -> DescriptorFile:
-    with path.open("rb") as fh:
-        shape, dtype = _npy_header(fh, path, "the matrix")
-    _check_dtype(dtype, path, "the matrix")
-    _check_shape(shape, dtype, path, "the matrix")
-    names = _read_names(names_file(path), path)
-    return _checked(path, names, np.load(path, allow_pickle=False))
+    """A ``.npy`` matrix, read by :func:`~relattr_viz.infiles.read_npy`: a regular file, its
+    header checked (dtype, shape, and that the file holds the bytes it declares) before its data."""
+
+    def check(header: NpyHeader) -> None:
+        _check_dtype(header.dtype, path, "the matrix")
+        _check_shape(header.shape, header.dtype, path, "the matrix")
+
+    vectors = read_npy(path, DatasetError, MAX_IMPORT_BYTES + _NPY_HEADER_ROOM, check)
+    return _checked(path, _read_names(names_file(path), path), vectors)
 
 
 def _npz_member(archive: zipfile.ZipFile, key: str, path: Path) -> tuple[tuple[int, ...], np.dtype[Any]]:

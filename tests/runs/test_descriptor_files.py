@@ -3,6 +3,7 @@ each bad input refused in one line naming the file, before any data is loaded (i
 
 from __future__ import annotations
 
+import os
 import pickle
 from pathlib import Path
 
@@ -44,6 +45,21 @@ def test_each_format_reads_the_same_names_and_vectors(tmp_path: Path) -> None:
     got = read_descriptor_file(h5)  # nested groups named as hloc names them
     assert sorted(got.names) == [f"db/{n}" for n in NAMES]
     assert np.array_equal(got.vectors[list(got.names).index("db/b.jpg")], vectors[1])
+
+
+def test_a_npy_whose_data_are_shorter_than_its_header_says_is_refused(tmp_path: Path) -> None:
+    """A .npy cut short (its header declares 3 x 4 float32, 48 bytes; it holds 20): one line, not
+    numpy's 'cannot reshape' traceback; a FIFO under the name is refused without blocking."""
+    path = _npy(tmp_path, np.arange(12, dtype=np.float32).reshape(3, 4))
+    path.write_bytes(path.read_bytes()[:-28])
+    with pytest.raises(DatasetError, match="truncated or damaged") as err:
+        read_descriptor_file(path)
+    assert str(path) in str(err.value)
+    fifo = tmp_path / "f.npy"
+    os.mkfifo(fifo)
+    names_file(fifo).write_text("".join(n + "\n" for n in NAMES))
+    with pytest.raises(DatasetError, match="not a file"):
+        read_descriptor_file(fifo)
 
 
 def test_integer_vectors_become_float32(tmp_path: Path) -> None:
