@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "relattr_viz"
 #: an import that makes its module part of an extra
-EXTRA_OF = {"ray": "cluster", "matplotlib": "plot"}
+EXTRA_OF = {"ray": "cluster", "matplotlib": "plot", "h5py": "hloc"}
 
 
 def _norm(name: str) -> str:

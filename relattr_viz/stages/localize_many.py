@@ -60,15 +60,18 @@ class LocalizeManyOutcome:
     recording: Path | None
 
 
-def _check_outputs(request: LocalizeManyRequest, sessions: Sequence[Path]) -> None:
-    """The outputs can be written, and none is an input (a session, a bag's files, the model,
-    the fit session) or the other output, all before Ray starts."""
+def _check_outputs(request: LocalizeManyRequest) -> None:
     EngineOptions(max_retries=request.max_retries).validate()
     check_output_path(request.results, force=request.force)
     if request.rrd is not None:
         check_output_path(request.rrd, force=request.force)
         if request.rrd.suffix != ".rrd":
             raise OutputError("a Rerun recording must end in .rrd", request.rrd)
+
+
+def _check_distinct(request: LocalizeManyRequest, sessions: Sequence[Path]) -> None:
+    """No output is an input (a session, a bag's files, the model, the fit session) or the other
+    output: checked before Ray starts."""
     inputs = [pair for path in sessions for pair in session_inputs("session", path)]
     if request.model is not None:
         inputs.append(("model file", request.model))
@@ -97,8 +100,9 @@ def run_localize_many(
 
     ray = ray or RayOptions()
     config = request.config or ProtocolConfig()
+    _check_outputs(request)
     sessions = collect_mcaps(request.inputs)
-    _check_outputs(request, sessions)
+    _check_distinct(request, sessions)
     entries = read_entries(sessions)
     pairs = resolve_pairs(entries, request.pairs)
     with ray_cluster(ray.address, num_cpus=ray.num_cpus, timeout_s=ray.timeout_s):

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import time
 from types import SimpleNamespace
 from typing import Any
@@ -12,6 +11,7 @@ import pytest
 
 from relattr_viz.cluster import engine
 from relattr_viz.cluster.board import BoardReporter, ProgressBoard, RunStopped
+from tests.conftest import RayTestCluster
 
 
 class _Ref:
@@ -75,12 +75,10 @@ def test_the_board_tells_every_task_to_stop() -> None:
     assert board.report(1, 1, 2, 0) is True and board.snapshot() == {0: (1, 2, 0), 1: (1, 2, 0)}
 
 
-def test_tasks_on_a_real_instance_end_on_their_own_when_stopped() -> None:
-    """On a local Ray instance: running tasks whose progress calls read the board end by
+def test_tasks_on_a_real_cluster_end_on_their_own_when_stopped(ray_cluster: RayTestCluster) -> None:
+    """On the suite's loopback cluster: running tasks whose progress calls read the board end by
     themselves within seconds of stop_tasks, each returning its own stop, with no ray.cancel."""
-    if importlib.util.find_spec("ray") is None:  # not imported here: the engine sets its mode first
-        pytest.skip("needs the cluster extra (Ray)")
-    with engine.ray_cluster(None, num_cpus=2):
+    with engine.ray_cluster(ray_cluster.address):
         ray = engine.import_ray()
 
         def looping(board: Any, index: int) -> str:  # defined here: pickled by value

@@ -18,6 +18,10 @@ from tests.helpers.faults import MakeSession, convert_cli, frames_of, no_output,
 
 pytestmark = pytest.mark.faults
 
+#: frames of a killed converter's session: enough that the run is still writing when the signal
+#: lands right after its partial file appears (160 were written in well under a second)
+FRAMES = 480
+
 # -- a converter killed mid-run ---------------------------------------------------------------
 
 
@@ -59,13 +63,14 @@ def _reap(proc: subprocess.Popen[bytes]) -> None:
 def test_killed_converter_leaves_nothing_and_the_rerun_succeeds(
     make_session: MakeSession, tmp_path: Path, sig: str
 ) -> None:
-    sess = make_session(n_frames=160, extra=False)
+    sess = make_session(n_frames=FRAMES, extra=False)
     before = snapshot(sess.root)
     out = tmp_path / "k.mcap"
     proc = _start_convert(sess, out)
     try:
         partial = _wait_for_partial(proc, out)
-        time.sleep(0.3)  # into the frame loop (model loaded, first batches described)
+        # at once: a sleep here raced the end of the run (on an idle machine 160 frames were
+        # written within 0.3 s of the partial, rc 0); the writer is open, the frames are ahead
         os.kill(proc.pid, getattr(signal, sig))
         _, err = proc.communicate(timeout=60)
     finally:
@@ -85,7 +90,7 @@ def test_killed_converter_leaves_nothing_and_the_rerun_succeeds(
     assert not partial.exists()  # the stale partial of the dead run is gone
     no_partials = not list(out.parent.glob(f".{out.name}.partial-*"))
     assert no_partials
-    assert len(frames_of(out)[0]) == 160
+    assert len(frames_of(out)[0]) == FRAMES
     assert snapshot(sess.root) == before
 
 
@@ -97,13 +102,12 @@ def test_terminated_converter_cleans_up_like_ctrl_c(
     make_session: MakeSession, tmp_path: Path, sig: str
 ) -> None:
     """issue 14 #12 (SIGTERM left the partial behind with no message) and mine (SIGHUP)."""
-    sess = make_session(n_frames=160, extra=False)
+    sess = make_session(n_frames=FRAMES, extra=False)
     out = tmp_path / "k.mcap"
     proc = _start_convert(sess, out)
     try:
         partial = _wait_for_partial(proc, out)
-        time.sleep(0.3)
-        os.kill(proc.pid, getattr(signal, sig))
+        os.kill(proc.pid, getattr(signal, sig))  # at once: see the test above
         _, err = proc.communicate(timeout=60)
     finally:
         _reap(proc)
