@@ -18,17 +18,15 @@ from tests.helpers.faults import MakeSession, convert_cli, frames_of, no_output,
 
 pytestmark = pytest.mark.faults
 
-#: frames of a killed converter's session: enough that the run is still writing when the signal
-#: lands right after its partial file appears (160 were written in well under a second)
-FRAMES = 480
-
 # -- a converter killed mid-run ---------------------------------------------------------------
 
 
-#: runs the CLI with Python's own Ctrl-C handler even when this test runs as a background job,
-#: whose shell starts it (and so the converter) with SIGINT ignored
+#: runs the CLI with Python's own Ctrl-C handler and SIGHUP at its default even when this test runs
+#: as a background job (whose shell starts it with SIGINT ignored) or under nohup (SIGHUP ignored,
+#: which the CLI leaves so: a SIGHUP case then ran to the end, rc 0)
 _WITH_CTRL_C = (
     "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "signal.signal(signal.SIGHUP, signal.SIG_DFL); "
     "sys.argv[0] = 'relattr-viz'; runpy.run_module('relattr_viz.cli', run_name='__main__')"
 )
 
@@ -63,14 +61,13 @@ def _reap(proc: subprocess.Popen[bytes]) -> None:
 def test_killed_converter_leaves_nothing_and_the_rerun_succeeds(
     make_session: MakeSession, tmp_path: Path, sig: str
 ) -> None:
-    sess = make_session(n_frames=FRAMES, extra=False)
+    sess = make_session(n_frames=160, extra=False)
     before = snapshot(sess.root)
     out = tmp_path / "k.mcap"
     proc = _start_convert(sess, out)
     try:
         partial = _wait_for_partial(proc, out)
-        # at once: a sleep here raced the end of the run (on an idle machine 160 frames were
-        # written within 0.3 s of the partial, rc 0); the writer is open, the frames are ahead
+        time.sleep(0.3)  # into the frame loop (model loaded, first batches described)
         os.kill(proc.pid, getattr(signal, sig))
         _, err = proc.communicate(timeout=60)
     finally:
@@ -90,7 +87,7 @@ def test_killed_converter_leaves_nothing_and_the_rerun_succeeds(
     assert not partial.exists()  # the stale partial of the dead run is gone
     no_partials = not list(out.parent.glob(f".{out.name}.partial-*"))
     assert no_partials
-    assert len(frames_of(out)[0]) == FRAMES
+    assert len(frames_of(out)[0]) == 160
     assert snapshot(sess.root) == before
 
 
@@ -102,12 +99,13 @@ def test_terminated_converter_cleans_up_like_ctrl_c(
     make_session: MakeSession, tmp_path: Path, sig: str
 ) -> None:
     """issue 14 #12 (SIGTERM left the partial behind with no message) and mine (SIGHUP)."""
-    sess = make_session(n_frames=FRAMES, extra=False)
+    sess = make_session(n_frames=160, extra=False)
     out = tmp_path / "k.mcap"
     proc = _start_convert(sess, out)
     try:
         partial = _wait_for_partial(proc, out)
-        os.kill(proc.pid, getattr(signal, sig))  # at once: see the test above
+        time.sleep(0.3)
+        os.kill(proc.pid, getattr(signal, sig))
         _, err = proc.communicate(timeout=60)
     finally:
         _reap(proc)
