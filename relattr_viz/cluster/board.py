@@ -60,7 +60,8 @@ class ProgressBoard:
 class BoardReporter:
     """A session task's progress callback (``reporter(seen, total)``): sends the counts of session
     ``index`` to the board, at most every ``interval_s`` seconds; :meth:`send` sends them now.
-    A call after the board answered that the run was stopped raises :class:`RunStopped`."""
+    A call that sends, after the board answered that the run was stopped, raises
+    :class:`RunStopped` (so a task stops within about two intervals)."""
 
     board: Any
     index: int
@@ -73,10 +74,10 @@ class BoardReporter:
 
     def __call__(self, seen: int, total: int | None) -> None:
         self._seen, self._total = seen, total
-        self.check_stopped()
         now = time.monotonic()
-        if now - self._last >= self.interval_s:
+        if now - self._last >= self.interval_s:  # a stop is read at this pace too, not every frame
             self._last = now
+            self.check_stopped()
             self.send()
 
     def send(self) -> None:
